@@ -1,0 +1,17 @@
+"""``python -m kramers COMMAND``: see ``--help``."""
+
+import sys
+
+from kramers.common import cli_main, presets_command, scene_command
+from kramers.scene import TracerScene
+
+COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
+
+
+def main(argv=None) -> int:
+    return cli_main("kramers", "Steady Kramers equation of a tracer with Coulomb friction and "
+                    "shear: analytic (perturbative) and finite-element solutions.", COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

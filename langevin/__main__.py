@@ -1,0 +1,17 @@
+"""``python -m langevin COMMAND``: see ``--help``."""
+
+import sys
+
+from kramers.common import cli_main, presets_command, scene_command
+from kramers.scene import TracerScene
+
+COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
+
+
+def main(argv=None) -> int:
+    return cli_main("langevin", "Tracer Langevin ensembles with Coulomb friction and shear.",
+                    COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

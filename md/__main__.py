@@ -1,0 +1,18 @@
+"""``python -m md COMMAND``: see ``--help``."""
+
+import sys
+
+from kramers.common import cli_main, presets_command, scene_command
+from kramers.scene import TracerScene
+from md.scene import MDScene
+
+COMMANDS = [presets_command(MDScene, TracerScene), scene_command(MDScene)]
+
+
+def main(argv=None) -> int:
+    return cli_main("md", "Sheared molecular dynamics of cohesive dissipative Lennard-Jones "
+                    "particles under Lees-Edwards boundaries, and its analysis.", COMMANDS, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
