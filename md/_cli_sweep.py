@@ -1,0 +1,83 @@
+"""``python -m md sweep``: a resumable phase-diagram sweep on Dask (see :mod:`md.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from kramers.common import Command, ParameterError, check_int, scene_from_args
+from md.scene import MDScene
+from md.sweep import TASKS, SweepGrid, parse_axis, run_sweep
+
+__all__ = ["SWEEP"]
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--density", default=None, metavar="LIST",
+                   help="n* values, comma separated (default: the scene's)")
+    p.add_argument("--shear-rate", default=None, metavar="LIST|START:STOP:COUNT",
+                   help="gamma-dot* values, comma separated, or COUNT values evenly spaced in "
+                   "log10 from 10^START to 10^STOP (write --shear-rate=-2:0:5 for negative START)")
+    p.add_argument("--dissipation", default=None, metavar="LIST|START:STOP:COUNT",
+                   help="zeta* values, as --shear-rate")
+    p.add_argument("--seeds", type=int, default=1, metavar="K",
+                   help="initial-velocity seeds per point: FIRST..FIRST+K-1 (default 1)")
+    p.add_argument("--first-seed", type=int, default=0, metavar="FIRST", help="default 0")
+    p.add_argument("--N", type=int, default=None, help="particles per run (default: the scene's)")
+    p.add_argument("--steps", type=int, default=None, help="sheared steps per run (default: the scene's)")
+    p.add_argument("--scheduler", default="local", metavar="local|threads|synchronous|ADDRESS",
+                   help="local: a LocalCluster of --workers processes (default); threads: in this "
+                   "process; synchronous: no Dask, for debugging; or a scheduler address "
+                   "(tcp://host:port) or scheduler file (*.json)")
+    p.add_argument("--workers", type=int, default=2, metavar="K",
+                   help="workers of the local cluster (default 2)")
+    p.add_argument("--no-figure", action="store_true", help="do not draw DIR/phase_diagram.png")
+    p.add_argument("--task", default="md", choices=sorted(TASKS), help=argparse.SUPPRESS)
+
+
+def _run(args: argparse.Namespace) -> dict:
+    if not args.out:
+        raise ParameterError("out", None, "a folder for the sweep's results (--out DIR)")
+    base = scene_from_args(args, MDScene, N=args.N, steps=args.steps)
+    seeds = check_int("seeds", args.seeds, 1, 10**6)
+    first = check_int("first-seed", args.first_seed, 0)
+    grid = SweepGrid(
+        densities=parse_axis("density", args.density if args.density is not None else base.density,
+                             log_range=False, lo=0.0, hi=1.2, lo_open=True),
+        shear_rates=parse_axis("shear-rate", args.shear_rate if args.shear_rate is not None
+                               else base.shear_rate, hi=10.0),
+        dissipations=parse_axis("dissipation", args.dissipation if args.dissipation is not None
+                                else base.dissipation, hi=100.0),
+        seeds=tuple(range(first, first + seeds)), base=base)
+    res = run_sweep(grid, args.out, scheduler=args.scheduler, workers=args.workers, task=args.task)
+    if not args.no_figure:
+        from md.phase_diagram import plot_phase_diagram
+
+        png = Path(args.out) / "phase_diagram.png"
+        c = res["counts"]
+        plot_phase_diagram(res["points"], png, title=f"{c['total']} runs: {c['done'] + c['skipped']}"
+                           f" done, {c['failed']} failed; N={base.N}, steps={base.steps}")
+        res["figure"] = str(png)
+    res["scene"] = base
+    res["seeds"] = list(grid.seeds)
+    res["task"] = args.task
+    return res
+
+
+def _text(res: dict) -> str:
+    c = res["counts"]
+    lines = [f"{c['total']} runs: {c['done']} done now, {c['skipped']} skipped (done before), "
+             f"{c['failed']} failed", f"{'n*':>8} {'gamma-dot*':>11} {'zeta*':>9}  phase (per seed)"]
+    for p in res["points"]:
+        lines.append(f"{p['density']:8.4g} {p['shear_rate']:11.4g} {p['dissipation']:9.4g}  "
+                     f"{p['phase']}  {p['phases']}")
+    for e in res["runs"]:
+        if e["status"] == "failed":
+            lines.append(f"failed: {e['path']}: {e['message']}")
+    if "figure" in res:
+        lines.append(f"figure: {res['figure']}")
+    return "\n".join(lines)
+
+
+SWEEP = Command("sweep", "a resumable sweep of MD runs over (n*, gamma-dot*, zeta*) and seeds on "
+                "Dask, with the phase-diagram figure", _add, _run, _text, scene_class=MDScene)

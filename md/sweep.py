@@ -1,0 +1,533 @@
+"""Resumable phase-diagram sweeps over (n*, gamma-dot*, zeta*) and seeds, on Dask.
+
+The paper's phase diagrams (Sec. III A, Fig. phasediagram, Table I) classify the steady pattern
+of one MD run per state point (n*, gamma-dot*, zeta*) and initial-velocity seed. This module runs
+such a grid as independent tasks on ``dask.distributed``: a :class:`distributed.LocalCluster` of
+``K`` single-threaded worker processes by default, or any scheduler given by address (a
+multi-node cluster started by dask-jobqueue, say; see ``docs/sweeps.md``).
+
+Persistence and resumption
+--------------------------
+Every run (point, seed) has a deterministic result file
+``DIR/runs/<point>-<scene hash>/seed<k>.json`` (see :func:`result_path`), written atomically
+(:func:`kramers.common.atomic_write_json`) by the worker as soon as the run ends, with the
+scene, the seed, the status (``done`` or ``failed``), the phase, the engine's summary, the
+message of a failure, the toolkit version and the timings. A result therefore either exists
+complete or not at all; a SIGKILL at any moment loses at most the runs in flight. Running the
+same sweep again on the same ``DIR`` skips every run whose file is a complete ``done`` record of
+the same scene and seed, and runs everything else again (failed, unfinished, never started,
+unreadable). The scene hash in the folder name keeps runs of different ``N``, ``steps`` or any
+other scene field apart.
+
+Task functions
+--------------
+A task is ``task(scene: MDScene, seed: int, out_dir: Path) -> dict`` returning at least
+``phase`` (one of :data:`PHASES`) and optionally ``summary`` (JSON-able); raising means the run
+failed, and the exception's message is recorded. Tasks are looked up by name in :data:`TASKS`
+(so they travel to remote workers as a name): ``md`` (:func:`run_point`, the real engine and
+classifier) is the default; ``fake`` (:func:`fake_task`) is a cheap deterministic stand-in used
+by the tests of the resume and fault logic.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import hashlib
+import json
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kramers.common import (
+    ParameterError,
+    Timer,
+    atomic_write_json,
+    check_int,
+    check_real,
+    progress,
+    to_jsonable,
+    toolkit_version,
+)
+from md.scene import MDScene
+
+__all__ = [
+    "PHASES",
+    "TASKS",
+    "SweepGrid",
+    "parse_axis",
+    "point_key",
+    "result_path",
+    "load_result",
+    "run_point",
+    "fake_task",
+    "execute_run",
+    "run_sweep",
+    "point_phases",
+]
+
+#: The nine steady patterns of the paper (Fig. steady (a)-(i)) and "unclear".
+PHASES = ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder", "plate",
+          "inverse-cylinder", "inverse-droplet", "unclear")
+
+#: Keys every complete result file has.
+RESULT_KEYS = ("status", "phase", "point", "seed", "scene", "summary", "message",
+               "toolkit_version", "timings", "created", "complete")
+
+SCHEDULERS = ("local", "threads", "synchronous")
+
+
+# --------------------------------------------------------------------------------------------
+# the grid
+# --------------------------------------------------------------------------------------------
+def parse_axis(name: str, text: str | float | Sequence[float], log_range: bool = True,
+               lo: float = 0.0, hi: float = math.inf, lo_open: bool = False) -> tuple[float, ...]:
+    """Values of one axis of the grid.
+
+    ``"0.1,0.3"`` is a comma list of values; ``"start:stop:count"`` (when ``log_range``) is
+    ``count`` values evenly spaced in log10 from 10^start to 10^stop, as on the paper's axes
+    (``"-2:0:5"`` gives 10^-2, 10^-1.5, ..., 10^0). Each value must lie in [lo, hi].
+    """
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        vals = [float(text)]
+    elif isinstance(text, str):
+        s = text.strip()
+        if log_range and s.count(":") == 2:
+            try:
+                a, b, c = s.split(":")
+                start, stop, count = float(a), float(b), int(c)
+            except ValueError:
+                raise ParameterError(name, text, "start:stop:count in log10 (e.g. -2:0:5)") from None
+            check_real(f"{name} start (log10)", start, -20, 20)
+            check_real(f"{name} stop (log10)", stop, -20, 20)
+            check_int(f"{name} count", count, 1, 10000)
+            vals = [float(10.0**x) for x in np.linspace(start, stop, count)]
+        else:
+            try:
+                vals = [float(v) for v in s.split(",") if v.strip()]
+            except ValueError:
+                form = "a comma list of numbers" + (" or start:stop:count in log10" if log_range else "")
+                raise ParameterError(name, text, form) from None
+    else:
+        vals = [float(v) for v in text]
+    if not vals:
+        raise ParameterError(name, text, "at least one value")
+    out = []
+    for v in vals:
+        out.append(check_real(name, v, lo, None if math.isinf(hi) else hi, lo_open=lo_open))
+    if len(set(out)) != len(out):
+        raise ParameterError(name, text, "distinct values", "a value is repeated")
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class SweepGrid:
+    """The product grid of state points times seeds, on top of a base scene.
+
+    ``densities``, ``shear_rates``, ``dissipations``: the axes (n*, gamma-dot*, zeta*);
+    ``seeds``: the initial-velocity seeds run at every point; ``base``: the MDScene whose other
+    fields (N, steps, dt, boundary, ...) every run shares.
+    """
+
+    densities: tuple[float, ...]
+    shear_rates: tuple[float, ...]
+    dissipations: tuple[float, ...]
+    seeds: tuple[int, ...]
+    base: MDScene = dataclasses.field(default_factory=MDScene)
+
+    def __post_init__(self):
+        for name in ("densities", "shear_rates", "dissipations"):
+            vals = tuple(float(v) for v in getattr(self, name))
+            if not vals:
+                raise ParameterError(name, vals, "at least one value")
+            object.__setattr__(self, name, vals)
+        seeds = tuple(check_int("seeds", s, 0, 2**63 - 1) for s in self.seeds)
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise ParameterError("seeds", self.seeds, "at least one seed, all distinct")
+        object.__setattr__(self, "seeds", seeds)
+        if not isinstance(self.base, MDScene):
+            raise ParameterError("base", self.base, "an MDScene")
+        self.scenes()  # validates every point (e.g. the minimum-image limit)
+
+    def points(self) -> list[tuple[float, float, float]]:
+        return [(n, g, z) for n in self.densities for g in self.shear_rates for z in self.dissipations]
+
+    def scenes(self) -> list[MDScene]:
+        return [self.base.replace(density=n, shear_rate=g, dissipation=z) for n, g, z in self.points()]
+
+    def runs(self) -> list[tuple[MDScene, int]]:
+        """Every (scene, seed) of the sweep, in a deterministic order."""
+        return [(s, k) for s in self.scenes() for k in self.seeds]
+
+    def to_dict(self) -> dict:
+        return {"densities": list(self.densities), "shear_rates": list(self.shear_rates),
+                "dissipations": list(self.dissipations), "seeds": list(self.seeds),
+                "base": self.base.to_dict()}
+
+
+# --------------------------------------------------------------------------------------------
+# deterministic paths and result files
+# --------------------------------------------------------------------------------------------
+def scene_hash(scene: MDScene) -> str:
+    """First 10 hex digits of the SHA-256 of the scene's canonical JSON."""
+    text = json.dumps(to_jsonable(scene.to_dict()), sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def point_key(scene: MDScene) -> str:
+    """Folder name of a state point: readable values plus the hash of the whole scene."""
+    return (f"n{scene.density:.6g}_g{scene.shear_rate:.6g}_z{scene.dissipation:.6g}"
+            f"-{scene_hash(scene)}")
+
+
+def result_path(out: str | os.PathLike, scene: MDScene, seed: int) -> Path:
+    """``out/runs/<point_key>/seed<k>.json``; the run's own files go in ``.../seed<k>/``."""
+    return Path(out) / "runs" / point_key(scene) / f"seed{int(seed)}.json"
+
+
+def load_result(path: str | os.PathLike, scene: MDScene | None = None,
+                seed: int | None = None) -> dict | None:
+    """The record in ``path`` if it is complete (and of this scene and seed), else None."""
+    try:
+        rec = json.loads(Path(path).read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(rec, dict) or any(k not in rec for k in RESULT_KEYS) or rec["complete"] is not True:
+        return None
+    if rec["status"] not in ("done", "failed"):
+        return None
+    if scene is not None and rec["scene"] != to_jsonable(scene.to_dict()):
+        return None
+    if seed is not None and rec["seed"] != int(seed):
+        return None
+    return rec
+
+
+def _record(scene: MDScene, seed: int, status: str, phase: str | None, summary: Any,
+            message: str, seconds: float, host: str = "") -> dict:
+    return {
+        "status": status,
+        "phase": phase,
+        "point": {"density": scene.density, "shear_rate": scene.shear_rate,
+                  "dissipation": scene.dissipation},
+        "seed": int(seed),
+        "scene": scene.to_dict(),
+        "summary": summary,
+        "message": message,
+        "toolkit_version": toolkit_version(),
+        "timings": {"run_seconds": seconds},
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "host": host or os.uname().nodename,
+        "pid": os.getpid(),
+        "complete": True,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# task functions
+# --------------------------------------------------------------------------------------------
+def _final_frame(summary: Any, out_dir: Path):
+    """The final configuration of a run from what ``md.engine.simulate`` gave back."""
+    from md.frame import Frame
+
+    if isinstance(summary, Mapping):
+        for k in ("frame", "final_frame"):
+            if isinstance(summary.get(k), Frame):
+                return summary[k]
+    for name in ("final.npz", "final_frame.npz", "frame.npz", "checkpoint.npz"):
+        p = out_dir / name
+        if p.exists():
+            with np.load(p) as d:
+                keys = set(d.files)
+                if {"positions", "velocities", "box_length"} <= keys:
+                    return Frame(d["positions"], d["velocities"], float(d["box_length"]),
+                                 shear_offset=float(d["shear_offset"]) if "shear_offset" in keys else 0.0,
+                                 shear_rate=float(d["shear_rate"]) if "shear_rate" in keys else 0.0)
+    return None
+
+
+def run_point(scene: MDScene, seed: int, out_dir: Path) -> dict:
+    """The real task: one MD run (``md.engine``) and the classification of its final frame.
+
+    Runs the set-up and ``scene.steps`` sheared steps (paper Sec. II), then classifies the final
+    configuration into one of the nine patterns of Fig. steady (``md.analysis.phases``).
+    Raises if the engine is missing, blows up, or no final frame can be found.
+    """
+    try:
+        from md import engine
+    except ImportError as e:
+        raise RuntimeError(f"md.engine is not available ({e})") from None
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir)
+    frame = _final_frame(summary, out_dir)
+    if frame is None:
+        sim = engine.Simulation(scene, int(seed))
+        raise RuntimeError(f"no final frame from md.engine.simulate in {out_dir} ({type(sim).__name__})")
+    try:
+        from md.analysis.phases import classify
+    except ImportError as e:
+        raise RuntimeError(f"md.analysis.phases is not available ({e})") from None
+    label = classify(frame)
+    phase = getattr(label, "label", label)
+    if isinstance(summary, Mapping):
+        summary = {k: v for k, v in summary.items() if k not in ("frame", "final_frame")}
+    return {"phase": str(phase), "summary": to_jsonable(summary)}
+
+
+def _fake_phase(scene: MDScene, seed: int) -> str:
+    """A deterministic pattern map with the paper's features: uniform where shear dominates,
+    coexistence near the line zeta* ~ gamma-dot*, seed-dependent shapes at strong dissipation."""
+    x = math.log10(scene.shear_rate) if scene.shear_rate > 0 else -9.0
+    y = math.log10(scene.dissipation) if scene.dissipation > 0 else -9.0
+    n = scene.density
+    if y < x - 0.5:
+        return "uniform"
+    if n > 0.6:
+        return "inverse-cylinder" if y < x + 1.5 else "inverse-droplet"
+    shape = "droplet" if n < 0.12 else "cylinder" if n < 0.2 else "plate"
+    if y < x + 0.75:
+        return shape + "+gas"
+    if y > x + 1.5:  # far from coexistence: the initial velocities decide
+        return ("plate", "cylinder", "droplet")[seed % 3]
+    return shape
+
+
+def fake_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
+    """A cheap stand-in for :func:`run_point`, for tests of the sweep machinery.
+
+    Sleeps ``POWDERSHEAR_FAKE_SECONDS`` (default 0.2) and returns :func:`_fake_phase`. Raises
+    ``RuntimeError('blow-up ...')`` if the run's shear rate (formatted ``%g``) or ``seed=<k>``
+    is listed in ``POWDERSHEAR_FAKE_FAIL`` (comma separated), to exercise failures.
+    """
+    time.sleep(float(os.environ.get("POWDERSHEAR_FAKE_SECONDS", "0.2")))
+    fail = [s.strip() for s in os.environ.get("POWDERSHEAR_FAKE_FAIL", "").split(",") if s.strip()]
+    if f"{scene.shear_rate:g}" in fail or f"seed={seed}" in fail:
+        raise RuntimeError(f"blow-up at step 17: kinetic energy is not finite (fake task, seed {seed})")
+    return {"phase": _fake_phase(scene, seed), "summary": {"fake": True, "steps": scene.steps}}
+
+
+#: name -> task function; a name (not a function) travels to the workers.
+TASKS: dict[str, Callable[[MDScene, int, Path], dict]] = {"md": run_point, "fake": fake_task}
+
+
+def execute_run(task: str, scene_dict: dict, seed: int, path: str) -> dict:
+    """Run one task on a worker and persist its record atomically at ``path``; return it.
+
+    Any exception of the task becomes a ``failed`` record with the exception's message and the
+    tail of its traceback; the record is written before this function returns.
+    """
+    scene = MDScene.from_dict(scene_dict)
+    p = Path(path)
+    run_dir = p.with_suffix("")
+    with Timer() as t:
+        try:
+            fn = TASKS[task]
+            res = dict(fn(scene, int(seed), run_dir))
+            phase = str(res.get("phase", "unclear"))
+            if phase not in PHASES:
+                raise RuntimeError(f"task returned an unknown phase {phase!r}")
+            status, summary, message = "done", to_jsonable(res.get("summary")), ""
+        except Exception as e:  # noqa: BLE001 -- every failure is recorded, not lost
+            tb = traceback.format_exc().strip().splitlines()[-6:]
+            status, phase, summary = "failed", None, {"traceback": tb}
+            message = f"{type(e).__name__}: {e}"
+    rec = _record(scene, seed, status, phase, summary, message, t.seconds)
+    try:
+        atomic_write_json(p, rec)
+        rec["written_by_worker"] = True
+    except OSError:  # e.g. no shared file system: the client writes it
+        rec["written_by_worker"] = False
+    return rec
+
+
+# --------------------------------------------------------------------------------------------
+# schedulers
+# --------------------------------------------------------------------------------------------
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise ParameterError("scheduler", "local", "'synchronous' (dask.distributed is not "
+                             "installed; pip install 'powdershear[dask]')") from None
+    return distributed
+
+
+class _Synchronous:
+    """In-process, one run after the other; for debugging (no Dask needed)."""
+
+    def map_runs(self, jobs):
+        for job in jobs:
+            try:
+                yield job, execute_run(*job), None
+            except Exception as e:  # noqa: BLE001
+                yield job, None, e
+
+    def close(self):
+        pass
+
+
+class _Dask:
+    def __init__(self, scheduler: str, workers: int):
+        distributed = _import_distributed()
+        self.distributed = distributed
+        self.cluster = None
+        if scheduler in ("local", "threads"):
+            self.cluster = distributed.LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=(scheduler == "local"),
+                dashboard_address=None, silence_logs=40)
+            self.client = distributed.Client(self.cluster)
+        elif scheduler.endswith(".json") and os.path.exists(scheduler):
+            self.client = distributed.Client(scheduler_file=scheduler, timeout="30s")
+        else:
+            try:
+                self.client = distributed.Client(scheduler, timeout="30s")
+            except OSError as e:
+                raise ParameterError("scheduler", scheduler, "local, threads, synchronous, a "
+                                     "scheduler address (tcp://host:port) or a scheduler file",
+                                     f"cannot connect: {e}") from None
+
+    def map_runs(self, jobs):
+        futures = {}
+        for job in jobs:
+            task, scene_dict, seed, path = job
+            key = f"sweep-{Path(path).parent.name}-{Path(path).stem}-{os.getpid()}"
+            fut = self.client.submit(execute_run, *job, key=key, pure=False, retries=0)
+            futures[fut] = job
+        for fut in self.distributed.as_completed(list(futures)):
+            job = futures.pop(fut)
+            try:
+                yield job, fut.result(), None
+            except Exception as e:  # noqa: BLE001 -- a worker died (KilledWorker) and the like
+                yield job, None, e
+            fut.release()
+
+    def close(self):
+        try:
+            self.client.close()
+        finally:
+            if self.cluster is not None:
+                self.cluster.close()
+
+
+# --------------------------------------------------------------------------------------------
+# the sweep
+# --------------------------------------------------------------------------------------------
+def _lock(out: Path):
+    """An exclusive lock on ``out/.sweep.lock``; released by the OS if the process dies."""
+    fh = open(out / ".sweep.lock", "w")  # noqa: SIM115 -- held for the whole sweep
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise ParameterError("out", str(out), "a folder no other sweep is running on",
+                             "locked by another sweep") from None
+    return fh
+
+
+def _clean_temporaries(out: Path) -> int:
+    """Remove temporary files of atomic writes interrupted by a kill (never results)."""
+    n = 0
+    runs = out / "runs"
+    if runs.is_dir():
+        for p in runs.glob("*/.seed*.json.*.tmp"):
+            try:
+                p.unlink()
+                n += 1
+            except OSError:
+                pass
+    return n
+
+
+def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local", workers: int = 2,
+              task: str = "md", show_progress: bool | None = None) -> dict:
+    """Run (or resume) the sweep; return ``runs``, ``counts``, ``points`` and ``timings``.
+
+    ``scheduler``: ``local`` (LocalCluster of ``workers`` single-threaded processes), ``threads``
+    (LocalCluster in this process, for tests), ``synchronous`` (no Dask), a scheduler address or
+    a scheduler file. ``counts``: ``done`` and ``failed`` for the runs made now, ``skipped`` for
+    runs already done in ``out`` before this call.
+    """
+    if task not in TASKS:
+        raise ParameterError("task", task, "one of " + ", ".join(TASKS))
+    workers = check_int("workers", workers, 1, 100000)
+    if not isinstance(scheduler, str) or not scheduler:
+        raise ParameterError("scheduler", scheduler, "local, threads, synchronous or an address")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    lock = _lock(out)
+    try:
+        _clean_temporaries(out)
+        atomic_write_json(out / "sweep.json", {"grid": grid.to_dict(), "task": task,
+                                               "toolkit_version": toolkit_version()})
+        entries, jobs = [], []
+        for scene, seed in grid.runs():
+            path = result_path(out, scene, seed)
+            entry = {"density": scene.density, "shear_rate": scene.shear_rate,
+                     "dissipation": scene.dissipation, "seed": seed, "path": str(path)}
+            rec = load_result(path, scene, seed)
+            if rec is not None and rec["status"] == "done":
+                entry.update(status="done", phase=rec["phase"], skipped=True, message="")
+            else:
+                entry.update(status=None, phase=None, skipped=False, message="")
+                jobs.append((task, to_jsonable(scene.to_dict()), seed, str(path)))
+            entries.append(entry)
+        by_path = {e["path"]: e for e in entries}
+        with Timer() as t_all:
+            if jobs:
+                with Timer() as t_start:
+                    backend = _Synchronous() if scheduler == "synchronous" else _Dask(scheduler, workers)
+                timings["scheduler_start_seconds"] = t_start.seconds
+                try:
+                    bar = progress(total=len(jobs), desc="sweep", enabled=show_progress)
+                    for job, rec, err in backend.map_runs(jobs):
+                        e = by_path[job[3]]
+                        if rec is None:  # the task never returned: record why, do not lose it
+                            scene = MDScene.from_dict(job[1])
+                            rec = _record(scene, job[2], "failed", None, None,
+                                          f"{type(err).__name__}: {err}", float("nan"))
+                            atomic_write_json(job[3], rec)
+                        elif not rec.pop("written_by_worker", False) or not Path(job[3]).exists():
+                            atomic_write_json(job[3], rec)
+                        e.update(status=rec["status"], phase=rec["phase"], message=rec["message"])
+                        bar.update(1)
+                    bar.close()
+                finally:
+                    backend.close()
+        timings["sweep_seconds"] = t_all.seconds
+    finally:
+        lock.close()
+    counts = {"done": sum(e["status"] == "done" and not e["skipped"] for e in entries),
+              "failed": sum(e["status"] == "failed" for e in entries),
+              "skipped": sum(e["skipped"] for e in entries),
+              "total": len(entries)}
+    return {"runs": entries, "counts": counts, "points": point_phases(entries), "timings": timings}
+
+
+def point_phases(entries: Sequence[Mapping]) -> list[dict]:
+    """Per state point: the phases of its done seeds and a verdict.
+
+    ``phase`` is the common phase when every done seed agrees, ``"varies"`` when they disagree
+    (the paper's initial-velocity dependence, a cross in Fig. phasediagram), None when no seed
+    is done.
+    """
+    groups: dict[tuple, list] = {}
+    for e in entries:
+        groups.setdefault((e["density"], e["shear_rate"], e["dissipation"]), []).append(e)
+    out = []
+    for (n, g, z), es in groups.items():
+        phases = [e["phase"] for e in es if e["status"] == "done"]
+        verdict = None if not phases else phases[0] if len(set(phases)) == 1 else "varies"
+        out.append({"density": n, "shear_rate": g, "dissipation": z,
+                    "seeds": [e["seed"] for e in es], "phases": [e["phase"] for e in es],
+                    "done": len(phases), "failed": sum(e["status"] == "failed" for e in es),
+                    "phase": verdict})
+    return out
