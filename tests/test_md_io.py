@@ -1,0 +1,264 @@
+"""md.io: extended XYZ, LAMMPS dumps, GSD; round trips, a hand-written triclinic dump, faults."""
+
+import re
+import warnings
+
+import numpy as np
+import pytest
+
+from kramers.common import ParameterError
+from md import io
+from md.frame import Frame
+
+
+def _frame(seed=0, N=30, L=6.0, delta=1.7, gdot=0.4, step=120, ids=None):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-L / 2, L / 2, (N, 3))
+    vel = rng.normal(size=(N, 3))
+    return Frame(pos, vel, L, shear_offset=delta, shear_rate=gdot, time=step * 0.005, step=step,
+                 ids=ids)
+
+
+def _same(a: Frame, b: Frame, tol=0.0):
+    assert a.N == b.N
+    assert a.box_length == b.box_length
+    assert abs(a.shear_offset - b.shear_offset) <= tol * a.box_length
+    assert np.abs(a.positions - b.positions).max() <= tol * a.box_length
+    assert np.abs(a.velocities - b.velocities).max() <= tol * max(1.0, np.abs(a.velocities).max())
+    assert a.step == b.step
+
+
+# ---- round trips ---------------------------------------------------------------------------
+def test_xyz_round_trip_is_exact(tmp_path):
+    frames = [_frame(0), _frame(1, delta=-2.9, step=240), _frame(2, delta=0.0, gdot=0.0)]
+    p = io.write_xyz(tmp_path / "t.xyz", frames)
+    back = io.read_xyz(p)
+    assert len(back) == 3
+    for a, b in zip(frames, back, strict=True):
+        _same(a, b)
+        assert b.shear_rate == a.shear_rate and b.time == a.time
+    head = p.read_text().splitlines()[1]
+    assert 'Lattice="6.0 0 0 0 6.0 0 0 1.7 6.0"' in head
+    assert "Properties=species:S:1:pos:R:3:velo:R:3" in head
+    for key in ("Time=", "Step=120", "shear_offset=1.7", "shear_rate=0.4"):
+        assert key in head
+
+
+def test_xyz_cell_wrap_and_ids_round_trip(tmp_path):
+    f = _frame(3, ids=np.arange(100, 130))
+    back = io.read_xyz(io.write_xyz(tmp_path / "t.xyz", f, wrap="cell"))[0]
+    _same(f, back, tol=1e-15)
+    assert np.array_equal(back.ids, f.ids)
+
+
+@pytest.mark.parametrize("delta,gdot", [(0.0, 0.0), (1.7, 0.4), (-2.2, 0.4)])
+def test_lammps_dump_round_trip(tmp_path, delta, gdot):
+    f = _frame(4, delta=delta, gdot=gdot)
+    p = io.write_lammps_dump(tmp_path / "t.dump", [f, f])
+    text = p.read_text()
+    assert ("BOX BOUNDS xy xz yz pp pp pp" in text) == (delta != 0 or gdot != 0)
+    back = io.read_lammps_dump(p, shear_rate=gdot)
+    assert len(back) == 2
+    _same(f, back[1], tol=1e-15)  # y moved into the cell and back: a rounding of L at most
+    assert back[0].time == f.time
+
+
+def test_dump_positions_lie_in_the_sheared_cell(tmp_path):
+    L, d = 6.0, 2.1
+    f = _frame(5, L=L, delta=d)
+    p = io.write_lammps_dump(tmp_path / "t.dump", f)
+    lines = p.read_text().splitlines()
+    i = lines.index("ITEM: ATOMS id type x y z vx vy vz")
+    xyz = np.array([ln.split()[2:5] for ln in lines[i + 1:]], float)
+    lam_z = (xyz[:, 2] + L / 2) / L
+    lam_y = (xyz[:, 1] + L / 2 - d * lam_z) / L
+    assert np.all((lam_y >= 0) & (lam_y < 1)) and np.all((lam_z >= 0) & (lam_z < 1))
+
+
+def test_bounding_box_convention():
+    # LAMMPS: ylo_bound = ylo + min(0, yz), yhi_bound = yhi + max(0, yz); x and z untouched
+    assert io.dump_box_bounds(4.0, 1.5, True) == [(-2.0, 2.0, 0.0), (-2.0, 3.5, 0.0),
+                                                  (-2.0, 2.0, 1.5)]
+    assert io.dump_box_bounds(4.0, -1.5, True) == [(-2.0, 2.0, 0.0), (-3.5, 2.0, 0.0),
+                                                   (-2.0, 2.0, -1.5)]
+    assert io.dump_box_bounds(4.0, 0.0, False) == [(-2.0, 2.0)] * 3
+
+
+# ---- a hand-written LAMMPS triclinic dump ---------------------------------------------------
+HAND_DUMP = """\
+ITEM: TIMESTEP
+400
+ITEM: NUMBER OF ATOMS
+3
+ITEM: BOX BOUNDS xy xz yz pp pp pp
+0.0000000000000000e+00 1.0000000000000000e+01 0.0000000000000000e+00
+-2.5000000000000000e+00 1.0000000000000000e+01 0.0000000000000000e+00
+0.0000000000000000e+00 1.0000000000000000e+01 -2.5000000000000000e+00
+ITEM: ATOMS id type x y z vx vy vz
+3 1 1.0 -2.0 9.0 0.1 0.2 0.3
+1 1 5.0 5.0 5.0 -1.0 0.5 0.0
+2 1 9.5 3.0 10.25 0.0 0.7 -0.2
+"""
+
+
+def test_hand_written_triclinic_dump(tmp_path):
+    # box: xlo=0, L=10, yz tilt -2.5 -> ylo_bound = 0 + min(0, -2.5) = -2.5, yhi_bound = 10;
+    # atom 2 sits above zhi (LAMMPS leaves atoms outside between reneighbourings): folding it
+    # through the Lees-Edwards boundary subtracts the tilt from y and gamma-dot L from vy.
+    p = tmp_path / "hand.lammpstrj"
+    p.write_text(HAND_DUMP)
+    gdot = 0.2
+    f = io.read_lammps_dump(p, shear_rate=gdot, dt=0.005)[0]
+    assert f.box_length == 10.0 and f.shear_offset == -2.5 and f.step == 400
+    assert f.time == pytest.approx(2.0)
+    assert np.array_equal(f.ids, [1, 2, 3])  # sorted by id
+    # shift of origin: -(lo + L/2) = -5 on every axis
+    exp_pos = np.array([[0.0, 0.0, 0.0],
+                        [4.5, (3.0 - 5.0) - (-2.5), 10.25 - 5.0 - 10.0],
+                        [-4.0, -7.0 + 10.0, 4.0]])
+    exp_vel = np.array([[-1.0, 0.5, 0.0], [0.0, 0.7 - gdot * 10.0, -0.2], [0.1, 0.2, 0.3]])
+    assert np.allclose(f.positions, exp_pos, atol=1e-14)
+    assert np.allclose(f.velocities, exp_vel, atol=1e-14)
+    # the cube convention holds
+    assert np.all(f.positions >= -5.0) and np.all(f.positions < 5.0)
+
+
+def test_hand_written_orthogonal_dump_with_scaled_coordinates(tmp_path):
+    p = tmp_path / "o.dump"
+    p.write_text("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n"
+                 "-1 3\n-1 3\n-1 3\nITEM: ATOMS id type xs ys zs\n1 1 0.5 0.25 0.75\n"
+                 "2 1 0 0 0.999\n")
+    f = io.read_lammps_dump(p)[0]
+    assert f.box_length == 4.0 and f.shear_offset == 0.0
+    assert np.allclose(f.positions, [[0.0, -1.0, 1.0], [-2.0, -2.0, 1.996]])
+    assert f.extra["velocities_missing"] and np.all(f.velocities == 0)
+    assert np.isnan(f.time)
+
+
+# ---- faults --------------------------------------------------------------------------------
+def _line_of(msg):
+    m = re.search(r":(\d+)'", msg)
+    return int(m.group(1)) if m else None
+
+
+@pytest.mark.parametrize("fmt,name", [("xyz", "t.xyz"), ("lammps-dump", "t.dump")])
+def test_truncated_last_frame(tmp_path, fmt, name):
+    frames = [_frame(6, N=10), _frame(7, N=10, step=121)]
+    p = tmp_path / name
+    with io.TrajectoryWriter(p) as w:
+        for f in frames:
+            w.write(f)
+    full = p.read_bytes()
+    one = len(full) // 2 + 5  # somewhere inside the second frame
+    for cut in (one, len(full) - 7, len(full) - 1):
+        p.write_bytes(full[:cut])
+        n_lines = full[:cut].count(b"\n") + 1
+        with pytest.raises(ParameterError) as e:
+            io.read_trajectory(p)
+        msg = str(e.value)
+        assert str(p) in msg and "truncated" in msg
+        assert _line_of(msg) is not None and 1 <= _line_of(msg) <= n_lines
+        with pytest.warns(io.TruncatedFrameWarning):
+            back = io.read_trajectory(p, drop_truncated=True, shear_rate=0.4)
+        assert len(back) == 1
+        _same(frames[0], back[0], tol=1e-15)
+
+
+def test_appending_writer_cuts_a_torn_tail(tmp_path):
+    p = tmp_path / "t.xyz"
+    io.write_xyz(p, [_frame(8, N=5), _frame(9, N=5)])
+    data = p.read_bytes()
+    p.write_bytes(data[:-20])  # a crash inside the second frame
+    with pytest.warns(io.TruncatedFrameWarning):
+        w = io.TrajectoryWriter(p, append=True)
+    w.write(_frame(10, N=5, step=7))
+    w.close()
+    back = io.read_xyz(p)
+    assert [f.step for f in back] == [120, 7]
+
+
+def test_malformed_lines_name_file_and_line(tmp_path):
+    p = tmp_path / "bad.xyz"
+    io.write_xyz(p, [_frame(11, N=4), _frame(12, N=4)])
+    lines = p.read_text().splitlines(keepends=True)
+    lines[8] = "A 0.1 zero 0.3 0 0 0\n"  # line 9: second frame's first atom
+    p.write_text("".join(lines))
+    it = io.iter_xyz(p)
+    next(it)  # streaming: the first frame is read before the bad line is reached
+    with pytest.raises(ParameterError) as e:
+        next(it)
+    assert f"{p}:9" in str(e.value)
+    lines[8] = "A 0.1 0.2\n"
+    p.write_text("".join(lines))
+    with pytest.raises(ParameterError, match=r":9'.*7 columns"):
+        io.read_xyz(p)
+    q = tmp_path / "bad.dump"
+    io.write_lammps_dump(q, _frame(13, N=3))
+    text = q.read_text().replace("ITEM: NUMBER OF ATOMS\n3", "ITEM: NUMBER OF ATOMS\nthree")
+    q.write_text(text)
+    with pytest.raises(ParameterError, match=r"bad.dump:6'"):
+        io.read_lammps_dump(q)
+    with pytest.raises(ParameterError, match="existing"):
+        io.read_xyz(tmp_path / "missing.xyz")
+    r = tmp_path / "foreign.dump"
+    r.write_text("hello\n")
+    with pytest.raises(ParameterError, match=r"foreign.dump:1'"):
+        io.read_lammps_dump(r)
+
+
+def test_non_cubic_box_is_refused(tmp_path):
+    p = tmp_path / "nc.xyz"
+    p.write_text('1\nLattice="4 0 0 0 5 0 0 0 4" Properties=species:S:1:pos:R:3\nA 0 0 0\n')
+    with pytest.raises(ParameterError, match="cubic Lees-Edwards"):
+        io.read_xyz(p)
+
+
+# ---- observer use, Lees-Edwards folding, GSD -----------------------------------------------
+class _Sim:
+    def __init__(self):
+        self.k = 0
+
+    def frame(self):
+        self.k += 1
+        return _frame(self.k, N=4, step=self.k)
+
+
+def test_writer_as_observer(tmp_path):
+    sim = _Sim()
+    with io.TrajectoryWriter(tmp_path / "o.dump", every=2) as w:
+        for _ in range(5):
+            w(sim)
+    assert w.frames_written == 3
+    assert [f.step for f in io.read_lammps_dump(tmp_path / "o.dump", shear_rate=0.4)] == [1, 2, 3]
+
+
+def test_to_cube_folds_through_the_lees_edwards_boundary():
+    L, d, g = 5.0, 1.2, 0.3
+    rng = np.random.default_rng(3)
+    r = rng.uniform(-L / 2, L / 2, (50, 3))
+    v = rng.normal(size=(50, 3))
+    k = rng.integers(-2, 3, 50)
+    m = rng.integers(-2, 3, (50, 2))
+    img = r + np.column_stack([m[:, 0] * L, m[:, 1] * L + k * d, k * L])
+    vimg = v.copy()
+    vimg[:, 1] += k * g * L
+    back, vback = io.to_cube(img, vimg, L, d, g)
+    assert np.allclose(back, r, atol=1e-12) and np.allclose(vback, v, atol=1e-12)
+
+
+def test_gsd_round_trip(tmp_path):
+    pytest.importorskip("gsd.hoomd")
+    f = _frame(14, ids=np.arange(1, 31))
+    p = io.write_gsd(tmp_path / "t.gsd", [f, f])
+    back = io.read_trajectory(p)
+    assert len(back) == 2
+    _same(f, back[1], tol=1e-6)  # the HOOMD schema stores single precision
+    assert back[0].shear_rate == f.shear_rate and np.array_equal(back[0].ids, f.ids)
+
+
+def test_unknown_format():
+    with pytest.raises(ParameterError, match="format"):
+        io.guess_format("x.pdb")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert io.guess_format("x.lammpstrj") == "lammps-dump"
