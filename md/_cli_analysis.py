@@ -6,7 +6,7 @@ import numpy as np
 
 from kramers.common import Command, ParameterError, Timer
 
-__all__ = ["RESTITUTION", "COMMANDS"]
+__all__ = ["RESTITUTION", "FCC_ENERGY", "COMMANDS"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -70,7 +70,47 @@ def _plot_fig1(fig1, path):
 RESTITUTION = Command("restitution", "restitution coefficient e of a head-on two-body LJ + dashpot "
                       "collision (paper Fig. 1)", _add_restitution, _run_restitution)
 
-COMMANDS = [RESTITUTION]
+# --------------------------------------------------------------------------------------------
+# fcc-energy
+# --------------------------------------------------------------------------------------------
+def _add_fcc(p):
+    p.add_argument("--density", type=float, action="append", default=None,
+                   help="crystal density n* (repeatable; default 0.8 0.9 1.0 1.0915)")
+    p.add_argument("--face", choices=("100", "111"), action="append", default=None,
+                   help="face (repeatable; default both)")
+    p.add_argument("--cutoff", type=float, default=3.0, help="LJ cutoff r_c (default 3)")
+    p.add_argument("--target", type=float, default=3.5,
+                   help="Delta E to locate: the density at which each energy equals it")
+
+
+def _run_fcc(args):
+    from md import fcc
+
+    dens = args.density or [0.8, 0.9, 1.0, 1.0915]
+    faces = args.face or list(fcc.FACES)
+    with Timer() as t:
+        rows = fcc.activation_table(dens, faces, args.cutoff)
+        where = {f: {q: fcc.density_for(args.target, f, q, cutoff=args.cutoff)
+                     for q in fcc.QUANTITIES} for f in faces}
+    return {"rows": rows, "density_reproducing_target": where, "target": args.target,
+            "timings": {"seconds": t.seconds}}
+
+
+def _text_fcc(res):
+    out = [f"{'n*':>7} {'face':>5} {'binding':>8} {'hop':>7} {'top-hol':>8} {'bridge':>8} {'top':>7}"]
+    for r in res["rows"]:
+        out.append(f"{r['density']:7.4f} {r['face']:>5} {r['binding']:8.3f} {r['hop_barrier']:7.3f}"
+                   f" {r['top_barrier']:8.3f} {r['bridge_binding']:8.3f} {r['top_binding']:7.3f}")
+    out.append(f"density at which each energy equals {res['target']:g} eps (None: not in 0.35..1.3):")
+    for f, d in res["density_reproducing_target"].items():
+        out.append(f"  ({f}) " + ", ".join(f"{q}: {v if v is None else round(v, 3)}" for q, v in d.items()))
+    return "\n".join(out)
+
+
+FCC_ENERGY = Command("fcc-energy", "energy of a gas particle above an FCC wall and the activation "
+                     "energies (paper Appendix B)", _add_fcc, _run_fcc, _text_fcc)
+
+COMMANDS = [RESTITUTION, FCC_ENERGY]
 
 
 def _raise(name, value, valid):
