@@ -2,10 +2,12 @@
 
 import sys
 
+from kramers._cli_analytic import COMMAND as _analytic_command
 from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
 
 COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
+COMMANDS.append(_analytic_command)
 
 
 def main(argv=None) -> int:
