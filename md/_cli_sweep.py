@@ -31,6 +31,8 @@ def _add(p: argparse.ArgumentParser) -> None:
                    "(tcp://host:port) or scheduler file (*.json)")
     p.add_argument("--workers", type=int, default=2, metavar="K",
                    help="workers of the local cluster (default 2)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="time to reach a scheduler given by address (default 30)")
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/phase_diagram.png")
     p.add_argument("--task", default="md", choices=sorted(TASKS), help=argparse.SUPPRESS)
 
@@ -49,7 +51,8 @@ def _run(args: argparse.Namespace) -> dict:
         dissipations=parse_axis("dissipation", args.dissipation if args.dissipation is not None
                                 else base.dissipation, hi=100.0),
         seeds=tuple(range(first, first + seeds)), base=base)
-    res = run_sweep(grid, args.out, scheduler=args.scheduler, workers=args.workers, task=args.task)
+    res = run_sweep(grid, args.out, scheduler=args.scheduler, workers=args.workers, task=args.task,
+                    connect_timeout=args.connect_timeout)
     if not args.no_figure:
         from md.phase_diagram import plot_phase_diagram
 

@@ -375,7 +375,7 @@ class _Synchronous:
 
 
 class _Dask:
-    def __init__(self, scheduler: str, workers: int):
+    def __init__(self, scheduler: str, workers: int, connect_timeout: float = 30.0):
         distributed = _import_distributed()
         self.distributed = distributed
         self.cluster = None
@@ -385,10 +385,10 @@ class _Dask:
                 dashboard_address=None, silence_logs=40)
             self.client = distributed.Client(self.cluster)
         elif scheduler.endswith(".json") and os.path.exists(scheduler):
-            self.client = distributed.Client(scheduler_file=scheduler, timeout="30s")
+            self.client = distributed.Client(scheduler_file=scheduler, timeout=connect_timeout)
         else:
             try:
-                self.client = distributed.Client(scheduler, timeout="30s")
+                self.client = distributed.Client(scheduler, timeout=connect_timeout)
             except OSError as e:
                 raise ParameterError("scheduler", scheduler, "local, threads, synchronous, a "
                                      "scheduler address (tcp://host:port) or a scheduler file",
@@ -447,17 +447,20 @@ def _clean_temporaries(out: Path) -> int:
 
 
 def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local", workers: int = 2,
-              task: str = "md", show_progress: bool | None = None) -> dict:
+              task: str = "md", show_progress: bool | None = None,
+              connect_timeout: float = 30.0) -> dict:
     """Run (or resume) the sweep; return ``runs``, ``counts``, ``points`` and ``timings``.
 
     ``scheduler``: ``local`` (LocalCluster of ``workers`` single-threaded processes), ``threads``
     (LocalCluster in this process, for tests), ``synchronous`` (no Dask), a scheduler address or
-    a scheduler file. ``counts``: ``done`` and ``failed`` for the runs made now, ``skipped`` for
+    a scheduler file (``connect_timeout`` seconds to reach it). ``counts``: ``done`` and
+    ``failed`` for the runs made now, ``skipped`` for
     runs already done in ``out`` before this call.
     """
     if task not in TASKS:
         raise ParameterError("task", task, "one of " + ", ".join(TASKS))
     workers = check_int("workers", workers, 1, 100000)
+    connect_timeout = check_real("connect_timeout", connect_timeout, 0.0, lo_open=True)
     if not isinstance(scheduler, str) or not scheduler:
         raise ParameterError("scheduler", scheduler, "local, threads, synchronous or an address")
     out = Path(out)
@@ -484,7 +487,8 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
         with Timer() as t_all:
             if jobs:
                 with Timer() as t_start:
-                    backend = _Synchronous() if scheduler == "synchronous" else _Dask(scheduler, workers)
+                    backend = (_Synchronous() if scheduler == "synchronous"
+                               else _Dask(scheduler, workers, connect_timeout))
                 timings["scheduler_start_seconds"] = t_start.seconds
                 try:
                     bar = progress(total=len(jobs), desc="sweep", enabled=show_progress)
