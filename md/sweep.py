@@ -305,10 +305,13 @@ def fake_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
 
     Sleeps ``POWDERSHEAR_FAKE_SECONDS`` (default 0.2) and returns :func:`_fake_phase`. Raises
     ``RuntimeError('blow-up ...')`` if the run's shear rate (formatted ``%g``) or ``seed=<k>``
-    is listed in ``POWDERSHEAR_FAKE_FAIL`` (comma separated), to exercise failures.
+    is listed in ``POWDERSHEAR_FAKE_FAIL`` (comma separated), to exercise failures; with
+    ``die=<shear rate>`` listed, the worker process exits abruptly instead.
     """
     time.sleep(float(os.environ.get("POWDERSHEAR_FAKE_SECONDS", "0.2")))
     fail = [s.strip() for s in os.environ.get("POWDERSHEAR_FAKE_FAIL", "").split(",") if s.strip()]
+    if f"die={scene.shear_rate:g}" in fail:  # the worker process dies, as on a segfault or OOM
+        os._exit(3)
     if f"{scene.shear_rate:g}" in fail or f"seed={seed}" in fail:
         raise RuntimeError(f"blow-up at step 17: kinetic energy is not finite (fake task, seed {seed})")
     return {"phase": _fake_phase(scene, seed), "summary": {"fake": True, "steps": scene.steps}}
@@ -463,7 +466,7 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
     connect_timeout = check_real("connect_timeout", connect_timeout, 0.0, lo_open=True)
     if not isinstance(scheduler, str) or not scheduler:
         raise ParameterError("scheduler", scheduler, "local, threads, synchronous or an address")
-    out = Path(out)
+    out = Path(out).resolve()  # workers elsewhere (another cwd, another node) write here too
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     lock = _lock(out)

@@ -254,6 +254,21 @@ def test_cli_on_a_real_local_cluster(tmp_path, cli):
     assert json.loads(r2.stdout)["counts"] == {"done": 0, "failed": 0, "skipped": 8, "total": 8}
 
 
+def test_a_dead_worker_is_recorded_as_failed(tmp_path, cli):
+    env = {"POWDERSHEAR_FAKE_SECONDS": "0.05", "POWDERSHEAR_FAKE_FAIL": "die=0.3",
+           "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",  # no retries of the dying task
+           "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}  # one task in flight per worker
+    r = cli("md", *sweep_args(tmp_path, "--scheduler", "local", "--workers", "2", "--json"), env=env)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["counts"] == {"done": 4, "failed": 4, "skipped": 0, "total": 8}
+    for e in d["runs"]:
+        rec = load_result(e["path"])
+        assert rec["status"] == e["status"] == ("failed" if e["shear_rate"] == 0.3 else "done")
+        if e["status"] == "failed":
+            assert "KilledWorker" in rec["message"] and rec["phase"] is None
+
+
 @pytest.mark.parametrize("bad", [("--shear-rate", "0.1,x"), ("--dissipation=-1:1:0",), ("--density", "2"),
                                  ("--seeds", "0"), ("--workers", "0"), ("--set", "N=10"),
                                  ("--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1")])
