@@ -253,12 +253,42 @@ def _final_frame(summary: Any, out_dir: Path):
     return None
 
 
-def run_point(scene: MDScene, seed: int, out_dir: Path) -> dict:
-    """The real task: one MD run (``md.engine``) and the classification of its final frame.
+def _phase_label(result: Any) -> str:
+    """The pattern name from whatever the classifier returns (a str, an object, a mapping)."""
+    if isinstance(result, str):
+        return result
+    if isinstance(result, Mapping):
+        for k in ("label", "phase", "pattern"):
+            if k in result:
+                return str(result[k])
+    for k in ("label", "phase", "pattern"):
+        v = getattr(result, k, None)
+        if isinstance(v, str):
+            return v
+    raise RuntimeError(f"cannot read a phase label from the classifier's {type(result).__name__}")
 
-    Runs the set-up and ``scene.steps`` sheared steps (paper Sec. II), then classifies the final
-    configuration into one of the nine patterns of Fig. steady (``md.analysis.phases``).
-    Raises if the engine is missing, blows up, or no final frame can be found.
+
+def _finished_engine_output(scene: MDScene, seed: int, out_dir: Path) -> dict | None:
+    """The summary of an engine run already finished in ``out_dir`` (same scene and seed)."""
+    try:
+        summary = json.loads((out_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if (summary.get("seed") != seed or summary.get("scene") != to_jsonable(scene.to_dict())
+            or summary.get("steps") != scene.steps or not (out_dir / "final.npz").exists()):
+        return None
+    return summary
+
+
+def run_point(scene: MDScene, seed: int, out_dir: Path) -> dict:
+    """The real task: one MD run (``md.engine.simulate``) and the classification of its final
+    frame into the patterns of Fig. steady (``md.analysis.phases.classify``).
+
+    Runs the set-up of Sec. II B and ``scene.steps`` sheared steps, writing the engine's files
+    (summary.json, final.npz, thermo, checkpoint) in ``out_dir``. If ``out_dir`` already holds a
+    finished engine run of the same scene and seed (a sweep killed after the MD and before its
+    record was written, or a failed classification), the MD is not repeated. Raises if the
+    engine or the classifier is missing, on a blow-up, or if no final frame is found.
     """
     try:
         from md import engine
@@ -266,20 +296,23 @@ def run_point(scene: MDScene, seed: int, out_dir: Path) -> dict:
         raise RuntimeError(f"md.engine is not available ({e})") from None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir)
+    summary = _finished_engine_output(scene, seed, out_dir)
+    reused = summary is not None
+    if summary is None:
+        summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir)
     frame = _final_frame(summary, out_dir)
     if frame is None:
-        sim = engine.Simulation(scene, int(seed))
-        raise RuntimeError(f"no final frame from md.engine.simulate in {out_dir} ({type(sim).__name__})")
+        raise RuntimeError(f"no final frame from md.engine.simulate in {out_dir}")
     try:
         from md.analysis.phases import classify
     except ImportError as e:
-        raise RuntimeError(f"md.analysis.phases is not available ({e})") from None
-    label = classify(frame)
-    phase = getattr(label, "label", label)
+        raise RuntimeError(f"md.analysis.phases is not available ({e}); the MD output in "
+                           f"{out_dir} is kept and reused by the next sweep") from None
+    phase = _phase_label(classify(frame))
     if isinstance(summary, Mapping):
-        summary = {k: v for k, v in summary.items() if k not in ("frame", "final_frame")}
-    return {"phase": str(phase), "summary": to_jsonable(summary)}
+        summary = {k: v for k, v in summary.items() if k not in ("frame", "final_frame", "scene")}
+        summary["reused_engine_output"] = reused
+    return {"phase": phase, "summary": to_jsonable(summary)}
 
 
 def _fake_phase(scene: MDScene, seed: int) -> str:
@@ -383,9 +416,13 @@ class _Dask:
         self.distributed = distributed
         self.cluster = None
         if scheduler in ("local", "threads"):
+            kw = {}
+            if scheduler == "local":  # share the cores: numba threads per worker process
+                per = str(max(1, (os.cpu_count() or 1) // workers))
+                kw["env"] = {"NUMBA_NUM_THREADS": per, "OMP_NUM_THREADS": per}
             self.cluster = distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=(scheduler == "local"),
-                dashboard_address=None, silence_logs=40)
+                dashboard_address=None, silence_logs=40, **kw)
             self.client = distributed.Client(self.cluster)
         elif scheduler.endswith(".json") and os.path.exists(scheduler):
             self.client = distributed.Client(scheduler_file=scheduler, timeout=connect_timeout)

@@ -350,7 +350,60 @@ def test_sigkill_mid_sweep_loses_nothing_and_rerun_completes(tmp_path):
     assert not list(out.rglob(".seed*.tmp"))
 
 
-# ---- the real engine (needs md.engine and md.analysis.phases) -------------------------------
+# ---- the real engine ------------------------------------------------------------------------
+def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
+    """run_point drives md.engine at a tiny size and hands the final frame to the classifier."""
+    pytest.importorskip("md.engine")
+    import types
+
+    from md.frame import Frame
+
+    seen = []
+
+    def classify(frame):
+        assert isinstance(frame, Frame)
+        seen.append((frame.N, frame.shear_rate, frame.box_length))
+        return types.SimpleNamespace(label="plate")
+
+    monkeypatch.setitem(sys.modules, "md.analysis.phases", types.SimpleNamespace(classify=classify))
+    base = MDScene(N=200, steps=40, equilibration_time=0.25)
+    grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0, 1), base=base)
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
+    assert res["counts"] == {"done": 2, "failed": 0, "skipped": 0, "total": 2}, res["runs"]
+    assert seen == [(200, 0.1, base.box_length)] * 2
+    recs = [load_result(e["path"]) for e in res["runs"]]
+    assert all(r["phase"] == "plate" and r["summary"]["steps"] == 40 for r in recs)
+    assert not any(r["summary"]["reused_engine_output"] for r in recs)
+    assert recs[0]["summary"]["temperature"] != recs[1]["summary"]["temperature"]  # seeds differ
+    # the record lost (killed after the MD): the rerun classifies the kept MD output again
+    Path(res["runs"][0]["path"]).unlink()
+    again = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
+    assert again["counts"] == {"done": 1, "failed": 0, "skipped": 1, "total": 2}
+    rec = load_result(res["runs"][0]["path"])
+    assert rec["summary"]["reused_engine_output"] and rec["summary"]["temperature"] == recs[0]["summary"]["temperature"]
+
+
+def test_missing_classifier_fails_with_its_message(tmp_path, monkeypatch):
+    pytest.importorskip("md.engine")
+    monkeypatch.setitem(sys.modules, "md.analysis.phases", None)
+    grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0,),
+                     base=MDScene(N=200, steps=10, equilibration_time=0.1))
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
+    assert res["counts"]["failed"] == 1
+    assert "md.analysis.phases is not available" in res["runs"][0]["message"]
+
+
+def test_blow_up_is_recorded(tmp_path):
+    """A real blow-up of the engine (a time step far too large) becomes a failed record."""
+    pytest.importorskip("md.engine")
+    grid = SweepGrid(densities=(0.723,), shear_rates=(1.0,), dissipations=(0.0,), seeds=(0,),
+                     base=MDScene(N=300, steps=200, equilibration_time=0.0, dt=0.02, init_temperature=50.0))
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
+    e = res["runs"][0]
+    assert e["status"] == "failed" and "blow-up" in e["message"], e
+
+
+# ---- the real engine and classifier -----------------------------------------------------------
 @pytest.mark.slow
 def test_real_engine_tiny_sweep(tmp_path):
     pytest.importorskip("md.engine")
