@@ -226,6 +226,9 @@ class PerturbativeSolution(DensityObservables):
         """f = f00 (1 + c1 q + c2 q^2 + c3 q^3) along the ray phi."""
         d = np.asarray(phi, float) - self.psi
         s1, s2 = np.sin(d), np.sin(2 * d)
+        # rounding leaves sin ~ 1e-16 on the nodal lines: a spurious root at q ~ 1e16
+        s1 = np.where(np.abs(s1) < 1e-13, 0.0, s1)
+        s2 = np.where(np.abs(s2) < 1e-13, 0.0, s2)
         c1 = -self.a * s1
         c2 = -self.a * s1 / 3.0 - self.g * s2 / 4.0
         c3 = -self.a * s1 / 3.0
