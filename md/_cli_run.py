@@ -1,0 +1,90 @@
+"""``python -m md run`` (one MD run, md.engine.simulate) and ``python -m md bench`` (md.bench)."""
+
+from __future__ import annotations
+
+import argparse
+
+from kramers.common import Command, ParameterError, check_int, scene_from_args
+from md.scene import MDScene
+
+__all__ = ["RUN", "BENCH"]
+
+
+def _add_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--N", type=int, default=None, help="number of particles (default: the scene's)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="sheared steps after the equilibration (default: the scene's); the speed "
+                   "is measured over them")
+    p.add_argument("--dt", type=float, default=None, help="time step in t0 (default 0.005)")
+    p.add_argument("--seed", type=int, default=0, help="seed of placement and velocities")
+    p.add_argument("--thermo-every", type=int, default=100, metavar="K",
+                   help="time-series interval in steps (default 100)")
+    p.add_argument("--trajectory-every", type=int, default=0, metavar="K",
+                   help="trajectory frame interval (default 0: none)")
+    p.add_argument("--trajectory-format", default="xyz", choices=("xyz", "dump"),
+                   help="extended XYZ or LAMMPS dump (both open in OVITO)")
+    p.add_argument("--checkpoint-every", type=int, default=0, metavar="K",
+                   help="checkpoint interval (default 0: only at the end)")
+    p.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
+
+
+def _run(args: argparse.Namespace) -> dict:
+    scene = scene_from_args(args, MDScene, N=args.N, steps=args.steps, dt=args.dt)
+    if not args.out:
+        raise ParameterError("out", None, "a folder for the run's files (--out DIR)")
+    from md.engine import simulate
+
+    seed = check_int("seed", args.seed, 0)
+    fmt = {"xyz": "xyz", "dump": "dump"}[args.trajectory_format]
+    return simulate(scene, seed, steps=scene.steps, out=args.out,
+                    trajectory_every=args.trajectory_every, thermo_every=args.thermo_every,
+                    checkpoint_every=args.checkpoint_every, progress=None,
+                    trajectory_format=fmt, threads=args.threads)
+
+
+def _text_run(r: dict) -> str:
+    out = [f"model: {r['model']['boundary']}, {r['model']['forces']}",
+           f"N = {r['N']}, {r['steps']} sheared steps of dt = {r['dt']:g}",
+           f"atom_steps_per_s      {r['atom_steps_per_s']:.4g}",
+           f"neighbor_rebuilds     {r['neighbor_rebuilds']} (every {r['steps_per_rebuild']:.3g} steps)",
+           f"energy_budget_residual {r['energy_budget_residual']:.3g}"]
+    for k in ("temperature", "potential_energy_per_particle", "shear_stress"):
+        out.append(f"{k:<30} {r[k]['mean']:.6g} +- {r[k]['sem']:.2g}")
+    out.append(f"final frame: {r.get('final_frame_path')}")
+    out.append(f"checkpoint:  {r.get('checkpoint_path')}")
+    return "\n".join(out)
+
+
+RUN = Command("run", "one MD run: set-up, WCA equilibration, sheared LJ + dashpot steps",
+              _add_run, _run, _text_run, scene_class=MDScene)
+
+
+def _add_bench(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--N", type=int, default=10000, help="particles of the side-by-side run")
+    p.add_argument("--steps", type=int, default=2000, help="sheared steps timed (default 2000)")
+    p.add_argument("--sizes", default="1000,3000,10000,30000,100000",
+                   help="N values of the time-per-step curve (comma separated)")
+    p.add_argument("--size-steps", type=int, default=200, help="steps per size of the curve")
+    p.add_argument("--equilibration-time", type=float, default=5.0,
+                   help="WCA time of the bench start state (the speed after onset hardly "
+                   "depends on it; the paper's 100 t0 via --set)")
+    p.add_argument("--skins", default="0.3,0.5,0.7", help="our skins to try (fastest reported)")
+    p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _bench(args: argparse.Namespace) -> dict:
+    from md.bench import run_bench
+
+    scene = scene_from_args(args, MDScene, N=args.N)
+    sizes = [check_int("sizes", int(s), 2) for s in str(args.sizes).split(",") if s.strip()]
+    skins = [float(s) for s in str(args.skins).split(",") if s.strip()]
+    return run_bench(scene, steps=check_int("steps", args.steps, 1), sizes=sizes,
+                     size_steps=check_int("size-steps", args.size_steps, 1),
+                     equilibration_time=args.equilibration_time, skins=skins,
+                     lammps=not args.no_lammps, seed=args.seed, out=args.out)
+
+
+BENCH = Command("bench", "our MD against LAMMPS on the interface scene, and time per step "
+                "against N (table and PNG)", _add_bench, _bench,
+                lambda r: r.get("table", ""), scene_class=MDScene)

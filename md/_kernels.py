@@ -1,0 +1,579 @@
+"""Numba kernels of the MD engine (paper Sec. II, App. A). Arrays and scalars only.
+
+Conventions shared by every kernel:
+
+* positions in [-L/2, L/2)^3, flow along y, gradient along z;
+* ``mode``: 0 plain periodic box, 1 Lees-Edwards (image at z + L displaced by ``delta`` along y and
+  moving with +gamma-dot L along y), 2 flat moving walls at z = +-L/2 (periodic in x and y);
+* the pair vector is r_ij = r_i - r_j - n (0, delta, L) - (periodic x, y), n the z-image index,
+  and the image's velocity carries the offset: v_ij = v_i - v_j - n gamma-dot L e_y;
+* work is split in ``NCHUNK`` fixed chunks of particle indices; each chunk owns a force buffer
+  and scalar accumulators, summed in chunk order afterwards. The result therefore does not
+  depend on how many threads run the chunks (bit for bit).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+NCHUNK = 8
+
+MODE_PERIODIC = 0
+MODE_LEES_EDWARDS = 1
+MODE_WALLS = 2
+
+# slots of the per-chunk force accumulators
+A_U = 0  # potential energy
+A_VIR = 1  # 6 slots: conservative virial xx, yy, zz, xy, xz, yz (sum over pairs r_a F_b)
+A_DVIR = 7  # 6 slots: dashpot virial
+A_DISS = 13  # dashpot dissipation rate zeta sum (v_ij . r_hat)^2
+A_POWER = 14  # boundary power gamma-dot L sum_pairs n F_ij,y
+A_PAIRS = 15  # pairs inside the cutoff
+NACC = 16
+
+# slots of the per-chunk drift accumulators
+D_JUMP = 0  # kinetic-energy change of velocity jumps (LE crossings or wall reflections)
+D_STEP = 1  # largest non-affine displacement in this step
+D_BUILD1 = 2  # largest non-affine displacement since the last list build
+D_BUILD2 = 3  # second largest
+D_CROSS = 4  # number of boundary crossings / reflections
+NDRIFT = 5
+
+
+@njit(cache=True, inline="always")
+def minimum_image(dx, dy, dz, L, delta, mode):
+    """Minimum image of (dx, dy, dz) = r_i - r_j; returns (dx, dy, dz, n) with n the z image."""
+    n = 0.0
+    if mode != MODE_WALLS:
+        if mode == MODE_LEES_EDWARDS:
+            n = math.floor(dz / L + 0.5)
+            dz -= n * L
+            dy -= n * delta
+        else:
+            dz -= L * math.floor(dz / L + 0.5)
+    dy -= L * math.floor(dy / L + 0.5)
+    dx -= L * math.floor(dx / L + 0.5)
+    return dx, dy, dz, n
+
+
+@njit(cache=True)
+def minimum_image_array(dr, L, delta, mode, out, nimg):
+    """Vectorised :func:`minimum_image` for an (M, 3) array (for the Box value type and tests)."""
+    for k in range(dr.shape[0]):
+        dx, dy, dz, n = minimum_image(dr[k, 0], dr[k, 1], dr[k, 2], L, delta, mode)
+        out[k, 0] = dx
+        out[k, 1] = dy
+        out[k, 2] = dz
+        nimg[k] = n
+
+
+@njit(cache=True, inline="always")
+def wrap_one(x, y, z, vy, vz, L, delta, gammaL, mode):
+    """Put one particle back into [-L/2, L/2)^3.
+
+    Lees-Edwards: crossing z = +L/2 maps z -> z - L, y -> y - delta, v_y -> v_y - gamma-dot L
+    (and the opposite at z = -L/2). Walls (App. A, corrected rule, see docs/md.md): at
+    z = +-L/2 the particle is mirrored back, v_z -> -v_z and v_y -> +-gamma-dot L - v_y (the
+    tangential velocity reversed in the frame of the wall moving at +-gamma-dot L/2). Returns
+    (x, y, z, vy, vz, crossings, jump_y, jump_z) with jump = new - old velocity.
+    """
+    h = 0.5 * L
+    cross = 0
+    vy0 = vy
+    vz0 = vz
+    if mode == MODE_WALLS:
+        if z >= h:
+            z = L - z
+            vy = gammaL - vy
+            vz = -vz
+            cross = 1
+        elif z < -h:
+            z = -L - z
+            vy = -gammaL - vy
+            vz = -vz
+            cross = 1
+        if z >= h:  # a particle faster than a box per step: keep it inside (blow-up guard stops)
+            z = math.nextafter(h, 0.0)
+    else:
+        if z >= h or z < -h:
+            n = math.floor(z / L + 0.5)
+            z -= n * L
+            if mode == MODE_LEES_EDWARDS:
+                y -= n * delta
+                vy -= n * gammaL
+            cross = int(abs(n))
+            if z >= h:
+                z -= L
+    if y >= h or y < -h:
+        y -= L * math.floor(y / L + 0.5)
+        if y >= h:
+            y -= L
+    if x >= h or x < -h:
+        x -= L * math.floor(x / L + 0.5)
+        if x >= h:
+            x -= L
+    return x, y, z, vy, vz, cross, vy - vy0, vz - vz0
+
+
+@njit(cache=True)
+def wrap_array(pos, vel, L, delta, gammaL, mode):
+    """Wrap all particles in place; returns the number of boundary crossings."""
+    total = 0
+    for i in range(pos.shape[0]):
+        x, y, z, vy, vz, c, _, _ = wrap_one(pos[i, 0], pos[i, 1], pos[i, 2], vel[i, 1], vel[i, 2],
+                                            L, delta, gammaL, mode)
+        pos[i, 0] = x
+        pos[i, 1] = y
+        pos[i, 2] = z
+        vel[i, 1] = vy
+        vel[i, 2] = vz
+        total += c
+    return total
+
+
+# --------------------------------------------------------------------------------------------
+# cells and Verlet lists
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def cell_sort(pos, L, delta, mode, nc):
+    """Cell index of each particle in the fractional (sheared-cell) coordinates, and a stable
+    counting sort by cell. Returns (perm, cell_start) with cell_start of length ncell + 1.
+
+    Fractional coordinates: s_z = z/L + 1/2, s_y = (y - delta z / L)/L + 1/2 (mod 1),
+    s_x = x/L + 1/2: the Lees-Edwards lattice {(L,0,0), (0,L,0), (0,delta,L)} becomes a simple
+    cubic one, so the 27-cell stencil is periodic without special cases.
+    """
+    N = pos.shape[0]
+    nx, ny, nz = nc[0], nc[1], nc[2]
+    ncell = nx * ny * nz
+    cell = np.empty(N, np.int64)
+    tilt = delta / L if mode == MODE_LEES_EDWARDS else 0.0
+    for i in range(N):
+        sx = pos[i, 0] / L + 0.5
+        sz = pos[i, 2] / L + 0.5
+        sy = pos[i, 1] / L - tilt * pos[i, 2] / L + 0.5
+        sy -= math.floor(sy)
+        cx = min(max(int(sx * nx), 0), nx - 1)
+        cy = min(max(int(sy * ny), 0), ny - 1)
+        cz = min(max(int(sz * nz), 0), nz - 1)
+        cell[i] = (cz * ny + cy) * nx + cx
+    counts = np.zeros(ncell + 1, np.int64)
+    for i in range(N):
+        counts[cell[i] + 1] += 1
+    for c in range(ncell):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    perm = np.empty(N, np.int64)
+    for i in range(N):
+        c = cell[i]
+        perm[fill[c]] = i
+        fill[c] += 1
+    return perm, counts
+
+
+@njit(cache=True, parallel=True)
+def build_cells(pos, L, delta, mode, nc, cell_start, rl2, nl, cnt):
+    """Half Verlet list from cells of already cell-sorted particles: for each i, the j > i
+    within the list radius (sqrt(rl2)). Rows longer than nl.shape[1] are counted, not written;
+    returns the longest row (the caller regrows and rebuilds on overflow)."""
+    N = pos.shape[0]
+    cap = nl.shape[1]
+    nx, ny, nz = nc[0], nc[1], nc[2]
+    tilt = delta / L if mode == MODE_LEES_EDWARDS else 0.0
+    zper = mode != MODE_WALLS
+    for i in prange(N):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        sx = xi / L + 0.5
+        sz = zi / L + 0.5
+        sy = yi / L - tilt * zi / L + 0.5
+        sy -= math.floor(sy)
+        cx = min(max(int(sx * nx), 0), nx - 1)
+        cy = min(max(int(sy * ny), 0), ny - 1)
+        cz = min(max(int(sz * nz), 0), nz - 1)
+        k = 0
+        for oz in range(-1, 2):
+            jz = cz + oz
+            if jz < 0 or jz >= nz:
+                if not zper:
+                    continue
+                jz = (jz + nz) % nz
+            for oy in range(-1, 2):
+                jy = (cy + oy + ny) % ny
+                for ox in range(-1, 2):
+                    jx = (cx + ox + nx) % nx
+                    c = (jz * ny + jy) * nx + jx
+                    for j in range(max(cell_start[c], i + 1), cell_start[c + 1]):
+                        dx, dy, dz, _ = minimum_image(xi - pos[j, 0], yi - pos[j, 1],
+                                                      zi - pos[j, 2], L, delta, mode)
+                        if dx * dx + dy * dy + dz * dz < rl2:
+                            if k < cap:
+                                nl[i, k] = j
+                            k += 1
+        cnt[i] = k
+    return cnt.max() if N > 0 else 0
+
+
+@njit(cache=True, parallel=True)
+def build_all_pairs(pos, L, delta, mode, rl2, nl, cnt):
+    """Half Verlet list by the O(N^2) loop (small boxes with fewer than 3 cells a side)."""
+    N = pos.shape[0]
+    cap = nl.shape[1]
+    for i in prange(N):
+        k = 0
+        for j in range(i + 1, N):
+            dx, dy, dz, _ = minimum_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
+                                          pos[i, 2] - pos[j, 2], L, delta, mode)
+            if dx * dx + dy * dy + dz * dz < rl2:
+                if k < cap:
+                    nl[i, k] = j
+                k += 1
+        cnt[i] = k
+    return cnt.max() if N > 0 else 0
+
+
+# --------------------------------------------------------------------------------------------
+# forces
+# --------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _chunk_bounds(c, N, nchunk):
+    return (c * N) // nchunk, ((c + 1) * N) // nchunk
+
+
+@njit(cache=True, parallel=True)
+def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, force):
+    """LJ forces (Eq. LJ), truncated at sqrt(rc2) and shifted by ``eshift`` (0 for the paper's
+    truncated-not-shifted LJ, 1 for WCA at rc = 2^(1/6)). Writes ``force`` and per-chunk
+    accumulators ``acc`` (see the A_* slots)."""
+    N = pos.shape[0]
+    nchunk = fbuf.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _chunk_bounds(c, N, nchunk)
+        fb = fbuf[c]
+        for k in range(lo, N):
+            fb[k, 0] = 0.0
+            fb[k, 1] = 0.0
+            fb[k, 2] = 0.0
+        u = 0.0
+        vxx = 0.0
+        vyy = 0.0
+        vzz = 0.0
+        vxy = 0.0
+        vxz = 0.0
+        vyz = 0.0
+        pw = 0.0
+        npair = 0
+        for i in range(lo, hi):
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            for kk in range(cnt[i]):
+                j = nl[i, kk]
+                dx, dy, dz, n = minimum_image(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                                              L, delta, mode)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < rc2:
+                    ir2 = 1.0 / r2
+                    ir6 = ir2 * ir2 * ir2
+                    u += 4.0 * ir6 * (ir6 - 1.0) + eshift
+                    fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr * r_ij
+                    fx = fr * dx
+                    fy = fr * dy
+                    fz = fr * dz
+                    fxi += fx
+                    fyi += fy
+                    fzi += fz
+                    fb[j, 0] -= fx
+                    fb[j, 1] -= fy
+                    fb[j, 2] -= fz
+                    vxx += dx * fx
+                    vyy += dy * fy
+                    vzz += dz * fz
+                    vxy += dx * fy
+                    vxz += dx * fz
+                    vyz += dy * fz
+                    pw += n * fy
+                    npair += 1
+            fb[i, 0] += fxi
+            fb[i, 1] += fyi
+            fb[i, 2] += fzi
+        a = acc[c]
+        for s in range(NACC):
+            a[s] = 0.0
+        a[A_U] = u
+        a[A_VIR] = vxx
+        a[A_VIR + 1] = vyy
+        a[A_VIR + 2] = vzz
+        a[A_VIR + 3] = vxy
+        a[A_VIR + 4] = vxz
+        a[A_VIR + 5] = vyz
+        a[A_POWER] = gammaL * pw
+        a[A_PAIRS] = npair
+    _reduce(fbuf, N, force)
+
+
+@njit(cache=True, parallel=True)
+def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf, acc, force):
+    """LJ (Eq. LJ, truncated not shifted) plus the dashpot (Eq. dashpot)
+    F = -zeta Theta(1 - r)(v_ij . r_hat) r_hat, with v_ij carrying the Lees-Edwards offset."""
+    N = pos.shape[0]
+    nchunk = fbuf.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _chunk_bounds(c, N, nchunk)
+        fb = fbuf[c]
+        for k in range(lo, N):
+            fb[k, 0] = 0.0
+            fb[k, 1] = 0.0
+            fb[k, 2] = 0.0
+        u = 0.0
+        vxx = 0.0
+        vyy = 0.0
+        vzz = 0.0
+        vxy = 0.0
+        vxz = 0.0
+        vyz = 0.0
+        dxx = 0.0
+        dyy = 0.0
+        dzz = 0.0
+        dxy = 0.0
+        dxz = 0.0
+        dyz = 0.0
+        diss = 0.0
+        pw = 0.0
+        npair = 0
+        for i in range(lo, hi):
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            uxi, uyi, uzi = vel[i, 0], vel[i, 1], vel[i, 2]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            for kk in range(cnt[i]):
+                j = nl[i, kk]
+                dx, dy, dz, n = minimum_image(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                                              L, delta, mode)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < rc2:
+                    ir2 = 1.0 / r2
+                    ir6 = ir2 * ir2 * ir2
+                    u += 4.0 * ir6 * (ir6 - 1.0)
+                    fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
+                    fx = fr * dx
+                    fy = fr * dy
+                    fz = fr * dz
+                    vxx += dx * fx
+                    vyy += dy * fy
+                    vzz += dz * fz
+                    vxy += dx * fy
+                    vxz += dx * fz
+                    vyz += dy * fz
+                    if r2 < 1.0:
+                        # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
+                        vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                              + (uzi - vel[j, 2]) * dz) * ir2
+                        g = -zeta * vr
+                        gx = g * dx
+                        gy = g * dy
+                        gz = g * dz
+                        dxx += dx * gx
+                        dyy += dy * gy
+                        dzz += dz * gz
+                        dxy += dx * gy
+                        dxz += dx * gz
+                        dyz += dy * gz
+                        diss += zeta * vr * vr * r2
+                        fx += gx
+                        fy += gy
+                        fz += gz
+                    fxi += fx
+                    fyi += fy
+                    fzi += fz
+                    fb[j, 0] -= fx
+                    fb[j, 1] -= fy
+                    fb[j, 2] -= fz
+                    pw += n * fy
+                    npair += 1
+            fb[i, 0] += fxi
+            fb[i, 1] += fyi
+            fb[i, 2] += fzi
+        a = acc[c]
+        a[A_U] = u
+        a[A_VIR] = vxx
+        a[A_VIR + 1] = vyy
+        a[A_VIR + 2] = vzz
+        a[A_VIR + 3] = vxy
+        a[A_VIR + 4] = vxz
+        a[A_VIR + 5] = vyz
+        a[A_DVIR] = dxx
+        a[A_DVIR + 1] = dyy
+        a[A_DVIR + 2] = dzz
+        a[A_DVIR + 3] = dxy
+        a[A_DVIR + 4] = dxz
+        a[A_DVIR + 5] = dyz
+        a[A_DISS] = diss
+        a[A_POWER] = gammaL * pw
+        a[A_PAIRS] = npair
+    _reduce(fbuf, N, force)
+
+
+@njit(cache=True, parallel=True)
+def _reduce(fbuf, N, force):
+    """force[k] = sum over chunks c (in order) of fbuf[c, k]; chunk c only touched k >= lo_c."""
+    nchunk = fbuf.shape[0]
+    for k in prange(N):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for c in range(nchunk):
+            lo = (c * N) // nchunk
+            if k >= lo:
+                fx += fbuf[c, k, 0]
+                fy += fbuf[c, k, 1]
+                fz += fbuf[c, k, 2]
+        force[k, 0] = fx
+        force[k, 1] = fy
+        force[k, 2] = fz
+
+
+# --------------------------------------------------------------------------------------------
+# integrator (velocity Verlet with a predicted velocity for the dashpot)
+# --------------------------------------------------------------------------------------------
+@njit(cache=True, parallel=True)
+def kick_drift(pos, vel, force, vpred, xref, tb, dt, L, delta_new, gamma, mode, predict, dacc):
+    """First half of a step: v += dt/2 F; x += dt v; wrap (with the velocity jumps at the
+    boundary); the predicted velocity vpred = v + dt/2 F used by the dashpot force.
+
+    Per chunk (``dacc``): kinetic energy of the velocity jumps evaluated with the half-step
+    velocity, the largest non-affine displacement of the step (|dt (v - gamma-dot z e_y)|) and
+    the two largest non-affine displacements since the list build at time tb ago:
+    |r - r_ref - gamma-dot z_ref tb e_y| in the minimum image (``xref``: positions at build).
+    Mass m = 1.
+    """
+    N = pos.shape[0]
+    nchunk = dacc.shape[0]
+    hdt = 0.5 * dt
+    gammaL = gamma * L
+    for c in prange(nchunk):
+        lo, hi = _chunk_bounds(c, N, nchunk)
+        jump = 0.0
+        dstep = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        ncross = 0
+        for i in range(lo, hi):
+            vx = vel[i, 0] + hdt * force[i, 0]
+            vy = vel[i, 1] + hdt * force[i, 1]
+            vz = vel[i, 2] + hdt * force[i, 2]
+            z0 = pos[i, 2]
+            sx = dt * vx
+            sy = dt * (vy - gamma * z0)
+            sz = dt * vz
+            d = math.sqrt(sx * sx + sy * sy + sz * sz)
+            if not d <= dstep:  # also catches NaN
+                dstep = d
+            x, y, z, vy2, vz2, cr, jy, jz = wrap_one(pos[i, 0] + dt * vx, pos[i, 1] + dt * vy,
+                                                     z0 + dt * vz, vy, vz, L, delta_new, gammaL,
+                                                     mode)
+            if cr > 0:
+                ncross += cr
+                jump += vy * jy + 0.5 * jy * jy + vz * jz + 0.5 * jz * jz
+            pos[i, 0] = x
+            pos[i, 1] = y
+            pos[i, 2] = z
+            vel[i, 0] = vx
+            vel[i, 1] = vy2
+            vel[i, 2] = vz2
+            if predict:
+                vpred[i, 0] = vx + hdt * force[i, 0]
+                vpred[i, 1] = vy2 + hdt * force[i, 1]
+                vpred[i, 2] = vz2 + hdt * force[i, 2]
+            dx, dy, dz, _ = minimum_image(x - xref[i, 0], y - xref[i, 1] - gamma * xref[i, 2] * tb,
+                                          z - xref[i, 2], L, delta_new, mode)
+            b = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if not b <= b1:
+                b2 = b1
+                b1 = b
+            elif b > b2:
+                b2 = b
+        dacc[c, D_JUMP] = jump
+        dacc[c, D_STEP] = dstep
+        dacc[c, D_BUILD1] = b1
+        dacc[c, D_BUILD2] = b2
+        dacc[c, D_CROSS] = ncross
+
+
+@njit(cache=True, parallel=True)
+def kick(vel, force, dt):
+    """Second half of a step: v += dt/2 F (m = 1)."""
+    hdt = 0.5 * dt
+    for i in prange(vel.shape[0]):
+        vel[i, 0] += hdt * force[i, 0]
+        vel[i, 1] += hdt * force[i, 1]
+        vel[i, 2] += hdt * force[i, 2]
+
+
+@njit(cache=True)
+def kinetic_tensor(pos, vel, gamma, out):
+    """Sum of u_a u_b over particles of the peculiar velocity u = v - gamma-dot z e_y (m = 1),
+    and the lab kinetic energy: out = [xx, yy, zz, xy, xz, yz, K_lab]."""
+    for s in range(7):
+        out[s] = 0.0
+    for i in range(pos.shape[0]):
+        ux = vel[i, 0]
+        uy = vel[i, 1] - gamma * pos[i, 2]
+        uz = vel[i, 2]
+        out[0] += ux * ux
+        out[1] += uy * uy
+        out[2] += uz * uz
+        out[3] += ux * uy
+        out[4] += ux * uz
+        out[5] += uy * uz
+        out[6] += 0.5 * (vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
+
+
+# --------------------------------------------------------------------------------------------
+# set-up: overlap removal with a soft repulsion
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def soft_descent_step(pos, nl, cnt, L, mode, diameter, max_move, force):
+    """One steepest-descent step of the harmonic soft repulsion (1 - r/d)^2 (overlap removal).
+    Moves each particle along its force, capped at max_move; returns the smallest distance."""
+    N = pos.shape[0]
+    force[:] = 0.0
+    rmin2 = 1e300
+    d2 = diameter * diameter
+    for i in range(N):
+        for kk in range(cnt[i]):
+            j = nl[i, kk]
+            dx, dy, dz, _ = minimum_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
+                                          pos[i, 2] - pos[j, 2], L, 0.0, mode)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < rmin2:
+                rmin2 = r2
+            if r2 < d2:
+                r = math.sqrt(r2) + 1e-12
+                f = (1.0 - r / diameter) / r
+                force[i, 0] += f * dx
+                force[i, 1] += f * dy
+                force[i, 2] += f * dz
+                force[j, 0] -= f * dx
+                force[j, 1] -= f * dy
+                force[j, 2] -= f * dz
+    for i in range(N):
+        fx, fy, fz = force[i, 0], force[i, 1], force[i, 2]
+        f = math.sqrt(fx * fx + fy * fy + fz * fz)
+        s = 1.0
+        if f > max_move:
+            s = max_move / f
+        pos[i, 0] += s * fx
+        pos[i, 1] += s * fy
+        pos[i, 2] += s * fz
+        if mode == MODE_WALLS:  # keep inside the walls
+            h = 0.5 * L - 1e-9
+            if pos[i, 2] > h:
+                pos[i, 2] = h
+            if pos[i, 2] < -h:
+                pos[i, 2] = -h
+    return math.sqrt(rmin2)

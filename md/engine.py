@@ -1,0 +1,574 @@
+"""The MD engine: cohesive dissipative LJ particles under plane shear (paper Sec. II, App. A).
+
+Model (Sec. II A): LJ truncated, not shifted, at r_c (Eq. LJ) plus the dashpot
+F = -zeta Theta(sigma - r)(v_ij . r_hat) r_hat (Eq. dashpot); Newtonian dynamics m r'' = F
+(no SLLOD); Lees-Edwards boundary (flow y, gradient z) or the flat moving walls of App. A.
+
+Set-up (Sec. II B): random placement of N particles in the box of density n*, overlap removal
+by steepest descent of a soft repulsion, WCA equilibration at T = init_temperature for
+equilibration_time with a Berendsen thermostat (the only thermostat: it acts in equilibration
+only), then the switch to LJ + dashpot under shear at t = 0. With ``impose_profile`` (default
+True) the linear profile gamma-dot z e_y is added to the velocities at the switch; otherwise the
+system starts at rest on average and the shear enters through the boundary.
+
+Integrator: velocity Verlet with a predicted velocity for the velocity-dependent force,
+v(t+dt/2) = v + dt/2 F(t); x += dt v(t+dt/2); v_pred = v(t+dt/2) + dt/2 F(t);
+F(t+dt) = F(x(t+dt), v_pred); v(t+dt) = v(t+dt/2) + dt/2 F(t+dt) (global error O(dt^2)).
+
+Energy budget (derived in docs/md.md): d(K + U)/dt = P - Qdot between boundary crossings, with
+the boundary power P = gamma-dot L sum_pairs n_ij F_ij,y (n_ij the z image of the pair, F_ij the
+total pair force on i) and the dashpot dissipation Qdot = zeta sum_{r<1} (v_ij . r_hat)^2 >= 0;
+a particle crossing the Lees-Edwards boundary changes K by the jump of its velocity (a wall
+reflection likewise). The engine integrates W = int P dt (trapezoid) + sum of jumps (evaluated at
+the half-step velocity, i.e. the midpoint of the step in which the crossing happens) and
+Q = int Qdot dt (trapezoid); K + U - W + Q is conserved to O(dt^2).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from kramers.common import ParameterError, Timer, atomic_savez, atomic_write_json, check_int
+from kramers.common import progress as progress_bar
+from md import _kernels as K
+from md.box import Box, wrap_offset
+from md.frame import Frame
+from md.neighbors import NeighborList
+from md.scene import MDScene
+
+__all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
+
+WCA_CUTOFF = 2.0 ** (1.0 / 6.0)
+_OVERLAP_DISTANCE = 0.85  # smallest pair distance accepted after overlap removal [sigma]
+_OVERLAP_MAX_ITER = 5000
+_THERMOSTAT_TAU = 0.5  # Berendsen time constant of the equilibration stage [t0]
+
+
+class BlowUpError(ParameterError):
+    """The run became unstable (NaN, a particle moving more than half the skin in a step, or an
+    energy runaway). Reported as bad input (dt too large for the state), exit status 2."""
+
+    def __init__(self, dt, step, reason, checkpoint=None):
+        self.step, self.reason, self.checkpoint = step, reason, checkpoint
+        where = f"last good checkpoint: {checkpoint}" if checkpoint else "no checkpoint written"
+        super().__init__("dt", dt, "a smaller time step (or a gentler state)",
+                         f"blow-up at sheared step {step}: {reason}; {where}")
+
+
+def block_average(x, nblocks: int = 10) -> tuple[float, float]:
+    """Mean and standard error by block averaging (``nblocks`` equal blocks, the remainder at
+    the start dropped). With fewer samples than blocks the error is that of the blocks one can
+    make (NaN with one sample)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return float("nan"), float("nan")
+    nb = min(nblocks, len(x))
+    if nb < 2:
+        return float(x.mean()), float("nan")
+    m = len(x) // nb
+    b = x[len(x) - nb * m:].reshape(nb, m).mean(axis=1)
+    return float(x.mean()), float(b.std(ddof=1) / math.sqrt(nb))
+
+
+class Simulation:
+    """One MD run of ``scene`` (an :class:`md.scene.MDScene`) from ``seed``.
+
+    Construction places the particles and removes overlaps; :meth:`equilibrate` runs the WCA
+    stage and switches to the sheared LJ + dashpot system; :meth:`run` advances it with
+    observers (callables taking the simulation, see md/observers.py). :meth:`frame` gives the
+    current configuration in particle-id order.
+    """
+
+    def __init__(self, scene: MDScene, seed: int = 0, *, threads: int | None = None,
+                 _restore: dict | None = None):
+        if not isinstance(scene, MDScene):
+            raise ParameterError("scene", type(scene).__name__, "an md.scene.MDScene")
+        self.scene = scene
+        self.seed = check_int("seed", seed, 0, 2**63 - 1)
+        if threads is not None:
+            import numba
+
+            numba.set_num_threads(check_int("threads", threads, 1, numba.config.NUMBA_NUM_THREADS))
+        self.N = scene.N
+        self.L = scene.box_length
+        self.dt = scene.dt
+        self.rng = np.random.default_rng(self.seed)
+        self.fbuf = np.zeros((K.NCHUNK, self.N, 3))
+        self.acc = np.zeros((K.NCHUNK, K.NACC))
+        self.dacc = np.zeros((K.NCHUNK, K.NDRIFT))
+        self.stage = "setup"
+        self.step = 0  # sheared steps since the switch
+        self.rebuilds = 0
+        self.timings = {"setup_seconds": 0.0, "equilibration_seconds": 0.0, "run_seconds": 0.0}
+        self.last_checkpoint: str | None = None
+        self.steps_run = 0
+        if scene.boundary == "walls":
+            self.boundary = "walls"
+        elif scene.shear_rate == 0.0:
+            self.boundary = "periodic"
+        else:
+            self.boundary = "lees-edwards"
+        self.gamma = scene.shear_rate
+        self.zeta = scene.dissipation
+        self.dashpot = self.zeta > 0.0
+        # the production box is checked right away (minimum-image limit)
+        self._shear_box = Box(self.L, self.gamma, 0.0, self.boundary, scene.cutoff + scene.skin)
+        self.ids = np.arange(self.N, dtype=np.int64)
+        if _restore is not None:
+            self._restore(_restore)
+            return
+        with Timer() as t:
+            self._place()
+        self.timings["setup_seconds"] = t.seconds
+
+    # ---- what the run is -------------------------------------------------------------------
+    @property
+    def model(self) -> dict:
+        """The model this scene needs (reported in the summary)."""
+        return {
+            "boundary": self.boundary,
+            "forces": "LJ truncated at r_c (not shifted)" + (" + dashpot" if self.dashpot else ""),
+            "dashpot_kernel": bool(self.dashpot),
+            "integrator": ("velocity Verlet with predicted velocity" if self.dashpot
+                           else "velocity Verlet"),
+            "neighbors": getattr(self, "nlist", None) and self.nlist.method,
+            "equilibration": f"WCA + Berendsen at T = {self.scene.init_temperature:g} "
+                             f"for {self.scene.equilibration_time:g} t0",
+            "impose_profile": bool(self.scene.impose_profile),
+            "threads": _threads(),
+            "chunks": K.NCHUNK,
+        }
+
+    @property
+    def time(self) -> float:
+        return self.step * self.dt
+
+    # ---- set-up ----------------------------------------------------------------------------
+    def _place(self):
+        """Random placement and overlap removal (soft-repulsion steepest descent)."""
+        L, N = self.L, self.N
+        mode = K.MODE_WALLS if self.boundary == "walls" else K.MODE_PERIODIC
+        pos = self.rng.uniform(-0.5 * L, 0.5 * L, size=(N, 3))
+        box = Box(L, 0.0, 0.0, "walls" if mode == K.MODE_WALLS else "periodic")
+        nl = NeighborList(N, 1.0, 0.5, density=self.scene.density)
+        force = np.zeros((N, 3))
+        dummy = np.zeros((N, 3))
+        max_move = 0.05
+        rmin = 0.0
+        for it in range(_OVERLAP_MAX_ITER):
+            if it % 5 == 0:
+                K.wrap_array(pos, dummy, L, 0.0, 0.0, mode)
+                nl.build(pos, box)
+            rmin = K.soft_descent_step(pos, nl.nl, nl.cnt, L, mode, 1.0, max_move, force)
+            if rmin >= _OVERLAP_DISTANCE and it % 5 == 4:
+                break
+        else:
+            raise ParameterError("density", self.scene.density,
+                                 "a density at which N particles can be placed without overlap",
+                                 f"smallest distance {rmin:.3f} < {_OVERLAP_DISTANCE} sigma "
+                                 f"after {_OVERLAP_MAX_ITER} descent steps")
+        K.wrap_array(pos, dummy, L, 0.0, 0.0, mode)
+        vel = self.rng.normal(0.0, math.sqrt(self.scene.init_temperature), size=(N, 3))
+        vel -= vel.mean(axis=0)
+        self.pos = np.ascontiguousarray(pos)
+        self.vel = np.ascontiguousarray(vel)
+        self.force = np.zeros((N, 3))
+        self.vpred = np.zeros((N, 3))
+        self.stage = "placed"
+
+    def _configure(self, stage: str):
+        """Box, list and force kernel of a stage: 'wca' (equilibration) or 'shear'."""
+        sc = self.scene
+        if stage == "wca":
+            self.box = Box(self.L, 0.0, 0.0, "walls" if self.boundary == "walls" else "periodic",
+                           WCA_CUTOFF + sc.skin)
+            self.rc = WCA_CUTOFF
+            self.eshift = 1.0
+            self.use_dashpot = False
+            self.g = 0.0
+        else:
+            self.box = Box(self.L, self.gamma, wrap_offset(self.gamma * self.L * self.time, self.L)
+                           if self.boundary == "lees-edwards" else 0.0, self.boundary,
+                           sc.cutoff + sc.skin)
+            self.rc = sc.cutoff
+            self.eshift = 0.0
+            self.use_dashpot = self.dashpot
+            self.g = self.gamma
+        self.nlist = NeighborList(self.N, self.rc, sc.skin, density=max(sc.density, 0.9))
+        self._rebuild(self.time)
+
+    def _rebuild(self, t):
+        perm = self.nlist.build(self.pos, self.box)
+        if perm is not None:
+            for name in ("vel", "force", "vpred", "ids"):
+                setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
+        self.xref = self.pos.copy()
+        self.tbuild = t
+        self.rebuilds += 1
+
+    def request_rebuild(self):
+        """Rebuild (and re-sort) the list now; the forces of this step are kept. Checkpoints do
+        this so that an original and a restarted run sum the forces in the same order."""
+        self._rebuild(self.time)
+
+    def _compute_forces(self, vel_for_dashpot):
+        b = self.box
+        if self.use_dashpot:
+            K.forces_lj_dashpot(self.pos, vel_for_dashpot, self.nlist.nl, self.nlist.cnt, b.L,
+                                b.offset, self.g * b.L, b.mode, self.rc**2, self.zeta,
+                                self.fbuf, self.acc, self.force)
+        else:
+            K.forces_lj(self.pos, self.nlist.nl, self.nlist.cnt, b.L, b.offset, self.g * b.L,
+                        b.mode, self.rc**2, self.eshift, self.fbuf, self.acc, self.force)
+        a = self.acc.sum(axis=0)
+        self.accsum = a
+        return a
+
+    def _advance(self, t_new: float, offset_new: float, check: bool = True):
+        """One velocity-Verlet step to time t_new; returns (kinetic energy of the jumps,
+        summed force accumulators)."""
+        b = self.box
+        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, t_new - self.tbuild,
+                     self.dt, b.L, offset_new, self.g, b.mode, self.use_dashpot, self.dacc)
+        if offset_new != b.offset:
+            self.box = Box(b.L, b.shear_rate, offset_new, b.boundary, b.interaction_range)
+        d = self.dacc
+        dstep = float(d[:, K.D_STEP].max())
+        if check and not (dstep <= 0.5 * self.scene.skin):
+            raise BlowUpError(self.dt, self.step + 1,
+                              f"a particle moved {dstep:.3g} sigma (non-affine) in one step, more "
+                              f"than half the skin ({0.5 * self.scene.skin:g})"
+                              if math.isfinite(dstep) else "NaN in positions or velocities",
+                              self.last_checkpoint)
+        b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
+        if self.nlist.needs_rebuild(b12[-1], b12[-2], self.g * (t_new - self.tbuild)):
+            self._rebuild(t_new)
+        a = self._compute_forces(self.vpred)
+        K.kick(self.vel, self.force, self.dt)
+        self.crossings += int(d[:, K.D_CROSS].sum())
+        return float(d[:, K.D_JUMP].sum()), a
+
+    # ---- equilibration ---------------------------------------------------------------------
+    def equilibrate(self, progress=None) -> Simulation:
+        """WCA equilibration at T = init_temperature for equilibration_time (Sec. II B), with a
+        Berendsen thermostat, then the switch to the sheared LJ + dashpot system."""
+        if self.stage not in ("placed",):
+            return self
+        sc = self.scene
+        nsteps = int(round(sc.equilibration_time / self.dt))
+        self.crossings = 0
+        with Timer() as tm:
+            self._configure("wca")
+            self._compute_forces(self.vel)
+            T0 = sc.init_temperature
+            dof = 3 * (self.N - 1)
+            lam_rate = self.dt / _THERMOSTAT_TAU
+            bar = progress_bar(range(nsteps), desc="equilibration (WCA)", enabled=progress)
+            for k in bar:
+                tloc = (k + 1) * self.dt
+                self._advance_wca(tloc)
+                kin = float(np.einsum("ij,ij->", self.vel, self.vel))
+                T = kin / dof
+                if not math.isfinite(T):
+                    raise BlowUpError(self.dt, 0, "NaN during the WCA equilibration")
+                if T > 0:
+                    self.vel *= math.sqrt(max(0.0, 1.0 + lam_rate * (T0 / T - 1.0)))
+            if hasattr(bar, "close"):
+                bar.close()
+            self.equilibration_temperature = float(np.einsum("ij,ij->", self.vel, self.vel)) / dof
+            self._switch()
+        self.timings["equilibration_seconds"] = tm.seconds
+        return self
+
+    def _advance_wca(self, tloc):
+        # the WCA stage has its own clock: tbuild is measured in it
+        b = self.box
+        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, tloc - self.tbuild,
+                     self.dt, b.L, 0.0, 0.0, b.mode, False, self.dacc)
+        d = self.dacc
+        dstep = float(d[:, K.D_STEP].max())
+        if not (dstep <= 0.5 * self.scene.skin):
+            raise BlowUpError(self.dt, 0, f"a particle moved {dstep:.3g} sigma in one step of the "
+                              "WCA equilibration")
+        b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
+        if self.nlist.needs_rebuild(b12[-1], b12[-2], 0.0):
+            self._rebuild(tloc)
+        self._compute_forces(self.vel)
+        K.kick(self.vel, self.force, self.dt)
+
+    def _switch(self):
+        """End of equilibration: t = 0, LJ + dashpot, the sheared boundary, optional profile."""
+        self.step = 0
+        self.rebuilds = 0
+        self.crossings = 0
+        if self.scene.impose_profile and self.gamma != 0.0:
+            self.vel[:, 1] += self.gamma * self.pos[:, 2]
+        self._configure("shear")
+        self.vpred[:] = self.vel
+        a = self._compute_forces(self.vel)
+        self.power_prev = float(a[K.A_POWER])
+        self.diss_prev = float(a[K.A_DISS])
+        self.work_forces = 0.0
+        self.work_jumps = 0.0
+        self.dissipated = 0.0
+        self.E0 = self.kinetic_energy() + float(a[K.A_U])
+        self.stage = "sheared"
+
+    # ---- production ------------------------------------------------------------------------
+    def run(self, steps: int, observers: Sequence = (), progress=None) -> Simulation:
+        """Advance ``steps`` sheared steps; call each observer ``obs(self)`` whenever
+        ``self.step % obs.every == 0`` (observers without ``every`` are called every step), and
+        ``obs.start(self)`` / ``obs.finish(self)`` when present."""
+        steps = check_int("steps", steps, 0)
+        if self.stage != "sheared":
+            self.equilibrate(progress=progress)
+        for o in observers:
+            if hasattr(o, "start"):
+                o.start(self)
+        gL = self.gamma * self.L
+        le = self.boundary == "lees-edwards"
+        hdt = 0.5 * self.dt
+        bar = progress_bar(range(steps), desc="shear", enabled=progress)
+        step0 = self.step
+        t0 = time.perf_counter()
+        try:
+            for _ in bar:
+                t_new = (self.step + 1) * self.dt
+                off = wrap_offset(gL * t_new, self.L) if le else 0.0
+                jump, a = self._advance(t_new, off)
+                p, q = float(a[K.A_POWER]), float(a[K.A_DISS])
+                self.work_forces += hdt * (self.power_prev + p)
+                self.dissipated += hdt * (self.diss_prev + q)
+                self.work_jumps += jump
+                self.power_prev, self.diss_prev = p, q
+                self.step += 1
+                for o in observers:
+                    every = getattr(o, "every", 1)
+                    if every and self.step % every == 0:
+                        o(self)
+        finally:
+            self.timings["run_seconds"] += time.perf_counter() - t0
+            self.steps_run += self.step - step0
+            if hasattr(bar, "close"):
+                bar.close()
+            for o in observers:
+                if hasattr(o, "finish"):
+                    o.finish(self)
+        return self
+
+    # ---- observables -----------------------------------------------------------------------
+    def kinetic_energy(self) -> float:
+        return 0.5 * float(np.einsum("ij,ij->", self.vel, self.vel))
+
+    def potential_energy(self) -> float:
+        return float(self.accsum[K.A_U])
+
+    def observables(self) -> dict:
+        """Instantaneous observables at the current step (Sec. II): peculiar kinetic
+        temperature T = sum |v - gamma-dot z e_y|^2 / (3N) (m = 1), energies, the pressure tensor
+        P = (kinetic + virial + dashpot) / V with its parts, the shear stress -P_yz, and the
+        energy budget (W work through the boundary, Q dashpot dissipation)."""
+        kin = np.empty(7)
+        K.kinetic_tensor(self.pos, self.vel, self.g, kin)
+        V = self.L**3
+        a = self.accsum
+        comps = ("xx", "yy", "zz", "xy", "xz", "yz")
+        pk = kin[:6] / V
+        pv = a[K.A_VIR:K.A_VIR + 6] / V
+        pd = a[K.A_DVIR:K.A_DVIR + 6] / V
+        ptot = pk + pv + pd
+        Kl = float(kin[6])
+        U = float(a[K.A_U])
+        W = self.work_forces + self.work_jumps
+        Q = self.dissipated
+        out = {
+            "step": self.step, "time": self.time,
+            "temperature": float(kin[0] + kin[1] + kin[2]) / (3 * self.N),
+            "kinetic_energy": Kl, "potential_energy": U, "total_energy": Kl + U,
+            "potential_energy_per_particle": U / self.N,
+            "shear_stress": -float(ptot[5]),
+            "pressure": float(ptot[:3].mean()),
+            "work_forces": self.work_forces, "work_jumps": self.work_jumps, "work": W,
+            "dissipation": Q, "dissipation_rate": float(a[K.A_DISS]),
+            "boundary_power": float(a[K.A_POWER]),
+            "budget_error": (Kl + U - self.E0) - W + Q,
+            "neighbor_rebuilds": self.rebuilds, "crossings": self.crossings,
+            "shear_offset": self.box.offset,
+        }
+        for name, arr in (("P", ptot), ("Pkin", pk), ("Pvir", pv), ("Pdash", pd)):
+            for c, v in zip(comps, arr, strict=True):
+                out[f"{name}_{c}"] = float(v)
+        return out
+
+    def energy_budget(self) -> dict:
+        o = self.observables()
+        dE = o["total_energy"] - self.E0
+        W, Q = o["work"], o["dissipation"]
+        den = abs(W) + abs(Q)
+        return {"delta_energy": dE, "work": W, "work_forces": o["work_forces"],
+                "work_jumps": o["work_jumps"], "dissipation": Q,
+                "residual": dE - W + Q,
+                "relative_residual": abs(dE - W + Q) / den if den > 0 else float("nan")}
+
+    def frame(self) -> Frame:
+        """The configuration in particle-id order (positions in [-L/2, L/2)^3, lab velocities)."""
+        order = np.argsort(self.ids, kind="stable")
+        return Frame(self.pos[order].copy(), self.vel[order].copy(), self.L,
+                     shear_offset=self.box.offset if self.stage == "sheared" else 0.0,
+                     shear_rate=self.gamma if self.stage == "sheared" else 0.0,
+                     time=self.time, step=self.step, ids=self.ids[order].copy())
+
+    # ---- checkpoints -----------------------------------------------------------------------
+    @property
+    def state(self) -> dict:
+        """Everything a bit-for-bit restart needs (arrays in the current, cell-sorted order)."""
+        if self.stage != "sheared":
+            raise ParameterError("stage", self.stage, "'sheared' (checkpoints start after the "
+                                 "equilibration)")
+        return {
+            "arrays": {"positions": self.pos, "velocities": self.vel, "forces": self.force,
+                       "vpred": self.vpred, "ids": self.ids, "accumulators": self.acc},
+            "scalars": {"step": self.step, "rebuilds": self.rebuilds,
+                        "crossings": self.crossings, "power_prev": self.power_prev,
+                        "diss_prev": self.diss_prev, "work_forces": self.work_forces,
+                        "work_jumps": self.work_jumps, "dissipated": self.dissipated,
+                        "E0": self.E0, "shear_offset": self.box.offset,
+                        "equilibration_temperature": getattr(self, "equilibration_temperature",
+                                                             float("nan"))},
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def save_checkpoint(self, path) -> Path:
+        """Rebuild the list (so a restart sums in the same order) and write the checkpoint."""
+        from md.checkpoint import save_checkpoint
+
+        self.request_rebuild()
+        p = save_checkpoint(self, path)
+        self.last_checkpoint = str(p)
+        return p
+
+    @classmethod
+    def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
+        from md.checkpoint import load_checkpoint
+
+        ck = load_checkpoint(path)
+        return cls(ck["scene"], ck["seed"], threads=threads, _restore=ck)
+
+    def _restore(self, ck: dict):
+        a, s = ck["arrays"], ck["scalars"]
+        if a["positions"].shape != (self.N, 3):
+            raise ParameterError("checkpoint", ck.get("path"), f"arrays for N = {self.N}")
+        self.pos = np.ascontiguousarray(a["positions"])
+        self.vel = np.ascontiguousarray(a["velocities"])
+        self.force = np.ascontiguousarray(a["forces"])
+        self.vpred = np.ascontiguousarray(a["vpred"])
+        self.ids = np.ascontiguousarray(a["ids"]).astype(np.int64)
+        self.step = int(s["step"])
+        self.crossings = int(s["crossings"])
+        self.power_prev = float(s["power_prev"])
+        self.diss_prev = float(s["diss_prev"])
+        self.work_forces = float(s["work_forces"])
+        self.work_jumps = float(s["work_jumps"])
+        self.dissipated = float(s["dissipated"])
+        self.E0 = float(s["E0"])
+        self.equilibration_temperature = float(s["equilibration_temperature"])
+        self.rng.bit_generator.state = ck["rng"]
+        self._configure("shear")  # forced rebuild, as in the original run at this step
+        self.rebuilds = int(s["rebuilds"])
+        self.acc[:] = a["accumulators"]
+        self.accsum = self.acc.sum(axis=0)
+        self.stage = "sheared"
+        self.last_checkpoint = str(ck.get("path"))
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,
+             trajectory_every: int = 0, thermo_every: int = 100, checkpoint_every: int = 0,
+             progress=False, trajectory_format: str = "xyz", threads: int | None = None) -> dict:
+    """Set up, equilibrate and run ``steps`` sheared steps (default ``scene.steps``).
+
+    With ``out`` (a folder): thermo.csv / thermo.npz (time series), trajectory.<fmt> every
+    ``trajectory_every`` steps (0: none), checkpoint.npz every ``checkpoint_every`` steps and at
+    the end, final.npz and final.xyz (the last frame), result.json is left to the caller (the
+    CLI). Returns the summary dict that ``python -m md run --json`` prints.
+    """
+    from md.observers import BlowUpGuard, CheckpointWriter, Thermo, TrajectoryObserver
+
+    steps = scene.steps if steps is None else check_int("steps", steps, 0)
+    thermo_every = check_int("thermo_every", thermo_every, 1)
+    trajectory_every = check_int("trajectory_every", trajectory_every, 0)
+    checkpoint_every = check_int("checkpoint_every", checkpoint_every, 0)
+    outdir = Path(out) if out is not None else None
+    sim = Simulation(scene, seed, threads=threads)
+    sim.equilibrate(progress=progress)
+    thermo = Thermo(thermo_every, path=outdir)
+    obs = [thermo, BlowUpGuard(thermo_every)]
+    if outdir is not None and trajectory_every:
+        obs.append(TrajectoryObserver(trajectory_every, outdir / f"trajectory.{trajectory_format}"))
+    ckpath = None
+    if outdir is not None:
+        ckpath = outdir / "checkpoint.npz"
+        if checkpoint_every:
+            obs.append(CheckpointWriter(checkpoint_every, ckpath))
+    sim.run(steps, observers=obs, progress=progress)
+    files = {}
+    if outdir is not None:
+        if sim.last_checkpoint is None or sim.step % max(checkpoint_every, 1) or not checkpoint_every:
+            sim.save_checkpoint(ckpath)
+        fr = sim.frame()
+        files["final_frame"] = str(atomic_savez(
+            outdir / "final.npz", positions=fr.positions, velocities=fr.velocities,
+            box_length=np.float64(fr.box_length), shear_offset=np.float64(fr.shear_offset),
+            shear_rate=np.float64(fr.shear_rate), time=np.float64(fr.time),
+            step=np.int64(fr.step), ids=fr.ids))
+        try:
+            from md.io import write_xyz
+
+            files["final_xyz"] = str(write_xyz(outdir / "final.xyz", fr))
+        except ImportError:  # pragma: no cover - md.io ships with the toolkit
+            pass
+        files["checkpoint"] = str(ckpath)
+        files["thermo_csv"] = str(outdir / "thermo.csv")
+        if trajectory_every:
+            files["trajectory"] = str(outdir / f"trajectory.{trajectory_format}")
+    summary = summarize(sim, thermo)
+    summary["files"] = files
+    if outdir is not None:
+        summary["final_frame_path"] = files["final_frame"]
+        summary["checkpoint_path"] = files["checkpoint"]
+        atomic_write_json(outdir / "summary.json", summary)
+    return summary
+
+
+def summarize(sim: Simulation, thermo) -> dict:
+    """The run summary: speed, rebuilds, energy budget, block-averaged means and errors."""
+    bud = sim.energy_budget()
+    run_s = sim.timings["run_seconds"]
+    rows = thermo.rows
+    res = {
+        "scene": sim.scene, "seed": sim.seed, "model": sim.model,
+        "N": sim.N, "dt": sim.dt, "steps": sim.step, "time": sim.time,
+        "atom_steps_per_s": sim.N * sim.steps_run / run_s if run_s > 0 else float("nan"),
+        "neighbor_rebuilds": sim.rebuilds,
+        "steps_per_rebuild": sim.step / sim.rebuilds if sim.rebuilds else float("nan"),
+        "energy_budget_residual": bud["relative_residual"],
+        "energy_budget": bud,
+        "equilibration_temperature": getattr(sim, "equilibration_temperature", float("nan")),
+        "timings": dict(sim.timings),
+        "samples": len(rows),
+    }
+    for key in ("temperature", "potential_energy_per_particle", "shear_stress"):
+        m, e = block_average([r[key] for r in rows])
+        res[key] = {"mean": m, "sem": e}
+    return res

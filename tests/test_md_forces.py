@@ -1,0 +1,209 @@
+"""Force, dashpot, virial and neighbour-list kernels against brute-force O(N^2) NumPy sums."""
+
+import numpy as np
+import pytest
+
+from md import _kernels as K
+from md.box import Box
+from md.neighbors import NeighborList, shear_norm
+
+MODES = {"periodic": 0, "lees-edwards": 1, "walls": 2}
+
+
+def random_config(N, L, rng, dmin=0.8, walls=False):
+    """Random positions with pair distances >= dmin (random sequential addition, brute force)."""
+    pos = np.empty((0, 3))
+    while len(pos) < N:
+        p = rng.uniform(-L / 2, L / 2, 3)
+        if len(pos):
+            d = pos - p
+            d -= L * np.round(d / L)
+            if np.min(np.einsum("ij,ij->i", d, d)) < dmin**2:
+                continue
+        pos = np.vstack([pos, p])
+    return pos
+
+
+def ref_pairs(pos, vel, L, delta, gamma, boundary, rc, zeta, eshift=0.0):
+    """All pairs i < j in plain NumPy: (forces, U, virial, dashpot virial, dissipation, power)."""
+    N = len(pos)
+    i, j = np.triu_indices(N, 1)
+    d = pos[i] - pos[j]
+    dv = vel[i] - vel[j]
+    n = np.zeros(len(i))
+    if boundary == "lees-edwards":
+        n = np.round(d[:, 2] / L)
+        d[:, 2] -= n * L
+        d[:, 1] -= n * delta
+        dv[:, 1] -= n * gamma * L
+    elif boundary == "periodic":
+        d[:, 2] -= L * np.round(d[:, 2] / L)
+    d[:, :2] -= L * np.round(d[:, :2] / L)
+    r2 = np.einsum("ij,ij->i", d, d)
+    m = r2 < rc * rc
+    d, dv, n, r2, i, j = d[m], dv[m], n[m], r2[m], i[m], j[m]
+    r = np.sqrt(r2)
+    U = np.sum(4 * (r**-12 - r**-6) + eshift)
+    fc = (24 * (2 * r**-12 - r**-6) / r2)[:, None] * d  # on i
+    rhat = d / r[:, None]
+    vn = np.einsum("ij,ij->i", dv, rhat)
+    core = r < 1.0
+    fd = -zeta * (core * vn)[:, None] * rhat
+    F = np.zeros((N, 3))
+    ft = fc + fd
+    np.add.at(F, i, ft)
+    np.add.at(F, j, -ft)
+
+    def vir(f):
+        return np.array([np.sum(d[:, a] * f[:, b]) for a, b in
+                         ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))])
+
+    diss = zeta * np.sum(core * vn**2)
+    power = gamma * L * np.sum(n * ft[:, 1])
+    return F, U, vir(fc), vir(fd), diss, power
+
+
+def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True):
+    nl = NeighborList(len(pos), rc, skin, density=1.0)
+    pos = pos.copy()
+    perm = nl.build(pos, box)
+    if perm is not None:
+        vel = vel[perm]
+    else:
+        perm = np.arange(len(pos))
+    fbuf = np.zeros((K.NCHUNK, len(pos), 3))
+    acc = np.zeros((K.NCHUNK, K.NACC))
+    F = np.zeros((len(pos), 3))
+    gL = box.shear_rate * box.L
+    if dashpot:
+        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc,
+                            zeta, fbuf, acc, F)
+    else:
+        K.forces_lj(pos, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc, eshift, fbuf,
+                    acc, F)
+    return perm, pos, vel, F, acc.sum(axis=0), nl
+
+
+CASES = [
+    # boundary, L, N, cutoff, skin  (small boxes use the O(N^2) list, larger ones the cells)
+    ("lees-edwards", 6.7, 90, 3.0, 0.3),
+    ("lees-edwards", 8.0, 250, 1.5, 0.3),
+    ("lees-edwards", 11.5, 700, 3.0, 0.5),
+    ("periodic", 8.0, 250, 1.5, 0.3),
+    ("walls", 8.0, 250, 1.5, 0.3),
+    ("walls", 6.7, 90, 3.0, 0.3),
+]
+
+
+@pytest.mark.parametrize("boundary,L,N,rc,skin", CASES)
+def test_forces_match_brute_force(boundary, L, N, rc, skin):
+    rng = np.random.default_rng(hash((boundary, N)) % 2**32)
+    gamma, zeta = 0.63, 1.58
+    pos0 = random_config(N, L, rng)
+    methods = set()
+    for delta in (0.0, rng.uniform(-L / 2, L / 2), -L / 2):
+        box = Box(L, gamma, delta, boundary, rc + skin)
+        vel0 = rng.normal(size=(N, 3))
+        vel0[:, 1] += gamma * pos0[:, 2]
+        perm, pos, vel, F, a, nl = run_kernels(pos0, vel0, box, rc, skin, zeta)
+        nc = nl.cells_for(box)
+        small = min(nc[:2]) < 3 or (boundary != "walls" and nc[2] < 3)
+        assert nl.method == ("all-pairs" if small else "cells")
+        methods.add(nl.method)
+        Fr, U, vir, dvir, diss, power = ref_pairs(pos0, vel0, L, box.offset, gamma, boundary, rc,
+                                                  zeta)
+        scale = np.abs(Fr).max()
+        np.testing.assert_allclose(F, Fr[perm], atol=1e-11 * scale)
+        assert a[K.A_U] == pytest.approx(U, rel=1e-12, abs=1e-10)
+        np.testing.assert_allclose(a[K.A_VIR:K.A_VIR + 6], vir, rtol=1e-11, atol=1e-9)
+        np.testing.assert_allclose(a[K.A_DVIR:K.A_DVIR + 6], dvir, rtol=1e-11, atol=1e-9)
+        assert a[K.A_DISS] == pytest.approx(diss, rel=1e-11)
+        assert a[K.A_POWER] == pytest.approx(power, rel=1e-10, abs=1e-9)
+        assert np.abs(F.sum(axis=0)).max() < 1e-9 * scale  # Newton's third law
+        if boundary == "lees-edwards" and delta != 0.0:
+            assert diss > 0 and power != 0.0
+    assert methods == ({"all-pairs"} if L < 7 else {"cells"} if L == 8.0 else {"cells", "all-pairs"})
+
+
+def test_conservative_kernel_and_wca_shift():
+    rng = np.random.default_rng(5)
+    L, N = 8.0, 250
+    pos0 = random_config(N, L, rng, dmin=0.9)
+    vel0 = rng.normal(size=(N, 3))
+    box = Box(L, 0.4, 1.1, "lees-edwards", 2 ** (1 / 6) + 0.3)
+    wca = 2 ** (1 / 6)
+    perm, _, _, F, a, _ = run_kernels(pos0, vel0, box, wca, 0.3, 0.0, eshift=1.0, dashpot=False)
+    Fr, U, vir, dvir, diss, power = ref_pairs(pos0, vel0, L, box.offset, 0.4, "lees-edwards", wca,
+                                              0.0, eshift=1.0)
+    np.testing.assert_allclose(F, Fr[perm], atol=1e-11 * np.abs(Fr).max())
+    assert a[K.A_U] == pytest.approx(U, rel=1e-12)
+    assert a[K.A_U] >= 0  # WCA is purely repulsive and shifted to zero at its cutoff
+    np.testing.assert_array_equal(a[K.A_DVIR:K.A_DVIR + 7], 0.0)
+
+
+@pytest.mark.parametrize("boundary", ["lees-edwards", "walls", "periodic"])
+def test_neighbor_list_has_every_pair(boundary):
+    rng = np.random.default_rng(7)
+    L, N, rc, skin = 9.0, 400, 1.6, 0.4
+    pos0 = random_config(N, L, rng, dmin=0.7)
+    box = Box(L, 0.5, 2.9, boundary, rc + skin)
+    nl = NeighborList(N, rc, skin, density=0.05)  # too small a capacity on purpose: it regrows
+    pos = pos0.copy()
+    perm = nl.build(pos, box)
+    assert nl.method == "cells"
+    np.testing.assert_array_equal(pos, pos0[perm])
+    got = {tuple(sorted(p)) for p in nl.pair_array()}
+    d, _ = box.minimum_image(pos[:, None, :] - pos[None, :, :])
+    r = np.linalg.norm(d, axis=-1)
+    i, j = np.nonzero(np.triu(r < rc + skin, 1))
+    want = set(zip(i.tolist(), j.tolist(), strict=True))
+    assert got == want
+    assert len(nl.pair_array()) == len(got)  # each pair once
+
+
+def test_shear_norm_bounds_the_affine_strain():
+    rng = np.random.default_rng(3)
+    for eps in (0.0, 0.01, 0.3, 2.0):
+        A = np.array([[1.0, eps], [0.0, 1.0]])
+        assert shear_norm(eps) == pytest.approx(np.linalg.norm(np.linalg.inv(A), 2), rel=1e-12)
+        s = rng.normal(size=(1000, 2))
+        assert np.all(np.linalg.norm(s, axis=1) <= shear_norm(eps) * np.linalg.norm(s @ A.T, axis=1)
+                      * (1 + 1e-12))
+
+
+@pytest.mark.parametrize("boundary", ["lees-edwards", "walls"])
+def test_kick_drift_matches_numpy(boundary):
+    rng = np.random.default_rng(11)
+    L, N, dt, g = 7.0, 64, 0.01, 0.6
+    pos = rng.uniform(-L / 2, L / 2, size=(N, 3))
+    pos[:5, 2] = L / 2 - 1e-3  # these cross the top boundary
+    vel = rng.normal(size=(N, 3))
+    vel[:5, 2] = 1.0
+    F = rng.normal(size=(N, 3)) * 5
+    xref = pos + rng.normal(size=(N, 3)) * 0.05
+    tb, delta_new = 0.07, 1.3
+    mode = MODES[boundary]
+    box = Box(L, g, delta_new, boundary)
+    # NumPy reference
+    vh = vel + 0.5 * dt * F
+    dstep = np.max(np.linalg.norm(dt * (vh - np.outer(g * pos[:, 2], [0, 1, 0])), axis=1))
+    r_new, v_new, ncross = box.wrap(pos + dt * vh, vh)
+    jumpK = 0.5 * np.sum(v_new**2 - vh**2)
+    vp = v_new + 0.5 * dt * F
+    disp = r_new - xref
+    disp[:, 1] -= g * xref[:, 2] * tb
+    disp, _ = box.minimum_image(disp)
+    b = np.sort(np.linalg.norm(disp, axis=1))
+    # kernel
+    p, v, vpred, dacc = pos.copy(), vel.copy(), np.zeros((N, 3)), np.zeros((K.NCHUNK, K.NDRIFT))
+    K.kick_drift(p, v, F, vpred, xref, tb, dt, L, delta_new, g, mode, True, dacc)
+    np.testing.assert_allclose(p, r_new, atol=1e-13)
+    np.testing.assert_allclose(v, v_new, atol=1e-13)
+    np.testing.assert_allclose(vpred, vp, atol=1e-13)
+    assert ncross == 5 and dacc[:, K.D_CROSS].sum() == 5
+    assert dacc[:, K.D_JUMP].sum() == pytest.approx(jumpK, rel=1e-12)
+    assert dacc[:, K.D_STEP].max() == pytest.approx(dstep, rel=1e-12)
+    top = np.sort(np.concatenate([dacc[:, K.D_BUILD1], dacc[:, K.D_BUILD2]]))
+    assert top[-1] == pytest.approx(b[-1], rel=1e-12) and top[-2] == pytest.approx(b[-2], rel=1e-12)
+    K.kick(v, F, dt)
+    np.testing.assert_allclose(v, v_new + 0.5 * dt * F, atol=1e-13)
