@@ -182,6 +182,9 @@ def test_app_d_general_solution_of_f1():
     part = -A / (6 * sp.pi) * (6 + 6 * k * p + 3 * k**2 * p**2 + k**3 * p**3 + k**4 * p**4) / (k**3 * p) * sp.exp(-k * p)
     src = A * k**2 / (2 * sp.pi) * (p**2 - 2 * p / k) * sp.exp(-k * p)
     assert sp.simplify(Lp(part, 1) - src) == 0
+    # "finite at p = 0 and approach zero for large p" does not fix C11: C11/p -> 0, yet q * (1/q) -> 1,
+    # so C11/p has infinite mass in 2D; normalisability (not decay) sets C11 = 0
+    assert sp.limit(Q * (1 / Q), Q, sp.oo) == 1
     C12 = A / (sp.pi * k)
     final = -A / (6 * sp.pi * k) * p * (3 + k * p + k**2 * p**2) * sp.exp(-k * p)
     assert sp.simplify(C12 * (1 + k * p) / (k**2 * p) * sp.exp(-k * p) + part - final) == 0
@@ -202,6 +205,7 @@ def test_app_d_general_solution_of_f2():
     part = (72 + 48 * k * p + 12 * k**2 * p**2 - k**4 * p**4) / (8 * sp.pi * D * t0 * k**2 * p**2) * sp.exp(-k * p)
     assert sp.simplify(Lp(h1, 2)) == 0 and sp.simplify(Lp(h2, 2)) == 0
     assert sp.simplify(Lp(part, 2) - k**3 / (4 * sp.pi * D * t0) * p * sp.exp(-k * p)) == 0
+    assert sp.limit(Q * (3 - Q) / Q**2, Q, sp.oo) == -1  # C23 term decays like -1/q: infinite mass
     C24 = -3 * k**2 / (2 * sp.pi * D * t0)
     assert sp.simplify(C24 * h2 + part + k**2 * p**2 * sp.exp(-k * p) / (8 * sp.pi * D * t0)) == 0
 
@@ -431,7 +435,9 @@ def test_velocity_marginal_jacobian():
     x, w = x / (m * k), w / (m * k)
     assert (w * s.marginal_velocity("y", x)).sum() == pytest.approx(1.0, abs=1e-10)
     assert (w * s.marginal_velocity("z", x)).sum() == pytest.approx(1.0, abs=1e-10)
-    assert (w * s.marginal_velocity("y", x)).sum() / m == pytest.approx(1 / m, abs=1e-10)  # printed
+    printed_total = integrate.quad(printed_y, -np.inf, 0, epsrel=1e-10)[0] + integrate.quad(
+        printed_y, 0, np.inf, epsrel=1e-10)[0]
+    assert printed_total == pytest.approx(1 / m, rel=1e-7)  # as printed: normalised to 1/m
 
 
 # ---------------------------------------------------------------------------------------------
