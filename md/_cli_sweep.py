@@ -33,6 +33,12 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="workers of the local cluster (default 2)")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="time to reach a scheduler given by address (default 30)")
+    p.add_argument("--export-lammps", action="store_true",
+                   help="run nothing: write a LAMMPS deck for every run not yet done, at "
+                   "DIR/runs/<point>/seed<k>/lammps/deck.in, listed in DIR/lammps_decks.txt")
+    p.add_argument("--from-lammps", action="store_true",
+                   help="record the runs from the final frames of the LAMMPS runs of exported "
+                   "decks instead of running our engine")
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/phase_diagram.png")
     p.add_argument("--task", default="md", choices=sorted(TASKS), help=argparse.SUPPRESS)
 
@@ -51,7 +57,19 @@ def _run(args: argparse.Namespace) -> dict:
         dissipations=parse_axis("dissipation", args.dissipation if args.dissipation is not None
                                 else base.dissipation, hi=100.0),
         seeds=tuple(range(first, first + seeds)), base=base)
-    res = run_sweep(grid, args.out, scheduler=args.scheduler, workers=args.workers, task=args.task,
+    if args.export_lammps:
+        from md.sweep import export_lammps
+
+        decks = export_lammps(grid, args.out)
+        listing = Path(args.out).resolve() / "lammps_decks.txt"
+        return {"decks": decks, "count": len(decks), "list": str(listing), "scene": base,
+                "seeds": list(grid.seeds)}
+    task = args.task
+    if args.from_lammps:
+        if task != "md":
+            raise ParameterError("from-lammps", True, "not together with another task")
+        task = "lammps"
+    res = run_sweep(grid, args.out, scheduler=args.scheduler, workers=args.workers, task=task,
                     connect_timeout=args.connect_timeout)
     if not args.no_figure:
         from md.phase_diagram import plot_phase_diagram
@@ -63,11 +81,14 @@ def _run(args: argparse.Namespace) -> dict:
         res["figure"] = str(png)
     res["scene"] = base
     res["seeds"] = list(grid.seeds)
-    res["task"] = args.task
+    res["task"] = task
     return res
 
 
 def _text(res: dict) -> str:
+    if "decks" in res:
+        return (f"{res['count']} LAMMPS decks written, listed in {res['list']}; run each from "
+                "its folder (lmp -in deck.in), then repeat this command with --from-lammps")
     c = res["counts"]
     lines = [f"{c['total']} runs: {c['done']} done now, {c['skipped']} skipped (done before), "
              f"{c['failed']} failed", f"{'n*':>8} {'gamma-dot*':>11} {'zeta*':>9}  phase (per seed)"]

@@ -25,8 +25,9 @@ A task is ``task(scene: MDScene, seed: int, out_dir: Path) -> dict`` returning a
 ``phase`` (one of :data:`PHASES`) and optionally ``summary`` (JSON-able); raising means the run
 failed, and the exception's message is recorded. Tasks are looked up by name in :data:`TASKS`
 (so they travel to remote workers as a name): ``md`` (:func:`run_point`, the real engine and
-classifier) is the default; ``fake`` (:func:`fake_task`) is a cheap deterministic stand-in used
-by the tests of the resume and fault logic.
+classifier) is the default; ``lammps`` (:func:`lammps_task`) classifies the final frames of
+LAMMPS runs of exported decks (:func:`export_lammps`); ``fake`` (:func:`fake_task`) is a cheap
+deterministic stand-in used by the tests of the resume and fault logic.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from kramers.common import (
     ParameterError,
     Timer,
     atomic_write_json,
+    atomic_write_text,
     check_int,
     check_real,
     progress,
@@ -68,6 +70,8 @@ __all__ = [
     "load_result",
     "run_point",
     "fake_task",
+    "lammps_task",
+    "export_lammps",
     "execute_run",
     "run_sweep",
     "point_phases",
@@ -350,8 +354,68 @@ def fake_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
     return {"phase": _fake_phase(scene, seed), "summary": {"fake": True, "steps": scene.steps}}
 
 
+LAMMPS_DECK = "lammps/deck.in"  # relative to a run's folder
+LAMMPS_FINAL = "final.lammpstrj"  # written by the deck beside itself, after the run
+
+
+def lammps_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
+    """Classify the final frame of a LAMMPS run of the deck exported by :func:`export_lammps`.
+
+    Reads ``out_dir/lammps/final.lammpstrj`` (written by the deck's closing ``write_dump``);
+    raises if it is missing (the deck has not been run yet) or does not match the scene.
+    """
+    from md.io import iter_lammps_dump
+
+    dump = Path(out_dir) / Path(LAMMPS_DECK).parent / LAMMPS_FINAL
+    if not dump.exists():
+        raise RuntimeError(f"no LAMMPS output {dump}: run the exported deck first")
+    frame = None
+    for fr in iter_lammps_dump(dump, shear_rate=scene.shear_rate, dt=scene.dt):
+        frame = fr
+    if frame is None or frame.N != scene.N or abs(frame.box_length / scene.box_length - 1) > 1e-9:
+        raise RuntimeError(f"{dump} does not hold a final frame of this scene (N = {scene.N}, "
+                           f"L = {scene.box_length:.6g})")
+    try:
+        from md.analysis.phases import classify
+    except ImportError as e:
+        raise RuntimeError(f"md.analysis.phases is not available ({e})") from None
+    return {"phase": _phase_label(classify(frame)),
+            "summary": {"source": "lammps", "dump": str(dump), "step": frame.step, "N": frame.N}}
+
+
 #: name -> task function; a name (not a function) travels to the workers.
-TASKS: dict[str, Callable[[MDScene, int, Path], dict]] = {"md": run_point, "fake": fake_task}
+TASKS: dict[str, Callable[[MDScene, int, Path], dict]] = {"md": run_point, "lammps": lammps_task,
+                                                            "fake": fake_task}
+
+
+def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1000) -> list[dict]:
+    """Write a LAMMPS deck (``md.lammps.lammps_deck``: the paper's set-up and the sheared run)
+    for every run of the grid not yet done in ``out``, at ``<run folder>/lammps/deck.in``.
+
+    Each deck ends with ``write_dump`` of the final frame to ``final.lammpstrj`` beside it (run
+    it from its folder); ``sweep --from-lammps`` then classifies those frames into the same
+    result files. ``out/lammps_decks.txt`` lists the decks, one a line, for a job array.
+    """
+    from md.lammps import lammps_deck
+
+    out = Path(out).resolve()
+    rows = []
+    for scene, seed in grid.runs():
+        path = result_path(out, scene, seed)
+        rec = load_result(path, scene, seed)
+        if rec is not None and rec["status"] == "done":
+            continue
+        deck = path.with_suffix("") / LAMMPS_DECK
+        text = lammps_deck(scene, seed, thermo_every=thermo_every)
+        text += ("# the final frame for python -m md sweep --from-lammps\n"
+                 f"write_dump      all custom {LAMMPS_FINAL} id type x y z vx vy vz modify sort id "
+                 "format float %.17g\n")
+        atomic_write_text(deck, text)
+        rows.append({"density": scene.density, "shear_rate": scene.shear_rate,
+                     "dissipation": scene.dissipation, "seed": seed, "deck": str(deck),
+                     "path": str(path)})
+    atomic_write_text(out / "lammps_decks.txt", "".join(r["deck"] + "\n" for r in rows))
+    return rows
 
 
 def execute_run(task: str, scene_dict: dict, seed: int, path: str) -> dict:

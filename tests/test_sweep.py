@@ -403,6 +403,47 @@ def test_blow_up_is_recorded(tmp_path):
     assert e["status"] == "failed" and "blow-up" in e["message"], e
 
 
+@pytest.mark.lammps
+def test_lammps_decks_round_trip(tmp_path, monkeypatch, cli):
+    """Export decks for the runs not done, run them in LAMMPS, record them with --from-lammps."""
+    from md.lammps import import_lammps, lammps_available
+
+    if not lammps_available():
+        pytest.skip("the lammps wheel is not installed")
+    import types
+
+    args = ["sweep", "--density", "0.305", "--shear-rate", "0.1", "--dissipation", "1", "--seeds", "2",
+            "--N", "300", "--steps", "50", "--set", "equilibration_time=0.5", "--out", str(tmp_path)]
+    r = cli("md", *args, "--export-lammps", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["count"] == 2 and Path(d["list"]).read_text().split() == [e["deck"] for e in d["decks"]]
+    grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0, 1),
+                     base=MDScene(N=300, steps=50, equilibration_time=0.5))
+    frames = []
+    monkeypatch.setitem(sys.modules, "md.analysis.phases",
+                        types.SimpleNamespace(classify=lambda f: frames.append(f) or "droplet"))
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="lammps")  # decks not run yet
+    assert res["counts"]["failed"] == 2 and "run the exported deck first" in res["runs"][0]["message"]
+    lammps = import_lammps()
+    for e in d["decks"]:
+        assert Path(e["path"]).parent == Path(e["deck"]).parent.parent.parent
+        monkeypatch.chdir(Path(e["deck"]).parent)
+        lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none"])
+        lmp.file("deck.in")
+        lmp.close()
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="lammps")
+    assert res["counts"] == {"done": 2, "failed": 0, "skipped": 0, "total": 2}, res["runs"]
+    assert [f.N for f in frames] == [300, 300] and not np.array_equal(frames[0].positions, frames[1].positions)
+    for f in frames:  # the Lees-Edwards offset of 50 (+1, LAMMPS's clock) steps of shear
+        assert f.step == 51 and np.isfinite(f.velocities).all()
+        L = grid.base.box_length
+        expect = (0.1 * L * 51 * grid.base.dt + L / 2) % L - L / 2
+        assert abs(f.shear_offset - expect) < 1e-9 * L
+    r = cli("md", *args, "--export-lammps", "--json")
+    assert json.loads(r.stdout)["count"] == 0  # everything is done now
+
+
 # ---- the real engine and classifier -----------------------------------------------------------
 @pytest.mark.slow
 def test_real_engine_tiny_sweep(tmp_path):
