@@ -1,0 +1,293 @@
+"""Fit of the tracer model's parameters to measured rotated moments (paper Sec. III B, Fig. moment).
+
+Model (kramers.analytic, the verified first-order solution; App. D-E with the node angle psi)::
+
+    f(p) = kappa^2 [f00 + a f1_01 sin(phi - psi) + g f2_10 sin 2(phi - psi)](kappa p)
+    g = gamma-dot / (D kappa^2),   a = eps A / kappa^4
+
+Its Cartesian moments M_ab = <p_y^a p_z^b> (a + b = n = 2, 3, 4) follow from the exact radial
+moments :func:`kramers.analytic.radial_moment` and exact angular averages; the rotated moments
+of the paper (Eqs. 2nd_y - 4th_z, with the verified kappa^-7 in the third moments) are linear
+combinations of them. The measured quantity is the Cartesian moment tensor of the slab
+(md.analysis.RotatedMoments.tensor) with its covariance; the fit minimises
+(data - model)^T C^-1 (data - model) over (kappa, D, eps A, psi) at the given shear rate, and
+the parameter covariance is (J^T C^-1 J)^-1 (one-sigma standard errors, not rescaled by chi^2).
+
+``centered=True`` (default) compares with central moments, as the MD measures the fluctuation
+about the local mean velocity: to first order the model's mean <p_y'> = -27 eps A kappa^-5
+sin(theta - psi) shifts the third moments to -522 eps A kappa^-7 sin(theta - psi) (instead of
+-765), the second and fourth are unchanged. ``centered=False`` fits the raw moments as the paper
+did. ``shared_psi=False`` lets the shear term and the gradient term have separate node angles
+(the paper notes that the nodes of the second/fourth moments and of the third do not agree).
+
+With the interface steepness eps (md.analysis.interface) A = (eps A) / eps; mu F0 = kappa D.
+:func:`predicted_vdfs` gives P(u_y), P(u_z) of the fitted model (analytic; FEM when asked) and
+the goodness of fit chi^2/dof against the measured histograms with their errors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from kramers.common import ParameterError, check_real
+
+__all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "predicted_vdfs"]
+
+_NPHI = 64
+_PHI = 2 * np.pi * np.arange(_NPHI) / _NPHI
+
+
+def _radial(order: str, n: int) -> float:
+    from kramers.analytic import radial_moment
+
+    return radial_moment(order, n)
+
+
+def model_cartesian_moments(n: int, kappa: float, D: float, epsA: float, psi: float,
+                            shear_rate: float, psi_grad: float | None = None,
+                            centered: bool = True) -> np.ndarray:
+    """[M_(n-k, k)] for k = 0..n of the first-order model, in physical units (m = 1)."""
+    g = shear_rate / (D * kappa**2)
+    a = epsA / kappa**4
+    pg = psi if psi_grad is None else psi_grad
+    c, s = np.cos(_PHI), np.sin(_PHI)
+    ang0 = np.ones_like(_PHI)
+    ang1 = np.sin(_PHI - pg)
+    ang2 = np.sin(2 * (_PHI - psi))
+    r0, r1, r2 = _radial("00", n), _radial("01", n), _radial("10", n)
+    out = np.empty(n + 1)
+    for k in range(n + 1):
+        w = c ** (n - k) * s**k
+        out[k] = (r0 * np.mean(w * ang0) + a * r1 * np.mean(w * ang1) + g * r2 * np.mean(w * ang2))
+    if centered and n >= 3:
+        # first order: c_ab = M_ab - a mu_y M0_(a-1,b) - b mu_z M0_(a,b-1), M0 isotropic
+        mu_y = a * _radial("01", 1) * np.mean(c * ang1)
+        mu_z = a * _radial("01", 1) * np.mean(s * ang1)
+        r0m = _radial("00", n - 1)
+        for k in range(n + 1):
+            aa, bb = n - k, k
+            m1 = r0m * np.mean(c ** (aa - 1) * s**bb) if aa >= 1 else 0.0
+            m2 = r0m * np.mean(c**aa * s ** (bb - 1)) if bb >= 1 else 0.0
+            out[k] -= aa * mu_y * m1 + bb * mu_z * m2
+    return out / kappa**n
+
+
+@dataclass
+class TracerFit:
+    kappa: float
+    D: float
+    epsA: float
+    psi: float
+    kappa_err: float
+    D_err: float
+    epsA_err: float
+    psi_err: float
+    psi_grad: float | None
+    psi_grad_err: float | None
+    shear_rate: float
+    chi2_dof: float
+    dof: int
+    centered: bool
+    covariance: np.ndarray
+    orders: tuple
+    eps: float | None = None
+    eps_err: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def friction_force(self) -> float:
+        """mu F0 = kappa D."""
+        return self.kappa * self.D
+
+    @property
+    def A(self) -> float | None:
+        return None if not self.eps else self.epsA / self.eps
+
+    @property
+    def A_err(self) -> float | None:
+        if not self.eps:
+            return None
+        rel = (self.epsA_err / self.epsA) ** 2 if self.epsA else 0.0
+        rel += (self.eps_err / self.eps) ** 2 if self.eps_err else 0.0
+        return abs(self.A) * math.sqrt(rel)
+
+    @property
+    def g(self) -> float:
+        return self.shear_rate / (self.D * self.kappa**2)
+
+    @property
+    def a(self) -> float:
+        return self.epsA / self.kappa**4
+
+    def model_moments(self, n: int) -> np.ndarray:
+        return model_cartesian_moments(n, self.kappa, self.D, self.epsA, self.psi, self.shear_rate,
+                                       self.psi_grad, self.centered)
+
+    def rotated(self, n: int, theta, axis: str = "y") -> np.ndarray:
+        from md.analysis.vdf import rotation_weights
+
+        return rotation_weights(n, theta, axis) @ self.model_moments(n)
+
+    def solution(self):
+        """The fitted kramers.analytic.PerturbativeSolution (psi of the shear term)."""
+        from kramers.analytic import PerturbativeSolution
+
+        return PerturbativeSolution(g=self.g, a=self.a, psi=self.psi, kappa=self.kappa)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["covariance"] = np.asarray(self.covariance).tolist()
+        d.update(friction_force=self.friction_force, A=self.A, A_err=self.A_err, g=self.g, a=self.a)
+        return d
+
+
+def _unpack(p, shared):
+    if shared:
+        return p[0], p[1], p[2], p[3], None
+    return p[0], p[1], p[2], p[3], p[4]
+
+
+def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: float | None = None,
+               centered: bool | None = None, shared_psi: bool = True, orders=None) -> TracerFit:
+    """Fit (kappa, D, eps A, psi) to a :class:`md.analysis.RotatedMoments` (or to a tuple
+    (vector, covariance, labels) of Cartesian moments). ``shear_rate``: gamma-dot of the model
+    (the global or the local one at the interface). ``centered`` defaults to the
+    RotatedMoments' own ``center`` setting."""
+    gd = check_real("shear_rate", shear_rate)
+    if isinstance(moments, tuple):
+        vec, cov, labels = moments
+        centered = True if centered is None else centered
+    else:
+        vec, cov, labels = moments.tensor()
+        centered = moments.center if centered is None else centered
+    vec, cov = np.asarray(vec, float), np.asarray(cov, float)
+    orders = sorted({n for n, _ in labels}) if orders is None else list(orders)
+    sel = [i for i, (n, _) in enumerate(labels) if n in orders]
+    vec, cov = vec[sel], cov[np.ix_(sel, sel)]
+    labels = [labels[i] for i in sel]
+    if 2 not in orders:
+        raise ParameterError("orders", orders, "a set containing 2 (kappa needs the second moments)")
+    if not np.all(np.isfinite(vec)) or not np.all(np.isfinite(cov)):
+        raise ParameterError("moments", "non-finite", "finite moments and covariance")
+    try:
+        Lc = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        Lc = np.diag(np.sqrt(np.maximum(np.diag(cov), 1e-300)))
+    ords = sorted({n for n, _ in labels})
+
+    def model(p):
+        k, D, eA, psi, pg = _unpack(p, shared_psi)
+        parts = {n: model_cartesian_moments(n, k, D, eA, psi, gd, pg, centered) for n in ords}
+        return np.array([parts[n][kk] for n, kk in labels])
+
+    def resid(p):
+        return np.linalg.solve(Lc, vec - model(p))
+
+    # starting values from the second (and third) moments
+    M = {lab: v for lab, v in zip(labels, vec, strict=True)}
+    m20, m11, m02 = M[(2, 0)], M[(2, 1)], M[(2, 2)]
+    k0 = math.sqrt(6.0 / max(m20 + m02, 1e-12))
+    gs, gc = k0**2 * (m20 - m02) / 15.0, -2.0 * k0**2 * m11 / 15.0
+    psi0 = 0.5 * math.atan2(gs, gc)
+    g0 = max(math.hypot(gs, gc), 1e-3)
+    D0 = abs(gd) / (g0 * k0**2) if gd != 0 else 1.0
+    if 3 in ords:
+        m30, m03 = M[(3, 0)], M[(3, 3)]
+        c3 = 522.0 if centered else 765.0
+        a0 = k0**3 * math.hypot(m30, m03) / c3
+        # <p_y^3> = c3 a sin(psi) / k^3, <p_z^3> = -c3 a cos(psi) / k^3
+        psi_a0 = math.atan2(m30, -m03)
+    else:
+        a0, psi_a0 = 0.0, psi0
+    best = None
+    for pa in {psi_a0, psi0}:
+        p0 = [k0, D0, a0 * k0**4, pa] + ([] if shared_psi else [psi_a0])
+        if not shared_psi:
+            p0[3] = psi0
+        lo = [1e-3, 1e-6, -np.inf, -4 * np.pi] + ([] if shared_psi else [-4 * np.pi])
+        hi = [1e3, 1e6, np.inf, 4 * np.pi] + ([] if shared_psi else [4 * np.pi])
+        try:
+            r = least_squares(resid, p0, bounds=(lo, hi), x_scale="jac", max_nfev=4000)
+        except ValueError:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        raise ParameterError("moments", "tensor", "moments a least-squares fit can start from")
+    J = best.jac
+    try:
+        pcov = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        pcov = np.linalg.pinv(J.T @ J)
+    perr = np.sqrt(np.maximum(np.diag(pcov), 0.0))
+    dof = max(len(vec) - len(best.x), 1)
+    chi2 = float(2 * best.cost) / dof
+    k, D, eA, psi, pg = _unpack(best.x, shared_psi)
+    wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi
+    psi = wrap(psi)
+    pg = None if pg is None else wrap(pg)
+    return TracerFit(float(k), float(D), float(eA), float(psi), float(perr[0]), float(perr[1]),
+                     float(perr[2]), float(perr[3]), None if pg is None else float(pg),
+                     None if pg is None else float(perr[4]), gd, chi2, dof, bool(centered), pcov,
+                     tuple(ords), eps, eps_err)
+
+
+class _Rotated:
+    """A q-density rotated by psi: f_psi(q) = f(R(-psi) q) (for the FEM solution)."""
+
+    def __init__(self, sol, psi):
+        self.sol, self.c, self.s = sol, math.cos(psi), math.sin(psi)
+
+    def evaluate(self, qy, qz):
+        qy, qz = np.asarray(qy, float), np.asarray(qz, float)
+        return self.sol.evaluate(self.c * qy + self.s * qz, -self.s * qy + self.c * qz)
+
+
+def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = False,
+                   fem_tol: float = 1e-4) -> dict:
+    """P(u_y), P(u_z) of the fitted model beside the measured histograms of ``vdf`` (a SlabVDF
+    or RotatedMoments; slab index ``slab``), with chi^2/dof over bins with counts >= 5.
+
+    With ``fit.centered`` the model marginals are shifted by the model's mean velocity (the
+    measured u are fluctuations about the slab mean). ``fem=True`` adds the FEM solution of
+    kramers.fem at the same (g, a), rotated by psi (it has no node angle of its own).
+    """
+    from kramers.observables import marginal
+
+    if u is None:
+        u = vdf.bin_centers if vdf is not None else np.linspace(-5, 5, 101)
+    u = np.asarray(u, float)
+    sol = fit.solution()
+    mk = sol.mass * sol.kappa
+    mean = {"y": 0.0, "z": 0.0}
+    if fit.centered:
+        m1 = model_cartesian_moments(1, fit.kappa, fit.D, fit.epsA, fit.psi, fit.shear_rate,
+                                     fit.psi_grad, centered=False)
+        mean = {"y": float(m1[0]), "z": float(m1[1])}
+    out = {"u": u, "analytic": {}, "units": "per unit velocity (m = 1)"}
+    for ax in ("y", "z"):
+        out["analytic"][ax] = sol.marginal_velocity(ax, u + mean[ax])
+    if fem:
+        from kramers.fem import solve
+
+        fs = solve(g=fit.g, nu=0.0, a=fit.a, tol=fem_tol)
+        rot = _Rotated(fs, fit.psi)
+        out["fem"] = {ax: mk * marginal(rot.evaluate, ax, mk * (u + mean[ax])) for ax in ("y", "z")}
+    if vdf is not None:
+        pdf, err = vdf.pdf()
+        counts = vdf.bin_counts
+        out["measured"] = {}
+        out["chi2_dof"] = {}
+        for i, ax in ((1, "y"), (2, "z")):
+            p, e, c = pdf[slab, i], err[slab, i], counts[slab, i]
+            ok = (c >= 5) & np.isfinite(e) & (e > 0)
+            out["measured"][ax] = {"pdf": p, "stderr": e}
+            for kind in ("analytic", "fem"):
+                if kind in out:
+                    r = (p[ok] - out[kind][ax][ok]) / e[ok]
+                    out["chi2_dof"][f"{kind}_{ax}"] = float(np.sum(r**2) / max(ok.sum(), 1))
+    return out

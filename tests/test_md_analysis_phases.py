@@ -1,0 +1,77 @@
+"""Phase classifier (md.analysis.phases) on synthetic configurations of the nine patterns of the
+paper's Fig. steady, with random Lees-Edwards offsets and random translations."""
+
+import numpy as np
+import pytest
+
+from kramers.common import ParameterError
+from md.analysis import NotComputedError
+from md.analysis.phases import PHASES, PhaseClassifier, classify, components, otsu_threshold
+from md.analysis.synthetic import PATTERN_SHAPES, pattern_frame
+from md.frame import Frame
+
+
+@pytest.mark.parametrize("pattern", list(PATTERN_SHAPES))
+def test_nine_patterns_with_shift_and_translation(pattern):
+    rng = np.random.default_rng(abs(hash(pattern)) % 2**32)
+    for trial in range(2):
+        L = 16.0
+        delta = rng.uniform(-L / 2, L / 2)
+        center = rng.uniform(-L / 2, L / 2, 3)
+        f = pattern_frame(pattern, L=L, delta=delta, center=center, seed=trial, fraction=0.3)
+        r = classify(f)
+        assert r.label == pattern, (trial, delta, center, r.reason, r.variants)
+        assert r.confidence >= 0.6
+        assert r.label in PHASES
+
+
+def test_lees_edwards_matters():
+    # a cylinder along x lying on the z boundary with delta = L/2: across the boundary it
+    # continues shifted by L/2 in y. A plain periodic analysis (delta ignored) joins the wrong
+    # halves and sees something else.
+    L = 16.0
+    f = pattern_frame("cylinder", L=L, delta=L / 2, center=(0.0, 3.0, 7.9), fraction=0.2, seed=3)
+    assert classify(f).label == "cylinder"
+    naive = Frame(f.positions, f.velocities, L, shear_offset=0.0)
+    assert classify(naive).label != "cylinder"
+
+
+def test_wrap_rank_of_simple_masks():
+    M = 8
+    m = np.zeros((M, M, M), bool)
+    m[2:4, 2:4, 2:4] = True
+    assert components(m, 0.0)[0]["rank"] == 0
+    m[:] = False
+    m[:, 3:5, 3:5] = True  # a rod along x
+    c = components(m, 0.0)[0]
+    assert c["rank"] == 1 and c["size"] == 4 * M
+    m[:] = False
+    m[:, :, 3:5] = True  # a slab normal to z
+    assert components(m, 2.5)[0]["rank"] == 2
+    assert components(~m, 2.5)[0]["rank"] == 2
+
+
+def test_otsu_separates_two_modes():
+    rng = np.random.default_rng(0)
+    v = np.concatenate([rng.normal(0.05, 0.01, 700), rng.normal(0.8, 0.05, 300)])
+    t = otsu_threshold(v)
+    assert 0.1 < t < 0.65
+
+
+def test_classifier_accumulates_and_raises_before_compute():
+    pc = PhaseClassifier(variants=False)
+    with pytest.raises(NotComputedError):
+        _ = pc.labels
+    for s in range(2):
+        pc.compute(pattern_frame("droplet+gas", seed=s, fraction=0.2))
+    assert pc.labels == ["droplet+gas"] * 2 and pc.majority == ("droplet+gas", 1.0)
+    pc.compute(pattern_frame("plate", seed=0), reset=True)
+    assert pc.frames == 1 and pc.label == "plate"
+
+
+def test_bad_input():
+    f = pattern_frame("uniform", L=12.0, n_dense=0.3)
+    with pytest.raises(ParameterError):
+        classify(f, cell=-1.0)
+    with pytest.raises(ParameterError):
+        classify(np.zeros((5, 3)))
