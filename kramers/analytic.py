@@ -102,6 +102,22 @@ def _cos_power_mean(n: int) -> float:
     return math.comb(n, n // 2) / 2.0**n
 
 
+def _first_negative_interval(c1: float, c2: float, c3: float) -> tuple[float, float]:
+    """(q_neg, q_pos) of the first interval where 1 + c1 q + c2 q^2 + c3 q^3 < 0 for q > 0."""
+    coeffs = np.trim_zeros([float(c3), float(c2), float(c1), 1.0], "f")
+    if len(coeffs) == 1:
+        return math.inf, math.nan
+    roots = np.roots(coeffs)
+    real = np.sort(roots[(np.abs(roots.imag) <= 1e-12 * np.maximum(1, np.abs(roots)))
+                         & (roots.real > 0)].real)
+    poly = np.poly1d(coeffs)
+    # sign changes only (skip double roots where the bracket touches zero)
+    crossings = [r for r in real if poly(r * (1 - 1e-9)) * poly(r * (1 + 1e-9)) < 0]
+    if not crossings:
+        return math.inf, math.nan
+    return float(crossings[0]), float(crossings[1]) if len(crossings) > 1 else math.inf
+
+
 @dataclass(frozen=True)
 class NegativeRegion:
     """Where the truncated first-order density is negative, along rays phi.
@@ -110,7 +126,7 @@ class NegativeRegion:
     ``q_pos[i]``: where it turns positive again (inf if it stays negative; nan if never negative);
     a cubic bracket can have a second negative interval beyond q_pos, which
     :meth:`PerturbativeSolution.negative_mask` includes. ``q_neg_min``: below this radius the
-    density is positive in every direction.
+    density is positive in every direction (minimised over all phi, not only the given rays).
     """
 
     phi: np.ndarray
@@ -248,18 +264,27 @@ class PerturbativeSolution(DensityObservables):
         q_neg = np.full(phi.shape, np.inf)
         q_pos = np.full(phi.shape, np.nan)
         for i in np.ndindex(phi.shape):
-            coeffs = np.trim_zeros([c3[i], c2[i], c1[i], 1.0], "f")
-            roots = np.roots(coeffs) if len(coeffs) > 1 else np.array([])
-            real = np.sort(roots[(np.abs(roots.imag) <= 1e-12 * np.maximum(1, np.abs(roots)))
-                                 & (roots.real > 0)].real)
-            poly = np.poly1d(coeffs)
-            # sign changes only (skip double roots where the bracket touches zero)
-            crossings = [r for r in real if poly(r * (1 - 1e-9)) * poly(r * (1 + 1e-9)) < 0]
-            if crossings:
-                q_neg[i] = crossings[0]
-                q_pos[i] = crossings[1] if len(crossings) > 1 else np.inf
-        return NegativeRegion(phi=phi, q_neg=q_neg, q_pos=q_pos,
-                              q_neg_min=float(np.min(q_neg)) if q_neg.size else math.inf)
+            q_neg[i], q_pos[i] = _first_negative_interval(c1[i], c2[i], c3[i])
+        return NegativeRegion(phi=phi, q_neg=q_neg, q_pos=q_pos, q_neg_min=self._q_neg_min())
+
+    def _q_neg_min(self) -> float:
+        """min over phi of q_neg(phi): a 720-ray scan refined by a bounded scalar minimisation."""
+        if self.a == 0 and self.g == 0:
+            return math.inf
+        from scipy.optimize import minimize_scalar
+
+        def qn(ph):
+            return _first_negative_interval(*self._bracket_coefficients(ph))[0]
+
+        grid = 2 * np.pi * np.arange(720) / 720
+        vals = np.array([qn(p) for p in grid])
+        if not np.isfinite(vals).any():
+            return math.inf
+        k = int(np.argmin(vals))
+        h = 2 * np.pi / 720
+        res = minimize_scalar(lambda p: min(qn(p), 1e300), bounds=(grid[k] - h, grid[k] + h),
+                              method="bounded", options={"xatol": 1e-12})
+        return float(min(res.fun, vals[k]))
 
     def negative_mask(self, qy, qz):
         """Boolean mask: True where the first-order density is negative (broadcasting)."""

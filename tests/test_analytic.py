@@ -512,7 +512,8 @@ def test_negative_region_is_where_density_changes_sign():
     q = np.linspace(0, 30, 301)
     for ph in reg.phi[~finite]:
         assert np.all(s.evaluate_polar(q, ph) >= 0)
-    assert reg.q_neg_min == pytest.approx(reg.q_neg[finite].min())
+    dense = s.negative_region(nphi=4000)
+    assert reg.q_neg_min <= dense.q_neg.min() <= reg.q_neg_min * (1 + 1e-6)
     qy, qz = np.meshgrid(np.linspace(-20, 20, 81), np.linspace(-20, 20, 81))
     mask = s.negative_mask(qy, qz)
     assert mask.any() and not mask[np.hypot(qy, qz) < reg.q_neg_min * 0.99].any()
