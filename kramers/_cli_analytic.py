@@ -58,7 +58,12 @@ def _run(args) -> dict:
         closed = sol.closed_form_rotated_moments(theta, ORDERS)
         quad = sol.rotated_moments(theta, ORDERS)
     with Timer() as t_marg:
-        marg = {"x": x, "y": sol.marginal("y", x), "z": sol.marginal("z", x)}
+        marg = {"x": x, "y": sol.marginal("y", x), "z": sol.marginal("z", x),
+                "method": "quadrature (sinh substitution, Gauss-Legendre); closed_form: Bessel K",
+                "closed_form": {"y": sol.closed_form_marginal("y", x),
+                                "z": sol.closed_form_marginal("z", x)}}
+        marg["max_abs_difference"] = max(float(np.max(np.abs(marg[a] - marg["closed_form"][a])))
+                                         for a in "yz")
     with Timer() as t_neg:
         neg = sol.negative_region(nphi=rays)
         neg_mass = sol.negative_mass()
@@ -101,6 +106,8 @@ def _text(res: dict) -> str:
         out.append(f"{th[i] / np.pi:8.4f}   " + "  ".join(
             f"{res['moments']['closed_form'][k][i]:10.5g}" for k in res["moments"]["closed_form"]))
     out.append(f"closed form vs quadrature: max |difference| = {res['moments']['max_abs_difference']:.2e}")
+    out.append(f"marginals: quadrature vs Bessel-K closed form, max |difference| = "
+               f"{res['marginals']['max_abs_difference']:.2e}")
     out.append("summary: " + ", ".join(f"{k} = {v:.6g}" for k, v in
                                        res["summary_moments"]["quadrature"].items()))
     nr = res["negative_region"]

@@ -237,6 +237,37 @@ class PerturbativeSolution(DensityObservables):
         return {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": -7.5 * self.g * math.cos(2 * self.psi),
                 "mass": 1.0}
 
+    def closed_form_marginal(self, axis: str, x):
+        """P(q_y = x) or P(q_z = x) exactly, with modified Bessel functions (App. F in closed form).
+
+        With J_k(x) = int exp(-r) r^k dt, r = sqrt(x^2 + t^2), t = |x| sinh s gives
+        J_0 = 2|x| K_1, J_1 = x^2 (K_0 + K_2), J_2 = (|x|^3/2)(3 K_1 + K_3) (argument |x|;
+        J_k(0) = 2 k!); the terms odd in t drop out::
+
+            P_y = [J_0 + (a/3) x sin(psi) (3J_0 + J_1 + J_2) + (g/4) sin(2psi) (2x^2 J_0 - J_2)] / (2 pi)
+            P_z = [J_0 - (a/3) x cos(psi) (3J_0 + J_1 + J_2) + (g/4) sin(2psi) (J_2 - 2x^2 J_0)] / (2 pi)
+        """
+        from scipy.special import kve
+
+        axis = check_choice("axis", axis, ("y", "z"))
+        x = np.asarray(x, dtype=float)
+        if not np.all(np.isfinite(x)):
+            raise ParameterError("x", "non-finite", "finite numbers")
+        ax = np.abs(x)
+        zero = ax == 0
+        z = np.where(zero, 1.0, ax)
+        e = np.exp(-z)
+        k0, k1, k2, k3 = (kve(nu, z) for nu in (0, 1, 2, 3))
+        j0 = np.where(zero, 2.0, 2 * z * k1 * e)
+        j1 = np.where(zero, 2.0, z * z * (k0 + k2) * e)
+        j2 = np.where(zero, 4.0, 0.5 * z**3 * (3 * k1 + k3) * e)
+        s, c, s2 = math.sin(self.psi), math.cos(self.psi), math.sin(2 * self.psi)
+        odd = (self.a / 3.0) * x * (3 * j0 + j1 + j2)
+        even = (self.g / 4.0) * s2 * (2 * x * x * j0 - j2)
+        if axis == "y":
+            return (j0 + odd * s + even) / (2 * np.pi)
+        return (j0 - odd * c - even) / (2 * np.pi)
+
     # ---- negative region ------------------------------------------------------------------
     def _bracket_coefficients(self, phi):
         """f = f00 (1 + c1 q + c2 q^2 + c3 q^3) along the ray phi."""

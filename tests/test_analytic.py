@@ -394,13 +394,26 @@ def test_marginals_against_mpmath():
         xs = [0.0, 1e-6, 0.3, -1.2, 2.0, 5.0]
         for axis in "yz":
             got = s.marginal(axis, np.array(xs))
-            for x, v in zip(xs, got, strict=True):
+            exact = s.closed_form_marginal(axis, np.array(xs))
+            for x, v, w in zip(xs, got, exact, strict=True):
                 X = mp.mpf(x)
                 line = (lambda t, X=X: f(X, t)) if axis == "y" else (lambda t, X=X: f(t, X))
                 ref = mp.quad(line, [-mp.inf, -1, 0, 1, mp.inf])
                 assert abs(v - ref) <= 1e-10 * abs(ref), (axis, x)
+                assert abs(w - ref) <= 1e-12 * abs(ref), (axis, x)
     finally:
         mp.mp.dps = 15
+
+
+def test_closed_form_marginal_matches_quadrature_on_a_grid():
+    """Bessel-K closed form vs the sinh-substituted quadrature, x in [-40, 40] and near 0."""
+    s = PerturbativeSolution(g=0.15, a=0.02, psi=-0.8)
+    x = np.concatenate([np.linspace(-40, 40, 161), [0.0, 1e-12, -1e-9, 1e-5]])
+    for axis in "yz":
+        q, c = s.marginal(axis, x), s.closed_form_marginal(axis, x)
+        big = np.abs(c) > 1e-3 * np.exp(-np.abs(x))  # away from the sign changes of the tails
+        np.testing.assert_allclose(q[big], c[big], rtol=1e-11)
+        np.testing.assert_allclose(q, c, rtol=0, atol=1e-14)
 
 
 def test_marginals_integrate_to_mass_and_mean():
@@ -558,6 +571,8 @@ def test_cli_analytic_json(cli):
     np.testing.assert_allclose(cf["y3"], s.closed_form_moment(3, np.array(out["theta"])), rtol=1e-12)
     np.testing.assert_allclose(qd["z4"], cf["z4"], rtol=1e-10)
     assert len(out["marginals"]["y"]) == 21
+    np.testing.assert_allclose(out["marginals"]["z"], s.closed_form_marginal("z", np.array(out["marginals"]["x"])),
+                               rtol=1e-10)
     assert out["summary_moments"]["quadrature"]["mass"] == pytest.approx(1.0, abs=1e-12)
     assert out["negative_region"]["q_neg_min"] > 0
 
