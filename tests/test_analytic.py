@@ -588,5 +588,11 @@ def test_cli_analytic_physical_scene(cli):
     assert out["meta"]["scene"]["kappa"] == 2.0
     sc = SCENE.replace(kappa=2.0)
     assert out["parameters"]["g"] == pytest.approx(sc.shear_rate / (sc.diffusion * 4))
+    r = cli("kramers", "analytic", "--scene", "interface-tracer", "--set", "temperature=0.5", "--g", "0.05",
+            "--json", "--theta-points", "3", "--marginal-points", "5")
+    out = json.loads(r.stdout)
+    assert out["physical"]["kappa"] == pytest.approx(math.sqrt(3 / 0.5))  # FDR input
+    assert out["parameters"]["g"] == 0.05  # --g overrides the reduced shear of the scene
+    assert out["parameters"]["a"] == pytest.approx(SCENE.eps * SCENE.gradient / 36.0)
     bad = cli("kramers", "analytic", "--theta-points", "1")
     assert bad.returncode == 2 and "theta-points" in bad.stderr and "Traceback" not in bad.stderr
