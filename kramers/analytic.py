@@ -67,8 +67,8 @@ def f1_01(q):
     """First order in the gradient, per unit a: -q (3 + q + q^2) exp(-q) / (6 pi) (App. D).
 
     Solves (d^2/dq^2 + (1 + 1/q) d/dq + 1/q - 1/q^2) h = (q^2 - 2 q) exp(-q) / (2 pi),
-    Eq. (f01_1) in q-units; the paper's f_1^(0,1)(p) = kappa^2 (eps A / kappa^4)^-1 eps ...,
-    i.e. eps f_1^(0,1)(p) = kappa^2 a f1_01(kappa p).
+    Eq. (f01_1) in q-units. The paper's physical f_1^(0,1)(p) relates to it by
+    eps f_1^(0,1)(p) = kappa^2 a f1_01(kappa p).
     """
     q = np.asarray(q, dtype=float)
     return -q * (3 + q + q * q) * np.exp(-q) / (6 * np.pi)
