@@ -272,6 +272,16 @@ def _phase_label(result: Any) -> str:
     raise RuntimeError(f"cannot read a phase label from the classifier's {type(result).__name__}")
 
 
+def _classification(result: Any) -> Any:
+    """What the classifier says beyond the label (reason, confidence, margins), JSON-able."""
+    if hasattr(result, "to_dict"):
+        try:
+            return to_jsonable(result.to_dict())
+        except Exception:  # noqa: BLE001 -- details are optional
+            return None
+    return to_jsonable(result) if isinstance(result, Mapping) else None
+
+
 def _finished_engine_output(scene: MDScene, seed: int, out_dir: Path) -> dict | None:
     """The summary of an engine run already finished in ``out_dir`` (same scene and seed)."""
     try:
@@ -312,10 +322,12 @@ def run_point(scene: MDScene, seed: int, out_dir: Path) -> dict:
     except ImportError as e:
         raise RuntimeError(f"md.analysis.phases is not available ({e}); the MD output in "
                            f"{out_dir} is kept and reused by the next sweep") from None
-    phase = _phase_label(classify(frame))
+    verdict = classify(frame)
+    phase = _phase_label(verdict)
     if isinstance(summary, Mapping):
         summary = {k: v for k, v in summary.items() if k not in ("frame", "final_frame", "scene")}
         summary["reused_engine_output"] = reused
+        summary["classification"] = _classification(verdict)
     return {"phase": phase, "summary": to_jsonable(summary)}
 
 
@@ -379,8 +391,10 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
         from md.analysis.phases import classify
     except ImportError as e:
         raise RuntimeError(f"md.analysis.phases is not available ({e})") from None
-    return {"phase": _phase_label(classify(frame)),
-            "summary": {"source": "lammps", "dump": str(dump), "step": frame.step, "N": frame.N}}
+    verdict = classify(frame)
+    return {"phase": _phase_label(verdict),
+            "summary": {"source": "lammps", "dump": str(dump), "step": frame.step, "N": frame.N,
+                        "classification": _classification(verdict)}}
 
 
 #: name -> task function; a name (not a function) travels to the workers.

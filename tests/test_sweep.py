@@ -8,7 +8,6 @@ exercised at a tiny size in a slow test.
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -447,18 +446,30 @@ def test_lammps_decks_round_trip(tmp_path, monkeypatch, cli):
 # ---- the real engine and classifier -----------------------------------------------------------
 @pytest.mark.slow
 def test_real_engine_tiny_sweep(tmp_path):
+    """The sweep on a real LocalCluster gives what a direct run of the engine and the classifier
+    gives for the same scene and seed (the workers run 1 numba thread each, this process more)."""
     pytest.importorskip("md.engine")
     pytest.importorskip("md.analysis.phases")
+    from md.analysis.phases import classify
+    from md.engine import simulate
+    from md.frame import Frame
+
     assert TASKS["md"].__name__ == "run_point"
-    base = MDScene(N=200, steps=200, equilibration_time=1.0)
+    base = MDScene(N=400, steps=400, equilibration_time=2.0)
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(0.01, 1.0), seeds=(0, 1), base=base)
-    res = run_sweep(grid, tmp_path, scheduler="local", workers=2, task="md")
-    assert res["counts"]["total"] == 4
+    res = run_sweep(grid, tmp_path / "sweep", scheduler="local", workers=2, task="md")
+    assert res["counts"] == {"done": 4, "failed": 0, "skipped": 0, "total": 4}, res["runs"]
     for e in res["runs"]:
         rec = load_result(e["path"])
-        assert rec is not None
-        assert rec["status"] == "done", rec["message"]
-        assert rec["phase"] in PHASES
-    again = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
-    assert again["counts"]["skipped"] == 4
-    assert math.isfinite(res["timings"]["sweep_seconds"])
+        assert rec["phase"] in PHASES and rec["summary"]["classification"]["phase"] == rec["phase"]
+        scene = MDScene.from_dict(rec["scene"])
+        direct = simulate(scene, e["seed"], out=tmp_path / f"direct{e['seed']}")
+        with np.load(tmp_path / f"direct{e['seed']}" / "final.npz") as d:
+            frame = Frame(d["positions"], d["velocities"], float(d["box_length"]),
+                          shear_offset=float(d["shear_offset"]), shear_rate=float(d["shear_rate"]))
+        with np.load(Path(e["path"]).with_suffix("") / "final.npz") as d:
+            assert np.allclose(d["positions"], frame.positions, rtol=0, atol=1e-6)
+        assert rec["summary"]["steps"] == direct["steps"] == 400
+        assert classify(frame).label == rec["phase"]
+    again = run_sweep(grid, tmp_path / "sweep", scheduler="synchronous", task="md")
+    assert again["counts"] == {"done": 0, "failed": 0, "skipped": 4, "total": 4}
