@@ -1,0 +1,77 @@
+"""Each notebook (jupytext percent script in notebooks/) runs headless at its small size.
+
+A notebook is a check: it asserts its own sanity numbers (exact limits, agreement between
+methods within standard errors) and fails with a non-zero exit status otherwise. Here each one
+runs in a subprocess with ``POWDERSHEAR_NB_OUT`` set to a temporary folder and ``CI=true``;
+the test asserts exit status 0, that every expected figure was written as a non-empty PNG, and
+that the notebook's summary file records only passed checks.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+NOTEBOOKS = {
+    "01_restitution": ["fig1_restitution.png", "restitution_speed.png"],
+}
+
+
+def run_notebook(name: str, out: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.pop("POWDERSHEAR_FULL", None)
+    env.update(POWDERSHEAR_NB_OUT=str(out), CI="true", MPLBACKEND="Agg",
+               PYTHONPATH=str(ROOT) + os.pathsep + env.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, str(ROOT / "notebooks" / f"{name}.py")],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env,
+                          stdin=subprocess.DEVNULL)
+
+
+@pytest.mark.notebook
+@pytest.mark.parametrize("name", sorted(NOTEBOOKS))
+def test_notebook_runs_small(name, tmp_path):
+    r = run_notebook(name, tmp_path)
+    assert r.returncode == 0, f"{name} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    for png in NOTEBOOKS[name]:
+        p = tmp_path / png
+        assert p.is_file(), f"{name} did not write {png}; wrote {sorted(x.name for x in tmp_path.iterdir())}"
+        data = p.read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 2000, f"{png} is not a real PNG"
+    summary = json.loads((tmp_path / f"{name}.json").read_text())
+    assert summary["size"] == "small"
+    assert summary["checks"], "the notebook checked nothing"
+    assert all(c["ok"] for c in summary["checks"])
+    assert "[FAILED]" not in r.stdout
+
+
+def test_notebooks_are_jupytext_percent_scripts():
+    """Every notebook opens as a notebook (jupytext) and has the size switch at the top."""
+    jupytext = pytest.importorskip("jupytext")
+    for name in NOTEBOOKS:
+        path = ROOT / "notebooks" / f"{name}.py"
+        nbk = jupytext.read(path)
+        kinds = {c.cell_type for c in nbk.cells}
+        assert {"markdown", "code"} <= kinds, name
+        src = path.read_text()
+        assert "_nbutil" in src and "SMALL" in src, name
+    helper = (ROOT / "notebooks" / "_nbutil.py").read_text()
+    assert 'os.environ.get("POWDERSHEAR_FULL", "0") != "1"' in helper
+
+
+def test_notebook_failure_is_reported(tmp_path):
+    """The notebooks' check() makes a failing sanity number a non-zero exit (a check can fail)."""
+    script = tmp_path / "failing.py"
+    nbdir = str(ROOT / "notebooks")
+    script.write_text(f"import sys\nsys.path.insert(0, {nbdir!r})\nimport _nbutil as nb\n"
+                      "nb.check(1 + 1 == 3, 'arithmetic', value=2.0)\n")
+    env = dict(os.environ, POWDERSHEAR_NB_OUT=str(tmp_path), CI="true",
+               PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert r.returncode != 0 and "arithmetic" in r.stderr and "[FAILED]" in r.stdout
