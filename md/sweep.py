@@ -33,6 +33,7 @@ deterministic stand-in used by the tests of the resume and fault logic.
 from __future__ import annotations
 
 import dataclasses
+import errno
 import fcntl
 import hashlib
 import json
@@ -543,7 +544,9 @@ def _lock(out: Path):
     fh = open(out / ".sweep.lock", "w")  # noqa: SIM115 -- held for the whole sweep
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except OSError as e:
+        if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            return fh  # a file system without flock (some parallel ones): go on unlocked
         fh.close()
         raise ParameterError("out", str(out), "a folder no other sweep is running on",
                              "locked by another sweep") from None
@@ -579,8 +582,11 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
         raise ParameterError("task", task, "one of " + ", ".join(TASKS))
     workers = check_int("workers", workers, 1, 100000)
     connect_timeout = check_real("connect_timeout", connect_timeout, 0.0, lo_open=True)
-    if not isinstance(scheduler, str) or not scheduler:
-        raise ParameterError("scheduler", scheduler, "local, threads, synchronous or an address")
+    if not isinstance(scheduler, str) or not (
+            scheduler in SCHEDULERS or ":" in scheduler or
+            (scheduler.endswith(".json") and os.path.exists(scheduler))):
+        raise ParameterError("scheduler", scheduler, "local, threads, synchronous, a scheduler "
+                             "address (tcp://host:port) or an existing scheduler file (*.json)")
     out = Path(out).resolve()  # workers elsewhere (another cwd, another node) write here too
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}

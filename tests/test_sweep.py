@@ -270,7 +270,8 @@ def test_a_dead_worker_is_recorded_as_failed(tmp_path, cli):
 
 @pytest.mark.parametrize("bad", [("--shear-rate", "0.1,x"), ("--dissipation=-1:1:0",), ("--density", "2"),
                                  ("--seeds", "0"), ("--workers", "0"), ("--set", "N=10"),
-                                 ("--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1")])
+                                 ("--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1"),
+                                 ("--scheduler", "lcoal"), ("--scheduler", "missing.json")])
 def test_cli_bad_input_exits_2(tmp_path, cli, bad):
     args = list(sweep_args(tmp_path, "--scheduler", "synchronous"))
     args += list(bad)
