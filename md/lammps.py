@@ -1,0 +1,574 @@
+"""The same scene in LAMMPS: input deck and data file export, a runner and a benchmark.
+
+The paper's model (Sec. II A, Eqs. (LJ) and (dashpot)) maps onto stock LAMMPS styles:
+
+* LJ truncated, not shifted, at r_c = 3 sigma: ``pair_style lj/cut 3.0`` (``pair_modify shift
+  no`` and no tail correction are LAMMPS's defaults; the deck says so explicitly).
+* the dashpot -zeta Theta(sigma - r)(v_ij . r_hat) r_hat: ``pair_style dpd/ext/tstat`` with
+  Tstart = Tstop = 0 (so the random force sigma_a = sqrt(2 k_B T gamma_a) vanishes),
+  ``pair_coeff * * dpd/ext/tstat zeta 0 0 0 1.0``, i.e. gamma_parallel = zeta, gamma_perp = 0,
+  exponents s_parallel = s_perp = 0 and cutoff sigma. LAMMPS's dissipative force is
+  -gamma_par w_par(r)^2 (r_hat . v_ij) r_hat with w_par = (1 - r/r_c)^s_par; at s = 0 the
+  weight is (1 - r/r_c)^0 = 1 inside the cutoff (C's ``pow(x, 0) = 1``), so w^2 = 1 and the
+  force is exactly the paper's dashpot for r < sigma (Theta(0) = 0 matches LAMMPS's strict
+  ``rsq < cutsq``). ``comm_modify vel yes`` gives ghost atoms velocities; with ``fix deform
+  ... remap v`` a ghost across the z boundary carries the velocity offset gamma-dot L e_y.
+* Lees-Edwards with Newtonian dynamics: a triclinic box with yz tilt = shear_offset,
+  ``fix deform 1 yz erate gamma-dot remap v flip yes`` (tilt(t) = tilt0 + gamma-dot L t) and
+  ``fix nve`` (velocity Verlet; the dashpot sees the half-step velocities).
+
+Observables are computed in the deck with our conventions (see docs/lammps.md): peculiar
+temperature T = sum m |v - gamma-dot z e_y|^2 / (3 N) with z measured from the box centre (LAMMPS's
+``compute temp/deform`` measures the streaming velocity from the box's lower z face, i.e. it is
+off by gamma-dot L / 2 along y for our centred profile, so the deck does not use it), potential
+energy per particle, and the pressure tensor split into kinetic (peculiar), LJ-virial and
+dashpot-virial parts; the shear stress is -P_yz.
+
+``import_lammps()`` preloads the ``mpich`` wheel's ``libmpi.so.12`` with ctypes, so the pip
+``lammps`` wheel imports without LD_LIBRARY_PATH.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kramers.common import ParameterError, atomic_write_text, check_int, check_real, toolkit_version
+from md.frame import Frame
+from md.io import _to_cell, _wrap_offset, to_cube
+from md.scene import MDScene
+
+__all__ = [
+    "THERMO_COLUMNS",
+    "lammps_available",
+    "import_lammps",
+    "write_lammps_data",
+    "lammps_deck",
+    "write_lammps_deck",
+    "run_lammps",
+    "LammpsRun",
+    "lammps_bench",
+    "parse_log",
+]
+
+#: Thermo columns of every deck (name in the result -> LAMMPS thermo keyword or variable).
+THERMO_COLUMNS = {
+    "step": "step",
+    "time": "v_t_since",
+    "temperature": "v_T_pec",
+    "potential_energy_per_particle": "v_pe_pp",
+    "shear_stress": "v_shear_stress",
+    "P_yz": "v_P_yz",
+    "P_yz_kinetic": "v_Pk_yz",
+    "P_yz_lj": "v_Plj_yz",
+    "P_yz_dashpot": "v_Pd_yz",
+    "P_xx": "v_P_xx",
+    "P_yy": "v_P_yy",
+    "P_zz": "v_P_zz",
+    "shear_offset": "yz",
+}
+
+_WCA_CUT = 2.0 ** (1.0 / 6.0)
+
+
+# --------------------------------------------------------------------------------------------
+# importing the wheel
+# --------------------------------------------------------------------------------------------
+def _libmpi_candidates() -> list[str]:
+    roots = {sys.prefix, sys.base_prefix, os.path.dirname(os.path.dirname(sys.executable))}
+    out = []
+    for root in roots:
+        for pat in ("lib/libmpi.so.12", "lib/libmpi.so", "lib/python*/site-packages/mpich*/lib*/libmpi.so*"):
+            out += sorted(glob.glob(os.path.join(root, pat)))
+    return out
+
+
+_LAMMPS_ERR: str | None = None
+_PRELOADED: list[str] = []
+
+
+def _preload_libmpi() -> None:
+    """Load libmpi.so.12 globally unless the dynamic loader already finds it."""
+    if _PRELOADED:
+        return
+    try:
+        ctypes.CDLL("libmpi.so.12", mode=ctypes.RTLD_GLOBAL)
+        _PRELOADED.append("libmpi.so.12 (system path)")
+        return
+    except OSError:
+        pass
+    for lib in _libmpi_candidates():
+        try:
+            ctypes.CDLL(lib, mode=ctypes.RTLD_GLOBAL)
+            _PRELOADED.append(lib)
+            return
+        except OSError:
+            continue
+
+
+def import_lammps():
+    """Import the ``lammps`` Python module, preloading the mpich wheel's libmpi first.
+
+    The pip wheel's liblammps.so needs libmpi.so.12, which the ``mpich`` wheel installs into
+    ``<prefix>/lib``; that folder is not on the loader's path, and the module loads the library
+    only when an instance is made, so the preload happens here, before any instance.
+    """
+    global _LAMMPS_ERR
+    # OpenMP threads that spin while waiting cost LAMMPS 10-30x on a shared, loaded machine
+    # (measured: 400 steps of 300 atoms, 2 threads: 20 s spinning, 0.7 s passive)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    _preload_libmpi()
+    try:
+        import lammps
+
+        return lammps
+    except (ImportError, OSError) as e:
+        _LAMMPS_ERR = str(e)
+    raise ParameterError("lammps", "not importable", "the optional wheels: pip install lammps mpich",
+                         _LAMMPS_ERR or "")
+
+
+def lammps_available() -> bool:
+    """True if the wheel imports and an instance can be made (libmpi found)."""
+    try:
+        mod = import_lammps()
+        lmp = mod.lammps(cmdargs=["-screen", "none", "-log", "none", "-nocite"])
+        lmp.close()
+    except (ParameterError, OSError, Exception):
+        return False
+    return True
+
+
+# --------------------------------------------------------------------------------------------
+# data file and deck
+# --------------------------------------------------------------------------------------------
+def write_lammps_data(frame: Frame, path, triclinic: bool | None = None) -> Path:
+    """A LAMMPS data file (atom_style atomic) of a Frame: box [-L/2, L/2)^3 with yz tilt.
+
+    Atom ids are 1..N in the frame's row order (LAMMPS wants positive ids; ``frame.ids`` may
+    start at 0): :func:`run_lammps` maps them back.
+
+    Positions are written inside the sheared cell (y shifted by multiples of L only, so no
+    velocity changes); velocities are lab-frame, as ``fix deform ... remap v`` expects.
+    """
+    L, d = float(frame.box_length), float(frame.shear_offset)
+    if triclinic is None:
+        triclinic = bool(d != 0.0 or frame.shear_rate != 0.0)
+    lo, hi = -0.5 * L, 0.5 * L
+    pos = _to_cell(frame.positions, L, d)
+    ids = np.arange(1, frame.N + 1, dtype=np.int64)  # LAMMPS id k is the frame's row k - 1
+    out = [f"LAMMPS data file: powdershear {toolkit_version()} md.lammps, step {frame.step}, "
+           f"time {frame.time!r}, shear_rate {frame.shear_rate!r}", "",
+           f"{frame.N} atoms", "1 atom types", "",
+           f"{lo!r} {hi!r} xlo xhi", f"{lo!r} {hi!r} ylo yhi", f"{lo!r} {hi!r} zlo zhi"]
+    if triclinic:
+        out.append(f"0.0 0.0 {d!r} xy xz yz")
+    out += ["", "Masses", "", "1 1.0", "", "Atoms # atomic", ""]
+    out += [f"{i} 1 {x!r} {y!r} {z!r}" for i, (x, y, z) in zip(ids.tolist(), pos.tolist(), strict=True)]
+    out += ["", "Velocities", ""]
+    out += [f"{i} {a!r} {b!r} {c!r}" for i, (a, b, c) in
+            zip(ids.tolist(), frame.velocities.tolist(), strict=True)]
+    return atomic_write_text(path, "\n".join(out) + "\n")
+
+
+def _g(x: float) -> str:
+    return repr(float(x))
+
+
+def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
+                steps: int | None = None, thermo_every: int = 100, dump_every: int = 0,
+                dump_file: str = "traj.lammpstrj", skin: float | None = None,
+                neigh_every: int = 1, start_time: float = 0.0) -> str:
+    """The text of a LAMMPS input deck reproducing ``scene`` (paper Sec. II).
+
+    With ``data_file`` the run starts from that configuration (our start Frame, written by
+    :func:`write_lammps_data`) directly under shear. Without it the deck does the paper's
+    set-up itself: random placement (``create_atoms random`` with an overlap distance 0.9 sigma),
+    a capped-displacement relaxation, WCA equilibration for ``scene.equilibration_time`` at
+    ``scene.init_temperature`` (Langevin thermostat, equilibration only), then the switch to
+    LJ + dashpot under shear, optionally adding the linear profile (``scene.impose_profile``).
+    """
+    if not isinstance(scene, MDScene):
+        raise ParameterError("scene", type(scene).__name__, "an md.scene.MDScene")
+    if scene.boundary != "lees-edwards":
+        raise ParameterError("boundary", scene.boundary, "lees-edwards",
+                             "the LAMMPS export covers the Lees-Edwards boundary only")
+    seed = check_int("seed", seed, lo=0)
+    steps = scene.steps if steps is None else check_int("steps", steps, lo=0)
+    thermo_every = check_int("thermo_every", thermo_every, lo=1)
+    dump_every = check_int("dump_every", dump_every, lo=0)
+    skin = scene.skin if skin is None else check_real("skin", skin, lo=0.0, lo_open=True)
+    lseed = 1 + (seed % 900_000_000)  # LAMMPS seeds are positive 32-bit integers
+    L = scene.box_length
+    gdot, zeta, dt = scene.shear_rate, scene.dissipation, scene.dt
+    sheared = gdot != 0.0
+    lines = [
+        f"# LAMMPS deck written by powdershear {toolkit_version()} (python -m md export-lammps)",
+        f"# scene: n* = {scene.density!r}, gamma-dot* = {gdot!r}, zeta* = {zeta!r}, N = {scene.N},"
+        f" L = {L!r}, dt = {dt!r}, seed = {seed}",
+        "# run:   lmp -in deck.in        (cluster: mpirun -np 64 lmp -in deck.in)",
+        "# OpenMP: lmp -sf omp -pk omp 2 -in deck.in",
+        "units           lj",
+        "atom_style      atomic",
+        "dimension       3",
+        "boundary        p p p",
+        "atom_modify     map array",
+        "comm_modify     vel yes",
+        f"variable        L equal {_g(L)}",
+        f"variable        gdot equal {_g(gdot)}",
+        f"variable        zeta equal {_g(zeta)}",
+    ]
+    if data_file is not None:
+        lines += [f"read_data       {data_file}"]
+        if sheared:
+            lines += ["# the data file carries a triclinic box with the Lees-Edwards offset as yz"]
+    else:
+        h = 0.5 * L
+        region = (f"region          box prism {_g(-h)} {_g(h)} {_g(-h)} {_g(h)} {_g(-h)} {_g(h)}"
+                  " 0 0 0 units box") if sheared else (
+                  f"region          box block {_g(-h)} {_g(h)} {_g(-h)} {_g(h)} {_g(-h)} {_g(h)}"
+                  " units box")
+        eq_steps = int(round(scene.equilibration_time / dt))
+        lines += [
+            region,
+            "create_box      1 box",
+            f"create_atoms    1 random {scene.N} {lseed} box overlap 0.9 maxtry 1000",
+            "mass            1 1.0",
+            "# --- WCA stage (paper Sec. II B): overlap relaxation, then equilibration at T_init",
+            f"pair_style      lj/cut {_g(_WCA_CUT)}",
+            f"pair_coeff      * * 1.0 1.0 {_g(_WCA_CUT)}",
+            "pair_modify     shift yes",
+            f"neighbor        {_g(skin)} bin",
+            f"neigh_modify    every {neigh_every} delay 0 check yes",
+            f"timestep        {_g(dt)}",
+            f"velocity        all create {_g(scene.init_temperature)} {lseed + 1} dist gaussian "
+            "mom yes loop geom",
+            "fix             relax all nve/limit 0.05",
+            f"fix             bath all langevin {_g(scene.init_temperature)} "
+            f"{_g(scene.init_temperature)} 1.0 {lseed + 2}",
+            "run             200",
+            "unfix           relax",
+            "fix             eq all nve",
+            f"run             {eq_steps}",
+            "unfix           bath",
+            "unfix           eq",
+            "reset_timestep  0",
+        ]
+        if sheared and scene.impose_profile:
+            lines += ["# the linear profile gamma-dot z e_y, zero at z = 0 (impose_profile = true)",
+                      f"velocity        all ramp vy {_g(-gdot * h)} {_g(gdot * h)} z {_g(-h)} {_g(h)}"
+                      " sum yes units box"]
+    if data_file is not None:
+        lines += [f"timestep        {_g(dt)}"]
+    lines += ["# --- LJ (truncated at r_c, not shifted) + dashpot (dpd/ext/tstat at T = 0)" if zeta > 0
+              else "# --- LJ (truncated at r_c, not shifted); zeta = 0: no dashpot"]
+    if zeta > 0.0:
+        lines += [
+            f"pair_style      hybrid/overlay lj/cut {_g(scene.cutoff)} dpd/ext/tstat 0.0 0.0 1.0 "
+            f"{lseed + 3}",
+            f"pair_coeff      * * lj/cut 1.0 1.0 {_g(scene.cutoff)}",
+            "pair_coeff      * * dpd/ext/tstat ${zeta} 0.0 0.0 0.0 1.0",
+        ]
+    else:
+        lines += [f"pair_style      lj/cut {_g(scene.cutoff)}",
+                  f"pair_coeff      * * 1.0 1.0 {_g(scene.cutoff)}"]
+    lines += [
+        "pair_modify     shift no tail no",
+        f"neighbor        {_g(skin)} bin",
+        f"neigh_modify    every {neigh_every} delay 0 check yes",
+        "fix             integrate all nve",
+    ]
+    if sheared:
+        lines += [
+            "fix             shear all deform 1 yz erate ${gdot} remap v flip yes",
+            "# fix deform sets the tilt at the END of a step, so step n+1's forces would see the",
+            "# offset of step n; starting the clock at 1 with 'run ... start 0' makes the tilt used",
+            "# by the forces of step n equal the offset delta(t_n) (docs/lammps.md, 'one-step lag')",
+            "reset_timestep  1",
+        ]
+    lines += [
+        "# --- observables in our conventions (docs/lammps.md): peculiar velocity v - gdot z e_y",
+        f"variable        t_since equal {_g(start_time)}+(step-{1 if sheared else 0})*dt",
+        "variable        uy atom vy-v_gdot*z",
+        "variable        u2 atom mass*(vx*vx+v_uy*v_uy+vz*vz)",
+        "variable        kxx atom mass*vx*vx",
+        "variable        kyy atom mass*v_uy*v_uy",
+        "variable        kzz atom mass*vz*vz",
+        "variable        kyz atom mass*v_uy*vz",
+        "compute         ksum all reduce sum v_u2 v_kxx v_kyy v_kzz v_kyz",
+        "compute         pvir all pressure NULL virial",
+        "compute         plj all pressure NULL pair/hybrid lj/cut" if zeta > 0 else
+        "compute         plj all pressure NULL virial",
+    ]
+    if zeta > 0:
+        lines += ["compute         pdash all pressure NULL pair/hybrid dpd/ext/tstat",
+                  "variable        Pd_yz equal c_pdash[6]"]
+    else:
+        lines += ["variable        Pd_yz equal 0.0"]
+    lines += [
+        "variable        T_pec equal c_ksum[1]/(3*atoms)",
+        "compute         U all pe",
+        "variable        pe_pp equal c_U/atoms",
+        "variable        Pk_yz equal c_ksum[5]/vol",
+        "variable        Plj_yz equal c_plj[6]",
+        "variable        P_yz equal v_Pk_yz+c_pvir[6]",
+        "variable        shear_stress equal -v_P_yz",
+        "variable        P_xx equal c_ksum[2]/vol+c_pvir[1]",
+        "variable        P_yy equal c_ksum[3]/vol+c_pvir[2]",
+        "variable        P_zz equal c_ksum[4]/vol+c_pvir[3]",
+        "thermo_style    custom " + " ".join(THERMO_COLUMNS.values()),
+        "thermo_modify   norm no format float %.17g flush yes",
+    ]
+    if sheared:  # the clock starts at 1: print at sheared steps 0, every, 2 every, ...
+        lines += [f"variable        thermo_next equal step+{thermo_every}",
+                  "thermo          v_thermo_next"]
+    else:
+        lines += [f"thermo          {thermo_every}"]
+    if dump_every:
+        lines += [f"dump            traj all custom {dump_every} {dump_file} id type x y z vx vy vz",
+                  "dump_modify     traj sort id time yes format float %.17g"]
+        if sheared:
+            lines += [f"variable        dump_next equal step+{dump_every}",
+                      "dump_modify     traj every v_dump_next"]
+    lines += [f"run             {steps}" + (" start 0" if sheared else "")]
+
+    return "\n".join(lines) + "\n"
+
+
+def write_lammps_deck(scene: MDScene, seed: int, path, data_file: str | None = None,
+                      frame: Frame | None = None, **options) -> dict:
+    """Write the deck (and, given ``frame``, the data file next to it); return the paths.
+
+    ``path`` is the deck file or a folder (then ``deck.in`` inside it). With ``frame`` the data
+    file is ``data_file`` (default ``start.data``) beside the deck, referenced relatively.
+    """
+    p = Path(path)
+    if p.suffix == "" or p.is_dir():
+        p = p / "deck.in"
+    out = {"deck": p}
+    if frame is not None:
+        data_file = data_file or "start.data"
+        out["data"] = write_lammps_data(frame, p.parent / data_file)
+        options.setdefault("start_time", frame.time)
+    atomic_write_text(p, lammps_deck(scene, seed, data_file=data_file, **options))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# log parsing
+# --------------------------------------------------------------------------------------------
+_LOOP = re.compile(r"Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+_NB = re.compile(r"Neighbor list builds\s*=\s*(\d+)")
+_DANGER = re.compile(r"Dangerous builds\s*=\s*(\d+)")
+
+
+def parse_log(text: str) -> list[dict]:
+    """The thermo blocks of a LAMMPS log: per run, columns (arrays), loop time, builds."""
+    runs, lines, i = [], text.splitlines(), 0
+    while i < len(lines):
+        ln = lines[i].split()
+        if ln and ln[0] == "Step":
+            cols = ln
+            rows = []
+            i += 1
+            while i < len(lines) and not lines[i].startswith("Loop time"):
+                parts = lines[i].split()
+                if len(parts) == len(cols):
+                    try:
+                        rows.append([float(x) for x in parts])
+                    except ValueError:
+                        pass
+                i += 1
+            run = {"columns": cols, "data": np.array(rows).reshape(-1, len(cols))}
+            if i < len(lines):
+                m = _LOOP.search(lines[i])
+                if m:
+                    run.update(loop_seconds=float(m.group(1)), procs=int(m.group(2)),
+                               steps=int(m.group(3)), atoms=int(m.group(4)))
+            rest = "\n".join(lines[i:i + 80])
+            m = _NB.search(rest)
+            if m:
+                run["neighbor_builds"] = int(m.group(1))
+            m = _DANGER.search(rest)
+            if m:
+                run["dangerous_builds"] = int(m.group(1))
+            runs.append(run)
+        i += 1
+    return runs
+
+
+# --------------------------------------------------------------------------------------------
+# running
+# --------------------------------------------------------------------------------------------
+@dataclass
+class LammpsRun:
+    """What :func:`run_lammps` returns: the thermo series and the final Frame."""
+
+    thermo: dict
+    frame: Frame
+    seconds: float
+    loop_seconds: float
+    neighbor_builds: int
+    dangerous_builds: int
+    steps: int
+    threads: int
+    skin: float
+    log: str
+    workdir: str
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def atom_steps_per_s(self) -> float:
+        return self.frame.N * self.steps / self.loop_seconds if self.loop_seconds > 0 else math.nan
+
+
+def _frame_from_lammps(lmp, shear_rate: float, time_: float, steps: int) -> Frame:
+    boxlo, boxhi, xy, yz, xz, _periodic, _ = lmp.extract_box()
+    L = boxhi[0] - boxlo[0]
+    n = lmp.get_natoms()
+    x = np.array(lmp.numpy.extract_atom("x")[:n], dtype=np.float64)
+    v = np.array(lmp.numpy.extract_atom("v")[:n], dtype=np.float64)
+    ids = np.array(lmp.numpy.extract_atom("id")[:n], dtype=np.int64)
+    order = np.argsort(ids)
+    x = x[order] - (np.array(boxlo) + 0.5 * L)
+    # the atoms belong to the offset their last forces saw: one step behind the box's tilt,
+    # which fix deform has already advanced at the end of the last step
+    d = yz - shear_rate * L * float(lmp.extract_global("dt"))
+    pos, vel = to_cube(x, v[order], L, d, shear_rate)
+    return Frame(pos, vel, L, shear_offset=_wrap_offset(d, L), shear_rate=shear_rate,
+                 time=time_, step=steps, ids=ids[order])
+
+
+def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = None,
+               threads: int = 2, seed: int = 0, thermo_every: int = 10, skin: float | None = None,
+               workdir=None, dump_every: int = 0, keep: bool = False) -> LammpsRun:
+    """Run the scene's deck in the ``lammps`` Python module and return series and final Frame.
+
+    ``frame`` is the start configuration (written as a data file; the run starts under shear
+    at once); without it the deck does its own set-up (random placement, WCA equilibration).
+    ``threads`` OpenMP threads (``-sf omp -pk omp threads``). The thermo series has the keys of
+    :data:`THERMO_COLUMNS` (time counted from the start frame's time). ``workdir`` keeps the
+    deck, data file and log (default: a temporary folder, removed unless ``keep``).
+    """
+    lammps_mod = import_lammps()
+    threads = check_int("threads", threads, lo=1, hi=256)
+    steps = scene.steps if steps is None else check_int("steps", steps, lo=0)
+    if frame is not None:
+        if not _rel(frame.box_length, scene.box_length):
+            raise ParameterError("frame", f"box length {frame.box_length:g}",
+                                 f"the scene's box length {scene.box_length:g} (N / n*)^(1/3)")
+        if frame.N != scene.N:
+            raise ParameterError("frame", f"N = {frame.N}", f"the scene's N = {scene.N}")
+    tmp = None
+    if workdir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="md-lammps-")
+        wd = Path(tmp.name)
+    else:
+        wd = Path(workdir)
+        wd.mkdir(parents=True, exist_ok=True)
+    try:
+        paths = write_lammps_deck(scene, seed, wd / "deck.in", frame=frame, steps=steps,
+                                  data_file=str(wd / "start.data") if frame is not None else None,
+                                  thermo_every=thermo_every,
+                                  skin=skin, dump_every=dump_every,
+                                  dump_file=str(wd / "traj.lammpstrj"))
+        log = wd / "log.lammps"
+        args = ["-screen", "none", "-log", str(log), "-nocite"]
+        args += ["-sf", "omp", "-pk", "omp", str(threads)]
+        t0 = time.perf_counter()
+        lmp = lammps_mod.lammps(cmdargs=args)
+        try:
+            lmp.file(str(paths["deck"]))
+        except Exception as e:  # LAMMPS raises a plain Exception with its error text
+            lmp.close()
+            raise ParameterError("lammps", "deck", "a deck LAMMPS accepts", str(e)[:300]) from None
+        seconds = time.perf_counter() - t0
+        start_time = frame.time if frame is not None else 0.0
+        final = _frame_from_lammps(lmp, scene.shear_rate, start_time + steps * scene.dt,
+                                   (frame.step if frame is not None else 0) + steps)
+        lmp.close()
+        if frame is not None and frame.ids is not None:
+            final.ids = np.asarray(frame.ids)[final.ids - 1]
+        text = log.read_text()
+        runs = parse_log(text)
+        last = runs[-1]
+        cols = [c.lower() for c in last["columns"]]
+        thermo = {}
+        for key, kw in THERMO_COLUMNS.items():
+            thermo[key] = last["data"][:, cols.index(kw.lower())] if kw.lower() in cols else None
+        thermo["step"] = thermo["step"].astype(np.int64)
+        if scene.shear_rate != 0.0 and thermo["shear_offset"] is not None:
+            # the box tilt printed after a step is already the next step's offset
+            # (fix deform acts at the end of the step); report the offset the atoms saw
+            L = scene.box_length
+            first = thermo["step"] == thermo["step"][0]
+            d = thermo["shear_offset"] - np.where(first, 0.0, scene.shear_rate * L * scene.dt)
+            thermo["shear_offset"] = d - L * np.floor(d / L + 0.5)
+        if scene.shear_rate != 0.0:
+            thermo["step"] = thermo["step"] - 1  # the deck's clock starts at 1 (see lammps_deck)
+        if frame is not None:
+            thermo["step"] = thermo["step"] + frame.step
+        return LammpsRun(thermo=thermo, frame=final, seconds=seconds,
+                         loop_seconds=last.get("loop_seconds", math.nan),
+                         neighbor_builds=last.get("neighbor_builds", -1),
+                         dangerous_builds=last.get("dangerous_builds", -1), steps=steps,
+                         threads=threads, skin=scene.skin if skin is None else skin, log=text,
+                         workdir=str(wd), extra={"runs": len(runs)})
+    finally:
+        if tmp is not None and not keep:
+            tmp.cleanup()
+
+
+def _rel(a, b, tol=1e-9):
+    return abs(a - b) <= tol * max(abs(a), abs(b))
+
+
+def lammps_bench(scene: MDScene, steps: int = 2000, threads: int = 2, skin=None, seed: int = 0,
+                 frame: Frame | None = None, equilibration_time: float = 5.0) -> dict:
+    """LAMMPS speed on ``scene`` for ``steps`` sheared steps, at its fastest skin.
+
+    ``skin`` a number, a sequence to try, or None for (0.5, 0.8, 1.0, 1.3). Without ``frame``
+    a start state is made once by LAMMPS itself (random placement and ``equilibration_time``
+    of WCA, shortened from the paper's 100 t0: the speed after shear onset hardly depends on
+    it) and reused for every skin. Returns the fastest skin's atom_steps_per_s,
+    neighbor_builds, skin, seconds, and a row per skin tried.
+    """
+    import dataclasses
+
+    skins = (0.5, 0.8, 1.0, 1.3) if skin is None else (
+        [float(skin)] if np.isscalar(skin) else [float(s) for s in skin])
+    if frame is None:
+        prep = dataclasses.replace(scene, equilibration_time=float(equilibration_time))
+        start = run_lammps(prep, None, steps=0, threads=threads, seed=seed, thermo_every=1000)
+        frame = start.frame
+    rows = []
+    for s in skins:
+        r = run_lammps(scene, frame, steps=steps, threads=threads, seed=seed,
+                       thermo_every=max(steps, 1), skin=s)
+        rows.append(dict(skin=s, atom_steps_per_s=r.atom_steps_per_s, seconds=r.loop_seconds,
+                         neighbor_builds=r.neighbor_builds, dangerous_builds=r.dangerous_builds,
+                         steps_per_build=steps / max(r.neighbor_builds, 1)))
+    best = max(rows, key=lambda r: r["atom_steps_per_s"])
+    return dict(best, N=frame.N, steps=steps, threads=threads, rows=rows, code="lammps",
+                lammps_version=_lammps_version())
+
+
+def _lammps_version() -> int | None:
+    try:
+        mod = import_lammps()
+        lmp = mod.lammps(cmdargs=["-screen", "none", "-log", "none"])
+        v = lmp.version()
+        lmp.close()
+        return v
+    except Exception:
+        return None
