@@ -223,6 +223,9 @@ def test_figure_from_results(tmp_path, fast_fake):
     assert any(p["phase"] == "varies" for p in pts)  # the fake map has seed dependence at 10^2
     png = plot_phase_diagram(pts, tmp_path / "pd.png")
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and (tmp_path / "pd.png").read_bytes() == png
+    from md.phase_diagram import _main
+
+    assert _main([str(tmp_path)]) == 0 and (tmp_path / "phase_diagram.png").read_bytes()[:4] == b"\x89PNG"
 
 
 # ---- the command line -----------------------------------------------------------------------
