@@ -6,7 +6,7 @@ import numpy as np
 
 from kramers.common import Command, ParameterError, Timer
 
-__all__ = ["RESTITUTION", "FCC_ENERGY", "COMMANDS"]
+__all__ = ["RESTITUTION", "FCC_ENERGY", "ANALYZE", "PATTERNS", "COMMANDS"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -110,8 +110,203 @@ def _text_fcc(res):
 FCC_ENERGY = Command("fcc-energy", "energy of a gas particle above an FCC wall and the activation "
                      "energies (paper Appendix B)", _add_fcc, _run_fcc, _text_fcc)
 
-COMMANDS = [RESTITUTION, FCC_ENERGY]
+# --------------------------------------------------------------------------------------------
+# analyze
+# --------------------------------------------------------------------------------------------
+def _add_analyze(p):
+    p.add_argument("trajectory", metavar="TRAJ",
+                   help="extended XYZ (.xyz), LAMMPS text dump (.dump/.lammpstrj), GSD, or an "
+                        "engine final.npz")
+    p.add_argument("--format", default=None, help="file format if the suffix does not say it")
+    p.add_argument("--shear-rate", type=float, default=None,
+                   help="gamma-dot* (LAMMPS dumps do not store it; XYZ comments do)")
+    p.add_argument("--skip", type=float, default=0.0,
+                   help="fraction of the frames at the start left out of the averages (default 0)")
+    p.add_argument("--slab", type=float, nargs=2, default=(0.0, 1.0), metavar=("LO", "HI"),
+                   help="slab of the moments, distance from the interface into the gas (default 0 1)")
+    p.add_argument("--eps-definition", choices=("slope", "tanh"), default="slope",
+                   help="lambda = n0/|n'(z0)| (paper, default) or the tanh width")
+    p.add_argument("--raw-moments", action="store_true",
+                   help="fit raw moments (as the paper) instead of central ones")
+    p.add_argument("--fit", action="store_true", help="fit even if the last frame is not plate+gas")
+    p.add_argument("--fem", action="store_true", help="also the FEM prediction of the VDFs")
+    p.add_argument("--plot", metavar="PNG", default=None, help="interface figure (profiles, moments, VDFs)")
+    p.add_argument("--snapshot", metavar="PNG", default=None, help="snapshot of the last frame")
 
 
-def _raise(name, value, valid):
-    raise ParameterError(name, value, valid)
+def _frames(args):
+    from pathlib import Path
+
+    path = Path(args.trajectory)
+    if path.suffix == ".npz":
+        from md.frame import Frame
+
+        try:
+            d = np.load(path)
+            fr = Frame(d["positions"], d["velocities"], float(d["box_length"]),
+                       float(d["shear_offset"]), float(d["shear_rate"]), float(d["time"]),
+                       int(d["step"]))
+        except FileNotFoundError:
+            raise ParameterError("trajectory", str(path), "an existing file") from None
+        except (KeyError, ValueError, OSError) as e:
+            raise ParameterError("trajectory", str(path), "an engine final.npz", str(e)) from None
+        return [fr]
+    from md.io import read_trajectory
+
+    frames = read_trajectory(path, args.format, shear_rate=args.shear_rate)
+    if not frames:
+        raise ParameterError("trajectory", str(path), "a file with at least one frame")
+    if args.shear_rate is not None:
+        for f in frames:
+            f.shear_rate = float(args.shear_rate)
+    return frames
+
+
+def _run_analyze(args):
+    from md.analysis import Profiles, RotatedMoments, SlabVDF
+    from md.analysis.fit import fit_tracer, predicted_vdfs
+    from md.analysis.phases import classify
+
+    if not 0.0 <= args.skip < 1.0:
+        raise ParameterError("skip", args.skip, "[0, 1)")
+    with Timer() as t_read:
+        frames = _frames(args)
+    timings = {"read_seconds": t_read.seconds}
+    with Timer() as t_cls:
+        labels = [classify(f, variants=False).label for f in frames[:-1]]
+        last = classify(frames[-1])
+        labels.append(last.label)
+    timings["classify_seconds"] = t_cls.seconds
+    res = {"phase": last.label, "reason": last.reason, "confidence": last.confidence,
+           "margins": last.margins, "frames": len(frames), "labels": labels,
+           "N": frames[-1].N, "box_length": frames[-1].box_length,
+           "shear_rate": frames[-1].shear_rate, "time": frames[-1].time}
+    if args.snapshot:
+        from md.analysis.render import snapshot
+
+        snapshot(frames[-1], args.snapshot, title=f"{last.label} (confidence {last.confidence:.2f})")
+        res["snapshot"] = args.snapshot
+    has_interface = last.label == "plate+gas" or args.fit
+    if not has_interface:
+        res["interface"] = None
+        res["fit"] = None
+        res["note"] = ("no planar interface with gas in this pattern: no interface fit "
+                       "(use --fit to force it)")
+        res["timings"] = timings
+        return res
+    use = frames[int(args.skip * len(frames)):] or frames[-1:]
+    with Timer() as t_an:
+        prof = Profiles(bin_width=0.5)
+        rm = RotatedMoments(slab=tuple(args.slab), center=not args.raw_moments)
+        for f in use:
+            prof.compute(f)
+            rm.compute(f)
+        try:
+            itf = prof.interface(args.eps_definition)
+        except ParameterError as e:
+            res.update(interface=None, fit=None, note=f"interface fit failed: {e}", timings=timings)
+            return res
+        zc = float(prof.cluster_centers[-1])
+        L = frames[-1].box_length
+        pos = [((zc + s * itf.half_thickness + 0.5 * L) % L) - 0.5 * L for s in (-1, 1)]
+        res["interface"] = {"positions_last_frame": pos, "cluster_center_last_frame": zc,
+                            **itf.to_dict()}
+        res["eps"], res["eps_err"] = itf.eps, itf.eps_err
+        try:
+            gd_loc, gd_loc_err = prof.local_shear_rate((itf.half_thickness + 1.0, 0.5 * L - 1.0))
+        except ParameterError:
+            gd_loc, gd_loc_err = float("nan"), float("nan")
+        res["local_shear_rate_gas"] = {"value": gd_loc, "stderr": gd_loc_err}
+        res["slab"] = {"range": list(args.slab), "samples": rm.count}
+        try:
+            fit = fit_tracer(rm, frames[-1].shear_rate, eps=itf.eps, eps_err=itf.eps_err)
+            d = fit.to_dict()
+            d.pop("covariance")
+            res["fit"] = {k: d[k] for k in ("kappa", "kappa_err", "D", "D_err", "epsA", "epsA_err",
+                                            "psi", "psi_err", "A", "A_err", "friction_force",
+                                            "chi2_dof", "dof", "centered", "shear_rate", "g", "a")}
+            vdf = SlabVDF(width=args.slab[1] - args.slab[0], reference="interface",
+                          center=not args.raw_moments)
+            for f in use:
+                vdf.compute(f)
+            i = vdf.slab_of(0.5 * (args.slab[0] + args.slab[1]))
+            pred = predicted_vdfs(fit, vdf, slab=i, fem=args.fem)
+            res["vdf_chi2_dof"] = pred.get("chi2_dof")
+            if args.plot:
+                from md.analysis.render import plot_interface
+
+                plot_interface(args.plot, prof, rm, fit, pred)
+                res["plot"] = args.plot
+        except ParameterError as e:
+            res["fit"] = None
+            res["note"] = f"tracer fit failed: {e}"
+    timings["analysis_seconds"] = t_an.seconds
+    res["timings"] = timings
+    return res
+
+
+def _text_analyze(res):
+    out = [f"phase: {res['phase']}  (confidence {res['confidence']:.2f}; {res['reason']})",
+           f"frames: {res['frames']}, N = {res['N']}, L = {res['box_length']:.4g}"]
+    itf = res.get("interface")
+    if itf:
+        out.append(f"interfaces at z = {itf['positions_last_frame'][0]:.3f}, "
+                   f"{itf['positions_last_frame'][1]:.3f}; lambda = {itf['lam']:.3f} +- "
+                   f"{itf['lam_err']:.3f}, eps = {res['eps']:.3f} +- {res['eps_err']:.3f}")
+    f = res.get("fit")
+    if f:
+        out.append(f"kappa = {f['kappa']:.4g} +- {f['kappa_err']:.2g}, D = {f['D']:.4g} +- "
+                   f"{f['D_err']:.2g}, eps A = {f['epsA']:.4g} +- {f['epsA_err']:.2g}, "
+                   f"A = {f['A']}, psi = {f['psi']:.4g} +- {f['psi_err']:.2g} "
+                   f"(chi2/dof {f['chi2_dof']:.3g})")
+    if res.get("note"):
+        out.append("note: " + res["note"])
+    return "\n".join(out)
+
+
+ANALYZE = Command("analyze", "classify the last frame of a trajectory (Fig. steady) and, with a "
+                  "plate+gas interface, measure profiles, eps and fit the tracer model",
+                  _add_analyze, _run_analyze, _text_analyze)
+
+# --------------------------------------------------------------------------------------------
+# patterns: run Table I points and classify
+# --------------------------------------------------------------------------------------------
+def _add_patterns(p):
+    p.add_argument("presets", nargs="*", default=None,
+                   help="presets to run (default: table1-a .. table1-i)")
+    p.add_argument("--N", type=int, default=2000, help="particles (default 2000; the paper: 10^4)")
+    p.add_argument("--time", type=float, default=100.0, help="sheared run length in t0 (default 100)")
+    p.add_argument("--equilibration", type=float, default=10.0,
+                   help="WCA equilibration in t0 (default 10; the paper: 100)")
+    p.add_argument("--frames", type=int, default=10, help="frames kept and classified (default 10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dir", default="patterns", help="folder for snapshots, trajectories, JSON")
+
+
+def _run_patterns(args):
+    from md.analysis.patterns import run_pattern
+    from md.scene import TABLE1
+
+    presets = args.presets or [f"table1-{k}" for k in TABLE1]
+    rows = []
+    for p in presets:
+        r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
+                        equilibration_time=args.equilibration, out=args.dir)
+        r.pop("scene", None)
+        rows.append(r)
+    return {"runs": rows, "matches": sum(r["match"] for r in rows), "seed": args.seed}
+
+
+def _text_patterns(res):
+    out = [f"{'preset':<10} {'paper':<17} {'classified':<17} {'conf':>5} {'N':>6} {'t/t0':>6} {'wall s':>7}"]
+    for r in res["runs"]:
+        out.append(f"{r['preset']:<10} {r['expected'] or '-':<17} {r['phase']:<17} {r['confidence']:5.2f}"
+                   f" {r['N']:6d} {r['run_time_t0']:6g} {r['wall_seconds']:7.0f}")
+    return "\n".join(out)
+
+
+PATTERNS = Command("patterns", "run Table I state points with the engine and classify the frames "
+                   "(snapshots as PNG)", _add_patterns, _run_patterns, _text_patterns)
+
+COMMANDS = [RESTITUTION, FCC_ENERGY, ANALYZE, PATTERNS]
+

@@ -1,0 +1,81 @@
+"""``python -m md analyze`` on our trajectories and LAMMPS dumps, bad files, snapshots, and the
+Table I driver (slow)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from md.analysis.synthetic import pattern_frame, plate_frame
+from md.io import write_lammps_dump, write_xyz
+
+
+@pytest.fixture(scope="module")
+def plate_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plate")
+    frames = [plate_frame(L=16.0, z0=0.4 * s, delta=3.0, seed=s, shear_rate=0.5, h=4.0, w=1.2)
+              for s in range(4)]
+    return write_xyz(d / "plate.xyz", frames), write_lammps_dump(d / "plate.dump", frames), frames
+
+
+def test_analyze_xyz_and_dump_agree(cli, plate_files, tmp_path):
+    xyz, dump, frames = plate_files
+    r = cli("md", "analyze", str(xyz), "--json", "--snapshot", str(tmp_path / "s.png"))
+    assert r.returncode == 0, r.stderr
+    a = json.loads(r.stdout)
+    assert a["phase"] == "plate+gas" and a["frames"] == 4
+    assert (tmp_path / "s.png").stat().st_size > 1000
+    itf = a["interface"]
+    # the last frame's plate is centred at z0 = 1.2 with half-thickness 4
+    pos = sorted(itf["positions_last_frame"])
+    assert abs(pos[0] - (1.2 - 4.0)) < 0.5 and abs(pos[1] - (1.2 + 4.0)) < 0.5
+    assert a["eps"] > 0 and a["eps_err"] > 0
+    for k in ("kappa", "kappa_err", "D", "epsA", "psi", "A", "chi2_dof"):
+        assert k in a["fit"]
+    r = cli("md", "analyze", str(dump), "--shear-rate", "0.5", "--json")
+    assert r.returncode == 0, r.stderr
+    b = json.loads(r.stdout)
+    assert b["phase"] == a["phase"] and abs(b["eps"] - a["eps"]) < 1e-6
+
+
+def test_analyze_pattern_without_interface(cli, tmp_path):
+    p = write_xyz(tmp_path / "drop.xyz", pattern_frame("droplet", L=16.0, fraction=0.2, seed=2))
+    r = cli("md", "analyze", str(p), "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["phase"] == "droplet" and d["fit"] is None and d["interface"] is None
+
+
+def test_analyze_bad_files(cli, plate_files, tmp_path):
+    _, dump, _ = plate_files
+    lines = dump.read_text().splitlines()
+    bad = tmp_path / "bad.dump"
+    lines[12] = "1 1 0.0 zero 0.0 0 0 0"
+    bad.write_text("\n".join(lines) + "\n")
+    r = cli("md", "analyze", str(bad), "--json")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "bad.dump:" in r.stderr
+    trunc = tmp_path / "trunc.dump"
+    trunc.write_text("\n".join(dump.read_text().splitlines()[:-5]) + "\n")
+    r = cli("md", "analyze", str(trunc), "--json")
+    assert r.returncode == 2 and "trunc" in r.stderr and "Traceback" not in r.stderr
+    r = cli("md", "analyze", str(tmp_path / "missing.xyz"), "--json")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_render_snapshot(tmp_path):
+    from md.analysis.render import snapshot
+
+    p = snapshot(pattern_frame("cylinder", L=12.0, seed=1), tmp_path / "c.png")
+    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_table1_interface_point_small(tmp_path):
+    # a short run of the interface point (Table I (d)) with the engine; the label is recorded
+    # (not asserted: a short, small run need not have reached the paper's steady state)
+    from md.analysis.patterns import run_pattern
+
+    r = run_pattern("table1-d", N=600, time_units=5.0, frames=2, equilibration_time=2.0, out=tmp_path)
+    assert r["phase"] in ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder",
+                          "plate", "inverse-cylinder", "inverse-droplet", "unclear")
+    assert (tmp_path / "table1-d.png").exists() and np.isfinite(r["wall_seconds"])
