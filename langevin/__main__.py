@@ -4,8 +4,10 @@ import sys
 
 from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
+from langevin._cli import RUN_COMMAND
 
 COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
+COMMANDS.append(RUN_COMMAND)
 
 
 def main(argv=None) -> int:

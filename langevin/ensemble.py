@@ -160,6 +160,15 @@ def large_step_warning(dt: float) -> str | None:
     return None
 
 
+def _n_batches(steps: int, wanted: int) -> int:
+    """The largest even number of batches <= wanted (and >= 8) that divides ``steps``; else
+    ``wanted`` (or fewer) batches with the remainder of the steps added to the burn-in."""
+    for b in range(wanted, 7, -2):
+        if steps % b == 0:
+            return b
+    return max(2, min(wanted, steps - steps % 2))
+
+
 def _chunk_bounds(n: int, chunks: int) -> np.ndarray:
     c = min(chunks, n)
     return np.round(np.linspace(0, n, c + 1)).astype(np.int64)
@@ -209,7 +218,7 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
         for m in notes:
             warnings.warn(m, UserWarning, stacklevel=2)
 
-    n_batches = min(save.batches, steps - steps % 2)
+    n_batches = _n_batches(steps, save.batches)
     batch_len = steps // n_batches
     burn += steps - n_batches * batch_len  # remainder goes to the burn-in
     window = n_batches * batch_len

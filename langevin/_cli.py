@@ -1,0 +1,96 @@
+"""``python -m langevin run``: one tracer ensemble from the command line (docs/langevin.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+from kramers.common import Command, atomic_savez, check_real, scene_from_args
+from kramers.scene import TracerParams, TracerScene
+
+__all__ = ["RUN_COMMAND"]
+
+
+def _add(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--g", type=float, default=None,
+                   help="dimensionless shear g = gamma-dot/(D kappa^2) (default: the scene's, or 0)")
+    p.add_argument("--nu", type=float, default=None,
+                   help="dimensionless viscous drag nu = gamma_v/(D kappa^2) (default: the "
+                        "scene's, or 0)")
+    p.add_argument("--dt", type=float, default=0.1, help="step dtau (dimensionless), default 0.1")
+    p.add_argument("--tracers", type=int, default=10000, help="number of tracers (default 1e4)")
+    p.add_argument("--steps", type=int, default=1000,
+                   help="steps of the averaging window (default 1000)")
+    p.add_argument("--burn-in", type=int, default=None,
+                   help="steps discarded first (default ceil(20/dt))")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--scheme", default="strang",
+                   help="strang (ExactSplitting, default), em (EulerMaruyama), lie (LieSplitting)")
+    p.add_argument("--init", default="exponential", choices=["exponential", "zero"],
+                   help="initial law: exp(-|q|)/(2 pi) (default) or q = 0")
+    p.add_argument("--bins", type=int, default=60, help="histogram bins per axis (default 60)")
+    p.add_argument("--q-max", type=float, default=None,
+                   help="histogram range [-q_max, q_max] (default 12 + 40|g|, at most 200)")
+
+
+def _run(args: argparse.Namespace) -> dict:
+    from langevin.ensemble import Save, integrate
+
+    scene = None
+    if args.scene is None and not args.set:
+        params = TracerParams(g=0.0, nu=0.0)
+    else:
+        scene = scene_from_args(args, TracerScene)
+        params = scene.dimensionless()
+    changes = {}
+    if args.g is not None:
+        changes["g"] = check_real("g", args.g)
+    if args.nu is not None:
+        changes["nu"] = check_real("nu", args.nu, 0.0)
+    if changes:
+        d = {k: getattr(params, k) for k in ("g", "a", "nu", "psi", "momentum_unit", "time_unit")}
+        d.update(changes)
+        params = TracerParams(**d)
+    check_real("dt", args.dt, 0.0, lo_open=True)
+    with warnings.catch_warnings(record=True):  # printed once below, without source lines
+        warnings.simplefilter("ignore")
+        res = integrate(params, args.scheme, tracers=args.tracers, steps=args.steps, dt=args.dt,
+                        seed=args.seed, burn_in=args.burn_in, init=args.init,
+                        save=Save(bins=args.bins, q_max=args.q_max), warn=False)
+    for w in res.warnings:
+        print(f"langevin run: warning: {w}", file=sys.stderr)
+    out = res.summary()
+    out["params"] = {"g": params.g, "nu": params.nu, "a": params.a}
+    if getattr(args, "out", None):
+        from pathlib import Path
+
+        path = atomic_savez(Path(args.out) / "histograms.npz", **res.histogram_arrays())
+        out["histogram_file"] = str(path)
+    out["seed"] = args.seed
+    if scene is not None:
+        out["scene"] = scene
+    out["timings"] = {"kernel_seconds": res.seconds}
+    return out
+
+
+def _text(res: dict) -> str:
+    m = res["moments"]
+    lines = [f"{res['scheme']} (weak order {res['weak_order']:g}), {res['model']}",
+             f"g = {res['g']:g}, nu = {res['nu']:g}, dtau = {res['dt']:g}, {res['tracers']} tracers "
+             f"x {res['steps']} steps (+{res['burn_in']} burn-in)",
+             f"tracer-steps/s: {res['tracer_steps_per_s']:.3g}"]
+    for k in ("mean_abs_q", "mean_q2", "mean_q2_cv", "mean_qy_qz", "mean_qy2", "mean_qz2"):
+        lines.append(f"  {k:<12} {m[k]: .6g} +- {m[k + '_stderr']:.2g}")
+    eb = res["energy_balance"]
+    lines.append(f"energy balance {eb['identity']}: residual {eb['residual']:.3g} +- "
+                 f"{eb['stderr']:.2g}")
+    lines.append(f"stationary: {res['stationary']} (steady state exists: "
+                 f"{res['steady_state_exists']}; max drift |z| = {res['drift']['max_abs_z']:.3g})")
+    for w in res["warnings"]:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+RUN_COMMAND = Command("run", "integrate a tracer ensemble and print moments with standard errors",
+                      _add, _run, _text, scene_class=TracerScene)
