@@ -372,12 +372,20 @@ _NB = re.compile(r"Neighbor list builds\s*=\s*(\d+)")
 _DANGER = re.compile(r"Dangerous builds\s*=\s*(\d+)")
 
 
+def _is_number(t: str) -> bool:
+    try:
+        float(t)
+    except ValueError:
+        return False
+    return True
+
+
 def parse_log(text: str) -> list[dict]:
     """The thermo blocks of a LAMMPS log: per run, columns (arrays), loop time, builds."""
     runs, lines, i = [], text.splitlines(), 0
     while i < len(lines):
         ln = lines[i].split()
-        if ln and ln[0] == "Step":
+        if "Step" in ln and not any(_is_number(t) for t in ln):
             cols = ln
             rows = []
             i += 1
@@ -432,7 +440,7 @@ class LammpsRun:
         return self.frame.N * self.steps / self.loop_seconds if self.loop_seconds > 0 else math.nan
 
 
-def _frame_from_lammps(lmp, shear_rate: float, time_: float, steps: int) -> Frame:
+def _frame_from_lammps(lmp, shear_rate: float, time_: float, steps: int, ran: bool) -> Frame:
     boxlo, boxhi, xy, yz, xz, _periodic, _ = lmp.extract_box()
     L = boxhi[0] - boxlo[0]
     n = lmp.get_natoms()
@@ -443,7 +451,7 @@ def _frame_from_lammps(lmp, shear_rate: float, time_: float, steps: int) -> Fram
     x = x[order] - (np.array(boxlo) + 0.5 * L)
     # the atoms belong to the offset their last forces saw: one step behind the box's tilt,
     # which fix deform has already advanced at the end of the last step
-    d = yz - shear_rate * L * float(lmp.extract_global("dt"))
+    d = yz - (shear_rate * L * float(lmp.extract_global("dt")) if ran else 0.0)
     pos, vel = to_cube(x, v[order], L, d, shear_rate)
     return Frame(pos, vel, L, shear_offset=_wrap_offset(d, L), shear_rate=shear_rate,
                  time=time_, step=steps, ids=ids[order])
@@ -495,7 +503,7 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
         seconds = time.perf_counter() - t0
         start_time = frame.time if frame is not None else 0.0
         final = _frame_from_lammps(lmp, scene.shear_rate, start_time + steps * scene.dt,
-                                   (frame.step if frame is not None else 0) + steps)
+                                   (frame.step if frame is not None else 0) + steps, steps > 0)
         lmp.close()
         if frame is not None and frame.ids is not None:
             final.ids = np.asarray(frame.ids)[final.ids - 1]

@@ -188,6 +188,30 @@ def test_dashpot_pair_force_two_atoms(tmp_path):
     assert np.abs(v0 - v).max() > 1e-4
 
 
+@needs_lammps
+def test_temp_deform_uses_the_lower_face(tmp_path):
+    """Why the deck computes its own temperature: LAMMPS's compute temp/deform subtracts
+    gamma-dot (z - zlo) e_y (h_ratelo = 0 for a pure tilt), not our centred profile."""
+    sc = SMALL
+    f0 = _start(sc)
+    ml.write_lammps_data(f0, tmp_path / "s.data", triclinic=True)
+    deck = ml.lammps_deck(sc, 0, data_file=str(tmp_path / "s.data"), steps=0, thermo_every=1)
+    deck = deck.replace("thermo_style    custom ",
+                        "compute         tdef all temp/deform\nthermo_style    custom c_tdef ")
+    lmp = ml.import_lammps().lammps(cmdargs=["-screen", "none", "-log", str(tmp_path / "log")])
+    lmp.commands_string(deck)
+    lmp.close()
+    run = ml.parse_log((tmp_path / "log").read_text())[-1]
+    cols = [c.lower() for c in run["columns"]]
+    t_def, t_pec = run["data"][0, cols.index("c_tdef")], run["data"][0, cols.index("v_t_pec")]
+    u = f0.peculiar_velocities()
+    assert t_pec == pytest.approx((u**2).sum() / (3 * f0.N), rel=1e-12)
+    w = u.copy()
+    w[:, 1] -= sc.shear_rate * f0.box_length / 2  # streaming measured from z = zlo = -L/2
+    assert t_def == pytest.approx((w**2).sum() / (3 * f0.N - 3), rel=1e-12)
+    assert t_def > 2 * t_pec
+
+
 # ---- engine links --------------------------------------------------------------------------
 def _engine_start(scene, seed):
     from md.engine import Simulation
