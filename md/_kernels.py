@@ -471,11 +471,23 @@ def kick_drift(pos, vel, force, vpred, xref, tb, dt, L, delta_new, gamma, mode, 
             sy = dt * (vy - gamma * z0)
             sz = dt * vz
             d = math.sqrt(sx * sx + sy * sy + sz * sz)
-            if not d <= dstep:  # also catches NaN
+            if not d <= dstep and dstep == dstep:  # NaN sticks
                 dstep = d
-            x, y, z, vy2, vz2, cr, jy, jz = wrap_one(pos[i, 0] + dt * vx, pos[i, 1] + dt * vy,
-                                                     z0 + dt * vz, vy, vz, L, delta_new, gammaL,
-                                                     mode)
+            znew = z0 + dt * vz
+            if mode == MODE_WALLS and (znew >= 0.5 * L or znew < -0.5 * L):
+                # wall collision within the step: reflect at the midpoint of the step, i.e.
+                # x += dt/2 (v + R v); z stays, y moves with the mean of old and new v_y. This
+                # keeps the energy budget second order (docs/md.md, walls).
+                x, y, z, vy2, vz2, cr, jy, jz = wrap_one(pos[i, 0] + dt * vx, pos[i, 1],
+                                                         0.5 * L if znew > 0 else -0.5 * L - 1.0,
+                                                         vy, vz, L, delta_new, gammaL, mode)
+                y = pos[i, 1] + hdt * (vy + vy2)
+                z = z0
+                if y >= 0.5 * L or y < -0.5 * L:
+                    y -= L * math.floor(y / L + 0.5)
+            else:
+                x, y, z, vy2, vz2, cr, jy, jz = wrap_one(pos[i, 0] + dt * vx, pos[i, 1] + dt * vy,
+                                                         znew, vy, vz, L, delta_new, gammaL, mode)
             if cr > 0:
                 ncross += cr
                 jump += vy * jy + 0.5 * jy * jy + vz * jz + 0.5 * jz * jz
@@ -492,6 +504,8 @@ def kick_drift(pos, vel, force, vpred, xref, tb, dt, L, delta_new, gamma, mode, 
             dx, dy, dz, _ = minimum_image(x - xref[i, 0], y - xref[i, 1] - gamma * xref[i, 2] * tb,
                                           z - xref[i, 2], L, delta_new, mode)
             b = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if not b <= 1e300:  # NaN or infinite position: reported as a NaN step
+                dstep = math.nan
             if not b <= b1:
                 b2 = b1
                 b1 = b

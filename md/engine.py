@@ -44,6 +44,9 @@ from md.scene import MDScene
 __all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
 
 WCA_CUTOFF = 2.0 ** (1.0 / 6.0)
+#: below this N the kernels run on one thread by default: thread start-up and barriers cost
+#: more than they save on small systems, above all on a shared machine
+SERIAL_BELOW = 3000
 _OVERLAP_DISTANCE = 0.85  # smallest pair distance accepted after overlap removal [sigma]
 _OVERLAP_MAX_ITER = 5000
 _THERMOSTAT_TAU = 0.5  # Berendsen time constant of the equilibration stage [t0]
@@ -91,10 +94,12 @@ class Simulation:
             raise ParameterError("scene", type(scene).__name__, "an md.scene.MDScene")
         self.scene = scene
         self.seed = check_int("seed", seed, 0, 2**63 - 1)
-        if threads is not None:
-            import numba
+        import numba
 
-            numba.set_num_threads(check_int("threads", threads, 1, numba.config.NUMBA_NUM_THREADS))
+        nmax = numba.config.NUMBA_NUM_THREADS
+        if threads is None:  # results do not depend on it (fixed chunks), only the speed does
+            threads = 1 if scene.N < SERIAL_BELOW else nmax
+        self.threads = check_int("threads", threads, 1, nmax)
         self.N = scene.N
         self.L = scene.box_length
         self.dt = scene.dt
@@ -108,6 +113,7 @@ class Simulation:
         self.timings = {"setup_seconds": 0.0, "equilibration_seconds": 0.0, "run_seconds": 0.0}
         self.last_checkpoint: str | None = None
         self.steps_run = 0
+        self.always_rebuild = False  # rebuild the list every step (tests)
         if scene.boundary == "walls":
             self.boundary = "walls"
         elif scene.shear_rate == 0.0:
@@ -123,7 +129,7 @@ class Simulation:
         if _restore is not None:
             self._restore(_restore)
             return
-        with Timer() as t:
+        with Timer() as t, _using_threads(self.threads):
             self._place()
         self.timings["setup_seconds"] = t.seconds
 
@@ -141,7 +147,7 @@ class Simulation:
             "equilibration": f"WCA + Berendsen at T = {self.scene.init_temperature:g} "
                              f"for {self.scene.equilibration_time:g} t0",
             "impose_profile": bool(self.scene.impose_profile),
-            "threads": _threads(),
+            "threads": self.threads,
             "chunks": K.NCHUNK,
         }
 
@@ -247,7 +253,8 @@ class Simulation:
                               if math.isfinite(dstep) else "NaN in positions or velocities",
                               self.last_checkpoint)
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
-        if self.nlist.needs_rebuild(b12[-1], b12[-2], self.g * (t_new - self.tbuild)):
+        if self.always_rebuild or self.nlist.needs_rebuild(b12[-1], b12[-2],
+                                                           self.g * (t_new - self.tbuild)):
             self._rebuild(t_new)
         a = self._compute_forces(self.vpred)
         K.kick(self.vel, self.force, self.dt)
@@ -263,7 +270,7 @@ class Simulation:
         sc = self.scene
         nsteps = int(round(sc.equilibration_time / self.dt))
         self.crossings = 0
-        with Timer() as tm:
+        with Timer() as tm, _using_threads(self.threads):
             self._configure("wca")
             self._compute_forces(self.vel)
             T0 = sc.init_temperature
@@ -318,6 +325,7 @@ class Simulation:
         self.work_jumps = 0.0
         self.dissipated = 0.0
         self.E0 = self.kinetic_energy() + float(a[K.A_U])
+        self.pairs0 = int(a[K.A_PAIRS])
         self.stage = "sheared"
 
     # ---- production ------------------------------------------------------------------------
@@ -337,6 +345,8 @@ class Simulation:
         bar = progress_bar(range(steps), desc="shear", enabled=progress)
         step0 = self.step
         t0 = time.perf_counter()
+        threads = _using_threads(self.threads)
+        threads.__enter__()
         try:
             for _ in bar:
                 t_new = (self.step + 1) * self.dt
@@ -353,6 +363,7 @@ class Simulation:
                     if every and self.step % every == 0:
                         o(self)
         finally:
+            threads.__exit__()
             self.timings["run_seconds"] += time.perf_counter() - t0
             self.steps_run += self.step - step0
             if hasattr(bar, "close"):
@@ -397,7 +408,8 @@ class Simulation:
             "work_forces": self.work_forces, "work_jumps": self.work_jumps, "work": W,
             "dissipation": Q, "dissipation_rate": float(a[K.A_DISS]),
             "boundary_power": float(a[K.A_POWER]),
-            "budget_error": (Kl + U - self.E0) - W + Q,
+            "cutoff_term": self.cutoff_term(),
+            "budget_error": (Kl + U - self.E0) - W + Q - self.cutoff_term(),
             "neighbor_rebuilds": self.rebuilds, "crossings": self.crossings,
             "shear_offset": self.box.offset,
         }
@@ -406,15 +418,26 @@ class Simulation:
                 out[f"{name}_{c}"] = float(v)
         return out
 
+    def cutoff_term(self) -> float:
+        """U(r_c) times the change of the number of pairs inside r_c since the switch: the
+        truncated-not-shifted LJ jumps by U(r_c) whenever a pair crosses r_c, with no force
+        doing work (the forces are those of the potential shifted to zero at r_c)."""
+        rc = self.scene.cutoff
+        u_rc = 4.0 * (rc**-12 - rc**-6)
+        return u_rc * (int(self.accsum[K.A_PAIRS]) - self.pairs0)
+
     def energy_budget(self) -> dict:
+        """Delta(K + U) = W - Q + C since the switch: W the work through the sheared boundary
+        (forces across it and velocity jumps), Q the dashpot dissipation, C the cutoff term."""
         o = self.observables()
         dE = o["total_energy"] - self.E0
-        W, Q = o["work"], o["dissipation"]
+        W, Q, C = o["work"], o["dissipation"], o["cutoff_term"]
         den = abs(W) + abs(Q)
+        res = dE - W + Q - C
         return {"delta_energy": dE, "work": W, "work_forces": o["work_forces"],
-                "work_jumps": o["work_jumps"], "dissipation": Q,
-                "residual": dE - W + Q,
-                "relative_residual": abs(dE - W + Q) / den if den > 0 else float("nan")}
+                "work_jumps": o["work_jumps"], "dissipation": Q, "cutoff_term": C,
+                "residual": res,
+                "relative_residual": abs(res) / den if den > 0 else float("nan")}
 
     def frame(self) -> Frame:
         """The configuration in particle-id order (positions in [-L/2, L/2)^3, lab velocities)."""
@@ -438,7 +461,7 @@ class Simulation:
                         "crossings": self.crossings, "power_prev": self.power_prev,
                         "diss_prev": self.diss_prev, "work_forces": self.work_forces,
                         "work_jumps": self.work_jumps, "dissipated": self.dissipated,
-                        "E0": self.E0, "shear_offset": self.box.offset,
+                        "E0": self.E0, "pairs0": self.pairs0, "shear_offset": self.box.offset,
                         "equilibration_temperature": getattr(self, "equilibration_temperature",
                                                              float("nan"))},
             "rng": self.rng.bit_generator.state,
@@ -477,9 +500,11 @@ class Simulation:
         self.work_jumps = float(s["work_jumps"])
         self.dissipated = float(s["dissipated"])
         self.E0 = float(s["E0"])
+        self.pairs0 = int(s["pairs0"])
         self.equilibration_temperature = float(s["equilibration_temperature"])
         self.rng.bit_generator.state = ck["rng"]
-        self._configure("shear")  # forced rebuild, as in the original run at this step
+        with _using_threads(self.threads):
+            self._configure("shear")  # forced rebuild, as in the original run at this step
         self.rebuilds = int(s["rebuilds"])
         self.acc[:] = a["accumulators"]
         self.accsum = self.acc.sum(axis=0)
@@ -487,10 +512,23 @@ class Simulation:
         self.last_checkpoint = str(ck.get("path"))
 
 
-def _threads() -> int:
-    import numba
+class _using_threads:
+    """Run numba kernels with ``n`` threads inside the block, restoring the previous count."""
 
-    return int(numba.get_num_threads())
+    def __init__(self, n: int):
+        self.n = n
+
+    def __enter__(self):
+        import numba
+
+        self.prev = numba.get_num_threads()
+        numba.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        import numba
+
+        numba.set_num_threads(self.prev)
+        return False
 
 
 def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,

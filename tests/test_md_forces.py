@@ -187,7 +187,20 @@ def test_kick_drift_matches_numpy(boundary):
     # NumPy reference
     vh = vel + 0.5 * dt * F
     dstep = np.max(np.linalg.norm(dt * (vh - np.outer(g * pos[:, 2], [0, 1, 0])), axis=1))
-    r_new, v_new, ncross = box.wrap(pos + dt * vh, vh)
+    if boundary == "walls":
+        # reflection at the midpoint of the step: x += dt/2 (v + R v), z unchanged
+        r_new, v_new = pos + dt * vh, vh.copy()
+        hit = np.abs(r_new[:, 2] + 0.0) >= L / 2
+        hit |= r_new[:, 2] < -L / 2
+        uw = np.where(r_new[:, 2] > 0, 0.5, -0.5) * g * L
+        v_new[hit, 1] = 2 * uw[hit] - vh[hit, 1]
+        v_new[hit, 2] = -vh[hit, 2]
+        r_new[hit, 2] = pos[hit, 2]
+        r_new[hit, 1] = pos[hit, 1] + 0.5 * dt * (vh[hit, 1] + v_new[hit, 1])
+        r_new, _, _ = Box(L, 0.0, 0.0, "periodic").wrap(r_new, v_new)
+        ncross = int(hit.sum())
+    else:
+        r_new, v_new, ncross = box.wrap(pos + dt * vh, vh)
     jumpK = 0.5 * np.sum(v_new**2 - vh**2)
     vp = v_new + 0.5 * dt * F
     disp = r_new - xref
