@@ -6,11 +6,13 @@ from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
 from md._cli_analysis import COMMANDS as ANALYSIS_COMMANDS
 from md._cli_io import EXPORT_LAMMPS
+from md._cli_report import REPORT
 from md._cli_run import BENCH, RUN
 from md._cli_sweep import SWEEP
 from md.scene import MDScene
 
 COMMANDS = [presets_command(MDScene, TracerScene), scene_command(MDScene)]
+COMMANDS.append(REPORT)
 COMMANDS.append(SWEEP)
 COMMANDS.extend([RUN, BENCH])
 COMMANDS.extend(ANALYSIS_COMMANDS)

@@ -1,0 +1,46 @@
+"""``python -m md report``: the main job (md/report.py)."""
+
+from __future__ import annotations
+
+from kramers.common import Command, scene_from_args
+from md.report import report_scene, run_report
+from md.scene import MDScene
+
+
+def _add(p):
+    p.add_argument("--quick", action="store_true",
+                   help="small, short run (about a minute): checks the chain, no plate forms")
+    p.add_argument("--seed", type=int, default=0, help="seed of the MD and the Langevin ensemble")
+    p.add_argument("--N", type=int, default=None, help="number of particles (default: the size's)")
+    p.add_argument("--steps", type=int, default=None, help="sheared MD steps (default: the size's)")
+
+
+def _run(args):
+    size = "quick" if args.quick else "default"
+    base = scene_from_args(args, MDScene)
+    scene = report_scene(base, size)
+    if args.set:  # explicit --set wins over the report size
+        scene = scene.with_overrides(args.set)
+    scene = scene.with_overrides({k: v for k, v in (("N", args.N), ("steps", args.steps))
+                                  if v is not None})
+    out = args.out or "report"
+    summary = run_report(scene, seed=args.seed, out=out, quick=args.quick,
+                         scene_name=args.scene or "interface",
+                         show_progress=None if not args.json else False)
+    res = {k: summary[k] for k in ("analysis", "fit", "theory", "agreement", "speed_vs_error")}
+    res.update(report=str(out), summary_file=f"{out}/summary.json", scene=scene, seed=args.seed,
+               timings=summary["timings"])
+    return res
+
+
+def _text(r):
+    a = r["agreement"]
+    return (f"report written to {r['report']}/ (index.html, report.md, summary.json)\n"
+            f"phase: {r['analysis']['phase']}; tracer parameters from {r['fit']['source']}\n"
+            f"chi2/dof of P(u_y): " + ", ".join(f"{k} {v:.3g}" for k, v in a["vdf_chi2_per_dof"].items()
+                                               if k.endswith("_y")))
+
+
+REPORT = Command("report", "the main job: MD of a scene -> interface VDFs -> tracer-model fit -> "
+                 "analytic, FEM and Langevin predictions -> report folder (default scene: interface)",
+                 _add, _run, _text, scene_class=MDScene)

@@ -1,0 +1,91 @@
+"""The main job (md/report.py): helpers against exact results, and the --quick chain end to end."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from md.report import _central, _HistDensity, _rotated_marginal
+
+
+class _Gauss:
+    """Anisotropic centred Gaussian density in (q_y, q_z) with variances (sy2, sz2)."""
+
+    def __init__(self, sy2, sz2):
+        self.sy2, self.sz2 = sy2, sz2
+
+    def evaluate(self, qy, qz):
+        return np.exp(-0.5 * (qy**2 / self.sy2 + qz**2 / self.sz2)) / (
+            2 * np.pi * math.sqrt(self.sy2 * self.sz2))
+
+
+def test_central_moments_match_samples():
+    rng = np.random.default_rng(1)
+    x = rng.gamma(2.0, 1.5, size=200_000)
+    raw = {n: np.array([np.mean(x**n)]) for n in range(5)}
+    for n in (2, 3, 4):
+        assert _central(raw, n)[0] == pytest.approx(np.mean((x - x.mean()) ** n), rel=1e-9)
+
+
+def test_rotated_marginal_of_gaussian_is_exact():
+    g = _Gauss(1.0, 4.0)
+    x = np.linspace(-3, 3, 13)
+    # no rotation: the y marginal is N(0, 1); a quarter turn swaps the variances
+    p0 = _rotated_marginal(g, "y", x, 0.0, 30.0)
+    assert np.allclose(p0, np.exp(-x**2 / 2) / math.sqrt(2 * np.pi), rtol=1e-10, atol=1e-14)
+    p90 = _rotated_marginal(g, "y", x, math.pi / 2, 30.0)
+    assert np.allclose(p90, np.exp(-x**2 / 8) / math.sqrt(8 * np.pi), rtol=1e-10, atol=1e-14)
+    # at psi the marginal along y has variance cos^2 psi * 1 + sin^2 psi * 4
+    psi = 0.7
+    v = math.cos(psi) ** 2 + 4 * math.sin(psi) ** 2
+    p = _rotated_marginal(g, "y", x, psi, 30.0)
+    assert np.allclose(p, np.exp(-x**2 / (2 * v)) / math.sqrt(2 * np.pi * v), rtol=1e-9)
+
+
+def test_hist_density_reproduces_bins():
+    class H:
+        bin_edges = (np.linspace(-2, 2, 5), np.linspace(-2, 2, 5))
+        density = np.arange(16.0).reshape(4, 4)
+
+    d = _HistDensity(H())
+    assert d.evaluate(np.array([-1.5, 1.5, 3.0]), np.array([-1.5, 0.5, 0.0])).tolist() == [0.0, 14.0, 0.0]
+
+
+def _finite_numbers(obj, path=""):
+    """Yield (path, value) for every number in a JSON object."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _finite_numbers(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _finite_numbers(v, f"{path}[{i}]")
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield path, obj
+
+
+def test_report_quick_end_to_end(cli, tmp_path):
+    out = tmp_path / "rep"
+    r = cli("md", "report", "--quick", "--out", str(out), "--json", timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout)
+    summ = json.loads((out / "summary.json").read_text())
+    assert res["agreement"] == summ["agreement"]
+    ag = summ["agreement"]
+    for name in ("analytic", "fem", "langevin"):
+        for axis in ("y", "z"):
+            assert math.isfinite(ag["vdf_chi2_per_dof"][f"{name}_{axis}"])
+        for n in (2, 3, 4):
+            assert math.isfinite(ag["moments_chi2_per_dof"][f"{name}_order{n}"])
+    for key in ("md_seconds", "analysis_seconds", "theory_seconds", "total_seconds"):
+        assert summ["timings"][key] > 0
+    for row in summ["speed_vs_error"]:
+        assert math.isfinite(row["seconds"]) and math.isfinite(row["error"])
+    assert summ["meta"]["toolkit_version"] and summ["meta"]["scene"]["N"] > 0
+    assert summ["analysis"]["phase"]
+    # no NaN/inf survived into the JSON (they would be null), numbers are plain
+    assert all(isinstance(v, (int, float)) for _, v in _finite_numbers(summ))
+    for f in ("report.md", "index.html", "snapshot.png", "profiles.png", "vdf.png", "moments.png",
+              "md/thermo.csv", "md/checkpoint.npz", "md/trajectory.xyz"):
+        assert (out / f).stat().st_size > 0, f
+    assert "chi2/dof" in (out / "report.md").read_text()
