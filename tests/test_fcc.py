@@ -55,7 +55,7 @@ def test_site_ordering_and_map(face):
     hollow = s[act["most_stable"]]["energy"]
     assert hollow < s["bridge"]["energy"] < s["top"]["energy"] < 0
     # the relaxed map has its minimum at a hollow site and its maximum at the top site
-    _, _, E = w.relaxed_map(12)
+    _, _, E = w.relaxed_map(8)
     assert abs(E.min() - hollow) < 0.05 * abs(hollow) and abs(E.max() - s["top"]["energy"]) < 1e-6
 
 

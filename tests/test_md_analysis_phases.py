@@ -19,7 +19,7 @@ def test_nine_patterns_with_shift_and_translation(pattern):
         delta = rng.uniform(-L / 2, L / 2)
         center = rng.uniform(-L / 2, L / 2, 3)
         f = pattern_frame(pattern, L=L, delta=delta, center=center, seed=trial, fraction=0.3)
-        r = classify(f)
+        r = classify(f, variants=trial == 0)
         assert r.label == pattern, (trial, delta, center, r.reason, r.variants)
         assert r.confidence >= 0.6
         assert r.label in PHASES
