@@ -339,7 +339,7 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
                   "dump_modify     traj sort id time yes format float %.17g"]
         if sheared:
             lines += [f"variable        dump_next equal step+{dump_every}",
-                      "dump_modify     traj every v_dump_next"]
+                      "dump_modify     traj every v_dump_next first yes"]
     lines += [f"run             {steps}" + (" start 0" if sheared else "")]
 
     return "\n".join(lines) + "\n"

@@ -172,6 +172,32 @@ def test_lammps_deck_equals_reference_integrator():
 
 
 @needs_lammps
+def test_reading_a_real_lammps_triclinic_dump(tmp_path):
+    """LAMMPS's own dump of the sheared run (bounding-box rows, atoms in the tilted cell) reads
+    back as the start frame (first dump, written at set-up) and as the final state."""
+    sc = SMALL
+    f0 = dataclasses.replace(_start(sc), shear_offset=-1.9, time=0.0, step=0)
+    steps, L = 20, sc.box_length
+    r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps, dump_every=10,
+                      workdir=tmp_path, keep=True)
+    frames = io.read_lammps_dump(tmp_path / "traj.lammpstrj", shear_rate=sc.shear_rate)
+    assert [f.step for f in frames] == [1, 11, 21]  # the deck's clock runs one step ahead
+    text = (tmp_path / "traj.lammpstrj").read_text()
+    assert "ITEM: BOX BOUNDS xy xz yz pp pp pp" in text and "ITEM: TIME" in text
+    first, last = frames[0], frames[-1]
+    assert first.shear_offset == pytest.approx(-1.9, abs=1e-14)
+    assert np.abs(first.positions - f0.positions).max() < 1e-12 * L
+    assert np.array_equal(first.velocities, f0.velocities)
+    # after a step, LAMMPS's box is one step ahead of its atoms (fix deform acts at the end)
+    assert last.shear_offset == pytest.approx(
+        io._wrap_offset(r.frame.shear_offset + sc.shear_rate * L * sc.dt, L), abs=1e-12)
+    inner = np.abs(r.frame.positions[:, 2]) < L / 2 - 0.5  # no folding through z involved
+    assert inner.sum() > 0.5 * sc.N
+    assert np.abs(last.positions[inner] - r.frame.positions[inner]).max() < 1e-12 * L
+    assert np.abs(last.velocities[inner] - r.frame.velocities[inner]).max() < 1e-12
+
+
+@needs_lammps
 def test_dashpot_pair_force_two_atoms(tmp_path):
     """Two atoms approaching head-on inside sigma: the LAMMPS force is exactly LJ + dashpot."""
     sc = MDScene.preset("interface").replace(N=2, density=2 / 8.0**3, shear_rate=0.0,
