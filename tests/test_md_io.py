@@ -254,6 +254,11 @@ def test_gsd_round_trip(tmp_path):
     assert len(back) == 2
     _same(f, back[1], tol=1e-6)  # the HOOMD schema stores single precision
     assert back[0].shear_rate == f.shear_rate and np.array_equal(back[0].ids, f.ids)
+    data = p.read_bytes()
+    for cut in (len(data) - 10, 100):  # a torn or foreign GSD file: a clear error, no traceback
+        p.write_bytes(data[:cut])
+        with pytest.raises(ParameterError, match="GSD file"):
+            io.read_trajectory(p)
 
 
 def test_unknown_format():
