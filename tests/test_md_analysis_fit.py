@@ -98,3 +98,21 @@ def test_predicted_vdfs_goodness_of_fit():
     f.kappa *= 1.1
     bad = predicted_vdfs(f, rm)
     assert bad["chi2_dof"]["analytic_y"] > 10
+
+
+def test_fem_prediction_agrees_with_analytic_to_second_order():
+    # FEM and the first-order solution differ at O(g^2, a^2); both differ from the isotropic
+    # exp(-kappa p) at first order. A wrong rotation by psi would make the FEM error first order.
+    from md.analysis.fit import TracerFit
+
+    g, a = 0.04, 0.002
+    f = TracerFit(K, D, a * K**4, PSI, 0, 0, 0, 0, None, None, g * D * K**2, 1.0, 1, False,
+                  np.eye(4), (2, 3, 4))
+    u = np.linspace(-4, 4, 17)
+    p = predicted_vdfs(f, u=u, fem=True, fem_tol=1e-3)
+    iso = TracerFit(K, D, 0.0, PSI, 0, 0, 0, 0, None, None, 1e-12, 1.0, 1, False, np.eye(4), (2,))
+    p0 = predicted_vdfs(iso, u=u)
+    for ax in ("y", "z"):
+        first = np.max(np.abs(p["analytic"][ax] - p0["analytic"][ax]))
+        second = np.max(np.abs(p["fem"][ax] - p["analytic"][ax]))
+        assert second < 0.2 * first, (ax, second, first)
