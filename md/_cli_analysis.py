@@ -232,10 +232,14 @@ def _run_analyze(args):
             i = vdf.slab_of(0.5 * (args.slab[0] + args.slab[1]))
             pred = predicted_vdfs(fit, vdf, slab=i, fem=args.fem)
             res["vdf_chi2_dof"] = pred.get("chi2_dof")
+            from md.analysis.fit import PAPER, chi2_of, paper_fit
+
+            pf = paper_fit(centered=not args.raw_moments)
+            res["paper"] = {**PAPER, "epsA": pf.epsA, "moments_chi2_dof": chi2_of(pf, rm)[0]}
             if args.plot:
                 from md.analysis.render import plot_interface
 
-                plot_interface(args.plot, prof, rm, fit, pred)
+                plot_interface(args.plot, prof, rm, fit, pred, paper=pf)
                 res["plot"] = args.plot
         except ParameterError as e:
             res["fit"] = None

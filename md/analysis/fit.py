@@ -291,3 +291,26 @@ def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = 
                     r = (p[ok] - out[kind][ax][ok]) / e[ok]
                     out["chi2_dof"][f"{kind}_{ax}"] = float(np.sum(r**2) / max(ok.sum(), 1))
     return out
+
+
+#: The paper's fitted tracer parameters at the interface point (Sec. III B): eps ~ 0.20,
+#: "mu" ~ 1.3 read as kappa (docs/errata.md), D = 5.2, A ~ 0.088, psi = 2 pi / 9, gamma-dot* = 10^-0.2.
+PAPER = {"eps": 0.20, "kappa": 1.3, "D": 5.2, "A": 0.088, "psi": 2 * math.pi / 9,
+         "shear_rate": 10**-0.2}
+
+
+def paper_fit(centered: bool = False) -> TracerFit:
+    """The paper's parameters as a :class:`TracerFit` (raw moments, as the paper compared)."""
+    p = PAPER
+    return TracerFit(p["kappa"], p["D"], p["eps"] * p["A"], p["psi"], 0.0, 0.0, 0.0, 0.0, None, None,
+                     p["shear_rate"], float("nan"), 0, centered, np.zeros((4, 4)), (2, 3, 4),
+                     p["eps"], 0.0)
+
+
+def chi2_of(fit: TracerFit, moments) -> tuple[float, int]:
+    """(chi^2 / dof, dof) of a parameter set against a moment tensor with its covariance."""
+    vec, cov, labels = moments.tensor() if not isinstance(moments, tuple) else moments
+    parts = {n: fit.model_moments(n) for n in sorted({n for n, _ in labels})}
+    r = np.asarray(vec) - np.array([parts[n][k] for n, k in labels])
+    chi2 = float(r @ np.linalg.solve(np.asarray(cov), r))
+    return chi2 / len(r), len(r)
