@@ -59,6 +59,38 @@ def minimum_image(dx, dy, dz, L, delta, mode):
     return dx, dy, dz, n
 
 
+@njit(cache=True, inline="always")
+def minimum_image_inbox(dx, dy, dz, L, delta, mode):
+    """:func:`minimum_image` for two particles inside the box (|components| < L): comparisons
+    instead of floor divisions (the force and list kernels)."""
+    h = 0.5 * L
+    n = 0.0
+    if mode != MODE_WALLS:
+        if dz > h:
+            dz -= L
+            n = 1.0
+        elif dz < -h:
+            dz += L
+            n = -1.0
+        if mode == MODE_LEES_EDWARDS:
+            dy -= n * delta
+        else:
+            n = 0.0
+    if dy > h:
+        dy -= L
+        if dy > h:
+            dy -= L
+    elif dy < -h:
+        dy += L
+        if dy < -h:
+            dy += L
+    if dx > h:
+        dx -= L
+    elif dx < -h:
+        dx += L
+    return dx, dy, dz, n
+
+
 @njit(cache=True)
 def minimum_image_array(dr, L, delta, mode, out, nimg):
     """Vectorised :func:`minimum_image` for an (M, 3) array (for the Box value type and tests)."""
@@ -206,7 +238,7 @@ def build_cells(pos, L, delta, mode, nc, cell_start, rl2, nl, cnt):
                     jx = (cx + ox + nx) % nx
                     c = (jz * ny + jy) * nx + jx
                     for j in range(max(cell_start[c], i + 1), cell_start[c + 1]):
-                        dx, dy, dz, _ = minimum_image(xi - pos[j, 0], yi - pos[j, 1],
+                        dx, dy, dz, _ = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
                                                       zi - pos[j, 2], L, delta, mode)
                         if dx * dx + dy * dy + dz * dz < rl2:
                             if k < cap:
@@ -224,7 +256,7 @@ def build_all_pairs(pos, L, delta, mode, rl2, nl, cnt):
     for i in prange(N):
         k = 0
         for j in range(i + 1, N):
-            dx, dy, dz, _ = minimum_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
+            dx, dy, dz, _ = minimum_image_inbox(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
                                           pos[i, 2] - pos[j, 2], L, delta, mode)
             if dx * dx + dy * dy + dz * dz < rl2:
                 if k < cap:
@@ -272,7 +304,7 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, forc
             fzi = 0.0
             for kk in range(cnt[i]):
                 j = nl[i, kk]
-                dx, dy, dz, n = minimum_image(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
                 if r2 < rc2:
@@ -352,7 +384,7 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf
             fzi = 0.0
             for kk in range(cnt[i]):
                 j = nl[i, kk]
-                dx, dy, dz, n = minimum_image(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
                 if r2 < rc2:
@@ -518,11 +550,11 @@ def kick_drift(pos, vel, force, vpred, xref, tb, dt, L, delta_new, gamma, mode, 
         dacc[c, D_CROSS] = ncross
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def kick(vel, force, dt):
-    """Second half of a step: v += dt/2 F (m = 1)."""
+    """Second half of a step: v += dt/2 F (m = 1). Serial: a parallel region costs more."""
     hdt = 0.5 * dt
-    for i in prange(vel.shape[0]):
+    for i in range(vel.shape[0]):
         vel[i, 0] += hdt * force[i, 0]
         vel[i, 1] += hdt * force[i, 1]
         vel[i, 2] += hdt * force[i, 2]
