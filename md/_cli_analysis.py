@@ -122,8 +122,9 @@ def _add_analyze(p):
                    help="gamma-dot* (LAMMPS dumps do not store it; XYZ comments do)")
     p.add_argument("--skip", type=float, default=0.0,
                    help="fraction of the frames at the start left out of the averages (default 0)")
-    p.add_argument("--slab", type=float, nargs=2, default=(0.0, 1.0), metavar=("LO", "HI"),
-                   help="slab of the moments, distance from the interface into the gas (default 0 1)")
+    p.add_argument("--slab", type=float, nargs=2, default=(-0.5, 0.5), metavar=("LO", "HI"),
+                   help="slab of the moments, distance from the interface into the gas "
+                        "(default -0.5 0.5: centred on the interface)")
     p.add_argument("--eps-definition", choices=("slope", "tanh"), default="slope",
                    help="lambda = n0/|n'(z0)| (paper, default) or the tanh width")
     p.add_argument("--raw-moments", action="store_true",
@@ -169,6 +170,8 @@ def _run_analyze(args):
 
     if not 0.0 <= args.skip < 1.0:
         raise ParameterError("skip", args.skip, "[0, 1)")
+    if not args.slab[1] > args.slab[0]:
+        raise ParameterError("slab", list(args.slab), "LO < HI")
     with Timer() as t_read:
         frames = _frames(args)
     timings = {"read_seconds": t_read.seconds}
@@ -226,7 +229,7 @@ def _run_analyze(args):
                                             "psi", "psi_err", "A", "A_err", "friction_force",
                                             "chi2_dof", "dof", "centered", "shear_rate", "g", "a")}
             vdf = SlabVDF(width=args.slab[1] - args.slab[0], reference="interface",
-                          center=not args.raw_moments)
+                          center=not args.raw_moments, origin=args.slab[0])
             for f in use:
                 vdf.compute(f)
             i = vdf.slab_of(0.5 * (args.slab[0] + args.slab[1]))

@@ -271,9 +271,10 @@ class _SlabAccumulator(Compute):
 class SlabVDF(_SlabAccumulator):
     """Binwise VDFs in slabs of ``width`` (sigma) spanning L in x and y (Fig. binwise).
 
-    Parameters: ``width`` (slab width; slabs tile [-L/2, L/2) from an edge at s = 0 in the
-    reference coordinate, so with ``reference='interface'`` slab [0, width) lies just outside
-    the interface on the gas side), ``bins`` and ``range`` of the velocity histograms,
+    Parameters: ``width`` (slab width; slabs tile [-L/2, L/2) from an edge at s = ``origin``
+    in the reference coordinate, so with ``reference='interface'`` and origin 0 the slab
+    [0, width) lies just outside the interface on the gas side, with origin -width/2 a slab is
+    centred on the interface), ``bins`` and ``range`` of the velocity histograms,
     ``reference`` ('lab', 'cluster' or 'interface'; see
     :func:`md.analysis.profiles.reference_coordinates`), ``comoving``, ``center``, ``mass``,
     ``n_blocks``.
@@ -281,15 +282,16 @@ class SlabVDF(_SlabAccumulator):
 
     def __init__(self, width: float = 1.0, bins: int = 80, range=(-6.0, 6.0),
                  reference: str = "cluster", comoving: bool = True, center: bool = True,
-                 mass: float = 1.0, n_blocks: int | None = None):
+                 mass: float = 1.0, n_blocks: int | None = None, origin: float = 0.0):
         self.width = check_width("width", width)
+        self.origin = float(origin)
         super().__init__(reference, comoving, center, mass, bins, range, 8, n_blocks)
 
     def _slab_edges(self, L: float) -> np.ndarray:
-        w = self.width
-        k0 = math.floor(-0.5 * L / w + 1e-9)
-        k1 = math.ceil(0.5 * L / w - 1e-9)
-        return w * np.arange(k0, k1 + 1, dtype=float)
+        w, o = self.width, self.origin
+        k0 = math.floor((-0.5 * L - o) / w + 1e-9)
+        k1 = math.ceil((0.5 * L - o) / w - 1e-9)
+        return o + w * np.arange(k0, k1 + 1, dtype=float)
 
     def slab_of(self, s: float) -> int:
         """Index of the slab containing reference coordinate s."""
@@ -303,13 +305,14 @@ class SlabVDF(_SlabAccumulator):
 class RotatedMoments(_SlabAccumulator):
     """<u_y'^n>(theta), <u_z'^n>(theta) for n in ``orders`` in one slab (Fig. moment).
 
-    Parameters: ``slab`` = (lo, hi) in the reference coordinate (default (0, 1): the first
-    sigma on the gas side of the interface), ``thetas`` (default 0..2 pi in 5 degree steps),
+    Parameters: ``slab`` = (lo, hi) in the reference coordinate (default (-0.5, 0.5): the
+    slab of width sigma centred on the interface, where n = n0, the point the perturbative
+    solution of App. D expands about), ``thetas`` (default 0..2 pi in 5 degree steps),
     ``orders`` (default (2, 3, 4)), ``reference`` (default 'interface'), ``comoving``,
     ``center``, ``mass``, ``n_blocks``. Langevin samples (momenta arrays) ignore ``slab``.
     """
 
-    def __init__(self, slab=(0.0, 1.0), thetas=None, orders=(2, 3, 4), reference: str = "interface",
+    def __init__(self, slab=(-0.5, 0.5), thetas=None, orders=(2, 3, 4), reference: str = "interface",
                  comoving: bool = True, center: bool = True, mass: float = 1.0,
                  n_blocks: int | None = None, bins: int = 80, range=(-6.0, 6.0)):
         lo, hi = (float(x) for x in slab)
