@@ -549,7 +549,8 @@ def lammps_bench(scene: MDScene, steps: int = 2000, threads: int = 2, skin=None,
     a start state is made once by LAMMPS itself (random placement and ``equilibration_time``
     of WCA, shortened from the paper's 100 t0: the speed after shear onset hardly depends on
     it) and reused for every skin. Returns the fastest skin's atom_steps_per_s,
-    neighbor_builds, skin, seconds, and a row per skin tried.
+    neighbor_builds, skin, seconds, and a row per skin tried. Skins whose runs had "dangerous"
+    neighbour builds (LAMMPS's sign that a pair may have been missed) are not eligible.
     """
     import dataclasses
 
@@ -566,7 +567,9 @@ def lammps_bench(scene: MDScene, steps: int = 2000, threads: int = 2, skin=None,
         rows.append(dict(skin=s, atom_steps_per_s=r.atom_steps_per_s, seconds=r.loop_seconds,
                          neighbor_builds=r.neighbor_builds, dangerous_builds=r.dangerous_builds,
                          steps_per_build=steps / max(r.neighbor_builds, 1)))
-    best = max(rows, key=lambda r: r["atom_steps_per_s"])
+    # a skin with "dangerous" builds may have missed pairs: its speed does not count
+    safe = [r for r in rows if r["dangerous_builds"] == 0] or rows
+    best = max(safe, key=lambda r: r["atom_steps_per_s"])
     return dict(best, N=frame.N, steps=steps, threads=threads, rows=rows, code="lammps",
                 lammps_version=_lammps_version())
 
