@@ -56,6 +56,7 @@ __all__ = [
     "lammps_deck",
     "write_lammps_deck",
     "run_lammps",
+    "run_lammps_deck",
     "LammpsRun",
     "lammps_bench",
     "parse_log",
@@ -330,7 +331,9 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
         "thermo_modify   norm no format float %.17g flush yes",
     ]
     if sheared:  # the clock starts at 1: print at sheared steps 0, every, 2 every, ...
-        lines += [f"variable        thermo_next equal step+{thermo_every}",
+        last = steps + 1  # print at every K-th sheared step and at the last one
+        lines += [f"variable        thermo_next equal ternary(step>={last},step+{thermo_every},"
+                  f"ternary(step+{thermo_every}>{last},{last},step+{thermo_every}))",
                   "thermo          v_thermo_next"]
     else:
         lines += [f"thermo          {thermo_every}"]
@@ -338,7 +341,9 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
         lines += [f"dump            traj all custom {dump_every} {dump_file} id type x y z vx vy vz",
                   "dump_modify     traj sort id time yes format float %.17g"]
         if sheared:
-            lines += [f"variable        dump_next equal step+{dump_every}",
+            last = steps + 1
+            lines += [f"variable        dump_next equal ternary(step>={last},step+{dump_every},"
+                      f"ternary(step+{dump_every}>{last},{last},step+{dump_every}))",
                       "dump_modify     traj every v_dump_next first yes"]
     lines += [f"run             {steps}" + (" start 0" if sheared else "")]
 
@@ -462,12 +467,17 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
                workdir=None, dump_every: int = 0, keep: bool = False) -> LammpsRun:
     """Run the scene's deck in the ``lammps`` Python module and return series and final Frame.
 
+    ``scene`` may also be the path of an existing deck (e.g. from ``export-lammps``): then
+    :func:`run_lammps_deck` runs it as it is.
+
     ``frame`` is the start configuration (written as a data file; the run starts under shear
     at once); without it the deck does its own set-up (random placement, WCA equilibration).
     ``threads`` OpenMP threads (``-sf omp -pk omp threads``). The thermo series has the keys of
     :data:`THERMO_COLUMNS` (time counted from the start frame's time). ``workdir`` keeps the
     deck, data file and log (default: a temporary folder, removed unless ``keep``).
     """
+    if isinstance(scene, (str, os.PathLike)):
+        return run_lammps_deck(scene, threads=threads)
     lammps_mod = import_lammps()
     threads = check_int("threads", threads, lo=1, hi=256)
     steps = scene.steps if steps is None else check_int("steps", steps, lo=0)
@@ -535,6 +545,57 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
     finally:
         if tmp is not None and not keep:
             tmp.cleanup()
+
+
+def run_lammps_deck(path, threads: int = 2, shear_rate: float | None = None) -> LammpsRun:
+    """Run an existing deck file (in its own folder, so relative file names work).
+
+    The thermo series has every column of the last run's thermo block (lower-case names, plus
+    the keys of :data:`THERMO_COLUMNS` where the deck is one of ours). The shear rate for the
+    final Frame comes from the deck's ``variable gdot equal ...`` line unless given.
+    """
+    lammps_mod = import_lammps()
+    threads = check_int("threads", threads, lo=1, hi=256)
+    deck = Path(path).resolve()
+    if not deck.is_file():
+        raise ParameterError("deck", str(path), "an existing LAMMPS input file")
+    text = deck.read_text()
+    if shear_rate is None:
+        m = re.search(r"^variable\s+gdot\s+equal\s+(\S+)", text, re.M)
+        shear_rate = float(m.group(1)) if m else 0.0
+    log = deck.parent / "log.lammps"
+    cwd = os.getcwd()
+    os.chdir(deck.parent)
+    t0 = time.perf_counter()
+    try:
+        lmp = lammps_mod.lammps(cmdargs=["-screen", "none", "-log", str(log), "-nocite",
+                                         "-sf", "omp", "-pk", "omp", str(threads)])
+        try:
+            lmp.file(str(deck))
+        except Exception as e:
+            lmp.close()
+            raise ParameterError("deck", str(path), "a deck LAMMPS accepts", str(e)[:300]) from None
+        seconds = time.perf_counter() - t0
+        nstep = int(lmp.extract_global("ntimestep"))
+        dt = float(lmp.extract_global("dt"))
+        final = _frame_from_lammps(lmp, shear_rate, nstep * dt, nstep, nstep > 0)
+        lmp.close()
+    finally:
+        os.chdir(cwd)
+    logtext = log.read_text()
+    runs = parse_log(logtext)
+    last = runs[-1] if runs else {"columns": [], "data": np.zeros((0, 0))}
+    cols = [c.lower() for c in last["columns"]]
+    thermo = {c: last["data"][:, i] for i, c in enumerate(cols)}
+    for key, kw in THERMO_COLUMNS.items():
+        if kw.lower() in cols:
+            thermo[key] = thermo[kw.lower()]
+    return LammpsRun(thermo=thermo, frame=final, seconds=seconds,
+                     loop_seconds=last.get("loop_seconds", math.nan),
+                     neighbor_builds=last.get("neighbor_builds", -1),
+                     dangerous_builds=last.get("dangerous_builds", -1),
+                     steps=last.get("steps", 0), threads=threads, skin=math.nan, log=logtext,
+                     workdir=str(deck.parent), extra={"runs": len(runs), "deck": str(deck)})
 
 
 def _rel(a, b, tol=1e-9):

@@ -392,12 +392,12 @@ def test_export_lammps_cli(cli, tmp_path):
     deck = (out / "deck.in").read_text()
     assert "create_atoms    1 random 400" in deck and "run             20 start 0" in deck
     assert res["meta"]["seed"] == 3 and res["meta"]["scene"]["N"] == 400
-    if HAVE_LAMMPS:
-        mod = ml.import_lammps()
-        lmp = mod.lammps(cmdargs=["-screen", "none", "-log", "none"])
-        lmp.file(str(out / "deck.in"))
-        assert lmp.get_natoms() == 400 and lmp.extract_global("ntimestep") == 21
-        lmp.close()
+    if HAVE_LAMMPS:  # the exported deck runs as it is, from its folder
+        r = ml.run_lammps(out / "deck.in", threads=1)
+        assert r.frame.N == 400 and r.frame.step == 21  # LAMMPS's clock: sheared steps + 1
+        assert r.frame.box_length == pytest.approx(MDScene.preset("interface").replace(N=400).box_length)
+        assert len(r.thermo["temperature"]) == 2 and np.all(np.isfinite(r.thermo["shear_stress"]))
+        assert r.thermo["temperature"][0] == pytest.approx(1.0, abs=0.3)  # after WCA at T = 1
     bad = cli("md", "export-lammps", "--scene", "interface", "--set", "boundary=walls",
               "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "boundary" in bad.stderr and "Traceback" not in bad.stderr
