@@ -81,16 +81,17 @@ def _chain(h: float, code: int, k: int, r_max: float):
     x = np.linalg.solve(A, np.ones(n + 1))
     a, w = x[0], x[1:]
     return {"mean_abs_q": float(w @ r), "mean_q2": float(w @ r**2), "mean_q4": float(w @ r**4),
-            "atom_at_zero": float(a)}
+            "atom_at_zero": float(a), "r": r, "cell_mass": w}
 
 
 def stationary_chain_moments(dt: float, scheme="strang", k: int = 8, r_max: float = 30.0,
-                             ) -> dict[str, float]:
+                             cdf_at=None) -> dict[str, float]:
     """Stationary <|q|>, <q^2>, <q^4> of the discrete chain of ``scheme`` at g = nu = 0.
 
     Computed at grid refinements k and 2k and Richardson-extrapolated (error O(dr^2), dr =
     dt/(2k)); ``*_grid_error`` is the size of that correction. The measurement point is that of
-    the kernels (after the full step).
+    the kernels (after the full step). ``cdf_at``: also return ``cdf``, P(|q| <= x) at these
+    points (from the finer grid, linear within cells).
     """
     dt = check_real("dt", dt, 0.0, lo_open=True)
     k = check_int("k", k, 1)
@@ -98,9 +99,14 @@ def stationary_chain_moments(dt: float, scheme="strang", k: int = 8, r_max: floa
     c1 = _chain(dt, code, k, r_max)
     c2 = _chain(dt, code, 2 * k, r_max)
     out = {}
-    for key in c1:
+    for key in ("mean_abs_q", "mean_q2", "mean_q4", "atom_at_zero"):
         out[key] = c2[key] + (c2[key] - c1[key]) / 3.0
         out[key + "_grid_error"] = abs(c2[key] - c1[key]) / 3.0
     out["dt"] = dt
     out["scheme"] = get_scheme(scheme).name
+    if cdf_at is not None:  # P(|q| <= x) of the chain (finer grid; atom included)
+        x = np.asarray(cdf_at, dtype=float)
+        edges = np.concatenate([[0.0], c2["r"] + 0.5 * (c2["r"][1] - c2["r"][0])])
+        cum = c2["atom_at_zero"] + np.concatenate([[0.0], np.cumsum(c2["cell_mass"])])
+        out["cdf"] = np.interp(x, edges, cum)
     return out

@@ -317,10 +317,11 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
         er = np.linspace(0.0, q_max, nbins + 1)
         n_hist = len(range(0, window, save.every))
         csamp = sizes * n_hist
-        hists["qy_qz"] = Histogram((e2, e2), h2.sum(axis=0), h2, csamp)
-        hists["qy"] = Histogram((e2,), hy.sum(axis=0), hy, csamp)
-        hists["qz"] = Histogram((e2,), hz.sum(axis=0), hz, csamp)
-        hists["abs_q"] = Histogram((er,), hr.sum(axis=0), hr, csamp)
+        ceff = sizes * max(1.0, window * dt / 10.0)  # ~independent samples (tau_int ~ 5)
+        hists["qy_qz"] = Histogram((e2, e2), h2.sum(axis=0), h2, csamp, ceff)
+        hists["qy"] = Histogram((e2,), hy.sum(axis=0), hy, csamp, ceff)
+        hists["qz"] = Histogram((e2,), hz.sum(axis=0), hz, csamp, ceff)
+        hists["abs_q"] = Histogram((er,), hr.sum(axis=0), hr, csamp, ceff)
 
     return EnsembleResult(
         scheme=sch.name, weak_order=sch.weak_order, model=f"momentum only ({p.model})",

@@ -42,6 +42,10 @@ class Histogram:
     bin_counts: np.ndarray
     chunk_counts: np.ndarray = field(repr=False)
     chunk_samples: np.ndarray = field(repr=False)
+    chunk_effective: np.ndarray | None = field(default=None, repr=False)
+
+    # ``chunk_effective``: roughly independent samples per chunk (tracers x window / 10 tau),
+    # used only to decide which bins are populated enough for a goodness-of-fit test
 
     @property
     def samples(self) -> int:
@@ -165,28 +169,57 @@ def tail_evidence(r_mid: np.ndarray, r_end: np.ndarray, probs=(0.99, 0.999)) -> 
     return out
 
 
-def histogram_fit(hist: Histogram, expected_density: np.ndarray, mask: np.ndarray | None = None
-                  ) -> dict:
-    """Goodness of fit of a histogram against an expected density, errors across chunks.
+def _rebin(a: np.ndarray, f: int, axes: tuple[int, ...]) -> np.ndarray:
+    """Sum groups of ``f`` adjacent bins along ``axes`` (trailing partial groups dropped)."""
+    for ax in axes:
+        n = a.shape[ax] // f * f
+        a = np.take(a, np.arange(n), axis=ax)
+        shape = a.shape[:ax] + (n // f, f) + a.shape[ax + 1:]
+        a = a.reshape(shape).sum(axis=ax + 1)
+    return a
 
-    chi2 = sum over bins of ((observed - expected) / stderr)^2 with the per-bin standard error
-    from the spread between independent chunks; ``dof`` = number of bins used (bins with an
-    expected probability per chunk of at least 5 samples). Returns chi2, dof, p_value (chi-square
-    law; with 64 chunks the per-bin errors are themselves estimated to ~9%, so use small
-    p-value thresholds such as 1e-4).
+
+def histogram_fit(hist: Histogram, expected_density: np.ndarray, max_bins: int | None = None
+                  ) -> dict:
+    """Goodness of fit of a time- and ensemble-averaged histogram against a density.
+
+    The bins of a time average are correlated (a chunk whose tracers sit high in one bin for a
+    while is low elsewhere), so the test is Hotelling's T^2 on the per-chunk bin fractions minus
+    the expected probabilities, with the covariance estimated across the C independent chunks:
+    (C - p) / (p (C - 1)) T^2 ~ F(p, C - p) for p bins. Bins expecting fewer than 5 roughly
+    independent samples per chunk (``chunk_effective``; else all samples) are left out;
+    adjacent bins are merged (in every axis, factor 1..16) to get the most usable bins with
+    p <= min(max_bins, (C - 1) / 3). Returns the statistic, p, C, the p-value and the largest per-bin |z|.
     """
     from scipy import stats
 
-    d = hist.density
-    se = hist.density_stderr()
-    exp = np.asarray(expected_density, dtype=float)
-    n_chunks = hist.chunk_counts.shape[0]
-    per_chunk_expected = exp * hist.bin_volumes * hist.samples / n_chunks
-    use = (per_chunk_expected >= 5) & (se > 0)
-    if mask is not None:
-        use &= mask
-    z = (d[use] - exp[use]) / se[use]
-    chi2 = float((z**2).sum())
-    dof = int(use.sum())
-    return {"chi2": chi2, "dof": dof, "p_value": float(stats.chi2.sf(chi2, dof)),
-            "max_abs_z": float(np.abs(z).max()) if dof else float("nan")}
+    C = hist.chunk_counts.shape[0]
+    exp = np.asarray(expected_density, dtype=float) * hist.bin_volumes
+    counts = hist.chunk_counts.astype(float)
+    nd = exp.ndim
+    limit = max(1, (C - 1) // 3)
+    if max_bins is not None:
+        limit = min(limit, max_bins)
+    samples = hist.chunk_samples.astype(float)
+    eff = samples if hist.chunk_effective is None else hist.chunk_effective.astype(float)
+    best = None
+    for f in range(1, 17):  # the merge factor with the most usable bins, at most ``limit``
+        e = _rebin(exp, f, tuple(range(nd))) if f > 1 else exp
+        use = e * eff.min() >= 5
+        k = int(use.sum())
+        if 0 < k <= limit and (best is None or k > best[0]):
+            best = (k, f)
+    f = best[1] if best else 16
+    e = _rebin(exp, f, tuple(range(nd))) if f > 1 else exp
+    c = _rebin(counts, f, tuple(range(1, nd + 1))) if f > 1 else counts
+    use = e * eff.min() >= 5
+    frac = c.reshape(C, -1)[:, use.ravel()] / samples[:, None]
+    d = frac - e.ravel()[use.ravel()][None, :]
+    p = d.shape[1]
+    dbar = d.mean(axis=0)
+    S = np.atleast_2d(np.cov(d, rowvar=False))
+    t2 = float(C * dbar @ np.linalg.solve(S, dbar))
+    F = (C - p) / (p * (C - 1)) * t2
+    zs = dbar / np.sqrt(np.diag(S) / C)
+    return {"t2": t2, "bins": p, "chunks": C, "merge": f,
+            "p_value": float(stats.f.sf(F, p, C - p)), "max_abs_z": float(np.abs(zs).max())}
