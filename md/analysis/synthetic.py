@@ -84,9 +84,9 @@ def pattern_frame(pattern: str, L: float = 16.0, n_dense: float = 0.8, n_gas: fl
     fraction = check_real("fraction", fraction, 0.01, 0.99)
     sh, dense_inside, gas = PATTERN_SHAPES[pattern]
     sh = shape or sh
-    if sh == "uniform":
-        n = n_dense if n_dense < 0.5 else n_dense
-        return sample_frame(L, lambda r: np.full(len(r), n), n, seed, temperature, shear_rate, delta)
+    if sh == "uniform":  # a Poisson gas at density n_dense
+        return sample_frame(L, lambda r: np.full(len(r), n_dense), n_dense, seed, temperature,
+                            shear_rate, delta)
     vol = fraction * L**3
     if sh == "sphere":
         size = (3 * vol / (4 * np.pi)) ** (1 / 3)
