@@ -420,3 +420,18 @@ def test_export_lammps_from_a_trajectory(cli, tmp_path):
     p = cli("md", "export-lammps", "--scene", "interface", "--N", "200", "--from",
             str(tmp_path / "t.xyz"), "--out", str(out))
     assert p.returncode == 2 and "N" in p.stderr
+
+
+@needs_engine
+def test_export_lammps_with_our_start(cli, tmp_path):
+    out = tmp_path / "deck"
+    p = cli("md", "export-lammps", "--scene", "interface", "--N", "150", "--seed", "2",
+            "--start", "engine", "--set", "equilibration_time=0.2", "--steps", "10",
+            "--out", str(out), "--json")
+    assert p.returncode == 0, p.stderr
+    data = (out / "start.data").read_text()
+    assert "150 atoms" in data and "0.0 0.0 0.0 xy xz yz" in data  # offset 0 at the switch
+    assert "read_data       start.data" in (out / "deck.in").read_text()
+    if HAVE_LAMMPS:
+        r = ml.run_lammps(out / "deck.in", threads=1)
+        assert r.frame.N == 150 and np.all(np.isfinite(r.thermo["temperature"]))
