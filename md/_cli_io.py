@@ -26,8 +26,9 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--thermo-every", type=int, default=100, help="thermo output interval (steps)")
     p.add_argument("--dump-every", type=int, default=0,
                    help="also dump id type x y z vx vy vz to traj.lammpstrj every K steps (0: no)")
-    p.add_argument("--skin", type=float, default=None,
-                   help="neighbour skin for LAMMPS (default: the scene's)")
+    p.add_argument("--skin", type=float, default=1.0,
+                   help="neighbour skin for LAMMPS (default 1.0, near LAMMPS's fastest on the "
+                   "interface scene, see docs/lammps.md; the scene's skin is our engine's)")
 
 
 def _run(args: argparse.Namespace) -> dict:
