@@ -13,10 +13,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from kramers.common import ParameterError, atomic_write_json, check_int, check_real, to_jsonable
 from md.scene import TABLE1, MDScene
 
-__all__ = ["run_pattern", "expected_label"]
+__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label"]
 
 
 def expected_label(preset: str) -> str | None:
@@ -78,4 +80,78 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
                                              f"N={N}, t={steps * scene.dt:g}"))
         res["trajectory"] = str(write_xyz(outdir / f"{preset}.xyz", keep.frames))
         atomic_write_json(outdir / f"{preset}.json", to_jsonable(res))
+    return res
+
+
+def plate_start(N: int, L: float, n_l: float = 0.8, seed: int = 0, min_gas_distance: float = 1.0):
+    """Positions of a pre-formed plate normal to z (a jittered simple cubic lattice at density
+    ``n_l`` for |z| < h) plus gas (random, at least ``min_gas_distance`` from any particle),
+    N in total at the box density N/L^3, for starting a run near the plate+gas state."""
+    rng = np.random.default_rng(seed)
+    n = N / L**3
+    a = n_l ** (-1.0 / 3.0)
+    m = int(L // a)
+    a = L / m  # lattice commensurate with the box in x and y
+    nz_layers = max(1, int(round(0.8 * N / (m * m))))  # 80 % of the particles in the plate
+    nz_layers = min(nz_layers, int(L // a) - 2)
+    k = np.arange(m)
+    X, Y, Z = np.meshgrid(k, k, np.arange(nz_layers), indexing="ij")
+    dense = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()]) * a
+    dense[:, :2] -= 0.5 * L - 0.5 * a
+    dense[:, 2] -= 0.5 * (nz_layers - 1) * a
+    dense += rng.uniform(-0.05, 0.05, dense.shape)
+    if len(dense) > N:
+        dense = dense[rng.choice(len(dense), N, replace=False)]
+    pts = [p for p in dense]
+    h = 0.5 * nz_layers * a
+    tries = 0
+    while len(pts) < N:
+        tries += 1
+        if tries > 200 * N:
+            raise ParameterError("N", N, f"a gas that fits outside the plate at n* = {n:.3g}")
+        p = rng.uniform(-0.5 * L, 0.5 * L, 3)
+        if abs(p[2]) < h + 0.5:
+            continue
+        d = np.asarray(pts) - p
+        d -= L * np.round(d / L)
+        if np.min(np.einsum("ij,ij->i", d, d)) >= min_gas_distance**2:
+            pts.append(p)
+    return np.asarray(pts)
+
+
+def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float = 150.0,
+                   seed: int = 0, frames: int = 50, equilibration_time: float = 0.5, out=None,
+                   n_l: float = 0.8, progress: bool = False) -> dict:
+    """Like :func:`run_pattern`, but the particles start as a pre-formed plate plus gas
+    (:func:`plate_start`) instead of random placement, so that a short run reaches the
+    plate+gas state of the interface point; the WCA stage is kept short (default 0.5 t0)."""
+    from md.analysis.phases import classify
+    from md.engine import Simulation
+
+    scene = MDScene.preset(preset).replace(N=check_int("N", N, 2),
+                                           equilibration_time=float(equilibration_time))
+    steps = max(int(round(check_real("time_units", time_units, 0.0, lo_open=True) / scene.dt)), frames)
+    scene = scene.replace(steps=steps)
+    t0 = time.perf_counter()
+    sim = Simulation(scene, seed)
+    sim.pos[:] = plate_start(N, scene.box_length, n_l, seed)
+    sim.equilibrate(progress=progress)
+    keep = _Keep(max(steps // frames, 1))
+    sim.run(steps, observers=[keep], progress=progress)
+    wall = time.perf_counter() - t0
+    results = [classify(f, variants=(i == len(keep.frames) - 1)) for i, f in enumerate(keep.frames)]
+    res = {"preset": preset, "start": "pre-formed plate", "expected": expected_label(preset),
+           "phase": results[-1].label, "confidence": results[-1].confidence,
+           "labels": [r.label for r in results], "N": N, "box_length": scene.box_length,
+           "steps": steps, "run_time_t0": steps * scene.dt, "wall_seconds": wall,
+           "timings": dict(sim.timings), "reason": results[-1].reason}
+    if out is not None:
+        from md.analysis.render import snapshot
+        from md.io import write_xyz
+
+        outdir = Path(out)
+        outdir.mkdir(parents=True, exist_ok=True)
+        res["snapshot"] = str(snapshot(keep.frames[-1], outdir / f"{preset}-plate.png"))
+        res["trajectory"] = str(write_xyz(outdir / f"{preset}-plate.xyz", keep.frames))
+        atomic_write_json(outdir / f"{preset}-plate.json", to_jsonable(res))
     return res
