@@ -70,6 +70,8 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
                    "depends on it; the paper's 100 t0 via --set)")
     p.add_argument("--skins", default="0.3,0.5,0.7", help="our skins to try (fastest reported)")
     p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
+    p.add_argument("--repeats", type=int, default=1,
+                   help="alternate ours and LAMMPS this many times; medians reported")
     p.add_argument("--seed", type=int, default=0)
 
 
@@ -82,7 +84,8 @@ def _bench(args: argparse.Namespace) -> dict:
     return run_bench(scene, steps=check_int("steps", args.steps, 1), sizes=sizes,
                      size_steps=check_int("size-steps", args.size_steps, 1),
                      equilibration_time=args.equilibration_time, skins=skins,
-                     lammps=not args.no_lammps, seed=args.seed, out=args.out)
+                     lammps=not args.no_lammps, seed=args.seed, out=args.out,
+                     repeats=check_int("repeats", args.repeats, 1, 100))
 
 
 BENCH = Command("bench", "our MD against LAMMPS on the interface scene, and time per step "

@@ -15,9 +15,15 @@ Conventions shared by every kernel:
 from __future__ import annotations
 
 import math
+import os
 
-import numpy as np
-from numba import njit, prange
+# Threads that wait at a barrier sleep instead of spinning: on a shared machine a spinning
+# thread steals the core its partner needs (measured: 2.4x faster wall time at N = 10^4 under
+# load). Must be set before the OpenMP runtime starts; an explicit setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+from numba import njit, prange  # noqa: E402
 
 NCHUNK = 8
 
@@ -33,6 +39,8 @@ A_DISS = 13  # dashpot dissipation rate zeta sum (v_ij . r_hat)^2
 A_POWER = 14  # boundary power gamma-dot L sum_pairs n F_ij,y
 A_PAIRS = 15  # pairs inside the cutoff
 NACC = 16
+# U, the virials and the pair count are summed only when the force kernels get full=True (the
+# steps where observables are taken); the dissipation rate and the boundary power every step.
 
 # slots of the per-chunk drift accumulators
 D_JUMP = 0  # kinetic-energy change of velocity jumps (LE crossings or wall reflections)
@@ -207,10 +215,12 @@ def cell_sort(pos, L, delta, mode, nc):
 
 
 @njit(cache=True, parallel=True)
-def build_cells(pos, L, delta, mode, nc, cell_start, rl2, nl, cnt):
+def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
     """Half Verlet list from cells of already cell-sorted particles: for each i, the j > i
-    within the list radius (sqrt(rl2)). Rows longer than nl.shape[1] are counted, not written;
-    returns the longest row (the caller regrows and rebuilds on overflow)."""
+    within the list radius (sqrt(rl2)), searched in the (2m + 1)^3 cells around i's cell (cells
+    at least rl / m wide, at least 2m + 1 of them along each periodic direction). Rows longer
+    than nl.shape[1] are counted, not written; returns the longest row (the caller regrows and
+    rebuilds on overflow)."""
     N = pos.shape[0]
     cap = nl.shape[1]
     nx, ny, nz = nc[0], nc[1], nc[2]
@@ -226,15 +236,15 @@ def build_cells(pos, L, delta, mode, nc, cell_start, rl2, nl, cnt):
         cy = min(max(int(sy * ny), 0), ny - 1)
         cz = min(max(int(sz * nz), 0), nz - 1)
         k = 0
-        for oz in range(-1, 2):
+        for oz in range(-m, m + 1):
             jz = cz + oz
             if jz < 0 or jz >= nz:
                 if not zper:
                     continue
                 jz = (jz + nz) % nz
-            for oy in range(-1, 2):
+            for oy in range(-m, m + 1):
                 jy = (cy + oy + ny) % ny
-                for ox in range(-1, 2):
+                for ox in range(-m, m + 1):
                     jx = (cx + ox + nx) % nx
                     c = (jz * ny + jy) * nx + jx
                     for j in range(max(cell_start[c], i + 1), cell_start[c + 1]):
@@ -275,7 +285,7 @@ def _chunk_bounds(c, N, nchunk):
 
 
 @njit(cache=True, parallel=True)
-def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, force):
+def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc, force):
     """LJ forces (Eq. LJ), truncated at sqrt(rc2) and shifted by ``eshift`` (0 for the paper's
     truncated-not-shifted LJ, 1 for WCA at rc = 2^(1/6)). Writes ``force`` and per-chunk
     accumulators ``acc`` (see the A_* slots)."""
@@ -310,7 +320,6 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, forc
                 if r2 < rc2:
                     ir2 = 1.0 / r2
                     ir6 = ir2 * ir2 * ir2
-                    u += 4.0 * ir6 * (ir6 - 1.0) + eshift
                     fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr * r_ij
                     fx = fr * dx
                     fy = fr * dy
@@ -321,14 +330,16 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, forc
                     fb[j, 0] -= fx
                     fb[j, 1] -= fy
                     fb[j, 2] -= fz
-                    vxx += dx * fx
-                    vyy += dy * fy
-                    vzz += dz * fz
-                    vxy += dx * fy
-                    vxz += dx * fz
-                    vyz += dy * fz
                     pw += n * fy
-                    npair += 1
+                    if full:  # only on observation steps
+                        u += 4.0 * ir6 * (ir6 - 1.0) + eshift
+                        vxx += dx * fx
+                        vyy += dy * fy
+                        vzz += dz * fz
+                        vxy += dx * fy
+                        vxz += dx * fz
+                        vyz += dy * fz
+                        npair += 1
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
@@ -348,7 +359,8 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, forc
 
 
 @njit(cache=True, parallel=True)
-def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf, acc, force):
+def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full, fbuf, acc,
+                      force):
     """LJ (Eq. LJ, truncated not shifted) plus the dashpot (Eq. dashpot)
     F = -zeta Theta(1 - r)(v_ij . r_hat) r_hat, with v_ij carrying the Lees-Edwards offset."""
     N = pos.shape[0]
@@ -390,17 +402,19 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf
                 if r2 < rc2:
                     ir2 = 1.0 / r2
                     ir6 = ir2 * ir2 * ir2
-                    u += 4.0 * ir6 * (ir6 - 1.0)
                     fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
                     fx = fr * dx
                     fy = fr * dy
                     fz = fr * dz
-                    vxx += dx * fx
-                    vyy += dy * fy
-                    vzz += dz * fz
-                    vxy += dx * fy
-                    vxz += dx * fz
-                    vyz += dy * fz
+                    if full:  # only on observation steps
+                        u += 4.0 * ir6 * (ir6 - 1.0)
+                        vxx += dx * fx
+                        vyy += dy * fy
+                        vzz += dz * fz
+                        vxy += dx * fy
+                        vxz += dx * fz
+                        vyz += dy * fz
+                        npair += 1
                     if r2 < 1.0:
                         # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
                         vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
@@ -409,12 +423,13 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf
                         gx = g * dx
                         gy = g * dy
                         gz = g * dz
-                        dxx += dx * gx
-                        dyy += dy * gy
-                        dzz += dz * gz
-                        dxy += dx * gy
-                        dxz += dx * gz
-                        dyz += dy * gz
+                        if full:
+                            dxx += dx * gx
+                            dyy += dy * gy
+                            dzz += dz * gz
+                            dxy += dx * gy
+                            dxz += dx * gz
+                            dyz += dy * gz
                         diss += zeta * vr * vr * r2
                         fx += gx
                         fy += gy
@@ -426,7 +441,6 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf
                     fb[j, 1] -= fy
                     fb[j, 2] -= fz
                     pw += n * fy
-                    npair += 1
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi

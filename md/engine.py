@@ -223,20 +223,35 @@ class Simulation:
         this so that an original and a restarted run sum the forces in the same order."""
         self._rebuild(self.time)
 
-    def _compute_forces(self, vel_for_dashpot):
+    def _compute_forces(self, vel_for_dashpot, full: bool = True, force=None, fbuf=None,
+                        acc=None):
+        """Forces into ``self.force``; with ``full`` also U, virials and the pair count."""
         b = self.box
+        force = self.force if force is None else force
+        fbuf = self.fbuf if fbuf is None else fbuf
+        acc = self.acc if acc is None else acc
         if self.use_dashpot:
             K.forces_lj_dashpot(self.pos, vel_for_dashpot, self.nlist.nl, self.nlist.cnt, b.L,
-                                b.offset, self.g * b.L, b.mode, self.rc**2, self.zeta,
-                                self.fbuf, self.acc, self.force)
+                                b.offset, self.g * b.L, b.mode, self.rc**2, self.zeta, full,
+                                fbuf, acc, force)
         else:
             K.forces_lj(self.pos, self.nlist.nl, self.nlist.cnt, b.L, b.offset, self.g * b.L,
-                        b.mode, self.rc**2, self.eshift, self.fbuf, self.acc, self.force)
-        a = self.acc.sum(axis=0)
-        self.accsum = a
+                        b.mode, self.rc**2, self.eshift, full, fbuf, acc, force)
+        a = acc.sum(axis=0)
+        if acc is self.acc:
+            self.accsum = a
+            self._full = bool(full)
         return a
 
-    def _advance(self, t_new: float, offset_new: float, check: bool = True):
+    def _ensure_full(self):
+        """Make U, virials and pair count of the current step available (a measurement: the
+        forces are recomputed into scratch arrays, the state is not touched)."""
+        if getattr(self, "_full", True):
+            return
+        self._compute_forces(self.vpred, True, force=np.empty_like(self.force),
+                             fbuf=np.empty_like(self.fbuf))
+
+    def _advance(self, t_new: float, offset_new: float, check: bool = True, full: bool = True):
         """One velocity-Verlet step to time t_new; returns (kinetic energy of the jumps,
         summed force accumulators)."""
         b = self.box
@@ -256,7 +271,7 @@ class Simulation:
         if self.always_rebuild or self.nlist.needs_rebuild(b12[-1], b12[-2],
                                                            self.g * (t_new - self.tbuild)):
             self._rebuild(t_new)
-        a = self._compute_forces(self.vpred)
+        a = self._compute_forces(self.vpred, full)
         K.kick(self.vel, self.force, self.dt)
         self.crossings += int(d[:, K.D_CROSS].sum())
         return float(d[:, K.D_JUMP].sum()), a
@@ -306,7 +321,7 @@ class Simulation:
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
         if self.nlist.needs_rebuild(b12[-1], b12[-2], 0.0):
             self._rebuild(tloc)
-        self._compute_forces(self.vel)
+        self._compute_forces(self.vel, False)
         K.kick(self.vel, self.force, self.dt)
 
     def _switch(self):
@@ -348,18 +363,21 @@ class Simulation:
         threads = _using_threads(self.threads)
         threads.__enter__()
         try:
+            everys = [getattr(o, "every", 1) for o in observers]
+            last = step0 + steps
             for _ in bar:
-                t_new = (self.step + 1) * self.dt
+                nxt = self.step + 1
+                t_new = nxt * self.dt
                 off = wrap_offset(gL * t_new, self.L) if le else 0.0
-                jump, a = self._advance(t_new, off)
+                full = nxt == last or any(e and nxt % e == 0 for e in everys)
+                jump, a = self._advance(t_new, off, full=full)
                 p, q = float(a[K.A_POWER]), float(a[K.A_DISS])
                 self.work_forces += hdt * (self.power_prev + p)
                 self.dissipated += hdt * (self.diss_prev + q)
                 self.work_jumps += jump
                 self.power_prev, self.diss_prev = p, q
                 self.step += 1
-                for o in observers:
-                    every = getattr(o, "every", 1)
+                for o, every in zip(observers, everys, strict=True):
                     if every and self.step % every == 0:
                         o(self)
         finally:
@@ -378,6 +396,7 @@ class Simulation:
         return 0.5 * float(np.einsum("ij,ij->", self.vel, self.vel))
 
     def potential_energy(self) -> float:
+        self._ensure_full()
         return float(self.accsum[K.A_U])
 
     def observables(self) -> dict:
@@ -385,6 +404,7 @@ class Simulation:
         temperature T = sum |v - gamma-dot z e_y|^2 / (3N) (m = 1), energies, the pressure tensor
         P = (kinetic + virial + dashpot) / V with its parts, the shear stress -P_yz, and the
         energy budget (W work through the boundary, Q dashpot dissipation)."""
+        self._ensure_full()
         kin = np.empty(7)
         K.kinetic_tensor(self.pos, self.vel, self.g, kin)
         V = self.L**3
@@ -422,6 +442,7 @@ class Simulation:
         """U(r_c) times the change of the number of pairs inside r_c since the switch: the
         truncated-not-shifted LJ jumps by U(r_c) whenever a pair crosses r_c, with no force
         doing work (the forces are those of the potential shifted to zero at r_c)."""
+        self._ensure_full()
         rc = self.scene.cutoff
         u_rc = 4.0 * (rc**-12 - rc**-6)
         return u_rc * (int(self.accsum[K.A_PAIRS]) - self.pairs0)
@@ -471,6 +492,7 @@ class Simulation:
         """Rebuild the list (so a restart sums in the same order) and write the checkpoint."""
         from md.checkpoint import save_checkpoint
 
+        self._ensure_full()
         self.request_rebuild()
         p = save_checkpoint(self, path)
         self.last_checkpoint = str(p)
@@ -508,6 +530,7 @@ class Simulation:
         self.rebuilds = int(s["rebuilds"])
         self.acc[:] = a["accumulators"]
         self.accsum = self.acc.sum(axis=0)
+        self._full = True
         self.stage = "sheared"
         self.last_checkpoint = str(ck.get("path"))
 

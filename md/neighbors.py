@@ -44,10 +44,12 @@ class NeighborList:
     so no pair is ever dropped.
     """
 
-    def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0):
+    def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0,
+                 reach: int = 1):
         self.cutoff = float(cutoff)
         self.skin = float(skin)
         self.radius = self.cutoff + self.skin
+        self.reach = int(reach)  # cells of width >= radius / reach, (2 reach + 1)^3 searched
         est = density * 4.0 / 3.0 * math.pi * self.radius**3
         self.capacity = int(max(16, 1.5 * est + 16))
         self.nl = np.zeros((N, self.capacity), np.int32)
@@ -56,32 +58,42 @@ class NeighborList:
         self.method = ""
         self.ncells = (0, 0, 0)
 
-    def cells_for(self, box: Box) -> np.ndarray:
-        L, rl = box.L, self.radius
+    def cells_for(self, box: Box, m: int = 1) -> np.ndarray:
+        """Cells per direction when cells are at least radius / m wide (perpendicular)."""
+        L, rl = box.L, self.radius / m
         tilt = box.offset if box.boundary == "lees-edwards" else 0.0
         wy = L * L / math.sqrt(L * L + tilt * tilt)
         return np.array([int(L // rl), int(wy // rl), int(L // rl)], np.int64)
 
-    def build(self, pos: np.ndarray, box: Box) -> np.ndarray | None:
-        """Build the list for ``pos``. Returns the cell-order permutation that the caller must
-        apply to every per-particle array *before* using the list (None if the O(N^2) method
-        was used and no sort happened)."""
-        nc = self.cells_for(box)
+    def _stencil(self, box: Box):
+        """(cells, m) of the finest usable grid, or None for the O(N^2) loop."""
         periodic = [True, True, box.boundary != "walls"]
-        small = any(n < 3 for n, p in zip(nc, periodic, strict=True) if p) or nc.min() < 1
+        for m in (self.reach, 1):
+            nc = self.cells_for(box, m)
+            if nc.min() >= 1 and all(n >= 2 * m + 1 for n, p in zip(nc, periodic, strict=True)
+                                     if p):
+                return nc, m
+        return None
+
+    def build(self, pos: np.ndarray, box: Box) -> np.ndarray | None:
+        """Build the list for ``pos``, which is sorted by cell in place. Returns the permutation
+        that the caller must apply to every other per-particle array (None if the O(N^2)
+        method was used and nothing moved)."""
+        st = self._stencil(box)
         rl2 = self.radius**2
         perm = None
-        if small:
+        if st is None:
             self.method = "all-pairs"
             self.ncells = (1, 1, 1)
             build = lambda: K.build_all_pairs(pos, box.L, box.offset, box.mode, rl2, self.nl,
                                               self.cnt)
         else:
+            nc, m = st
             self.method = "cells"
             self.ncells = tuple(int(n) for n in nc)
             perm, start = K.cell_sort(pos, box.L, box.offset, box.mode, nc)
             pos[:] = pos[perm]
-            build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, start, rl2,
+            build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rl2,
                                           self.nl, self.cnt)
         longest = build()
         if longest > self.capacity:

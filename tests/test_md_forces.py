@@ -77,10 +77,10 @@ def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True):
     gL = box.shear_rate * box.L
     if dashpot:
         K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc,
-                            zeta, fbuf, acc, F)
+                            zeta, True, fbuf, acc, F)
     else:
-        K.forces_lj(pos, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc, eshift, fbuf,
-                    acc, F)
+        K.forces_lj(pos, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc, eshift, True,
+                    fbuf, acc, F)
     return perm, pos, vel, F, acc.sum(axis=0), nl
 
 
@@ -141,16 +141,18 @@ def test_conservative_kernel_and_wca_shift():
     np.testing.assert_array_equal(a[K.A_DVIR:K.A_DVIR + 7], 0.0)
 
 
+@pytest.mark.parametrize("reach", [1, 2, 3])
 @pytest.mark.parametrize("boundary", ["lees-edwards", "walls", "periodic"])
-def test_neighbor_list_has_every_pair(boundary):
+def test_neighbor_list_has_every_pair(boundary, reach):
     rng = np.random.default_rng(7)
     L, N, rc, skin = 9.0, 400, 1.6, 0.4
     pos0 = random_config(N, L, rng, dmin=0.7)
     box = Box(L, 0.5, 2.9, boundary, rc + skin)
-    nl = NeighborList(N, rc, skin, density=0.05)  # too small a capacity on purpose: it regrows
+    # too small a capacity on purpose: it regrows
+    nl = NeighborList(N, rc, skin, density=0.05, reach=reach)
     pos = pos0.copy()
     perm = nl.build(pos, box)
-    assert nl.method == "cells"
+    assert nl.method == "cells" and nl._stencil(box)[1] == reach
     np.testing.assert_array_equal(pos, pos0[perm])
     got = {tuple(sorted(p)) for p in nl.pair_array()}
     d, _ = box.minimum_image(pos[:, None, :] - pos[None, :, :])
