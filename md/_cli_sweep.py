@@ -7,7 +7,7 @@ from pathlib import Path
 
 from kramers.common import Command, ParameterError, check_int, scene_from_args
 from md.scene import MDScene
-from md.sweep import TASKS, SweepGrid, parse_axis, run_sweep
+from md.sweep import TASKS, SweepGrid, check_checkpoint_every, parse_axis, run_sweep
 
 __all__ = ["SWEEP"]
 
@@ -33,6 +33,10 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="workers of the local cluster (default 2)")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="time to reach a scheduler given by address (default 30)")
+    p.add_argument("--checkpoint-every", type=int, default=0, metavar="K",
+                   help="checkpoint each MD run every K sheared steps; a run killed mid-way then "
+                   "continues from its last checkpoint when the sweep is repeated; a multiple of 100 "
+                   "(default 0: off)")
     p.add_argument("--export-lammps", action="store_true",
                    help="run nothing: write a LAMMPS deck for every run not yet done, at "
                    "DIR/runs/<point>/seed<k>/lammps/deck.in, listed in DIR/lammps_decks.txt")
@@ -69,8 +73,10 @@ def _run(args: argparse.Namespace) -> dict:
         if task != "md":
             raise ParameterError("from-lammps", True, "not together with another task")
         task = "lammps"
+    every = check_checkpoint_every(args.checkpoint_every)
     res = run_sweep(grid, args.out, scheduler=args.scheduler, workers=args.workers, task=task,
-                    connect_timeout=args.connect_timeout)
+                    connect_timeout=args.connect_timeout,
+                    task_options={"checkpoint_every": every} if every else None)
     if not args.no_figure:
         from md.phase_diagram import plot_phase_diagram
 

@@ -51,6 +51,7 @@ import numpy as np
 from kramers.common import (
     ParameterError,
     Timer,
+    atomic_savez,
     atomic_write_json,
     atomic_write_text,
     check_int,
@@ -295,25 +296,103 @@ def _finished_engine_output(scene: MDScene, seed: int, out_dir: Path) -> dict | 
     return summary
 
 
-def run_point(scene: MDScene, seed: int, out_dir: Path) -> dict:
+THERMO_EVERY = 100  # thermo interval of the sweep's MD runs (md.engine.simulate's default)
+
+
+def check_checkpoint_every(value: Any) -> int:
+    """0 (no checkpoints) or a multiple of the thermo interval, so that a continued run has
+    exactly the thermo samples of an uninterrupted one."""
+    k = check_int("checkpoint_every", value, 0)
+    if k % THERMO_EVERY:
+        raise ParameterError("checkpoint_every", value, f"0 or a multiple of {THERMO_EVERY} "
+                             "(the thermo interval)")
+    return k
+
+
+class _CheckpointWithThermo:
+    """Every ``every`` steps: the thermo rows so far, then the engine's checkpoint; so after a
+    kill the saved thermo covers every sample up to the checkpoint's step."""
+
+    def __init__(self, every: int, path: Path, thermo):
+        self.every, self.path, self.thermo = every, path, thermo
+
+    def __call__(self, sim):
+        self.thermo.write()
+        sim.save_checkpoint(self.path)
+
+
+def _simulate_resumable(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int,
+                        thermo_every: int = THERMO_EVERY) -> dict:
+    """``md.engine.simulate`` that checkpoints every ``checkpoint_every`` sheared steps and,
+    when ``out_dir`` holds a checkpoint of this scene and seed (a run killed mid-way), continues
+    from it (bit for bit, see md/checkpoint.py) with the thermo rows saved up to that step.
+    Writes the files of ``simulate`` (thermo, checkpoint.npz, final.npz, summary.json)."""
+    from md.engine import Simulation, summarize
+    from md.observers import BlowUpGuard, Thermo
+
+    ck = out_dir / "checkpoint.npz"
+    sim, resumed_from = None, None
+    if ck.exists():
+        try:
+            sim = Simulation.from_checkpoint(ck)
+        except Exception:  # noqa: BLE001 -- unreadable or foreign: start afresh
+            sim = None
+        if sim is not None and (sim.seed != seed or sim.scene.replace(steps=scene.steps) != scene
+                                or sim.step > scene.steps):
+            sim = None
+    thermo = Thermo(thermo_every, path=out_dir)
+    if sim is not None:
+        try:
+            with np.load(out_dir / "thermo.npz") as d:
+                cols = {k: d[k] for k in d.files}
+            keep = np.flatnonzero(cols["step"] <= sim.step)
+            thermo.rows = [{k: v[i].item() for k, v in cols.items()} for i in keep]
+            resumed_from = sim.step
+        except (OSError, KeyError, ValueError):
+            sim = None
+    if sim is None:
+        sim = Simulation(scene, int(seed))
+        sim.equilibrate()
+    sim.run(scene.steps - sim.step, observers=[thermo, BlowUpGuard(thermo_every),
+                                               _CheckpointWithThermo(checkpoint_every, ck, thermo)])
+    sim.save_checkpoint(ck)
+    fr = sim.frame()
+    atomic_savez(out_dir / "final.npz", positions=fr.positions, velocities=fr.velocities,
+                 box_length=np.float64(fr.box_length), shear_offset=np.float64(fr.shear_offset),
+                 shear_rate=np.float64(fr.shear_rate), time=np.float64(fr.time),
+                 step=np.int64(fr.step), ids=fr.ids)
+    summary = summarize(sim, thermo)
+    summary["resumed_from_step"] = resumed_from
+    summary["checkpoint_path"] = str(ck)
+    summary["final_frame_path"] = str(out_dir / "final.npz")
+    atomic_write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def run_point(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int = 0) -> dict:
     """The real task: one MD run (``md.engine.simulate``) and the classification of its final
     frame into the patterns of Fig. steady (``md.analysis.phases.classify``).
 
     Runs the set-up of Sec. II B and ``scene.steps`` sheared steps, writing the engine's files
     (summary.json, final.npz, thermo, checkpoint) in ``out_dir``. If ``out_dir`` already holds a
     finished engine run of the same scene and seed (a sweep killed after the MD and before its
-    record was written, or a failed classification), the MD is not repeated. Raises if the
-    engine or the classifier is missing, on a blow-up, or if no final frame is found.
+    record was written, or a failed classification), the MD is not repeated. With
+    ``checkpoint_every`` > 0 the run checkpoints and a run killed mid-way continues from its
+    last checkpoint (:func:`_simulate_resumable`). Raises if the engine or the classifier is
+    missing, on a blow-up, or if no final frame is found.
     """
     try:
         from md import engine
     except ImportError as e:
         raise RuntimeError(f"md.engine is not available ({e})") from None
+    checkpoint_every = check_checkpoint_every(checkpoint_every)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = _finished_engine_output(scene, seed, out_dir)
     reused = summary is not None
-    if summary is None:
+    if summary is None and checkpoint_every:
+        summary = _simulate_resumable(scene, int(seed), out_dir, checkpoint_every)
+    elif summary is None:
         summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir)
     frame = _final_frame(summary, out_dir)
     if frame is None:
@@ -350,7 +429,7 @@ def _fake_phase(scene: MDScene, seed: int) -> str:
     return shape
 
 
-def fake_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
+def fake_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
     """A cheap stand-in for :func:`run_point`, for tests of the sweep machinery.
 
     Sleeps ``POWDERSHEAR_FAKE_SECONDS`` (default 0.2) and returns :func:`_fake_phase`. Raises
@@ -371,7 +450,7 @@ LAMMPS_DECK = "lammps/deck.in"  # relative to a run's folder
 LAMMPS_FINAL = "final.lammpstrj"  # written by the deck beside itself, after the run
 
 
-def lammps_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
+def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
     """Classify the final frame of a LAMMPS run of the deck exported by :func:`export_lammps`.
 
     Reads ``out_dir/lammps/final.lammpstrj`` (written by the deck's closing ``write_dump``);
@@ -401,6 +480,10 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path) -> dict:
 #: name -> task function; a name (not a function) travels to the workers.
 TASKS: dict[str, Callable[[MDScene, int, Path], dict]] = {"md": run_point, "lammps": lammps_task,
                                                             "fake": fake_task}
+
+#: task name -> {option name: validator}
+TASK_OPTIONS: dict[str, dict[str, Callable[[Any], Any]]] = {
+    "md": {"checkpoint_every": check_checkpoint_every}, "lammps": {}, "fake": {}}
 
 
 def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1000) -> list[dict]:
@@ -433,8 +516,10 @@ def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1
     return rows
 
 
-def execute_run(task: str, scene_dict: dict, seed: int, path: str) -> dict:
+def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict | None = None) -> dict:
     """Run one task on a worker and persist its record atomically at ``path``; return it.
+
+    ``options`` are keyword arguments of the task (e.g. ``checkpoint_every`` of ``md``).
 
     Any exception of the task becomes a ``failed`` record with the exception's message and the
     tail of its traceback; the record is written before this function returns.
@@ -445,7 +530,7 @@ def execute_run(task: str, scene_dict: dict, seed: int, path: str) -> dict:
     with Timer() as t:
         try:
             fn = TASKS[task]
-            res = dict(fn(scene, int(seed), run_dir))
+            res = dict(fn(scene, int(seed), run_dir, **(options or {})))
             phase = str(res.get("phase", "unclear"))
             if phase not in PHASES:
                 raise RuntimeError(f"task returned an unknown phase {phase!r}")
@@ -516,7 +601,7 @@ class _Dask:
     def map_runs(self, jobs):
         futures = {}
         for job in jobs:
-            task, scene_dict, seed, path = job
+            path = job[3]
             key = f"sweep-{Path(path).parent.name}-{Path(path).stem}-{os.getpid()}"
             fut = self.client.submit(execute_run, *job, key=key, pure=False, retries=0)
             futures[fut] = job
@@ -569,14 +654,15 @@ def _clean_temporaries(out: Path) -> int:
 
 def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local", workers: int = 2,
               task: str = "md", show_progress: bool | None = None,
-              connect_timeout: float = 30.0) -> dict:
+              connect_timeout: float = 30.0, task_options: Mapping[str, Any] | None = None) -> dict:
     """Run (or resume) the sweep; return ``runs``, ``counts``, ``points`` and ``timings``.
 
     ``scheduler``: ``local`` (LocalCluster of ``workers`` single-threaded processes), ``threads``
     (LocalCluster in this process, for tests), ``synchronous`` (no Dask), a scheduler address or
     a scheduler file (``connect_timeout`` seconds to reach it). ``counts``: ``done`` and
     ``failed`` for the runs made now, ``skipped`` for
-    runs already done in ``out`` before this call.
+    runs already done in ``out`` before this call. ``task_options``: keyword arguments of the
+    task (``{"checkpoint_every": K}`` for ``md``).
     """
     if task not in TASKS:
         raise ParameterError("task", task, "one of " + ", ".join(TASKS))
@@ -593,7 +679,14 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
     lock = _lock(out)
     try:
         _clean_temporaries(out)
+        options = {}
+        for k, v in dict(task_options or {}).items():
+            if k not in TASK_OPTIONS.get(task, {}):
+                raise ParameterError(k, v, f"an option of task '{task}': "
+                                     + (", ".join(TASK_OPTIONS.get(task, {})) or "none"))
+            options[k] = TASK_OPTIONS[task][k](v)
         atomic_write_json(out / "sweep.json", {"grid": grid.to_dict(), "task": task,
+                                               "task_options": options,
                                                "toolkit_version": toolkit_version()})
         entries, jobs = [], []
         for scene, seed in grid.runs():
@@ -605,7 +698,7 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
                 entry.update(status="done", phase=rec["phase"], skipped=True, message="")
             else:
                 entry.update(status=None, phase=None, skipped=False, message="")
-                jobs.append((task, to_jsonable(scene.to_dict()), seed, str(path)))
+                jobs.append((task, to_jsonable(scene.to_dict()), seed, str(path), options))
             entries.append(entry)
         by_path = {e["path"]: e for e in entries}
         with Timer() as t_all:

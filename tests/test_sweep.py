@@ -386,6 +386,42 @@ def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
     assert rec["summary"]["reused_engine_output"] and rec["summary"]["temperature"] == recs[0]["summary"]["temperature"]
 
 
+def test_checkpointed_run_continues_after_a_kill(tmp_path, monkeypatch):
+    """With checkpoint_every, a run killed mid-way continues from its checkpoint and ends
+    bit for bit where an uninterrupted run ends, with the same thermo samples."""
+    pytest.importorskip("md.engine")
+    import types
+
+    from md.sweep import _simulate_resumable
+
+    monkeypatch.setitem(sys.modules, "md.analysis.phases", types.SimpleNamespace(classify=lambda f: "plate"))
+    base = MDScene(N=200, steps=300, equilibration_time=0.25)
+    grid = SweepGrid(densities=(0.305,), shear_rates=(0.3,), dissipations=(1.0,), seeds=(5,), base=base)
+    scene = grid.scenes()[0]
+    opts = {"checkpoint_every": 100}
+    a = run_sweep(grid, tmp_path / "a", scheduler="synchronous", task="md", task_options=opts)
+    assert a["counts"]["done"] == 1
+    # the same run killed after its checkpoint at step 200: no summary, no final frame
+    run_b = result_path(tmp_path / "b", scene, 5).with_suffix("")
+    run_b.mkdir(parents=True)
+    _simulate_resumable(scene.replace(steps=200), 5, run_b, 100)
+    (run_b / "summary.json").unlink()
+    (run_b / "final.npz").unlink()
+    b = run_sweep(grid, tmp_path / "b", scheduler="synchronous", task="md", task_options=opts)
+    assert b["counts"]["done"] == 1
+    ra, rb = (load_result(r["runs"][0]["path"])["summary"] for r in (a, b))
+    assert ra["resumed_from_step"] is None and rb["resumed_from_step"] == 200
+    run_a = Path(a["runs"][0]["path"]).with_suffix("")
+    with np.load(run_a / "final.npz") as fa, np.load(run_b / "final.npz") as fb:
+        assert np.array_equal(fa["positions"], fb["positions"]) and np.array_equal(fa["velocities"], fb["velocities"])
+    with np.load(run_a / "thermo.npz") as ta, np.load(run_b / "thermo.npz") as tb:
+        assert np.array_equal(ta["step"], [0, 100, 200, 300])
+        assert np.array_equal(ta["step"], tb["step"]) and np.array_equal(ta["temperature"], tb["temperature"])
+    assert ra["temperature"] == rb["temperature"] and ra["steps"] == rb["steps"] == 300
+    with pytest.raises(ParameterError, match="multiple of 100"):
+        run_sweep(grid, tmp_path / "c", scheduler="synchronous", task="md", task_options={"checkpoint_every": 50})
+
+
 def test_missing_classifier_fails_with_its_message(tmp_path, monkeypatch):
     pytest.importorskip("md.engine")
     monkeypatch.setitem(sys.modules, "md.analysis.phases", None)
