@@ -242,7 +242,7 @@ def test_temp_deform_uses_the_lower_face(tmp_path):
 def _engine_start(scene, seed):
     from md.engine import Simulation
 
-    sim = Simulation(scene, seed=seed, threads=1).equilibrate()
+    sim = Simulation(scene, seed=seed).equilibrate()
     return sim, sim.frame()
 
 
