@@ -752,3 +752,47 @@ def point_phases(entries: Sequence[Mapping]) -> list[dict]:
                     "done": len(phases), "failed": sum(e["status"] == "failed" for e in es),
                     "phase": verdict})
     return out
+
+
+def scheduling_overhead(runs: int = 32, seconds: float = 0.2, workers: int = 2,
+                        schedulers: Sequence[str] = ("synchronous", "threads", "local")) -> list[dict]:
+    """Wall time of a sweep of ``runs`` fake tasks of ``seconds`` each per scheduler, side by
+    side in one process, against the ideal ``runs * seconds / workers`` (1 worker if
+    synchronous). Prints nothing; see ``python -m md.sweep``."""
+    import tempfile
+
+    runs = check_int("runs", runs, 2, 100000)
+    seconds = check_real("seconds", seconds, 0.0, 60.0)
+    old = os.environ.get("POWDERSHEAR_FAKE_SECONDS")
+    os.environ["POWDERSHEAR_FAKE_SECONDS"] = repr(seconds)
+    rows = []
+    try:
+        grid = SweepGrid(densities=(0.305,), shear_rates=tuple(np.geomspace(0.01, 1.0, runs // 2)),
+                         dissipations=(1.0,), seeds=(0, 1), base=MDScene(N=500, steps=10))
+        for sched in schedulers:
+            with tempfile.TemporaryDirectory() as tmp, Timer() as t:
+                res = run_sweep(grid, tmp, scheduler=sched, workers=workers, task="fake",
+                                show_progress=False)
+            n = res["counts"]["total"]
+            ideal = n * seconds / (1 if sched == "synchronous" else workers)
+            start = res["timings"].get("scheduler_start_seconds", 0.0)
+            rows.append({"scheduler": sched, "runs": n, "failed": res["counts"]["failed"],
+                         "wall_seconds": t.seconds,
+                         "ideal_seconds": ideal, "start_seconds": start,
+                         "overhead_per_run_ms": 1e3 * (t.seconds - start - ideal) / n})
+    finally:
+        if old is None:
+            os.environ.pop("POWDERSHEAR_FAKE_SECONDS", None)
+        else:
+            os.environ["POWDERSHEAR_FAKE_SECONDS"] = old
+    return rows
+
+
+if __name__ == "__main__":  # python -m md.sweep: the scheduling overhead, side by side
+    from md.sweep import scheduling_overhead as _overhead  # the importable module, for workers
+
+    print(f"{'scheduler':<12} {'runs':>5} {'failed':>6} {'wall s':>8} {'ideal s':>8} {'start s':>8} "
+          f"{'ms/run extra':>13}")
+    for r in _overhead():
+        print(f"{r['scheduler']:<12} {r['runs']:>5} {r['failed']:>6} {r['wall_seconds']:8.2f} "
+              f"{r['ideal_seconds']:8.2f} {r['start_seconds']:8.2f} {r['overhead_per_run_ms']:13.1f}")

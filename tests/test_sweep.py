@@ -205,6 +205,16 @@ def test_point_phases_marks_seed_disagreement():
     assert [p["failed"] for p in pts] == [0, 0, 1, 1]
 
 
+def test_scheduling_overhead_table():
+    from md.sweep import scheduling_overhead
+
+    rows = scheduling_overhead(runs=4, seconds=0.02, schedulers=("synchronous", "threads"))
+    assert [r["scheduler"] for r in rows] == ["synchronous", "threads"]
+    for r in rows:
+        assert r["runs"] == 4 and r["failed"] == 0 and r["wall_seconds"] >= r["ideal_seconds"]
+    assert "POWDERSHEAR_FAKE_SECONDS" not in os.environ or os.environ["POWDERSHEAR_FAKE_SECONDS"] != "0.02"
+
+
 # ---- the figure -----------------------------------------------------------------------------
 def test_markers_follow_the_caption():
     assert set(MARKERS) == set(PHASES)
