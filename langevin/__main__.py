@@ -5,9 +5,11 @@ import sys
 from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
 from langevin._cli import RUN_COMMAND
+from langevin.bench import BENCH_COMMAND
 
 COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
 COMMANDS.append(RUN_COMMAND)
+COMMANDS.append(BENCH_COMMAND)
 
 
 def main(argv=None) -> int:

@@ -241,6 +241,9 @@ def _bin(x, lo, inv_w, nb):
     return k
 
 
+GROUP = 8  # tracers advanced in lockstep: their independent dependency chains overlap
+
+
 @njit(cache=True, parallel=True)
 def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batches, batch_len,
                  hist_every, hlim, rmax, sums, h2, hy, hz, hr, r_mid, r_end):
@@ -250,6 +253,11 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
     Histograms ``h2[c, iy, iz]``, ``hy[c, i]``, ``hz[c, i]`` on [-hlim, hlim], ``hr[c, i]`` of
     |q| on [0, rmax] are sampled every ``hist_every`` steps of the averaging window.
     ``r_mid``/``r_end``: |q| at the end of the first half and at the end of the window.
+
+    Within a chunk, groups of ``GROUP`` tracers advance in lockstep (step-outer, tracer-inner
+    loop): one tracer's step is a chain of dependent sqrt/div/normal operations, and
+    interleaving independent tracers lets the CPU overlap them (about 2.5x faster than one
+    tracer at a time). The summation order is fixed by the chunk layout, not by the threads.
     """
     n_chunks = chunk_start.shape[0] - 1
     nb = h2.shape[1]
@@ -263,13 +271,27 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
     n_tot = n_burn + n_win
     i_mid = n_burn + n_win // 2 - 1
     for c in prange(n_chunks):
-        for i in range(chunk_start[c], chunk_start[c + 1]):
-            y = qy[i]
-            z = qz[i]
-            s0 = rng[i, 0]
-            s1 = rng[i, 1]
-            if scheme == 1:  # state between steps is F(h/2) of the measurement point
-                y, z, _r0, _r1 = _friction(y, z, half)
+        ys = np.empty(GROUP)
+        zs = np.empty(GROUP)
+        mys = np.zeros(GROUP)
+        mzs = np.zeros(GROUP)
+        mrs = np.zeros(GROUP)
+        r0s = np.empty(GROUP, dtype=np.uint64)
+        r1s = np.empty(GROUP, dtype=np.uint64)
+        for g0 in range(chunk_start[c], chunk_start[c + 1], GROUP):
+            m = min(GROUP, chunk_start[c + 1] - g0)
+            for j in range(m):
+                y = qy[g0 + j]
+                z = qz[g0 + j]
+                mys[j] = y
+                mzs[j] = z
+                mrs[j] = np.sqrt(y * y + z * z)
+                if scheme == 1:  # state between steps is F(h/2) of the measurement point
+                    y, z, _r0, _r1 = _friction(y, z, half)
+                ys[j] = y
+                zs[j] = z
+                r0s[j] = rng[g0 + j, 0]
+                r1s[j] = rng[g0 + j, 1]
             a0 = 0.0
             a1 = 0.0
             a2 = 0.0
@@ -281,115 +303,122 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
             a8 = 0.0
             a9 = 0.0
             a10 = 0.0
-            my = 0.0
-            mz = 0.0
-            mr = 0.0
             for n in range(n_tot):
-                x1, x2, s0, s1 = normal_pair(s0, s1)
-                if scheme == 0:
-                    r = np.sqrt(y * y + z * z)
-                    if r > 0.0:
-                        fy = -y / r
-                        fz = -z / r
+                k = n - n_burn
+                for j in range(m):
+                    y = ys[j]
+                    z = zs[j]
+                    x1, x2, s0, s1 = normal_pair(r0s[j], r1s[j])
+                    r0s[j] = s0
+                    r1s[j] = s1
+                    if scheme == 0:
+                        r = np.sqrt(y * y + z * z)
+                        if r > 0.0:
+                            fy = -y / r
+                            fz = -z / r
+                        else:
+                            fy = 0.0
+                            fz = 0.0
+                        ny = y + (fy - nu * y - g * z) * h + sq2h * x1
+                        nz = z + (fz - nu * z) * h + sq2h * x2
+                        y = ny
+                        z = nz
+                        my = y
+                        mz = z
+                        mr = np.sqrt(y * y + z * z)
+                    elif scheme == 1:
+                        ny = e_d * y + e_o * z + c_yy * x1 + c_yz * x2
+                        nz = e_d * z + c_zz * x2
+                        r = np.sqrt(ny * ny + nz * nz)
+                        rm = r - half
+                        rp = r - h
+                        if rm > 0.0:
+                            f = rm / r
+                            my = ny * f
+                            mz = nz * f
+                            mr = rm
+                        else:
+                            my = 0.0
+                            mz = 0.0
+                            mr = 0.0
+                        if rp > 0.0:
+                            f = rp / r
+                            y = ny * f
+                            z = nz * f
+                        else:
+                            y = 0.0
+                            z = 0.0
                     else:
-                        fy = 0.0
-                        fz = 0.0
-                    ny = y + (fy - nu * y - g * z) * h + sq2h * x1
-                    nz = z + (fz - nu * z) * h + sq2h * x2
-                    y = ny
-                    z = nz
-                    my = y
-                    mz = z
-                    mr = np.sqrt(y * y + z * z)
-                elif scheme == 1:
-                    ny = e_d * y + e_o * z + c_yy * x1 + c_yz * x2
-                    nz = e_d * z + c_zz * x2
-                    r = np.sqrt(ny * ny + nz * nz)
-                    rm = r - half
-                    rp = r - h
-                    if rm > 0.0:
-                        f = rm / r
-                        my = ny * f
-                        mz = nz * f
-                        mr = rm
-                    else:
-                        my = 0.0
-                        mz = 0.0
-                        mr = 0.0
-                    if rp > 0.0:
-                        f = rp / r
-                        y = ny * f
-                        z = nz * f
-                    else:
-                        y = 0.0
-                        z = 0.0
-                else:
-                    ny = e_d * y + e_o * z + c_yy * x1 + c_yz * x2
-                    nz = e_d * z + c_zz * x2
-                    y, z, r, mr = _friction(ny, nz, h)
-                    my = y
-                    mz = z
-                if n >= n_burn:
-                    yy = my * my
-                    zz = mz * mz
-                    rr = mr * mr
-                    a0 += mr
-                    a1 += rr
-                    a2 += my * mz
-                    a3 += my
-                    a4 += mz
-                    a5 += yy
-                    a6 += zz
-                    a7 += yy * yy
-                    a8 += zz * zz
-                    a9 += rr * rr
-                    a10 += yy * zz
-                    k = n - n_burn
-                    if k % hist_every == 0:
-                        iy = _bin(my, -hlim, inv_w, nb)
-                        iz = _bin(mz, -hlim, inv_w, nb)
-                        if iy >= 0:
-                            hy[c, iy] += 1
-                        if iz >= 0:
-                            hz[c, iz] += 1
-                        if iy >= 0 and iz >= 0:
-                            h2[c, iy, iz] += 1
-                        ir = _bin(mr, 0.0, inv_wr, nrb)
-                        if ir >= 0:
-                            hr[c, ir] += 1
-                    if (k + 1) % batch_len == 0:
-                        b = k // batch_len
-                        sums[c, b, 0] += a0
-                        sums[c, b, 1] += a1
-                        sums[c, b, 2] += a2
-                        sums[c, b, 3] += a3
-                        sums[c, b, 4] += a4
-                        sums[c, b, 5] += a5
-                        sums[c, b, 6] += a6
-                        sums[c, b, 7] += a7
-                        sums[c, b, 8] += a8
-                        sums[c, b, 9] += a9
-                        sums[c, b, 10] += a10
-                        a0 = 0.0
-                        a1 = 0.0
-                        a2 = 0.0
-                        a3 = 0.0
-                        a4 = 0.0
-                        a5 = 0.0
-                        a6 = 0.0
-                        a7 = 0.0
-                        a8 = 0.0
-                        a9 = 0.0
-                        a10 = 0.0
-                    if n == i_mid:
-                        r_mid[i] = mr
-            if n_win == 0:
-                mr = np.sqrt(my * my + mz * mz)
-            r_end[i] = mr
-            qy[i] = my
-            qz[i] = mz
-            rng[i, 0] = s0
-            rng[i, 1] = s1
+                        ny = e_d * y + e_o * z + c_yy * x1 + c_yz * x2
+                        nz = e_d * z + c_zz * x2
+                        y, z, r, mr = _friction(ny, nz, h)
+                        my = y
+                        mz = z
+                    ys[j] = y
+                    zs[j] = z
+                    if k >= 0:
+                        yy = my * my
+                        zz = mz * mz
+                        rr = mr * mr
+                        a0 += mr
+                        a1 += rr
+                        a2 += my * mz
+                        a3 += my
+                        a4 += mz
+                        a5 += yy
+                        a6 += zz
+                        a7 += yy * yy
+                        a8 += zz * zz
+                        a9 += rr * rr
+                        a10 += yy * zz
+                        if k % hist_every == 0:
+                            iy = _bin(my, -hlim, inv_w, nb)
+                            iz = _bin(mz, -hlim, inv_w, nb)
+                            if iy >= 0:
+                                hy[c, iy] += 1
+                            if iz >= 0:
+                                hz[c, iz] += 1
+                            if iy >= 0 and iz >= 0:
+                                h2[c, iy, iz] += 1
+                            ir = _bin(mr, 0.0, inv_wr, nrb)
+                            if ir >= 0:
+                                hr[c, ir] += 1
+                        if n == i_mid:
+                            r_mid[g0 + j] = mr
+                        if n == n_tot - 1:
+                            mys[j] = my
+                            mzs[j] = mz
+                            mrs[j] = mr
+                if k >= 0 and (k + 1) % batch_len == 0:
+                    b = k // batch_len
+                    sums[c, b, 0] += a0
+                    sums[c, b, 1] += a1
+                    sums[c, b, 2] += a2
+                    sums[c, b, 3] += a3
+                    sums[c, b, 4] += a4
+                    sums[c, b, 5] += a5
+                    sums[c, b, 6] += a6
+                    sums[c, b, 7] += a7
+                    sums[c, b, 8] += a8
+                    sums[c, b, 9] += a9
+                    sums[c, b, 10] += a10
+                    a0 = 0.0
+                    a1 = 0.0
+                    a2 = 0.0
+                    a3 = 0.0
+                    a4 = 0.0
+                    a5 = 0.0
+                    a6 = 0.0
+                    a7 = 0.0
+                    a8 = 0.0
+                    a9 = 0.0
+                    a10 = 0.0
+            for j in range(m):
+                r_end[g0 + j] = mrs[j]
+                qy[g0 + j] = mys[j]
+                qz[g0 + j] = mzs[j]
+                rng[g0 + j, 0] = r0s[j]
+                rng[g0 + j, 1] = r1s[j]
 
 
 @njit(cache=True)
@@ -510,3 +539,29 @@ def run_spatial(py, pz, y, z, rng, chunk_start, h, shear, mass, f_dense, f_gas, 
             z[i] = zz
             rng[i, 0] = s0
             rng[i, 1] = s1
+
+
+@njit(cache=True, parallel=True)
+def naive_em_baseline(qy, qz, h, g, n_steps):
+    """The DESIGN.md baseline for the benchmark: Euler-Maruyama with numba's np.random normals
+    (per-thread global state, not reproducible across thread counts). Returns the mean of q^2
+    over all steps."""
+    n = qy.shape[0]
+    acc = np.zeros(n)
+    sq = np.sqrt(2.0 * h)
+    for i in prange(n):
+        y = qy[i]
+        z = qz[i]
+        s = 0.0
+        for _ in range(n_steps):
+            r = np.sqrt(y * y + z * z)
+            fy = -y / r if r > 0 else 0.0
+            fz = -z / r if r > 0 else 0.0
+            x1 = np.random.standard_normal()  # noqa: NPY002 (numba supports the legacy API)
+            x2 = np.random.standard_normal()  # noqa: NPY002
+            y, z = y + (fy - g * z) * h + sq * x1, z + fz * h + sq * x2
+            s += y * y + z * z
+        acc[i] = s
+        qy[i] = y
+        qz[i] = z
+    return acc.sum() / (n * n_steps)

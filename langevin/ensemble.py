@@ -57,18 +57,21 @@ class Save:
 
     Histograms of (q_y, q_z) on [-q_max, q_max]^2 with ``bins`` bins per axis, the marginals on
     the same edges, and |q| on [0, q_max] with ``bins`` bins, sampled every ``every`` steps of
-    the averaging window. ``q_max = None``: 12 + 40 |g| capped at 200.
+    the averaging window (None: every 0.2 tau, i.e. round(0.2 / dt) steps, at least 1 -- the
+    samples are correlated over ~5 tau anyway, and binning costs as much as a step).
+    ``q_max = None``: 12 + 40 |g| capped at 200.
     """
 
     histograms: bool = True
     bins: int = 60
     q_max: float | None = None
-    every: int = 1
+    every: int | None = None
     batches: int = 32
 
     def __post_init__(self):
         check_int("bins", self.bins, 1, 2000)
-        check_int("every", self.every, 1)
+        if self.every is not None:
+            check_int("every", self.every, 1)
         check_int("batches", self.batches, 2, 4096)
         if self.batches % 2:
             raise ParameterError("batches", self.batches, "an even integer >= 2")
@@ -224,6 +227,9 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     window = n_batches * batch_len
     q_max = save.q_max if save.q_max is not None else min(12.0 + 40.0 * abs(g), 200.0)
     nbins = save.bins if save.histograms else 1
+    every = save.every if save.every is not None else max(1, round(0.2 / dt))
+    if not save.histograms:
+        every = window + 1
     bounds = _chunk_bounds(n, chunks)
     C = bounds.size - 1
     sizes = np.diff(bounds)
@@ -252,7 +258,7 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     _warm_up(sch.code)
     t0 = time.perf_counter()
     _kernels.run_momentum(qy, qz, rng, bounds, sch.code, dt, g, nu, lin, burn, n_batches,
-                          batch_len, save.every, q_max, q_max, sums, h2, hy, hz, hr, r_mid, r_end)
+                          batch_len, every, q_max, q_max, sums, h2, hy, hz, hr, r_mid, r_end)
     seconds = time.perf_counter() - t0
     rate = n * (burn + window) / seconds if seconds > 0 else float("inf")
 
@@ -315,7 +321,7 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     if save.histograms:
         e2 = np.linspace(-q_max, q_max, nbins + 1)
         er = np.linspace(0.0, q_max, nbins + 1)
-        n_hist = len(range(0, window, save.every))
+        n_hist = len(range(0, window, every))
         csamp = sizes * n_hist
         ceff = sizes * max(1.0, window * dt / 10.0)  # ~independent samples (tau_int ~ 5)
         hists["qy_qz"] = Histogram((e2, e2), h2.sum(axis=0), h2, csamp, ceff)
