@@ -189,7 +189,7 @@ def _g(x: float) -> str:
 def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
                 steps: int | None = None, thermo_every: int = 100, dump_every: int = 0,
                 dump_file: str = "traj.lammpstrj", skin: float | None = None,
-                neigh_every: int = 1, start_time: float = 0.0) -> str:
+                neigh_every: int = 1, start_time: float = 0.0, clock_shift: bool = True) -> str:
     """The text of a LAMMPS input deck reproducing ``scene`` (paper Sec. II).
 
     With ``data_file`` the run starts from that configuration (our start Frame, written by
@@ -198,6 +198,10 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
     a capped-displacement relaxation, WCA equilibration for ``scene.equilibration_time`` at
     ``scene.init_temperature`` (Langevin thermostat, equilibration only), then the switch to
     LJ + dashpot under shear, optionally adding the linear profile (``scene.impose_profile``).
+
+    ``clock_shift`` (sheared scenes): start LAMMPS's clock at 1 and run with ``start 0`` so that
+    the forces of step n >= 2 see delta(t_n) despite fix deform's end-of-step update (docs/
+    lammps.md); ``run_lammps`` turns it off and corrects the start state itself instead.
     """
     if not isinstance(scene, MDScene):
         raise ParameterError("scene", type(scene).__name__, "an md.scene.MDScene")
@@ -289,9 +293,11 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
         f"neigh_modify    every {neigh_every} delay 0 check yes",
         "fix             integrate all nve",
     ]
+    shift = sheared and clock_shift
     if sheared:
+        lines += ["fix             shear all deform 1 yz erate ${gdot} remap v flip yes"]
+    if shift:
         lines += [
-            "fix             shear all deform 1 yz erate ${gdot} remap v flip yes",
             "# fix deform sets the tilt at the END of a step, so step n+1's forces would see the",
             "# offset of step n; starting the clock at 1 with 'run ... start 0' makes the tilt used",
             "# by the forces of step n equal the offset delta(t_n) (docs/lammps.md, 'one-step lag')",
@@ -299,7 +305,7 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
         ]
     lines += [
         "# --- observables in our conventions (docs/lammps.md): peculiar velocity v - gdot z e_y",
-        f"variable        t_since equal {_g(start_time)}+(step-{1 if sheared else 0})*dt",
+        f"variable        t_since equal {_g(start_time)}+(step-{1 if shift else 0})*dt",
         "variable        uy atom vy-v_gdot*z",
         "variable        u2 atom mass*(vx*vx+v_uy*v_uy+vz*vz)",
         "variable        kxx atom mass*vx*vx",
@@ -330,7 +336,7 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
         "thermo_style    custom " + " ".join(THERMO_COLUMNS.values()),
         "thermo_modify   norm no format float %.17g flush yes",
     ]
-    if sheared:  # the clock starts at 1: print at sheared steps 0, every, 2 every, ...
+    if shift:  # the clock starts at 1: print at sheared steps 0, every, 2 every, ...
         last = steps + 1  # print at every K-th sheared step and at the last one
         lines += [f"variable        thermo_next equal ternary(step>={last},step+{thermo_every},"
                   f"ternary(step+{thermo_every}>{last},{last},step+{thermo_every}))",
@@ -340,12 +346,12 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
     if dump_every:
         lines += [f"dump            traj all custom {dump_every} {dump_file} id type x y z vx vy vz",
                   "dump_modify     traj sort id time yes format float %.17g"]
-        if sheared:
+        if shift:
             last = steps + 1
             lines += [f"variable        dump_next equal ternary(step>={last},step+{dump_every},"
                       f"ternary(step+{dump_every}>{last},{last},step+{dump_every}))",
                       "dump_modify     traj every v_dump_next first yes"]
-    lines += [f"run             {steps}" + (" start 0" if sheared else "")]
+    lines += [f"run             {steps}" + (" start 0" if shift else "")]
 
     return "\n".join(lines) + "\n"
 
@@ -462,9 +468,63 @@ def _frame_from_lammps(lmp, shear_rate: float, time_: float, steps: int, ran: bo
                  time=time_, step=steps, ids=ids[order])
 
 
+def _by_id(lmp, name: str) -> np.ndarray:
+    n = lmp.get_natoms()
+    ids = np.array(lmp.numpy.extract_atom("id")[:n], dtype=np.int64)
+    out = np.empty((n, 3))
+    out[ids - 1] = lmp.numpy.extract_atom(name)[:n]
+    return out
+
+
+def _set_velocities(lmp, v_by_id: np.ndarray) -> None:
+    n = lmp.get_natoms()
+    ids = np.array(lmp.numpy.extract_atom("id")[:n], dtype=np.int64)
+    lmp.numpy.extract_atom("v")[:n] = v_by_id[ids - 1]
+
+
+# 'run 0' alone gives fix deform a zero rate (its erate rate is (stop - start) / (end - begin)),
+# so the set-up ghosts would lack the velocity offset gamma-dot L; a one-step window fixes it
+_RUN0 = "run 0 start 0 stop 1 post no"
+
+
+def _run_exact_start(lmp, deck: str, scene: MDScene, frame: Frame, tol: float = 1e-15,
+                     max_iter: int = 20) -> None:
+    """Run a clock_shift=False deck so that step 1 already sees delta(t_1) (see run_lammps)."""
+    lines = deck.rstrip("\n").split("\n")
+    cut = next(i for i, ln in enumerate(lines) if ln.startswith("dump ") or ln.startswith("run "))
+    lmp.commands_string("\n".join(lines[:cut]))
+    lmp.command(_RUN0)
+    f_true = _by_id(lmp, "f")
+    L, dt = scene.box_length, scene.dt
+    d1 = _wrap_offset(frame.shear_offset + scene.shear_rate * L * dt, L)
+    lmp.command(f"change_box all yz final {d1!r} units box")
+    v0 = np.asarray(frame.velocities, dtype=np.float64)
+    v = v0.copy()
+    scale = 1.0 + float(np.abs(v0).max(initial=0.0))
+    for _ in range(max_iter):
+        _set_velocities(lmp, v)
+        lmp.command(_RUN0)
+        v_new = v0 + 0.5 * dt * (f_true - _by_id(lmp, "f"))
+        change = float(np.abs(v_new - v).max(initial=0.0))
+        v = v_new
+        if change <= tol * scale:
+            break
+    else:
+        raise ParameterError("frame", "start state", "a state whose dashpot forces converge",
+                             f"start adjustment did not converge ({change:.3g})")
+    _set_velocities(lmp, v)
+    tail = lines[cut:]
+    for i, ln in enumerate(tail):
+        if ln.startswith("dump_modify     traj"):
+            tail.insert(i + 1, "dump_modify     traj delay 1")  # no frame of the adjusted state
+            break
+    lmp.commands_string("\n".join(tail))
+
+
 def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = None,
                threads: int = 2, seed: int = 0, thermo_every: int = 10, skin: float | None = None,
-               workdir=None, dump_every: int = 0, keep: bool = False) -> LammpsRun:
+               workdir=None, dump_every: int = 0, keep: bool = False,
+               exact_start: bool = True) -> LammpsRun:
     """Run the scene's deck in the ``lammps`` Python module and return series and final Frame.
 
     ``scene`` may also be the path of an existing deck (e.g. from ``export-lammps``): then
@@ -475,6 +535,16 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
     ``threads`` OpenMP threads (``-sf omp -pk omp threads``). The thermo series has the keys of
     :data:`THERMO_COLUMNS` (time counted from the start frame's time). ``workdir`` keeps the
     deck, data file and log (default: a temporary folder, removed unless ``keep``).
+
+    ``exact_start`` (a sheared run from ``frame``): fix deform moves the box at the end of a
+    step, so in a plain deck the set-up forces and the forces of step 1 share one box. Here the
+    set-up forces F(0) are computed at the frame's offset delta0 (``run 0``), the box is moved to
+    delta(t_1) (``change_box``), and the start velocities are adjusted to
+    v0' = v0 + dt/2 (F(0) - F'(0)), where F'(0) is LAMMPS's set-up force in the moved box (a
+    fixed-point iteration, the dashpot depends on v0'), so that LAMMPS's first half-kick is
+    exactly v0 + dt/2 F(0) and every step n sees delta(t_n). The first thermo row is the true
+    start state. With ``exact_start=False`` the exported deck runs as it is (its clock shift;
+    step 1 sees delta0).
     """
     if isinstance(scene, (str, os.PathLike)):
         return run_lammps_deck(scene, threads=threads)
@@ -494,21 +564,27 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
     else:
         wd = Path(workdir)
         wd.mkdir(parents=True, exist_ok=True)
+    exact = bool(exact_start and frame is not None and scene.shear_rate != 0.0)
     try:
         paths = write_lammps_deck(scene, seed, wd / "deck.in", frame=frame, steps=steps,
                                   data_file=str(wd / "start.data") if frame is not None else None,
                                   thermo_every=thermo_every,
                                   skin=skin, dump_every=dump_every,
-                                  dump_file=str(wd / "traj.lammpstrj"))
+                                  dump_file=str(wd / "traj.lammpstrj"), clock_shift=not exact)
         log = wd / "log.lammps"
         args = ["-screen", "none", "-log", str(log), "-nocite"]
         args += ["-sf", "omp", "-pk", "omp", str(threads)]
         t0 = time.perf_counter()
         lmp = lammps_mod.lammps(cmdargs=args)
         try:
-            lmp.file(str(paths["deck"]))
+            if exact:
+                _run_exact_start(lmp, paths["deck"].read_text(), scene, frame)
+            else:
+                lmp.file(str(paths["deck"]))
         except Exception as e:  # LAMMPS raises a plain Exception with its error text
             lmp.close()
+            if isinstance(e, ParameterError):
+                raise
             raise ParameterError("lammps", "deck", "a deck LAMMPS accepts", str(e)[:300]) from None
         seconds = time.perf_counter() - t0
         start_time = frame.time if frame is not None else 0.0
@@ -521,9 +597,12 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
         runs = parse_log(text)
         last = runs[-1]
         cols = [c.lower() for c in last["columns"]]
+        data = last["data"].copy()
+        if exact and len(runs) > 1 and len(runs[0]["data"]):
+            data[0] = runs[0]["data"][0]  # the true start state (before the adjustment)
         thermo = {}
         for key, kw in THERMO_COLUMNS.items():
-            thermo[key] = last["data"][:, cols.index(kw.lower())] if kw.lower() in cols else None
+            thermo[key] = data[:, cols.index(kw.lower())] if kw.lower() in cols else None
         thermo["step"] = thermo["step"].astype(np.int64)
         if scene.shear_rate != 0.0 and thermo["shear_offset"] is not None:
             # the box tilt printed after a step is already the next step's offset
@@ -532,7 +611,7 @@ def run_lammps(scene: MDScene, frame: Frame | None = None, steps: int | None = N
             first = thermo["step"] == thermo["step"][0]
             d = thermo["shear_offset"] - np.where(first, 0.0, scene.shear_rate * L * scene.dt)
             thermo["shear_offset"] = d - L * np.floor(d / L + 0.5)
-        if scene.shear_rate != 0.0:
+        if scene.shear_rate != 0.0 and not exact:
             thermo["step"] = thermo["step"] - 1  # the deck's clock starts at 1 (see lammps_deck)
         if frame is not None:
             thermo["step"] = thermo["step"] + frame.step

@@ -3,7 +3,8 @@
 The cross-check is a chain, each link tested to round-off or within statistical error:
 
 1. LAMMPS running the deck == a NumPy brute-force integrator of LAMMPS's scheme (velocity
-   Verlet, dashpot at the half-step velocity, Lees-Edwards images with the velocity offset),
+   Verlet, dashpot at the half-step velocity, Lees-Edwards images with the velocity offset;
+   with run_lammps's exact start and with the exported deck's clock shift),
    positions and velocities to ~1e-10, and its thermo columns == our definitions of T, U/N
    and the pressure-tensor parts evaluated on that state. This pins the deck: dpd/ext/tstat at
    T = 0 with exponent 0 and cutoff sigma is the paper's dashpot, lj/cut is not shifted, the
@@ -12,7 +13,8 @@ The cross-check is a chain, each link tested to round-off or within statistical 
 3. The two schemes converge to the same trajectory: their difference at a fixed time falls as
    dt^1 (LAMMPS's half-step velocity is a first-order error in the velocity-dependent force;
    fix mvv/dpd, which would remove it, refuses ``fix deform ... remap v``).
-   Without the dashpot and shear both are plain velocity Verlet: engine == LAMMPS to ~1e-9.
+   Without the dashpot both are plain velocity Verlet with the same Lees-Edwards offset at
+   every step: engine == LAMMPS to ~1e-9, with and without shear.
 4. After the deterministic transient the trajectories decorrelate (chaos); the means of T,
    U/N and the shear stress over a window, paired by start state over independent starts
    (seeds), agree within 5 standard errors of the paired differences.
@@ -66,18 +68,20 @@ def ref_forces(x, v, L, delta, gdot, zeta, rc=3.0):
 
 
 def ref_run(frame, L, gdot, zeta, dt, steps, scheme):
-    """'lammps': fix nve with the deck's clock (step 1 forces see the start offset, step n >= 2
-    the offset delta(t_n)), dashpot at v(t + dt/2). 'engine': dashpot at the predicted
-    v(t + dt/2) + dt/2 F(t), step n at delta(t_n). Returns x, v and the last step's
-    observables."""
+    """'lammps': fix nve, dashpot at v(t + dt/2), step n at delta(t_n) (run_lammps's exact
+    start); 'deck': the same with the exported deck's clock (step 1 sees the start offset);
+    'engine': dashpot at the predicted v(t + dt/2) + dt/2 F(t), step n at delta(t_n).
+    Returns x, v and the last step's observables."""
     x, v = frame.positions.copy(), frame.velocities.copy()
     d0 = frame.shear_offset
     F, U, *_ = ref_forces(x, v, L, d0, gdot, zeta)
     for n in range(1, steps + 1):
         vh = v + 0.5 * dt * F
         x = x + dt * vh
-        if scheme == "lammps":
+        if scheme == "deck":
             d, vf = d0 + gdot * L * dt * (n if n > 1 else 0), vh
+        elif scheme == "lammps":
+            d, vf = d0 + gdot * L * dt * n, vh
         else:
             d, vf = d0 + gdot * L * dt * n, vh + 0.5 * dt * F
         F, U, vlj, vd = ref_forces(x, vf, L, d, gdot, zeta)
@@ -153,12 +157,14 @@ def test_data_file_layout(tmp_path):
 
 # ---- LAMMPS against the NumPy reference of its scheme -------------------------------------
 @needs_lammps
-def test_lammps_deck_equals_reference_integrator():
+@pytest.mark.parametrize("exact_start", [True, False])
+def test_lammps_deck_equals_reference_integrator(exact_start):
     sc = SMALL
     f0 = dataclasses.replace(_start(sc), shear_offset=0.7, time=0.0, step=0)
     L, steps = sc.box_length, 30
-    r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps)
-    x, v, obs = ref_run(f0, L, sc.shear_rate, sc.dissipation, sc.dt, steps, "lammps")
+    r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps, exact_start=exact_start)
+    x, v, obs = ref_run(f0, L, sc.shear_rate, sc.dissipation, sc.dt, steps,
+                        "lammps" if exact_start else "deck")
     x, v = io.to_cube(x, v, L, f0.shear_offset + sc.shear_rate * L * sc.dt * steps, sc.shear_rate)
     assert np.abs(r.frame.positions - x).max() < 1e-10 * L
     assert np.abs(r.frame.velocities - v).max() < 1e-9
@@ -169,6 +175,9 @@ def test_lammps_deck_equals_reference_integrator():
     assert list(r.thermo["step"]) == [0, steps]
     for k, val in obs.items():
         assert r.thermo[k][-1] == pytest.approx(val, rel=1e-8, abs=1e-11), k
+    u0 = f0.peculiar_velocities()  # the first row is the start state itself
+    assert r.thermo["temperature"][0] == pytest.approx((u0**2).sum() / (3 * f0.N), rel=1e-12)
+    assert r.thermo["shear_offset"][0] == pytest.approx(0.7, abs=1e-14)
 
 
 @needs_lammps
@@ -179,7 +188,7 @@ def test_reading_a_real_lammps_triclinic_dump(tmp_path):
     f0 = dataclasses.replace(_start(sc), shear_offset=-1.9, time=0.0, step=0)
     steps, L = 20, sc.box_length
     r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps, dump_every=10,
-                      workdir=tmp_path, keep=True)
+                      workdir=tmp_path, keep=True, exact_start=False)  # the deck as exported
     frames = io.read_lammps_dump(tmp_path / "traj.lammpstrj", shear_rate=sc.shear_rate)
     assert [f.step for f in frames] == [1, 11, 21]  # the deck's clock runs one step ahead
     text = (tmp_path / "traj.lammpstrj").read_text()
@@ -292,9 +301,7 @@ def test_schemes_converge_to_each_other_at_first_order():
     r = np.linalg.norm(dr, axis=1)
     assert np.all(r < 1.0)  # the premise: every dimer stayed inside sigma
     orders = np.log2(np.array(err[:-1]) / np.array(err[1:]))
-    # err = C1 dt + C2 dt^2: the deck's first step sees the start offset (a one-step O(dt^2)
-    # kick at the boundary, large for these stiff dimers), so the order reaches 1 from above
-    assert orders[0] > 0.85 and np.all(orders[1:] > 0.85) and np.all(orders[1:] < 1.2), (err, orders)
+    assert np.all(orders > 0.85) and np.all(orders < 1.2), (err, orders)
 
 
 @needs_lammps
@@ -314,6 +321,25 @@ def test_engine_equals_lammps_without_dashpot_and_shear():
         o["potential_energy_per_particle"], rel=1e-9)
     assert r.thermo["temperature"][-1] == pytest.approx(o["temperature"], rel=1e-9)
     assert r.thermo["shear_stress"][-1] == pytest.approx(o["shear_stress"], rel=1e-6, abs=1e-10)
+
+
+@needs_lammps
+@needs_engine
+def test_engine_equals_lammps_under_shear_without_dashpot():
+    """Lees-Edwards with LJ only: both codes are velocity Verlet with the same offset delta(t_n)
+    at step n (run_lammps's exact start), so they agree to round-off (chaos amplifies it)."""
+    sc = SMALL.replace(dissipation=0.0)
+    sim, f0 = _engine_start(sc, 6)
+    steps = 40
+    sim.run(steps)
+    r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps)
+    f1 = sim.frame()
+    assert r.frame.shear_offset == pytest.approx(f1.shear_offset, abs=1e-12)
+    assert np.abs(r.frame.positions - f1.positions).max() < 1e-9 * sc.box_length
+    assert np.abs(r.frame.velocities - f1.velocities).max() < 1e-8
+    o = sim.observables()
+    for k in ("temperature", "potential_energy_per_particle", "shear_stress"):
+        assert r.thermo[k][-1] == pytest.approx(o[k], rel=1e-7, abs=1e-10), k
 
 
 KEYS = ("temperature", "potential_energy_per_particle", "shear_stress")
