@@ -285,12 +285,14 @@ def test_a_dead_worker_is_recorded_as_failed(tmp_path, cli):
                                  ("--seeds", "0"), ("--workers", "0"), ("--set", "N=10"),
                                  ("--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1"),
                                  ("--scheduler", "lcoal"), ("--scheduler", "missing.json")])
-def test_cli_bad_input_exits_2(tmp_path, cli, bad):
+def test_cli_bad_input_exits_2(tmp_path, capsys, bad):
+    from md.__main__ import main
+
     args = list(sweep_args(tmp_path, "--scheduler", "synchronous"))
     args += list(bad)
-    r = cli("md", *args, timeout=120)
-    assert r.returncode == 2, r.stderr
-    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and "error" in err
 
 
 def test_cli_needs_out(cli):
