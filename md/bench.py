@@ -98,7 +98,9 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
     else:
         res["lammps"] = None
         res["ratio"] = None
-        res["lammps_note"] = lammps_error or "lammps not installed (pip install lammps mpich)"
+        res["lammps_note"] = (lammps_error if lammps_error else
+                              "lammps skipped (--no-lammps)" if not lammps else
+                              "lammps not installed (pip install lammps mpich)")
     # time per step against N
     curve = []
     for n in sizes:

@@ -215,3 +215,14 @@ def test_force_accumulators_have_no_stale_slots(equilibrated):
     sim.run(3)
     a = sim.acc.sum(axis=0)
     assert a[K.A_PAIRS] > 0 and a[K.A_DISS] >= 0
+
+
+def test_cli_bench_small(cli, tmp_path):
+    r = cli("md", "bench", "--N", "2000", "--steps", "20", "--sizes", "1000", "--size-steps", "10",
+            "--equilibration-time", "0.1", "--skins", "0.3", "--no-lammps", "--out", str(tmp_path),
+            "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["ours"]["atom_steps_per_s"] > 0 and d["ratio"] is None and "lammps" in d["lammps_note"]
+    assert [c["N"] for c in d["size_curve"]] == [1000]
+    assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"

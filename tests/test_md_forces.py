@@ -222,3 +222,29 @@ def test_kick_drift_matches_numpy(boundary):
     assert top[-1] == pytest.approx(b[-1], rel=1e-12) and top[-2] == pytest.approx(b[-2], rel=1e-12)
     K.kick(v, F, dt)
     np.testing.assert_allclose(v, v_new + 0.5 * dt * F, atol=1e-13)
+
+
+def test_observation_flag_changes_only_the_observables():
+    """full=False (steps without observers) gives the same forces, power and dissipation bit
+    for bit, and skips U, the virials and the pair count."""
+    rng = np.random.default_rng(13)
+    L, N, rc, skin = 8.0, 250, 1.5, 0.3
+    pos = random_config(N, L, rng)
+    vel = rng.normal(size=(N, 3))
+    box = Box(L, 0.6, 2.2, "lees-edwards", rc + skin)
+    nl = NeighborList(N, rc, skin)
+    perm = nl.build(pos, box)
+    vel = vel[perm]
+    out = []
+    for full in (True, False):
+        fbuf = np.zeros((K.NCHUNK, N, 3))
+        acc = np.zeros((K.NCHUNK, K.NACC))
+        F = np.zeros((N, 3))
+        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc,
+                            1.5, full, fbuf, acc, F)
+        out.append((F, acc.sum(axis=0)))
+    (F1, a1), (F0, a0) = out
+    np.testing.assert_array_equal(F1, F0)
+    assert a1[K.A_POWER] == a0[K.A_POWER] and a1[K.A_DISS] == a0[K.A_DISS]
+    assert a1[K.A_PAIRS] > 0 and a1[K.A_U] != 0.0
+    assert a0[K.A_PAIRS] == 0 and a0[K.A_U] == 0.0 and np.all(a0[K.A_VIR:K.A_DVIR + 6] == 0.0)
