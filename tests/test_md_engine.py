@@ -226,3 +226,14 @@ def test_cli_bench_small(cli, tmp_path):
     assert d["ours"]["atom_steps_per_s"] > 0 and d["ratio"] is None and "lammps" in d["lammps_note"]
     assert [c["N"] for c in d["size_curve"]] == [1000]
     assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
+    """The overlap removal gives up with a ParameterError naming the density (here forced by
+    allowing only a handful of descent steps at the highest density a scene accepts)."""
+    import md.engine as E
+
+    monkeypatch.setattr(E, "_OVERLAP_MAX_ITER", 3)
+    with pytest.raises(ParameterError, match="density") as e:
+        Simulation(MDScene(N=400, density=1.2), seed=0)
+    assert "smallest distance" in str(e.value)
