@@ -21,11 +21,12 @@ other scene field apart.
 
 Task functions
 --------------
-A task is ``task(scene: MDScene, seed: int, out_dir: Path) -> dict`` returning at least
+A task is ``task(scene: MDScene, seed: int, out_dir: Path, **options) -> dict`` returning at least
 ``phase`` (one of :data:`PHASES`) and optionally ``summary`` (JSON-able); raising means the run
 failed, and the exception's message is recorded. Tasks are looked up by name in :data:`TASKS`
-(so they travel to remote workers as a name): ``md`` (:func:`run_point`, the real engine and
-classifier) is the default; ``lammps`` (:func:`lammps_task`) classifies the final frames of
+(so they travel to remote workers as a name), their options are validated by
+:data:`TASK_OPTIONS`: ``md`` (:func:`run_point`, the real engine and classifier; option
+``checkpoint_every``) is the default; ``lammps`` (:func:`lammps_task`) classifies the final frames of
 LAMMPS runs of exported decks (:func:`export_lammps`); ``fake`` (:func:`fake_task`) is a cheap
 deterministic stand-in used by the tests of the resume and fault logic.
 """
@@ -540,6 +541,7 @@ def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict
             status, phase, summary = "failed", None, {"traceback": tb}
             message = f"{type(e).__name__}: {e}"
     rec = _record(scene, seed, status, phase, summary, message, t.seconds)
+    rec["task"], rec["task_options"] = task, dict(options or {})
     try:
         atomic_write_json(p, rec)
         rec["written_by_worker"] = True
