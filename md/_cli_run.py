@@ -25,7 +25,9 @@ def _add_run(p: argparse.ArgumentParser) -> None:
                    help="extended XYZ or LAMMPS dump (both open in OVITO)")
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="K",
                    help="checkpoint interval (default 0: only at the end)")
-    p.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="numba threads (default: 1 below N = 3000, else all; results do not "
+                   "depend on it)")
 
 
 def _run(args: argparse.Namespace) -> dict:

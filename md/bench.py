@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import atomic_write_json
+from kramers.common import ParameterError, atomic_write_json
 from md.engine import Simulation
 from md.scene import MDScene
 
@@ -72,8 +72,16 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
         ours_rows.append([time_ours(start, steps, s) for s in skins])
         if have_lammps:
             try:
-                lammps_rows.append(lammps_bench(scene, steps=steps, threads=2, seed=seed,
-                                                frame=frame))
+                try:
+                    row = lammps_bench(scene, steps=steps, threads=2, seed=seed, frame=frame)
+                    row["start"] = "our start frame"
+                except ParameterError as e:
+                    # md.lammps refuses our frame (e.g. its exact-start fixed point not
+                    # converging to 1e-15): start LAMMPS from its own set-up of the same scene
+                    row = lammps_bench(scene, steps=steps, threads=2, seed=seed,
+                                       equilibration_time=equilibration_time)
+                    row["start"] = f"LAMMPS's own set-up (our frame refused: {e})"
+                lammps_rows.append(row)
             except Exception as e:  # LAMMPS failing must not hide our numbers
                 lammps_error = f"{type(e).__name__}: {e}"
                 have_lammps = False
@@ -131,7 +139,8 @@ def _table(res: dict) -> str:
     if lm:
         lines.append(f"{'lammps':<8} {lm['skin']:>5.2f} {lm['atom_steps_per_s']:>14.4g} "
                      f"{lm['steps_per_build']:>12.3g}   (2 OpenMP threads)")
-        lines.append(f"ratio ours / lammps = {res['ratio']:.3g}")
+        lines.append(f"ratio ours / lammps = {res['ratio']:.3g}   (LAMMPS started from "
+                     f"{lm.get('start', '?').split(' (')[0]})")
     else:
         lines.append(f"lammps: {res.get('lammps_note')}")
     lines.append("our skins: " + ", ".join(f"{r['skin']:g}: {r['atom_steps_per_s']:.3g}"
