@@ -267,3 +267,46 @@ def test_unknown_format():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert io.guess_format("x.lammpstrj") == "lammps-dump"
+
+
+def test_writer_killed_mid_run_leaves_complete_frames(tmp_path):
+    """SIGKILL a process that appends frames: every frame on disk reads back complete, at most
+    a torn last one is reported (or dropped on request), and appending resumes the file."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = tmp_path / "k.dump"
+    code = (
+        "import numpy as np, sys\n"
+        "from md.frame import Frame\n"
+        "from md.io import TrajectoryWriter\n"
+        "rng = np.random.default_rng(0)\n"
+        "w = TrajectoryWriter(sys.argv[1])\n"
+        "k = 0\n"
+        "while True:\n"
+        "    w.write(Frame(rng.uniform(-5, 5, (3000, 3)), rng.normal(size=(3000, 3)), 10.0,"
+        " shear_offset=1.0, shear_rate=0.1, step=k))\n"
+        "    k += 1\n"
+        "    print(k, flush=True)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(p)], stdout=subprocess.PIPE,
+                            text=True, cwd=os.path.dirname(os.path.dirname(__file__)))
+    for _ in range(3):
+        proc.stdout.readline()  # three frames are on disk
+    time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", io.TruncatedFrameWarning)
+        frames = io.read_lammps_dump(p, shear_rate=0.1, drop_truncated=True)
+    assert len(frames) >= 3
+    assert [f.step for f in frames] == list(range(len(frames)))
+    assert all(f.N == 3000 for f in frames)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", io.TruncatedFrameWarning)
+        with io.TrajectoryWriter(p, append=True) as w:
+            w.write(frames[0])
+    again = io.read_lammps_dump(p, shear_rate=0.1)  # no torn frame left: reads strictly
+    assert len(again) == len(frames) + 1
