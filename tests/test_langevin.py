@@ -247,3 +247,14 @@ def test_cli_bad_input_and_warning(cli):
     assert p.returncode == 0
     d = json.loads(p.stdout)
     assert "friction kick" in p.stderr and any("friction kick" in w for w in d["warnings"])
+
+
+@pytest.mark.slow
+def test_bench_quick_writes_table_and_png(cli, tmp_path):
+    p = cli("langevin", "bench", "--quick", "--out", str(tmp_path), "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert (tmp_path / "langevin_bench.png").stat().st_size > 1000
+    names = {r["scheme"] for r in d["rows"]}
+    assert names == {"EulerMaruyama", "LieSplitting", "ExactSplitting"}
+    assert any("baseline" in k for k in d["speed_tracer_steps_per_s"])
