@@ -314,8 +314,9 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
                     if scheme == 0:
                         r = np.sqrt(y * y + z * z)
                         if r > 0.0:
-                            fy = -y / r
-                            fz = -z / r
+                            inv = 1.0 / r
+                            fy = -y * inv
+                            fz = -z * inv
                         else:
                             fy = 0.0
                             fz = 0.0
@@ -333,19 +334,22 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
                         rm = r - half
                         rp = r - h
                         if rm > 0.0:
-                            f = rm / r
+                            inv = 1.0 / r
+                            f = rm * inv
                             my = ny * f
                             mz = nz * f
                             mr = rm
+                            if rp > 0.0:
+                                f = rp * inv
+                                y = ny * f
+                                z = nz * f
+                            else:
+                                y = 0.0
+                                z = 0.0
                         else:
                             my = 0.0
                             mz = 0.0
                             mr = 0.0
-                        if rp > 0.0:
-                            f = rp / r
-                            y = ny * f
-                            z = nz * f
-                        else:
                             y = 0.0
                             z = 0.0
                     else:
