@@ -76,11 +76,11 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
                     row = lammps_bench(scene, steps=steps, threads=2, seed=seed, frame=frame)
                     row["start"] = "our start frame"
                 except ParameterError as e:
-                    # md.lammps refuses our frame (e.g. its exact-start fixed point not
-                    # converging to 1e-15): start LAMMPS from its own set-up of the same scene
-                    row = lammps_bench(scene, steps=steps, threads=2, seed=seed,
-                                       equilibration_time=equilibration_time)
-                    row["start"] = f"LAMMPS's own set-up (our frame refused: {e})"
+                    # md.lammps refuses the frame (its exact-start fixed point not converging
+                    # to 1e-15 at N = 10^4): the same frame without the exact start, which
+                    # changes the first step only and not the speed
+                    row = _lammps_plain_start(scene, frame, steps, seed)
+                    row["start"] = f"our start frame, exact_start=False ({e})"
                 lammps_rows.append(row)
             except Exception as e:  # LAMMPS failing must not hide our numbers
                 lammps_error = f"{type(e).__name__}: {e}"
@@ -128,6 +128,22 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
     return res
 
 
+def _lammps_plain_start(scene, frame, steps, seed, skins=(0.5, 0.8, 1.0, 1.3)) -> dict:
+    """md.lammps.lammps_bench's skin scan with ``run_lammps(..., exact_start=False)``."""
+    from md.lammps import run_lammps
+
+    rows = []
+    for s in skins:
+        r = run_lammps(scene, frame, steps=steps, threads=2, seed=seed,
+                       thermo_every=max(steps, 1), skin=s, exact_start=False)
+        rows.append(dict(skin=s, atom_steps_per_s=r.atom_steps_per_s, seconds=r.loop_seconds,
+                         neighbor_builds=r.neighbor_builds, dangerous_builds=r.dangerous_builds,
+                         steps_per_build=steps / max(r.neighbor_builds, 1)))
+    safe = [r for r in rows if r["dangerous_builds"] == 0] or rows
+    best = max(safe, key=lambda r: r["atom_steps_per_s"])
+    return dict(best, N=frame.N, steps=steps, threads=2, rows=rows, code="lammps")
+
+
 def _table(res: dict) -> str:
     o = res["ours"]
     lines = [f"interface scene, N = {res['N']}, {res['steps']} steps after shear onset, "
@@ -139,7 +155,7 @@ def _table(res: dict) -> str:
     if lm:
         lines.append(f"{'lammps':<8} {lm['skin']:>5.2f} {lm['atom_steps_per_s']:>14.4g} "
                      f"{lm['steps_per_build']:>12.3g}   (2 OpenMP threads)")
-        lines.append(f"ratio ours / lammps = {res['ratio']:.3g}   (LAMMPS started from "
+        lines.append(f"ratio ours / lammps = {res['ratio']:.3g}   (LAMMPS from "
                      f"{lm.get('start', '?').split(' (')[0]})")
     else:
         lines.append(f"lammps: {res.get('lammps_note')}")
