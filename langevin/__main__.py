@@ -4,12 +4,14 @@ import sys
 
 from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
-from langevin._cli import RUN_COMMAND
+from langevin._cli import RUN_COMMAND, SPATIAL_COMMAND
 from langevin.bench import BENCH_COMMAND
+from langevin.spatial import SpatialTracerScene
 
-COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
+COMMANDS = [presets_command(TracerScene, SpatialTracerScene), scene_command(TracerScene)]
 COMMANDS.append(RUN_COMMAND)
 COMMANDS.append(BENCH_COMMAND)
+COMMANDS.append(SPATIAL_COMMAND)
 
 
 def main(argv=None) -> int:

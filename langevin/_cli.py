@@ -9,7 +9,7 @@ import warnings
 from kramers.common import Command, atomic_savez, check_real, scene_from_args
 from kramers.scene import TracerParams, TracerScene
 
-__all__ = ["RUN_COMMAND"]
+__all__ = ["RUN_COMMAND", "SPATIAL_COMMAND"]
 
 
 def _add(p: argparse.ArgumentParser) -> None:
@@ -94,3 +94,37 @@ def _text(res: dict) -> str:
 
 RUN_COMMAND = Command("run", "integrate a tracer ensemble and print moments with standard errors",
                       _add, _run, _text, scene_class=TracerScene)
+
+
+def _add_spatial(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dt", type=float, default=0.002, help="time step (physical units)")
+    p.add_argument("--tracers", type=int, default=2000, help="number of tracers")
+    p.add_argument("--steps", type=int, default=5000, help="steps recorded")
+    p.add_argument("--burn-in", type=int, default=0, help="steps discarded first")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+
+
+def _run_spatial(args: argparse.Namespace) -> dict:
+    from langevin.spatial import SpatialTracerScene, integrate_spatial
+
+    scene = scene_from_args(args, SpatialTracerScene)
+    res = integrate_spatial(scene, tracers=args.tracers, steps=args.steps, dt=args.dt,
+                            seed=args.seed, burn_in=args.burn_in, warn=False)
+    for w in res.warnings:
+        print(f"langevin spatial: warning: {w}", file=sys.stderr)
+    out = res.summary()
+    out["z_bin_centers"] = res.z_bin_centers
+    out["z_bin_counts"] = res.z_bin_counts
+    out.update(seed=args.seed, scene=scene, timings={"kernel_seconds": res.seconds})
+    return out
+
+
+def _scene_class_spatial():
+    from langevin.spatial import SpatialTracerScene
+
+    return SpatialTracerScene
+
+
+SPATIAL_COMMAND = Command("spatial", "tracers with positions crossing a dense/gas interface "
+                          "(z-dependent friction and diffusion)", _add_spatial, _run_spatial,
+                          scene_class=_scene_class_spatial())

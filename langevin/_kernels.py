@@ -479,21 +479,21 @@ def _profile_d(z, z0, d_dense, d_gas, width):
 
 @njit(cache=True, parallel=True)
 def run_spatial(py, pz, y, z, rng, chunk_start, h, shear, mass, f_dense, f_gas, z0, d_dense,
-                d_gas, width, lin, n_burn, n_steps, z_lo, z_hi, sums, crossings, hzh):
+                d_gas, width, lin, lin_gas, n_burn, n_steps, z_lo, z_hi, sums, crossings, hzh):
     """Momentum and position of each tracer, physical units (paper Eqs. EOM1-EOM2).
 
     One step: X(h/2) M(h) X(h/2), with X the exact free flight at fixed p,
     y += (p_y/m) s + gamma-dot (z s + p_z s^2 / (2 m)), z += (p_z/m) s, and M the Strang step
     F(h/2) L(h) F(h/2) of the momentum with the friction force f(z) (f_dense for z < z0, else
-    f_gas) and the diffusion D(z) at the mid-step position (``lin``: linear_flow at D = 1, the
-    noise factor scaled by sqrt(D(z))). Accumulates per chunk and side (0: z < z0, 1: else)
+    f_gas) and the diffusion D(z) at the mid-step position (``lin`` for z < z0, ``lin_gas``
+    beyond: linear_flow at D = 1 with that side's viscous drag, the noise factor scaled by
+    sqrt(D(z))). Accumulates per chunk and side (0: z < z0, 1: else)
     ``sums[c, side, k]`` with k = 0 count, 1 |p|, 2 p^2, 3 p_y p_z, 4 p_y^2, 5 p_z^2, 6 z;
     ``crossings[c]`` counts sign changes of z - z0 (window only); ``hzh[c, i]`` histogram of z.
     """
     n_chunks = chunk_start.shape[0] - 1
     nbz = hzh.shape[1]
     inv_wz = nbz / (z_hi - z_lo)
-    e_d, e_o, c_yy, c_yz, c_zz = lin[0], lin[1], lin[2], lin[3], lin[4]
     half = 0.5 * h
     im = 1.0 / mass
     for c in prange(n_chunks):
@@ -509,7 +509,13 @@ def run_spatial(py, pz, y, z, rng, chunk_start, h, shear, mass, f_dense, f_gas, 
                 # X(h/2)
                 yy += a * im * half + shear * (zz * half + b * im * half * half * 0.5)
                 zz += b * im * half
-                fr = f_dense if zz < z0 else f_gas
+                if zz < z0:
+                    fr = f_dense
+                    e_d, e_o, c_yy, c_yz, c_zz = lin[0], lin[1], lin[2], lin[3], lin[4]
+                else:
+                    fr = f_gas
+                    e_d, e_o = lin_gas[0], lin_gas[1]
+                    c_yy, c_yz, c_zz = lin_gas[2], lin_gas[3], lin_gas[4]
                 sd = np.sqrt(_profile_d(zz, z0, d_dense, d_gas, width))
                 x1, x2, s0, s1 = normal_pair(s0, s1)
                 a, b, _r0, _r1 = _friction(a, b, fr * half)

@@ -9,7 +9,7 @@ profile of width ``interface_width`` between ``diffusion`` (dense) and ``diffusi
 tracer that crosses the interface is followed; the run reports per-side moments, the time
 fraction on each side, crossings and the histogram of z. Scheme: X(h/2) M(h) X(h/2) with X the
 exact free flight and M the Strang step of :class:`langevin.schemes.ExactSplitting` with the
-parameters at the mid-step position (docs/langevin.md, "Positions").
+parameters (friction, drag, D) at the mid-step position (docs/langevin.md, "Positions").
 
 With uniform parameters (same friction and D on both sides) the momentum statistics are those of
 the momentum-only model at g = gamma-dot / (D kappa^2), nu = gamma_v / (D kappa^2) (tested).
@@ -135,10 +135,6 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
     seed = check_int("seed", seed, 0, 2**63 - 1)
     burn = 0 if burn_in is None else check_int("burn_in", burn_in, 0)
     notes = []
-    if scene.viscous_drag != scene.drag_gas:
-        notes.append("viscous drag differs between the sides: the kernel uses one linear flow; "
-                     f"the mean drag {(scene.viscous_drag + scene.drag_gas) / 2:g} is used")
-    drag = 0.5 * (scene.viscous_drag + scene.drag_gas)
     for f, d, side in ((scene.friction_force, scene.diffusion, "dense"),
                        (scene.friction_force_gas, scene.diffusion_gas, "gas")):
         kick, noise = f * dt, math.sqrt(2 * d * dt)
@@ -171,7 +167,8 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
         py, pz = rad * np.cos(ang), rad * np.sin(ang)
     y = np.zeros(n)
     z = np.full(n, z0)
-    lin = linear_flow(dt, scene.shear_rate, drag, diffusion=1.0)
+    lin = linear_flow(dt, scene.shear_rate, scene.viscous_drag, diffusion=1.0)
+    lin_gas = linear_flow(dt, scene.shear_rate, scene.drag_gas, diffusion=1.0)
     if z_range is None:
         z_range = (scene.interface_z - 20.0, scene.interface_z + 20.0)
     zlo, zhi = float(z_range[0]), float(z_range[1])
@@ -181,7 +178,8 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
     cross = np.zeros(C, dtype=np.int64)
     hzh = np.zeros((C, check_int("z_bins", z_bins, 1)), dtype=np.int64)
     args = (scene.shear_rate, scene.mass, scene.friction_force, scene.friction_force_gas,
-            scene.interface_z, scene.diffusion, scene.diffusion_gas, scene.interface_width, lin)
+            scene.interface_z, scene.diffusion, scene.diffusion_gas, scene.interface_width, lin,
+            lin_gas)
     _kernels.run_spatial(py[:1].copy(), pz[:1].copy(), y[:1].copy(), z[:1].copy(), rng[:1].copy(),
                          np.array([0, 1], dtype=np.int64), dt, *args, 0, 1, zlo, zhi,
                          np.zeros((1, 2, 7)), np.zeros(1, dtype=np.int64),

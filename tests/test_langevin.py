@@ -274,11 +274,12 @@ def test_init_exponential_draws_the_free_law():
 
 
 def test_spatial_kernel_matches_numpy_reference():
-    """run_spatial with friction on one side, a D(z) profile, shear and noise, against a plain
+    """run_spatial with friction and drag per side, a D(z) profile, shear and noise, against a plain
     NumPy transcription of X(h/2) M(h) X(h/2) fed with the same normals."""
     n, steps, dt = 3, 50, 0.02
     gd, m, f_d, f_g, z0, d_d, d_g, w = 0.6, 1.5, 2.0, 0.3, 0.1, 1.2, 0.5, 0.7
     lin = linear_flow(dt, gd, 0.0, diffusion=1.0)
+    lin_gas = linear_flow(dt, gd, 0.4, diffusion=1.0)
     py0, pz0 = np.array([0.5, -0.2, 0.0]), np.array([0.3, 0.9, -1.0])
     y0, z0s = np.zeros(n), np.array([-0.5, 0.2, 0.05])
     st = np.empty((n, 2), dtype=np.uint64)
@@ -286,15 +287,16 @@ def test_spatial_kernel_matches_numpy_reference():
     ref_states = st.copy()
     py, pz, y, z = py0.copy(), pz0.copy(), y0.copy(), z0s.copy()
     _kernels.run_spatial(py, pz, y, z, st, np.array([0, 2, 3]), dt, gd, m, f_d, f_g, z0, d_d,
-                         d_g, w, lin, 0, steps, -5.0, 5.0, np.zeros((2, 2, 7)),
+                         d_g, w, lin, lin_gas, 0, steps, -5.0, 5.0, np.zeros((2, 2, 7)),
                          np.zeros(2, dtype=np.int64), np.zeros((2, 10), dtype=np.int64))
 
     def fric(v, s):
         r = np.hypot(*v)
         return v * max(r - s, 0.0) / r if r > 0 else v * 0.0
 
-    E = np.array([[lin[0], lin[1]], [0.0, lin[0]]])
-    C = np.array([[lin[2], lin[3]], [0.0, lin[4]]])
+    def EC(li):
+        return (np.array([[li[0], li[1]], [0.0, li[0]]]), np.array([[li[2], li[3]], [0.0, li[4]]]))
+
     for i in range(n):
         xs = _kernels.draw_normals(ref_states[i:i + 1].copy(), steps)
         p = np.array([py0[i], pz0[i]])
@@ -304,9 +306,20 @@ def test_spatial_kernel_matches_numpy_reference():
             yy += p[0] / m * s + gd * (zz * s + p[1] / m * s * s / 2)
             zz += p[1] / m * s
             fr = f_d if zz < z0 else f_g
+            E, C = EC(lin if zz < z0 else lin_gas)
             dz = d_g + (d_d - d_g) * 0.5 * (1 - np.tanh((zz - z0) / w))
             p = fric(E @ fric(p, fr * s) + math.sqrt(dz) * (C @ xs[k]), fr * s)
             yy += p[0] / m * s + gd * (zz * s + p[1] / m * s * s / 2)
             zz += p[1] / m * s
         assert np.allclose([py[i], pz[i], y[i], z[i]], [p[0], p[1], yy, zz], rtol=1e-10,
                            atol=1e-12)
+
+
+def test_cli_spatial_json(cli):
+    p = cli("langevin", "spatial", "--scene", "interface-crossing", "--tracers", "300", "--steps",
+            "500", "--seed", "2", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert "positions" in d["model"] and d["meta"]["scene"]["kind"] == "tracer-spatial"
+    fr = d["sides"]["dense"]["time_fraction"] + d["sides"]["gas"]["time_fraction"]
+    assert abs(fr - 1) < 1e-12 and sum(d["z_bin_counts"]) > 0

@@ -224,7 +224,7 @@ def test_spatial_free_flight_is_exact():
     rng = np.zeros((1, 2), dtype=np.uint64)
     _kernels.seed_streams(1, 0, rng)
     _kernels.run_spatial(py, pz, y, z, rng, np.array([0, 1]), dt, gd, m, 0.0, 0.0, 0.0, 1.0, 1.0,
-                         0.0, lin, 0, n, -10.0, 10.0, np.zeros((1, 2, 7)),
+                         0.0, lin, lin, 0, n, -10.0, 10.0, np.zeros((1, 2, 7)),
                          np.zeros(1, dtype=np.int64), np.zeros((1, 4), dtype=np.int64))
     t = n * dt
     # the momentum shear term -gamma-dot p_z e_y acts too: p_y(t) = p_y0 - gamma-dot p_z t
@@ -239,7 +239,7 @@ def test_spatial_free_flight_is_exact():
 
 def test_spatial_interface_crossing_is_followed():
     sc = SpatialTracerScene.preset("interface-crossing")
-    res = integrate_spatial(sc, tracers=2000, steps=2000, dt=0.002, seed=3, warn=False)
+    res = integrate_spatial(sc, tracers=2000, steps=2000, dt=0.002, seed=3)
     assert res.crossings_per_tracer > 5 * res.crossings_per_tracer_stderr > 0
     f = [res.sides[s]["time_fraction"] for s in ("dense", "gas")]
     assert abs(sum(f) - 1) < 1e-12 and min(f) > 0
