@@ -22,6 +22,8 @@ NOTEBOOKS = {
     "01_restitution": ["fig1_restitution.png", "restitution_speed.png"],
     "02_patterns": ["02_classifier_synthetic.png", "02_patterns_md.png"] + [f"patterns/table1-{k}.png" for k in "abcdefghi"],
     "03_phase_diagram": ["03_phase_diagram.png"],
+    "04_interface": ["04_profiles.png", "04_vdf_interface.png", "04_moments.png", "04_parameters.png",
+                     "04_prob.png"],
     "05_theory_beyond_perturbation": ["05_moments_nu1.png", "05_moments_nu0.png", "05_relative_error.png",
                                       "05_radius_dependence.png", "05_langevin_stationarity.png"],
 }
