@@ -305,6 +305,7 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
             a10 = 0.0
             for n in range(n_tot):
                 k = n - n_burn
+                do_hist = k >= 0 and k % hist_every == 0  # once per step: idiv is slow
                 for j in range(m):
                     y = ys[j]
                     z = zs[j]
@@ -375,7 +376,7 @@ def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batc
                         a8 += zz * zz
                         a9 += rr * rr
                         a10 += yy * zz
-                        if k % hist_every == 0:
+                        if do_hist:
                             iy = _bin(my, -hlim, inv_w, nb)
                             iz = _bin(mz, -hlim, inv_w, nb)
                             if iy >= 0:

@@ -57,8 +57,8 @@ class Save:
 
     Histograms of (q_y, q_z) on [-q_max, q_max]^2 with ``bins`` bins per axis, the marginals on
     the same edges, and |q| on [0, q_max] with ``bins`` bins, sampled every ``every`` steps of
-    the averaging window (None: every 0.2 tau, i.e. round(0.2 / dt) steps, at least 1 -- the
-    samples are correlated over ~5 tau anyway, and binning costs as much as a step).
+    the averaging window (None: every 0.5 tau, i.e. round(0.5 / dt) steps, at least 1 -- the
+    samples are correlated over ~5 tau anyway, and binning four histograms costs half a step).
     ``q_max = None``: 12 + 40 |g| capped at 200.
     """
 
@@ -227,7 +227,7 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     window = n_batches * batch_len
     q_max = save.q_max if save.q_max is not None else min(12.0 + 40.0 * abs(g), 200.0)
     nbins = save.bins if save.histograms else 1
-    every = save.every if save.every is not None else max(1, round(0.2 / dt))
+    every = save.every if save.every is not None else max(1, round(0.5 / dt))
     if not save.histograms:
         every = window + 1
     bounds = _chunk_bounds(n, chunks)
