@@ -291,7 +291,8 @@ print(f"relative error of <q^2> grows like g^{slope:.2f} over g in [{gs[0]:g}, {
 
 # %%
 study = {}
-for g in (G_NU0[0], G_NU0[-1]):
+G_RUNAWAY = 1.0  # the whole distribution runs away here (DESIGN.md); larger g only costs more dofs
+for g in (G_NU0[0], G_RUNAWAY):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         with Timer() as t:
@@ -316,11 +317,11 @@ def q2_g0_disk(R):
 
 # at small g the only R dependence is that of truncating a normalisable density
 q2_small = [x["mean_q2"] / q2_g0_disk(x["radius"]) for x in study[G_NU0[0]]]
-q2_big = [x["mean_q2"] for x in study[G_NU0[-1]]]
+q2_big = [x["mean_q2"] for x in study[G_RUNAWAY]]
 nb.check(max(q2_small) / min(q2_small) - 1 < 1e-2, "g small: <q^2>(R) / <q^2>_{g=0}(R) independent of R",
          g=G_NU0[0], spread=max(q2_small) / min(q2_small) - 1)
 nb.check(bool(np.all(np.diff(q2_big) > 0)) and q2_big[-1] > 1.5 * q2_big[0],
-         "g large: <q^2> grows with R (no steady state)", g=G_NU0[-1], q2=q2_big)
+         "g large: <q^2> grows with R (no steady state)", g=G_RUNAWAY, q2=q2_big)
 
 fig, ax = plt.subplots(figsize=(4.6, 3.4))
 ax.semilogx(gs, [r["langevin_drift_z"] for r in rows0], "o-", label="nu = 0")
