@@ -323,3 +323,12 @@ def test_cli_spatial_json(cli):
     assert "positions" in d["model"] and d["meta"]["scene"]["kind"] == "tracer-spatial"
     fr = d["sides"]["dense"]["time_fraction"] + d["sides"]["gas"]["time_fraction"]
     assert abs(fr - 1) < 1e-12 and sum(d["z_bin_counts"]) > 0
+
+
+def test_cli_reports_not_stationary_at_g1_without_drag(cli):
+    p = cli("langevin", "run", "--g", "1", "--dt", "0.1", "--tracers", "2000", "--steps", "400",
+            "--seed", "1", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["stationary"] is False and d["drift"]["max_abs_z"] > 5
+    assert "no steady state" in p.stderr
