@@ -130,6 +130,12 @@ def _add_analyze(p):
     p.add_argument("--raw-moments", action="store_true",
                    help="fit raw moments (as the paper) instead of central ones")
     p.add_argument("--fit", action="store_true", help="fit even if the last frame is not plate+gas")
+    p.add_argument("--weights", choices=("diagonal", "full"), default="diagonal",
+                   help="least-squares weights of the moment fit (default diagonal, sandwich errors)")
+    p.add_argument("--orders", type=int, nargs="+", default=[2, 3, 4],
+                   help="moment orders fitted (default 2 3 4; the paper: 2 and the amplitude of 3)")
+    p.add_argument("--separate-psi", action="store_true",
+                   help="separate node angles for the shear and the gradient terms")
     p.add_argument("--fem", action="store_true", help="also the FEM prediction of the VDFs")
     p.add_argument("--plot", metavar="PNG", default=None, help="interface figure (profiles, moments, VDFs)")
     p.add_argument("--snapshot", metavar="PNG", default=None, help="snapshot of the last frame")
@@ -222,12 +228,17 @@ def _run_analyze(args):
         res["local_shear_rate_gas"] = {"value": gd_loc, "stderr": gd_loc_err}
         res["slab"] = {"range": list(args.slab), "samples": rm.count}
         try:
-            fit = fit_tracer(rm, frames[-1].shear_rate, eps=itf.eps, eps_err=itf.eps_err)
+            fit = fit_tracer(rm, frames[-1].shear_rate, eps=itf.eps, eps_err=itf.eps_err,
+                             orders=args.orders, weights=args.weights,
+                             shared_psi=not args.separate_psi)
             d = fit.to_dict()
             d.pop("covariance")
             res["fit"] = {k: d[k] for k in ("kappa", "kappa_err", "D", "D_err", "epsA", "epsA_err",
                                             "psi", "psi_err", "A", "A_err", "friction_force",
                                             "chi2_dof", "dof", "centered", "shear_rate", "g", "a")}
+            res["fit"].update(g_err=fit.extra["g_err"], D_unbounded=fit.extra["at_bound"],
+                              psi_grad=fit.psi_grad, psi_grad_err=fit.psi_grad_err,
+                              weights=fit.extra["weights"], orders=list(fit.orders))
             vdf = SlabVDF(width=args.slab[1] - args.slab[0], reference="interface",
                           center=not args.raw_moments, origin=args.slab[0])
             for f in use:

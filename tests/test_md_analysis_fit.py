@@ -36,7 +36,8 @@ def _noisy_tensor(rng, truth, cov):
     return truth + np.linalg.cholesky(cov) @ rng.normal(size=len(truth))
 
 
-def test_fit_pulls_on_noisy_closed_form_tensors():
+@pytest.mark.parametrize("weights", ["diagonal", "full"])
+def test_fit_pulls_on_noisy_closed_form_tensors(weights):
     g, a = 0.07, 0.006
     gd, eA = g * D * K**2, a * K**4
     truth = np.concatenate([model_cartesian_moments(n, K, D, eA, PSI, gd) for n in (2, 3, 4)])
@@ -47,7 +48,7 @@ def test_fit_pulls_on_noisy_closed_form_tensors():
     rng = np.random.default_rng(5)
     pulls = []
     for _ in range(20):
-        f = fit_tracer((_noisy_tensor(rng, truth, cov), cov, labels), gd)
+        f = fit_tracer((_noisy_tensor(rng, truth, cov), cov, labels), gd, weights=weights)
         pulls.append([(f.kappa - K) / f.kappa_err, (f.D - D) / f.D_err, (f.epsA - eA) / f.epsA_err,
                       (f.psi - PSI) / f.psi_err])
     pulls = np.array(pulls)

@@ -10,8 +10,17 @@ moments :func:`kramers.analytic.radial_moment` and exact angular averages; the r
 of the paper (Eqs. 2nd_y - 4th_z, with the verified kappa^-7 in the third moments) are linear
 combinations of them. The measured quantity is the Cartesian moment tensor of the slab
 (md.analysis.RotatedMoments.tensor) with its covariance; the fit minimises
-(data - model)^T C^-1 (data - model) over (kappa, D, eps A, psi) at the given shear rate, and
-the parameter covariance is (J^T C^-1 J)^-1 (one-sigma standard errors, not rescaled by chi^2).
+the weighted squares of (data - model) over (kappa, g >= 0, eps A, psi) at the given shear
+rate. ``weights="diagonal"`` (default) weights each moment by its variance and takes the
+parameter covariance from the sandwich (J^T W J)^-1 J^T W C W J (J^T W J)^-1, which is right for
+the correlated moments; ``weights="full"`` is generalised least squares with C^-1 and
+(J^T C^-1 J)^-1. For a model that does not fit (chi^2/dof >> 1, as with MD data) full GLS on
+strongly correlated moments can land outside the data (Peelle's pertinent puzzle: on the
+interface run it put <u^2> below every measured value), hence the default. chi^2/dof is always
+computed with the full covariance. Standard errors are not rescaled by chi^2.
+D = gamma-dot / (g kappa^2) follows by the delta method; when the measured anisotropy
+of the second moments vanishes the fit sits at g = 0 and D is unbounded (reported as inf, with
+``extra['at_bound']``).
 
 ``centered=True`` (default) compares with central moments, as the MD measures the fluctuation
 about the local mean velocity: to first order the model's mean <p_y'> = -27 eps A kappa^-5
@@ -33,7 +42,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from kramers.common import ParameterError, check_real
+from kramers.common import ParameterError, check_choice, check_real
 
 __all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "predicted_vdfs"]
 
@@ -47,22 +56,18 @@ def _radial(order: str, n: int) -> float:
     return radial_moment(order, n)
 
 
-def model_cartesian_moments(n: int, kappa: float, D: float, epsA: float, psi: float,
-                            shear_rate: float, psi_grad: float | None = None,
-                            centered: bool = True) -> np.ndarray:
-    """[M_(n-k, k)] for k = 0..n of the first-order model, in physical units (m = 1)."""
-    g = shear_rate / (D * kappa**2)
-    a = epsA / kappa**4
+def _moments_q(n: int, g: float, a: float, psi: float, psi_grad: float | None,
+               centered: bool) -> np.ndarray:
+    """[M_(n-k, k)], k = 0..n, of the first-order model in q-units (q = kappa p)."""
     pg = psi if psi_grad is None else psi_grad
     c, s = np.cos(_PHI), np.sin(_PHI)
-    ang0 = np.ones_like(_PHI)
     ang1 = np.sin(_PHI - pg)
     ang2 = np.sin(2 * (_PHI - psi))
     r0, r1, r2 = _radial("00", n), _radial("01", n), _radial("10", n)
     out = np.empty(n + 1)
     for k in range(n + 1):
         w = c ** (n - k) * s**k
-        out[k] = (r0 * np.mean(w * ang0) + a * r1 * np.mean(w * ang1) + g * r2 * np.mean(w * ang2))
+        out[k] = r0 * np.mean(w) + a * r1 * np.mean(w * ang1) + g * r2 * np.mean(w * ang2)
     if centered and n >= 3:
         # first order: c_ab = M_ab - a mu_y M0_(a-1,b) - b mu_z M0_(a,b-1), M0 isotropic
         mu_y = a * _radial("01", 1) * np.mean(c * ang1)
@@ -73,7 +78,15 @@ def model_cartesian_moments(n: int, kappa: float, D: float, epsA: float, psi: fl
             m1 = r0m * np.mean(c ** (aa - 1) * s**bb) if aa >= 1 else 0.0
             m2 = r0m * np.mean(c**aa * s ** (bb - 1)) if bb >= 1 else 0.0
             out[k] -= aa * mu_y * m1 + bb * mu_z * m2
-    return out / kappa**n
+    return out
+
+
+def model_cartesian_moments(n: int, kappa: float, D: float, epsA: float, psi: float,
+                            shear_rate: float, psi_grad: float | None = None,
+                            centered: bool = True) -> np.ndarray:
+    """[M_(n-k, k)] for k = 0..n of the first-order model, in physical units (m = 1)."""
+    g = shear_rate / (D * kappa**2) if math.isfinite(D) else 0.0
+    return _moments_q(n, g, epsA / kappa**4, psi, psi_grad, centered) / kappa**n
 
 
 @dataclass
@@ -117,6 +130,9 @@ class TracerFit:
 
     @property
     def g(self) -> float:
+        """gamma-dot / (D kappa^2), the dimensionless shear of the model."""
+        if not math.isfinite(self.D):
+            return 0.0
         return self.shear_rate / (self.D * self.kappa**2)
 
     @property
@@ -152,7 +168,8 @@ def _unpack(p, shared):
 
 
 def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: float | None = None,
-               centered: bool | None = None, shared_psi: bool = True, orders=None) -> TracerFit:
+               centered: bool | None = None, shared_psi: bool = True, orders=None,
+               weights: str = "diagonal") -> TracerFit:
     """Fit (kappa, D, eps A, psi) to a :class:`md.analysis.RotatedMoments` (or to a tuple
     (vector, covariance, labels) of Cartesian moments). ``shear_rate``: gamma-dot of the model
     (the global or the local one at the interface). ``centered`` defaults to the
@@ -173,15 +190,19 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
         raise ParameterError("orders", orders, "a set containing 2 (kappa needs the second moments)")
     if not np.all(np.isfinite(vec)) or not np.all(np.isfinite(cov)):
         raise ParameterError("moments", "non-finite", "finite moments and covariance")
-    try:
-        Lc = np.linalg.cholesky(cov)
-    except np.linalg.LinAlgError:
-        Lc = np.diag(np.sqrt(np.maximum(np.diag(cov), 1e-300)))
+    weights = check_choice("weights", weights, ("diagonal", "full"))
+    sig = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    Lc = np.diag(sig)
+    if weights == "full":
+        try:
+            Lc = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            weights = "diagonal"
     ords = sorted({n for n, _ in labels})
 
     def model(p):
-        k, D, eA, psi, pg = _unpack(p, shared_psi)
-        parts = {n: model_cartesian_moments(n, k, D, eA, psi, gd, pg, centered) for n in ords}
+        k, g, eA, psi, pg = _unpack(p, shared_psi)
+        parts = {n: _moments_q(n, g, eA / k**4, psi, pg, centered) / k**n for n in ords}
         return np.array([parts[n][kk] for n, kk in labels])
 
     def resid(p):
@@ -194,7 +215,6 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
     gs, gc = k0**2 * (m20 - m02) / 15.0, -2.0 * k0**2 * m11 / 15.0
     psi0 = 0.5 * math.atan2(gs, gc)
     g0 = max(math.hypot(gs, gc), 1e-3)
-    D0 = abs(gd) / (g0 * k0**2) if gd != 0 else 1.0
     if 3 in ords:
         m30, m03 = M[(3, 0)], M[(3, 3)]
         c3 = 522.0 if centered else 765.0
@@ -205,11 +225,11 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
         a0, psi_a0 = 0.0, psi0
     best = None
     for pa in {psi_a0, psi0}:
-        p0 = [k0, D0, a0 * k0**4, pa] + ([] if shared_psi else [psi_a0])
+        p0 = [k0, g0, a0 * k0**4, pa] + ([] if shared_psi else [psi_a0])
         if not shared_psi:
             p0[3] = psi0
-        lo = [1e-3, 1e-6, -np.inf, -4 * np.pi] + ([] if shared_psi else [-4 * np.pi])
-        hi = [1e3, 1e6, np.inf, 4 * np.pi] + ([] if shared_psi else [4 * np.pi])
+        lo = [1e-3, 0.0, -np.inf, -4 * np.pi] + ([] if shared_psi else [-4 * np.pi])
+        hi = [1e3, np.inf, np.inf, 4 * np.pi] + ([] if shared_psi else [4 * np.pi])
         try:
             r = least_squares(resid, p0, bounds=(lo, hi), x_scale="jac", max_nfev=4000)
         except ValueError:
@@ -218,22 +238,40 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
             best = r
     if best is None:
         raise ParameterError("moments", "tensor", "moments a least-squares fit can start from")
-    J = best.jac
-    try:
-        pcov = np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        pcov = np.linalg.pinv(J.T @ J)
+    J = best.jac  # whitened: Lc^-1 d(model)/dp
+    bread = np.linalg.pinv(J.T @ J)
+    if weights == "full":
+        pcov = bread
+    else:  # sandwich: the moments are correlated, the weights are not
+        Cw = cov / np.outer(sig, sig)
+        pcov = bread @ (J.T @ Cw @ J) @ bread
     perr = np.sqrt(np.maximum(np.diag(pcov), 0.0))
     dof = max(len(vec) - len(best.x), 1)
-    chi2 = float(2 * best.cost) / dof
-    k, D, eA, psi, pg = _unpack(best.x, shared_psi)
+    r = vec - model(best.x)
+    try:
+        chi2 = float(r @ np.linalg.solve(cov, r)) / dof  # with the full covariance
+    except np.linalg.LinAlgError:
+        chi2 = float(2 * best.cost) / dof
+    k, g, eA, psi, pg = _unpack(best.x, shared_psi)
     wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi
     psi = wrap(psi)
     pg = None if pg is None else wrap(pg)
-    return TracerFit(float(k), float(D), float(eA), float(psi), float(perr[0]), float(perr[1]),
-                     float(perr[2]), float(perr[3]), None if pg is None else float(pg),
-                     None if pg is None else float(perr[4]), gd, chi2, dof, bool(centered), pcov,
-                     tuple(ords), eps, eps_err)
+    # D = gamma-dot / (g kappa^2) by the delta method; unbounded when g = 0 (no shear anisotropy)
+    if g > 0 and gd != 0:
+        D = gd / (g * k**2)
+        grad = np.zeros(len(best.x))
+        grad[0], grad[1] = -2 * D / k, -D / g
+        D_err = float(math.sqrt(max(grad @ pcov @ grad, 0.0)))
+    else:
+        D, D_err = math.inf, math.nan
+    fit = TracerFit(float(k), float(D), float(eA), float(psi), float(perr[0]), D_err,
+                    float(perr[2]), float(perr[3]), None if pg is None else float(pg),
+                    None if pg is None else float(perr[4]), gd, chi2, dof, bool(centered), pcov,
+                    tuple(ords), eps, eps_err)
+    fit.extra.update(g=float(g), g_err=float(perr[1]), at_bound=bool(g == 0.0), weights=weights,
+                     chi2_dof_diagonal=float(np.sum((r / sig) ** 2)) / dof,
+                     parameters=("kappa", "g", "epsA", "psi") + (() if shared_psi else ("psi_grad",)))
+    return fit
 
 
 class _Rotated:
