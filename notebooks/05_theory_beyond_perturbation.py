@@ -33,7 +33,7 @@
 # q_neg = 2/sqrt(g) (at psi = 0, a = 0: the bracket is 1 - (g/4) q^2 sin 2phi).
 #
 # Run: `python notebooks/05_theory_beyond_perturbation.py` (small: a few g, cheap FEM, about
-# a minute) or `POWDERSHEAR_FULL=1 python notebooks/05_theory_beyond_perturbation.py`
+# a minute; at g = 10, nu = 1 the cheap FEM is not converged, says so and is not compared) or `POWDERSHEAR_FULL=1 python notebooks/05_theory_beyond_perturbation.py`
 # (13 values of g in [0.01, 10], order-4 FEM, larger ensembles; tens of minutes).
 
 # %%
@@ -53,7 +53,7 @@ from langevin.ensemble import integrate
 SMALL = nb.SMALL
 Z = 5.0  # agreement within 5 standard errors
 if SMALL:
-    G_NU1 = [0.01, 0.3, 3.0]
+    G_NU1 = [0.01, 0.3, 3.0, 10.0]
     G_NU0 = [0.01, 0.1, 1.0]
     FEM_KW = dict(order=3, tol=1e-3, max_dofs=20_000)
     FEM_KW0 = dict(order=3, tol=1e-4, max_dofs=40_000)  # nu = 0: <q_y q_z> is small at small g
@@ -129,16 +129,23 @@ for row in rows1:
     nb.check(row["langevin_stationary"], "Langevin ensemble stationary at nu = 1", g=g)
     nb.check(abs(row["energy_balance_z"]) < Z, "Langevin: <|q|> + nu <q^2> + g <q_y q_z> = 2",
              g=g, z=row["energy_balance_z"])
-    if not row["fem_converged"]:
-        print(f"  g = {g:g}: FEM not converged at these settings (error estimate "
-              f"{row['fem_error_estimate']:.2e}); compared with that error bar")
+    if row["fem_converged"]:
+        nb.check(abs(row["fem_identity_residual"]) < 1e-6, "FEM: <|q|> + nu <q^2> + g <q_y q_z> = 2 - B",
+                 g=g, residual=row["fem_identity_residual"])
+    else:
+        # the cheap FEM is not converged here: it must say so, and it is not compared
+        nb.check(row["fem_error_estimate"] > 10 * FEM_KW["tol"], "FEM reports that it is not converged",
+                 g=g, error_estimate=row["fem_error_estimate"])
+        print("  " + ", ".join(f"{k}: FEM {row['fem'][k]:.4g} vs Langevin {row['langevin'][k]:.4g}"
+                               for k in KEYS) + " (Langevin is the reference here)")
+        continue
     for k in KEYS:
         diff = row["langevin"][k] - row["fem"][k]
         sigma = math.hypot(row["langevin_stderr"][k], row["fem_error_bar"][k])
         nb.check(abs(diff) < Z * sigma, f"FEM and Langevin agree on {k} at nu = 1", g=g,
                  fem=row["fem"][k], langevin=row["langevin"][k], z=diff / sigma)
 
-# the exact isotropic limit: at g = 0.01 the FEM differs from the g = 0 closed form by O(g^2)
+# the exact isotropic limit g = 0: the FEM against exp(-|q| - nu q^2/2) / Z on its disk
 s0 = fem_solve(0.0, 1.0)
 qy = np.linspace(-4, 4, 41)
 exact = fem.exact_g0(qy, 0 * qy, nu=1.0, radius=s0.radius)
