@@ -1,6 +1,8 @@
 """Phase classifier (md.analysis.phases) on synthetic configurations of the nine patterns of the
 paper's Fig. steady, with random Lees-Edwards offsets and random translations."""
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -13,12 +15,12 @@ from md.frame import Frame
 
 @pytest.mark.parametrize("pattern", list(PATTERN_SHAPES))
 def test_nine_patterns_with_shift_and_translation(pattern):
-    rng = np.random.default_rng(abs(hash(pattern)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(pattern.encode()))  # deterministic per pattern
     for trial in range(2):
         L = 16.0
         delta = rng.uniform(-L / 2, L / 2)
         center = rng.uniform(-L / 2, L / 2, 3)
-        f = pattern_frame(pattern, L=L, delta=delta, center=center, seed=trial, fraction=0.3)
+        f = pattern_frame(pattern, L=L, delta=delta, center=center, seed=trial, fraction=0.2)
         r = classify(f, variants=trial == 0)
         assert r.label == pattern, (trial, delta, center, r.reason, r.variants)
         assert r.confidence >= 0.6
