@@ -108,10 +108,12 @@ def test_impose_profile_option():
         sim = Simulation(small_scene(impose_profile=flag, equilibration_time=0.2), seed=2)
         sim.equilibrate()
         fr = sim.frame()
-        slope = np.polyfit(fr.positions[:, 2], fr.velocities[:, 1], 1)[0]
+        z, vy = fr.positions[:, 2], fr.velocities[:, 1]
+        slope, icpt = np.polyfit(z, vy, 1)
         expect = sim.gamma if flag else 0.0
-        # the slope of v_y(z) of N thermal particles: standard error sqrt(T / sum (z - <z>)^2)
-        se = np.sqrt(1.2 / np.sum((fr.positions[:, 2] - fr.positions[:, 2].mean()) ** 2))
+        # standard error of a least-squares slope: sqrt(var(residuals) / sum (z - <z>)^2)
+        resid = vy - (slope * z + icpt)
+        se = np.sqrt(resid.var(ddof=2) / np.sum((z - z.mean()) ** 2))
         assert abs(slope - expect) < 5 * se
 
 
