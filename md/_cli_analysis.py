@@ -120,6 +120,8 @@ def _add_analyze(p):
     p.add_argument("--format", default=None, help="file format if the suffix does not say it")
     p.add_argument("--shear-rate", type=float, default=None,
                    help="gamma-dot* (LAMMPS dumps do not store it; XYZ comments do)")
+    p.add_argument("--classify-every", type=int, default=1, metavar="K",
+                   help="label every K-th frame (the last one always; default 1)")
     p.add_argument("--skip", type=float, default=0.0,
                    help="fraction of the frames at the start left out of the averages (default 0)")
     p.add_argument("--slab", type=float, nargs=2, default=(-0.5, 0.5), metavar=("LO", "HI"),
@@ -181,8 +183,12 @@ def _run_analyze(args):
     with Timer() as t_read:
         frames = _frames(args)
     timings = {"read_seconds": t_read.seconds}
+    every = args.classify_every
+    if every < 1:
+        raise ParameterError("classify-every", every, "an integer >= 1")
     with Timer() as t_cls:
-        labels = [classify(f, variants=False).label for f in frames[:-1]]
+        labels = [classify(f, variants=False).label if i % every == 0 else None
+                  for i, f in enumerate(frames[:-1])]
         last = classify(frames[-1])
         labels.append(last.label)
     timings["classify_seconds"] = t_cls.seconds
