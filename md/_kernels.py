@@ -238,14 +238,22 @@ def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
         k = 0
         for oz in range(-m, m + 1):
             jz = cz + oz
-            if jz < 0 or jz >= nz:
+            if jz < 0 or jz >= nz:  # (no integer modulo: it costs more than the checks)
                 if not zper:
                     continue
-                jz = (jz + nz) % nz
+                jz = jz + nz if jz < 0 else jz - nz
             for oy in range(-m, m + 1):
-                jy = (cy + oy + ny) % ny
+                jy = cy + oy
+                if jy < 0:
+                    jy += ny
+                elif jy >= ny:
+                    jy -= ny
                 for ox in range(-m, m + 1):
-                    jx = (cx + ox + nx) % nx
+                    jx = cx + ox
+                    if jx < 0:
+                        jx += nx
+                    elif jx >= nx:
+                        jx -= nx
                     c = (jz * ny + jy) * nx + jx
                     for j in range(max(cell_start[c], i + 1), cell_start[c + 1]):
                         dx, dy, dz, _ = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
