@@ -292,7 +292,7 @@ def _chunk_bounds(c, N, nchunk):
     return (c * N) // nchunk, ((c + 1) * N) // nchunk
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc, force):
     """LJ forces (Eq. LJ), truncated at sqrt(rc2) and shifted by ``eshift`` (0 for the paper's
     truncated-not-shifted LJ, 1 for WCA at rc = 2^(1/6)). Writes ``force`` and per-chunk
@@ -325,29 +325,33 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc
                 dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
-                if r2 < rc2:
-                    ir2 = 1.0 / r2
-                    ir6 = ir2 * ir2 * ir2
-                    fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr * r_ij
-                    fx = fr * dx
-                    fy = fr * dy
-                    fz = fr * dz
-                    fxi += fx
-                    fyi += fy
-                    fzi += fz
-                    fb[j, 0] -= fx
-                    fb[j, 1] -= fy
-                    fb[j, 2] -= fz
-                    pw += n * fy
-                    if full:  # only on observation steps
-                        u += 4.0 * ir6 * (ir6 - 1.0) + eshift
-                        vxx += dx * fx
-                        vyy += dy * fy
-                        vzz += dz * fz
-                        vxy += dx * fy
-                        vxz += dx * fz
-                        vyz += dy * fz
-                        npair += 1
+                # branch-free cutoff (a select, not a jump): listed pairs are inside r_c at
+                # random, and mispredicted branches cost more than the arithmetic
+                inside = r2 < rc2
+                ir2 = 1.0 / r2
+                ir6 = ir2 * ir2 * ir2
+                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr r_ij
+                fr = fr if inside else 0.0
+                fx = fr * dx
+                fy = fr * dy
+                fz = fr * dz
+                fxi += fx
+                fyi += fy
+                fzi += fz
+                fb[j, 0] -= fx
+                fb[j, 1] -= fy
+                fb[j, 2] -= fz
+                pw += n * fy
+                if full:  # only on observation steps
+                    e = 4.0 * ir6 * (ir6 - 1.0) + eshift
+                    u += e if inside else 0.0
+                    vxx += dx * fx
+                    vyy += dy * fy
+                    vzz += dz * fz
+                    vxy += dx * fy
+                    vxz += dx * fz
+                    vyz += dy * fz
+                    npair += 1 if inside else 0
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
@@ -366,7 +370,7 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc
     _reduce(fbuf, N, force)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full, fbuf, acc,
                       force):
     """LJ (Eq. LJ, truncated not shifted) plus the dashpot (Eq. dashpot)
@@ -407,48 +411,50 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full
                 dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
-                if r2 < rc2:
-                    ir2 = 1.0 / r2
-                    ir6 = ir2 * ir2 * ir2
-                    fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
-                    fx = fr * dx
-                    fy = fr * dy
-                    fz = fr * dz
-                    if full:  # only on observation steps
-                        u += 4.0 * ir6 * (ir6 - 1.0)
-                        vxx += dx * fx
-                        vyy += dy * fy
-                        vzz += dz * fz
-                        vxy += dx * fy
-                        vxz += dx * fz
-                        vyz += dy * fz
-                        npair += 1
-                    if r2 < 1.0:
-                        # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
-                        vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                              + (uzi - vel[j, 2]) * dz) * ir2
-                        g = -zeta * vr
-                        gx = g * dx
-                        gy = g * dy
-                        gz = g * dz
-                        if full:
-                            dxx += dx * gx
-                            dyy += dy * gy
-                            dzz += dz * gz
-                            dxy += dx * gy
-                            dxz += dx * gz
-                            dyz += dy * gz
-                        diss += zeta * vr * vr * r2
-                        fx += gx
-                        fy += gy
-                        fz += gz
-                    fxi += fx
-                    fyi += fy
-                    fzi += fz
-                    fb[j, 0] -= fx
-                    fb[j, 1] -= fy
-                    fb[j, 2] -= fz
-                    pw += n * fy
+                inside = r2 < rc2  # branch-free cutoff, as in forces_lj
+                ir2 = 1.0 / r2
+                ir6 = ir2 * ir2 * ir2
+                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
+                fr = fr if inside else 0.0
+                fx = fr * dx
+                fy = fr * dy
+                fz = fr * dz
+                if full:  # only on observation steps
+                    e = 4.0 * ir6 * (ir6 - 1.0)
+                    u += e if inside else 0.0
+                    vxx += dx * fx
+                    vyy += dy * fy
+                    vzz += dz * fz
+                    vxy += dx * fy
+                    vxz += dx * fz
+                    vyz += dy * fz
+                    npair += 1 if inside else 0
+                if r2 < 1.0:
+                    # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
+                    vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                          + (uzi - vel[j, 2]) * dz) * ir2
+                    g = -zeta * vr
+                    gx = g * dx
+                    gy = g * dy
+                    gz = g * dz
+                    if full:
+                        dxx += dx * gx
+                        dyy += dy * gy
+                        dzz += dz * gz
+                        dxy += dx * gy
+                        dxz += dx * gz
+                        dyz += dy * gz
+                    diss += zeta * vr * vr * r2
+                    fx += gx
+                    fy += gy
+                    fz += gz
+                fxi += fx
+                fyi += fy
+                fzi += fz
+                fb[j, 0] -= fx
+                fb[j, 1] -= fy
+                fb[j, 2] -= fz
+                pw += n * fy
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
@@ -469,6 +475,122 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full
         a[A_DISS] = diss
         a[A_POWER] = gammaL * pw
         a[A_PAIRS] = npair
+    _reduce(fbuf, N, force)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def forces_lj_lean(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, force):
+    """:func:`forces_lj` without U, virials and pair count (steps without observers):
+    the same forces bit for bit, fewer live accumulators (no register spills)."""
+    N = pos.shape[0]
+    nchunk = fbuf.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _chunk_bounds(c, N, nchunk)
+        fb = fbuf[c]
+        for k in range(lo, N):
+            fb[k, 0] = 0.0
+            fb[k, 1] = 0.0
+            fb[k, 2] = 0.0
+        pw = 0.0
+        for i in range(lo, hi):
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            for kk in range(cnt[i]):
+                j = nl[i, kk]
+                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                                              L, delta, mode)
+                r2 = dx * dx + dy * dy + dz * dz
+                # branch-free cutoff (a select, not a jump): listed pairs are inside r_c at
+                # random, and mispredicted branches cost more than the arithmetic
+                inside = r2 < rc2
+                ir2 = 1.0 / r2
+                ir6 = ir2 * ir2 * ir2
+                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr r_ij
+                fr = fr if inside else 0.0
+                fx = fr * dx
+                fy = fr * dy
+                fz = fr * dz
+                fxi += fx
+                fyi += fy
+                fzi += fz
+                fb[j, 0] -= fx
+                fb[j, 1] -= fy
+                fb[j, 2] -= fz
+                pw += n * fy
+            fb[i, 0] += fxi
+            fb[i, 1] += fyi
+            fb[i, 2] += fzi
+        a = acc[c]
+        for s in range(NACC):
+            a[s] = 0.0
+        a[A_POWER] = gammaL * pw
+    _reduce(fbuf, N, force)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def forces_lj_dashpot_lean(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf, acc,
+                      force):
+    """:func:`forces_lj_dashpot` without U, virials and pair count (steps without observers):
+    the same forces bit for bit, fewer live accumulators (no register spills)."""
+    N = pos.shape[0]
+    nchunk = fbuf.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _chunk_bounds(c, N, nchunk)
+        fb = fbuf[c]
+        for k in range(lo, N):
+            fb[k, 0] = 0.0
+            fb[k, 1] = 0.0
+            fb[k, 2] = 0.0
+        diss = 0.0
+        pw = 0.0
+        for i in range(lo, hi):
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            uxi, uyi, uzi = vel[i, 0], vel[i, 1], vel[i, 2]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            for kk in range(cnt[i]):
+                j = nl[i, kk]
+                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
+                                              L, delta, mode)
+                r2 = dx * dx + dy * dy + dz * dz
+                inside = r2 < rc2  # branch-free cutoff, as in forces_lj
+                ir2 = 1.0 / r2
+                ir6 = ir2 * ir2 * ir2
+                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
+                fr = fr if inside else 0.0
+                fx = fr * dx
+                fy = fr * dy
+                fz = fr * dz
+                if r2 < 1.0:
+                    # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
+                    vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                          + (uzi - vel[j, 2]) * dz) * ir2
+                    g = -zeta * vr
+                    gx = g * dx
+                    gy = g * dy
+                    gz = g * dz
+                    diss += zeta * vr * vr * r2
+                    fx += gx
+                    fy += gy
+                    fz += gz
+                fxi += fx
+                fyi += fy
+                fzi += fz
+                fb[j, 0] -= fx
+                fb[j, 1] -= fy
+                fb[j, 2] -= fz
+                pw += n * fy
+            fb[i, 0] += fxi
+            fb[i, 1] += fyi
+            fb[i, 2] += fzi
+        a = acc[c]
+        for s in range(NACC):
+            a[s] = 0.0
+        a[A_DISS] = diss
+        a[A_POWER] = gammaL * pw
     _reduce(fbuf, N, force)
 
 

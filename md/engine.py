@@ -230,13 +230,19 @@ class Simulation:
         force = self.force if force is None else force
         fbuf = self.fbuf if fbuf is None else fbuf
         acc = self.acc if acc is None else acc
-        if self.use_dashpot:
-            K.forces_lj_dashpot(self.pos, vel_for_dashpot, self.nlist.nl, self.nlist.cnt, b.L,
-                                b.offset, self.g * b.L, b.mode, self.rc**2, self.zeta, full,
-                                fbuf, acc, force)
+        nl, cnt, gL, rc2 = self.nlist.nl, self.nlist.cnt, self.g * b.L, self.rc**2
+        if self.use_dashpot and full:
+            K.forces_lj_dashpot(self.pos, vel_for_dashpot, nl, cnt, b.L, b.offset, gL, b.mode,
+                                rc2, self.zeta, True, fbuf, acc, force)
+        elif self.use_dashpot:  # the same forces bit for bit, half the cost
+            K.forces_lj_dashpot_lean(self.pos, vel_for_dashpot, nl, cnt, b.L, b.offset, gL,
+                                     b.mode, rc2, self.zeta, fbuf, acc, force)
+        elif full:
+            K.forces_lj(self.pos, nl, cnt, b.L, b.offset, gL, b.mode, rc2, self.eshift, True,
+                        fbuf, acc, force)
         else:
-            K.forces_lj(self.pos, self.nlist.nl, self.nlist.cnt, b.L, b.offset, self.g * b.L,
-                        b.mode, self.rc**2, self.eshift, full, fbuf, acc, force)
+            K.forces_lj_lean(self.pos, nl, cnt, b.L, b.offset, gL, b.mode, rc2, self.eshift,
+                             fbuf, acc, force)
         a = acc.sum(axis=0)
         if acc is self.acc:
             self.accsum = a

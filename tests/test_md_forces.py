@@ -225,8 +225,8 @@ def test_kick_drift_matches_numpy(boundary):
 
 
 def test_observation_flag_changes_only_the_observables():
-    """full=False (steps without observers) gives the same forces, power and dissipation bit
-    for bit, and skips U, the virials and the pair count."""
+    """full=False and the lean kernels (steps without observers) give the same forces, power
+    and dissipation bit for bit, and skip U, the virials and the pair count."""
     rng = np.random.default_rng(13)
     L, N, rc, skin = 8.0, 250, 1.5, 0.3
     pos = random_config(N, L, rng)
@@ -243,6 +243,23 @@ def test_observation_flag_changes_only_the_observables():
         K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc,
                             1.5, full, fbuf, acc, F)
         out.append((F, acc.sum(axis=0)))
+    for lean in (K.forces_lj_dashpot_lean, K.forces_lj_lean):
+        fbuf = np.zeros((K.NCHUNK, N, 3))
+        acc = np.zeros((K.NCHUNK, K.NACC))
+        F = np.zeros((N, 3))
+        if lean is K.forces_lj_dashpot_lean:
+            lean(pos, vel, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc, 1.5, fbuf,
+                 acc, F)
+            np.testing.assert_array_equal(F, out[0][0])
+            assert acc.sum(axis=0)[K.A_DISS] == out[0][1][K.A_DISS]
+        else:
+            lean(pos, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc, 0.0, fbuf, acc, F)
+            Ff = np.zeros((N, 3))
+            acc2 = np.zeros((K.NCHUNK, K.NACC))
+            K.forces_lj(pos, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc, 0.0, True,
+                        np.zeros((K.NCHUNK, N, 3)), acc2, Ff)
+            np.testing.assert_array_equal(F, Ff)
+            assert acc.sum(axis=0)[K.A_POWER] == acc2.sum(axis=0)[K.A_POWER]
     (F1, a1), (F0, a0) = out
     np.testing.assert_array_equal(F1, F0)
     assert a1[K.A_POWER] == a0[K.A_POWER] and a1[K.A_DISS] == a0[K.A_DISS]
