@@ -258,10 +258,9 @@ def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
                     for j in range(max(cell_start[c], i + 1), cell_start[c + 1]):
                         dx, dy, dz, _ = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
                                                       zi - pos[j, 2], L, delta, mode)
-                        if dx * dx + dy * dy + dz * dz < rl2:
-                            if k < cap:
-                                nl[i, k] = j
-                            k += 1
+                        # branch-free append: store always, advance when inside
+                        nl[i, min(k, cap - 1)] = j
+                        k += 1 if dx * dx + dy * dy + dz * dz < rl2 else 0
         cnt[i] = k
     return cnt.max() if N > 0 else 0
 
