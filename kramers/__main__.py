@@ -3,11 +3,14 @@
 import sys
 
 from kramers._cli_analytic import COMMAND as _analytic_command
+from kramers._cli_fem import BENCH as _fem_bench
+from kramers._cli_fem import SOLVE as _fem_solve
 from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
 
 COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
 COMMANDS.append(_analytic_command)
+COMMANDS += [_fem_solve, _fem_bench]
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,83 @@
+"""``python -m kramers solve`` and ``python -m kramers bench`` (kramers.fem, kramers.bench)."""
+
+from __future__ import annotations
+
+import warnings
+
+from kramers.common import Command
+
+
+def _add_solve(p):
+    p.add_argument("--g", type=float, default=0.0, help="shear g = gamma-dot/(D kappa^2)")
+    p.add_argument("--nu", type=float, default=0.0, help="viscous drag nu >= 0 (not in the paper)")
+    p.add_argument("--a", type=float, default=0.0,
+                   help="strength of the paper's first-order gradient source, a = eps A/kappa^4")
+    p.add_argument("--tol", type=float, default=1e-8,
+                   help="target relative L2 error and truncated mass (default 1e-8)")
+    p.add_argument("--radius", type=float, default=None,
+                   help="disk radius R in q-units (default: chosen from the tail)")
+    p.add_argument("--order", type=int, default=4, help="element order 1..4 (default 4)")
+    p.add_argument("--formulation", default="factored", help="factored (default) or plain")
+    p.add_argument("--mesh", default="graded", help="graded (default) or uniform")
+    p.add_argument("--h-max", type=float, default=None, help="largest element size")
+
+
+def _run_solve(args):
+    from kramers import fem
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        sol = fem.solve(g=args.g, nu=args.nu, a=args.a, tol=args.tol, radius=args.radius,
+                        order=args.order, formulation=args.formulation, mesh=args.mesh,
+                        h_max=args.h_max)
+    d = sol.to_dict()
+    timings = d.pop("timings")
+    d["warnings"] = [str(w.message) for w in caught]
+    if not sol.converged:
+        import sys
+
+        print(f"kramers solve: warning: {sol.message}", file=sys.stderr)
+    d["timings"] = timings
+    return d
+
+
+def _text_solve(r):
+    m = r["moments"]
+    lines = [
+        f"model: {r['model']} ({r['formulation']} P{r['order']}, {r['dofs']} dofs, "
+        f"{r['seconds']:.3f} s)",
+        f"radius {r['radius']:.4g}   mass {r['mass']:.15f}   min f {r['min_f']:.3e}",
+        f"error estimate {r['error_estimate']:.3e} (discretization "
+        f"{r['discretization_error']:.3e}, truncation {r['truncation_error']:.3e})",
+        f"<|q|> = {m['mean_abs_q']:.10g}   <q^2> = {m['mean_q2']:.10g}   "
+        f"<q_y q_z> = {m['mean_qy_qz']:.10g}",
+        f"identity <|q|> + nu <q^2> + g <q_y q_z> = 2 - B:  B = {r['boundary_term']:.3e}, "
+        f"residual {r['identity_residual']:.1e}",
+        f"steady: {r['steady']} -- {r['steady_reason']}",
+    ]
+    if not r["converged"]:
+        lines.append(f"NOT CONVERGED: {r['message']}")
+    return "\n".join(lines)
+
+
+SOLVE = Command("solve", "finite-element steady density of the Kramers equation for any shear "
+                "(q-units)", _add_solve, _run_solve, _text_solve)
+
+
+def _add_bench(p):
+    p.add_argument("--png", default="fem_bench.png", help="where to write the plot")
+    p.add_argument("--quick", action="store_true", help="fewer and smaller cases")
+
+
+def _run_bench(args):
+    from kramers import bench
+
+    return bench.run(png=args.png, quick=args.quick)
+
+
+def _text_bench(r):
+    return r["table"] + f"\nplot: {r['png']}"
+
+
+BENCH = Command("bench", "speed against error of the finite-element methods, with the naive "
+                "baseline in the same run", _add_bench, _run_bench, _text_bench)

@@ -1,0 +1,756 @@
+"""Finite-element solver (scikit-fem) of the steady 2D Kramers equation in q for any shear.
+
+Solves (dimensionless, DESIGN.md "Units and symbols"; paper Eq. (exponential) at steady state
+with kappa = 1, plus the optional viscous drag nu and the first-order sources of App. A)::
+
+    div_q( grad f + (q/|q|) f + nu q f + g q_z e_y f ) = S   on |q| <= R,
+    zero normal flux on |q| = R,   integral of f = 1,
+
+with the weak forms of :mod:`kramers.forms`. Methods (docs/fem.md has the measurements):
+
+* ``formulation="factored"`` (default): ``f = exp(-phi) u``, ``phi = |q| + q.M q/2``; the
+  Coulomb cusp and the Gaussian decay live in the weight, u is smooth (a constant at g = 0, a
+  quadratic polynomial to first order in g), so P3/P4 elements converge fast.
+* ``formulation="plain"``: f itself, with the discontinuous drift q/|q| (the naive baseline).
+* meshes: ``mesh="graded"`` rings of vertices around a vertex at q = 0, spacing growing
+  geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk.
+* unit mass: the columns of K sum to zero (conservation), so one equation is redundant; the
+  row and column of the dof at q = 0 are dropped, the homogeneous problem is solved with
+  u(0) = 1 (and a source problem with u(0) = 0 from the same LU factors) and the result is
+  scaled to m . u = 1 (``m`` the weighted mass vector). The residual of the dropped equation
+  is reported as ``multiplier``. (A bordered system [[K, m], [m^T, 0]] is the textbook
+  alternative; its dense row and column cost 3-30x more fill in SuperLU, docs/fem.md.)
+
+The second-moment identity (multiply the equation by q^2/2, integrate, use the zero flux)::
+
+    <|q|> + nu <q^2> + g <q_y q_z> = 2 - B - integral (q^2/2) S,   B = oint f (q . n) ds
+
+(B = R oint_{|q|=R} f ds on the disk) is evaluated for every solution; ``boundary_term`` is B.
+
+At nu = 0 and g != 0 the untruncated model has no steady state (DESIGN.md "Shear without
+viscous drag"); the solver then solves on the requested disk, repeats at a larger radius and
+reports ``steady = False`` with the change of the moments and the density and flux at the
+boundary (:func:`radius_study`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.spatial import Delaunay
+from skfem import (
+    Basis,
+    ElementTriP1,
+    ElementTriP2,
+    ElementTriP3,
+    ElementTriP4,
+    FacetBasis,
+    MeshTri,
+)
+
+from kramers import forms
+from kramers.common import ParameterError, check_choice, check_int, check_real
+
+__all__ = [
+    "FEMSolution",
+    "solve",
+    "solve_scene",
+    "disk_mesh",
+    "ou_covariance",
+    "choose_radius",
+    "radius_study",
+    "exact_g0",
+    "relative_l2_difference",
+]
+
+_ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4}
+
+
+# --------------------------------------------------------------------------------------------
+# geometry
+# --------------------------------------------------------------------------------------------
+def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: float = 0.35,
+              kind: str = "graded", refine: int = 0, tail: float = 0.0, s2: float | None = None,
+              r0: float = 2.0) -> MeshTri:
+    """A triangulation of the disk |q| <= radius with a vertex at q = 0.
+
+    ``kind="graded"``: rings at radii r_0 = 0, r_1 = h_min, r_{k+1} = r_k + h(r_k) (the last
+    one moved to ``radius``), each with a multiple of 4 vertices about 2 pi r / h apart (so the
+    mesh is mirror symmetric), joined by a Delaunay triangulation. The spacing is
+    ``h(r) = min(max(h_min, grading r), h_max) exp(tail max(0, psi(r) - psi(r0)))`` with
+    ``psi(r) = r + r^2/(2 s2)``, the slowest radial decay exponent of f: where f is
+    exponentially small its absolute error may be exponentially larger, so with ``tail`` =
+    1/(order + 1) the elements grow as fast as the accuracy needed there allows.
+    ``kind="uniform"``: scikit-fem's ``init_circle`` refined until the edge length is below
+    ``h_max`` (``refine`` more times if asked).
+    """
+    R = check_real("radius", radius, 0.0, lo_open=True)
+    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    if kind == "uniform":
+        m = MeshTri.init_circle(0)
+        m = MeshTri(m.p * R, m.t)
+        while _max_edge(m) > h_max:
+            m = _refine_circle(m, R)
+        for _ in range(refine):
+            m = _refine_circle(m, R)
+        return m
+    h_min = check_real("h_min", h_min, 0.0, lo_open=True)
+    grading = check_real("grading", grading, 0.0, lo_open=True)
+    if h_max > R / 2:
+        raise ParameterError("h_max", h_max, f"<= radius/2 = {R / 2:g}", "mesh too coarse")
+
+    def psi(r):
+        return r + (r * r / (2 * s2) if s2 else 0.0)
+
+    def spacing(r):
+        h = min(max(h_min, grading * r), h_max)
+        if tail > 0:
+            h *= math.exp(min(50.0, tail * max(0.0, psi(r) - psi(r0))))
+        return min(h, R / 3)
+
+    radii = [0.0, min(h_min, R / 4)]
+    while True:
+        r = radii[-1]
+        step = spacing(r)
+        if r + step >= R - 0.3 * step:
+            break
+        radii.append(r + step)
+    radii.append(R)
+    pts = [np.zeros((2, 1))]
+    for k, r in enumerate(radii[1:], start=1):
+        h = spacing(r)
+        n = 4 * max(2, int(math.ceil(2 * math.pi * r / h / 4)))  # mirror symmetric rings
+        ang = 2 * math.pi * (np.arange(n) + 0.5 * (k % 2)) / n
+        pts.append(np.vstack([r * np.cos(ang), r * np.sin(ang)]))
+    p = np.hstack(pts)
+    tri = Delaunay(p.T)
+    t = tri.simplices.T.copy()
+    # drop slivers of zero area that Delaunay may produce on co-circular points
+    a = _areas(p, t)
+    t = np.ascontiguousarray(t[:, np.abs(a) > 1e-14 * R**2])
+    m = MeshTri(np.ascontiguousarray(p), t)
+    for _ in range(refine):
+        m = _refine_circle(m, R)
+    return m
+
+
+def _areas(p, t):
+    x0, x1, x2 = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    return 0.5 * ((x1[0] - x0[0]) * (x2[1] - x0[1]) - (x2[0] - x0[0]) * (x1[1] - x0[1]))
+
+
+def _max_edge(m: MeshTri) -> float:
+    e = m.p[:, m.facets[0]] - m.p[:, m.facets[1]]
+    return float(np.sqrt((e**2).sum(0)).max())
+
+
+def _refine_circle(m: MeshTri, R: float) -> MeshTri:
+    """Uniform refinement with the new boundary vertices projected onto the circle."""
+    m2 = m.refined()
+    b = m2.boundary_nodes()
+    p = m2.p.copy()
+    r = np.sqrt((p[:, b] ** 2).sum(0))
+    p[:, b] *= R / r
+    return MeshTri(np.ascontiguousarray(p), np.ascontiguousarray(m2.t))
+
+
+# --------------------------------------------------------------------------------------------
+# reduced models, tails
+# --------------------------------------------------------------------------------------------
+def ou_covariance(g: float, nu: float) -> np.ndarray:
+    """Stationary covariance Sigma of dq = -(nu I + g N) q dtau + sqrt(2) dW (nu > 0):
+    ``Sigma = [[1/nu + g^2/(2 nu^3), -g/(2 nu^2)], [-g/(2 nu^2), 1/nu]]`` (solves
+    A Sigma + Sigma A^T = 2 I; checked in tests/test_fem.py against scipy's Lyapunov solver)."""
+    if nu <= 0:
+        raise ParameterError("nu", nu, "> 0 for an Ornstein-Uhlenbeck covariance")
+    return np.array([[1 / nu + g**2 / (2 * nu**3), -g / (2 * nu**2)], [-g / (2 * nu**2), 1 / nu]])
+
+
+def _tail_fraction(R: float, s2: float | None) -> float:
+    """Mass outside radius R of the radial density ``r exp(-r - r^2/(2 s2))`` (s2=None: nu=0)."""
+    from scipy.integrate import quad
+
+    def dens(r):
+        return r * math.exp(-r - (r * r / (2 * s2) if s2 else 0.0))
+
+    tot = quad(dens, 0, np.inf, limit=200)[0]
+    out = quad(dens, R, np.inf, limit=200)[0]
+    return out / tot
+
+
+def choose_radius(g: float, nu: float, tol: float, a: float = 0.0) -> float:
+    """R such that the mass outside |q| = R is below ``tol`` (a priori, conservative).
+
+    The tail is bounded by the isotropic radial density r exp(-r - r^2/(2 s2)) with s2 the
+    largest eigenvalue of the Ornstein-Uhlenbeck covariance (nu > 0; s2 = inf at nu = 0).
+    At nu = 0 and g != 0 there is no tail to bound (no steady state): the g = 0 radius is
+    returned and the solver flags the result as truncation dependent.
+    """
+    s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
+    lo, hi = 1.0, 10.0
+    while _tail_fraction(hi, s2) > tol:
+        hi *= 1.5
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _tail_fraction(mid, s2) > tol:
+            lo = mid
+        else:
+            hi = mid
+    return max(hi, 6.0)
+
+
+def exact_g0(qy, qz, nu: float = 0.0, radius: float = math.inf):
+    """Closed form at g = a = 0: ``exp(-|q| - nu q^2/2) / Z`` (zero flux on any domain; Z for
+    the disk of the given radius, by quadrature of the radial integral)."""
+    from scipy.integrate import quad
+
+    r = np.sqrt(np.asarray(qy, float) ** 2 + np.asarray(qz, float) ** 2)
+    z = 2 * math.pi * quad(lambda s: s * math.exp(-s - nu * s * s / 2), 0, radius, limit=200,
+                           epsabs=0, epsrel=1e-13)[0]
+    return np.where(r <= radius, np.exp(-r - nu * r * r / 2) / z, 0.0)
+
+
+# --------------------------------------------------------------------------------------------
+# the solution object
+# --------------------------------------------------------------------------------------------
+@dataclass
+class FEMSolution:
+    """A finite-element solution in q-units, with the shared observables contract.
+
+    ``evaluate``, ``moment``, ``rotated_moments``, ``marginal``, ``summary_moments`` and
+    ``grid`` have the same names and meanings as on the analytic solution.
+    """
+
+    g: float
+    nu: float
+    a: float
+    radius: float
+    order: int
+    formulation: str
+    mesh: MeshTri = field(repr=False)
+    basis: Basis = field(repr=False)
+    coeffs: np.ndarray = field(repr=False)
+    M: np.ndarray | None = field(repr=False)
+    dofs: int = 0
+    seconds: float = 0.0
+    error_estimate: float = math.nan
+    discretization_error: float = math.nan
+    truncation_error: float = math.nan
+    boundary_term: float = math.nan
+    identity_residual: float = math.nan
+    multiplier: float = math.nan  # residual of the equation dropped for the mass constraint
+    shear_source: float = 0.0
+    steady: bool = True
+    steady_reason: str = ""
+    model: str = ""
+    converged: bool = True
+    message: str = ""
+    radius_study: list = field(default_factory=list)
+    boundary: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    _qp: Any = field(default=None, repr=False)
+    _finder: Any = field(default=None, repr=False)
+
+    # ---- quadrature data ---------------------------------------------------------------
+    def _quad(self):
+        """Quadrature points (2, N) and weights f dx (N) of the solution on its mesh."""
+        if self._qp is None:
+            b = self.basis
+            x = b.mapping.F(b.quadrature[0])
+            u = np.asarray(b.interpolate(self.coeffs))
+            wt = forms.weight(x, self.M) if self.formulation == "factored" else 1.0
+            fw = (wt * u * b.dx).ravel()
+            self._qp = (x.reshape(2, -1), fw)
+        return self._qp
+
+    @property
+    def mass(self) -> float:
+        return float(self._quad()[1].sum())
+
+    def _nodal_and_qp_values(self):
+        """f at the vertices and at the quadrature points (no point location needed)."""
+        b = self.basis
+        x = b.mapping.F(b.quadrature[0])
+        u = np.asarray(b.interpolate(self.coeffs))
+        pv = self.mesh.p
+        uv = self.coeffs[b.nodal_dofs[0]]
+        if self.formulation == "factored":
+            u = u * forms.weight(x, self.M)
+            uv = uv * forms.weight(pv, self.M)
+        return np.concatenate([uv.ravel(), u.ravel()])
+
+    @property
+    def min_f(self) -> float:
+        """Minimum of f over the vertices and quadrature points."""
+        return float(self._nodal_and_qp_values().min())
+
+    @property
+    def max_f(self) -> float:
+        return float(self._nodal_and_qp_values().max())
+
+    # ---- point values ------------------------------------------------------------------
+    def evaluate(self, qy, qz):
+        """The density f(q_y, q_z) in q-units (0 outside the domain); arrays broadcast."""
+        qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
+        shape = qy.shape
+        pts = np.vstack([qy.ravel(), qz.ravel()])
+        out = np.zeros(pts.shape[1])
+        if pts.shape[1] == 0:
+            return out.reshape(shape)
+        if self._finder is None:
+            from matplotlib.tri import Triangulation
+
+            tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
+            self._finder = tri.get_trifinder()
+        inside = np.sqrt((pts**2).sum(0)) <= self.radius * (1 + 1e-12)
+        if inside.any():
+            pin = pts[:, inside]
+            elems = np.asarray(self._finder(pin[0], pin[1]))  # -1 outside the polygon
+            ok = elems >= 0
+            vals = np.zeros(pin.shape[1])
+            if ok.any():
+                vals[ok] = self._eval_in(pin[:, ok], elems[ok])
+            out[inside] = vals
+        return out.reshape(shape)
+
+    def _eval_in(self, pts, elems):
+        m = self.mesh
+        t = m.t[:, elems]
+        p0, p1, p2 = m.p[:, t[0]], m.p[:, t[1]], m.p[:, t[2]]
+        a00, a10 = p1[0] - p0[0], p1[1] - p0[1]
+        a01, a11 = p2[0] - p0[0], p2[1] - p0[1]
+        det = a00 * a11 - a01 * a10
+        dx, dy = pts[0] - p0[0], pts[1] - p0[1]
+        X = np.vstack([(a11 * dx - a01 * dy) / det, (-a10 * dx + a00 * dy) / det])
+        elem = self.basis.elem
+        dofs = self.basis.element_dofs[:, elems]
+        u = np.zeros(pts.shape[1])
+        for i in range(dofs.shape[0]):
+            phi = elem.lbasis(X, i)[0]
+            u += self.coeffs[dofs[i]] * phi
+        if self.formulation == "factored":
+            u *= forms.weight(pts, self.M)
+        return u
+
+    # ---- moments -----------------------------------------------------------------------
+    def raw_moment(self, k: int, l: int) -> float:
+        """<q_y^k q_z^l> over the domain."""
+        x, fw = self._quad()
+        return float(np.dot(fw, x[0] ** k * x[1] ** l))
+
+    def moment(self, n: int, theta=0.0, axis: str = "y"):
+        """<q_y'^n> (axis "y") or <q_z'^n> (axis "z") in the frame rotated by theta,
+        q_y' = q cos(phi - theta), q_z' = q sin(phi - theta); theta may be an array."""
+        n = check_int("n", n, 0, 12)
+        check_choice("axis", axis, ("y", "z"))
+        th = np.asarray(theta, float)
+        c, s = np.cos(th), np.sin(th)
+        if axis == "y":  # q_y' = c q_y + s q_z
+            cy, cz = c, s
+        else:  # q_z' = -s q_y + c q_z
+            cy, cz = -s, c
+        out = np.zeros_like(th)
+        for k in range(n + 1):
+            out = out + math.comb(n, k) * cy**k * cz ** (n - k) * self.raw_moment(k, n - k)
+        return out if out.ndim else float(out)
+
+    def rotated_moments(self, theta, orders=(2, 3, 4)) -> dict:
+        return {f"{ax}{n}": self.moment(n, theta, ax) for n in orders for ax in ("y", "z")}
+
+    def summary_moments(self) -> dict:
+        x, fw = self._quad()
+        r = np.sqrt((x**2).sum(0))
+        return {"mean_abs_q": float(np.dot(fw, r)), "mean_q2": float(np.dot(fw, r * r)),
+                "mean_qy_qz": float(np.dot(fw, x[0] * x[1])), "mass": float(fw.sum())}
+
+    def marginal(self, axis: str, x, panels: int = 96, points: int = 8):
+        """P(q_y = x) (axis "y") or P(q_z = x) (axis "z"): f integrated along the chord
+        (composite Gauss-Legendre, split at the other coordinate = 0 where the cusp is)."""
+        check_choice("axis", axis, ("y", "z"))
+        xs = np.atleast_1d(np.asarray(x, float))
+        gx, gw = np.polynomial.legendre.leggauss(points)
+        out = np.zeros(xs.shape)
+        for i, xv in enumerate(xs):
+            if abs(xv) >= self.radius:
+                continue
+            half = math.sqrt(self.radius**2 - xv**2) * (1 - 1e-12)
+            edges = np.concatenate([-_graded_edges(half, panels // 2)[::-1],
+                                    _graded_edges(half, panels // 2)[1:]])
+            lo, hi = edges[:-1], edges[1:]
+            zz = (0.5 * (hi - lo)[:, None] * gx[None, :] + 0.5 * (hi + lo)[:, None]).ravel()
+            ww = (0.5 * (hi - lo)[:, None] * gw[None, :]).ravel()
+            vals = self.evaluate(np.full_like(zz, xv), zz) if axis == "y" else \
+                self.evaluate(zz, np.full_like(zz, xv))
+            out[i] = np.dot(ww, vals)
+        return out if np.ndim(x) else float(out[0])
+
+    def grid(self, n: int = 101, extent: float | None = None):
+        """(qy, qz, f) on an n x n grid over [-extent, extent]^2 (default: the domain)."""
+        n = check_int("n", n, 2, 4000)
+        e = self.radius if extent is None else check_real("extent", extent, 0.0, lo_open=True)
+        ax = np.linspace(-e, e, n)
+        qy, qz = np.meshgrid(ax, ax, indexing="xy")
+        return qy, qz, self.evaluate(qy, qz)
+
+    def to_dict(self) -> dict:
+        return {
+            "units": "q = kappa p; density per unit q^2",
+            "g": self.g, "nu": self.nu, "a": self.a, "model": self.model,
+            "formulation": self.formulation, "order": self.order,
+            "mass": self.mass, "min_f": self.min_f, "max_f": self.max_f, "dofs": self.dofs,
+            "seconds": self.seconds, "error_estimate": self.error_estimate,
+            "discretization_error": self.discretization_error,
+            "truncation_error": self.truncation_error, "radius": self.radius,
+            "boundary_term": self.boundary_term, "identity_residual": self.identity_residual,
+            "multiplier": self.multiplier, "steady": self.steady,
+            "steady_reason": self.steady_reason, "converged": self.converged,
+            "message": self.message, "moments": self.summary_moments(),
+            "boundary": self.boundary, "radius_study": self.radius_study,
+            "timings": self.timings,
+        }
+
+
+def _graded_edges(half: float, n: int) -> np.ndarray:
+    """0 = e_0 < ... < e_n = half, fine near 0 (where the cusp of f is)."""
+    s = np.linspace(0.0, 1.0, n + 1)
+    return half * s**2
+
+
+# --------------------------------------------------------------------------------------------
+# assembly and solve
+# --------------------------------------------------------------------------------------------
+def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
+    """Assemble (W) with the bordered mass constraint and solve. Returns (basis, u, lambda)."""
+    timings = {}
+    t0 = time.perf_counter()
+    basis = Basis(mesh, _ELEMENTS[order](), intorder=intorder)
+    x = np.asarray(basis.global_coordinates())
+    D = forms.drift_matrix(g, nu)
+    if formulation == "factored":
+        C = D - (M if M is not None else 0.0)
+        wt = forms.weight(x, M)
+        K = forms.factored_operator.assemble(basis, wt=wt, c00=C[0, 0], c01=C[0, 1],
+                                             c10=C[1, 0], c11=C[1, 1])
+    else:
+        wt = np.ones(x.shape[1:])
+        K = forms.plain_operator.assemble(basis, coul=1.0, c00=D[0, 0], c01=D[0, 1],
+                                          c10=D[1, 0], c11=D[1, 1])
+    m = forms.weighted_mass.assemble(basis, wt=wt)
+    s = np.zeros(x.shape[1:])
+    if a != 0.0:
+        s = s + forms.source_eps(x, a)
+    if s_shear != 0.0:
+        s = s + forms.source_shear(x, s_shear)
+    rhs = forms.source_load.assemble(basis, s=s) if np.any(s) else np.zeros(basis.N)
+    timings["assemble"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    N = basis.N
+    # unit mass without densifying: the columns of K sum to zero (conservation), so one
+    # equation is redundant. Drop the row and column of the dof at q = 0, solve the homogeneous
+    # problem with u_0 = 1 and the source problem with u_0 = 0 from one factorisation, then fix
+    # the multiple of the homogeneous solution by the mass m . u = 1.
+    i0 = int(np.argmin((basis.doflocs**2).sum(0)))
+    keep = np.concatenate([np.arange(i0), np.arange(i0 + 1, N)])
+    Kc = K.tocsc()
+    Kr = Kc[keep][:, keep]
+    # symmetric diagonal scaling: the factored weight spans many decades between q = 0 and R
+    d = np.abs(Kr.diagonal())
+    d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
+    Dm = sp.diags(d)
+    col0 = np.asarray(Kc[keep, i0].todense()).ravel()
+    As = (Dm @ Kr @ Dm).tocsc()
+    rhs_h = -col0 * d
+    B = np.column_stack([rhs_h, rhs[keep] * d]) if np.any(rhs) else rhs_h[:, None]
+    try:
+        sols = _sparse_solve(As, B)
+    except RuntimeError as e:  # exactly singular
+        raise ParameterError("mesh", f"{N} dofs", "a mesh that resolves the problem",
+                             f"singular system: {e}") from None
+    uh = np.empty(N)
+    uh[keep] = sols[:, 0] * d
+    uh[i0] = 1.0
+    u = uh / np.dot(m, uh)
+    if sols.shape[1] > 1:
+        us = np.zeros(N)
+        us[keep] = sols[:, 1] * d
+        u = u + us - np.dot(m, us) * u
+    # the dropped equation holds when the others do (conservation): report its residual
+    r = K @ u - rhs
+    lam = float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
+    sol = np.append(u, lam)
+    timings["solve"] = time.perf_counter() - t1
+    return basis, sol[:N], float(sol[N]), timings
+
+
+def _sparse_solve(A, B):
+    """SuperLU with a minimum-degree ordering of A + A^T and diagonal-preferring pivoting
+    (measured: 3-30x less time than the default COLAMD on these meshes, docs/fem.md); falls
+    back to COLAMD with partial pivoting if the residual is not small."""
+    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                   options={"SymmetricMode": True})
+    X = lu.solve(B)
+    X += lu.solve(B - A @ X)  # one step of iterative refinement
+    res = np.abs(A @ X - B).max() / max(np.abs(B).max(), 1e-300)
+    if not res < 1e-10:
+        lu = spla.splu(A, permc_spec="COLAMD")
+        X = lu.solve(B)
+        X += lu.solve(B - A @ X)
+    return X
+
+
+def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
+    """||f1 - f2|| / ||f2|| in L2 over the quadrature points of s1's mesh.
+
+    ``s2`` may be a FEMSolution, anything with ``evaluate(qy, qz)``, or a callable."""
+    b = s1.basis
+    x = b.mapping.F(b.quadrature[0])
+    dx = b.dx
+    f1 = s1.evaluate(x[0], x[1])
+    ev = s2.evaluate if hasattr(s2, "evaluate") else s2
+    f2 = ev(x[0], x[1])
+    return float(np.sqrt(np.sum((f1 - f2) ** 2 * dx) / np.sum(f2**2 * dx)))
+
+
+def _boundary_data(sol: FEMSolution, intorder: int) -> dict:
+    """Integrals over the boundary: B = oint f q.n, oint f, max f, and the outward flux."""
+    fb = FacetBasis(sol.mesh, sol.basis.elem, intorder=intorder)
+    x = np.asarray(fb.global_coordinates())
+    n = np.asarray(fb.normals)
+    uf = fb.interpolate(sol.coeffs)
+    u, ug = np.asarray(uf), np.asarray(uf.grad)
+    if sol.formulation == "factored":
+        wt = forms.weight(x, sol.M)
+        f = wt * u
+        # grad f = wt (grad u - (q/|q| + M q) u)
+        r = np.sqrt((x**2).sum(0))
+        Mq = np.einsum("ij,j...->i...", sol.M, x) if sol.M is not None else 0.0
+        gf = wt * (ug - (x / r + Mq) * u)
+    else:
+        f = u
+        gf = ug
+    r = np.sqrt((x**2).sum(0))
+    D = forms.drift_matrix(sol.g, sol.nu)
+    b = x / r + np.einsum("ij,j...->i...", D, x)
+    J = gf + b * f
+    ds = fb.dx
+    qn = (x * n).sum(0)
+    return {
+        "B": float(np.sum(f * qn * ds)),
+        "circle_integral_f": float(np.sum(f * ds)),
+        "max_f": float(np.abs(f).max()),
+        "normal_flux_l1": float(np.sum(np.abs((J * n).sum(0)) * ds)),
+        "length": float(ds.sum()),
+    }
+
+
+def _second_moment_identity(sol: FEMSolution, B: float) -> tuple[float, float]:
+    """Residual of <|q|> + nu <q^2> + g <q_y q_z> = 2 mass - B - int (q^2/2) S."""
+    x, fw = sol._quad()
+    r = np.sqrt((x**2).sum(0))
+    lhs = np.dot(fw, r + sol.nu * r * r + sol.g * x[0] * x[1])
+    sq = 0.0
+    if sol.a != 0.0 or sol.shear_source != 0.0:
+        b = sol.basis
+        xx = b.mapping.F(b.quadrature[0])
+        src = forms.source_eps(xx, sol.a) + forms.source_shear(xx, sol.shear_source)
+        sq = float(np.sum(0.5 * (xx**2).sum(0) * src * b.dx))
+    rhs = 2 * fw.sum() - B - sq
+    return float(lhs - rhs), float(lhs)
+
+
+# --------------------------------------------------------------------------------------------
+# public entry
+# --------------------------------------------------------------------------------------------
+_DEFAULTS = {"order": 4, "h_max": 1.0, "h_min": 2e-3, "grading": 0.4}
+
+
+def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
+          radius: float | None = None, order: int = 4, formulation: str = "factored",
+          mesh: str = "graded", h_max: float | None = None, h_min: float = 2e-3,
+          grading: float = 0.4, intorder: int | None = None, weight: str = "auto",
+          estimate: bool = True, adapt: bool = True, max_dofs: int = 150_000,
+          study_radius: bool = True, refine: int = 0, shear_source: float = 0.0,
+          tail: float | None = None) -> FEMSolution:
+    """Solve the steady Kramers equation in q-units; see the module docstring.
+
+    Parameters: shear ``g`` (any sign; negative g is the mirror image q_y -> -q_y), drag
+    ``nu >= 0``, gradient source strength ``a`` (paper's first-order eps source, App. A),
+    target relative L2 error ``tol`` (also the truncated mass allowed), disk ``radius``
+    (default: from the tail), element ``order`` 1..4, ``formulation`` "factored" or "plain",
+    ``mesh`` "graded" or "uniform" with spacing ``h_max`` (near q = 0: ``h_min``, growing by
+    ``grading``), quadrature ``intorder`` (default 2 order + 4), ``weight`` "auto" (OU
+    covariance when nu > 0 and |g| > nu, else nu I), "iso" (nu I) or "none".
+    ``tail``: growth rate of the elements where f is small (default 1/(order+1) for the
+    factored form, 0 for the plain one; see :func:`disk_mesh`).
+    ``shear_source``: strength b of the order-shear source S_g (kramers.forms.source_shear),
+    so that at g = 0 the exact solution is f00 + b f_2^(1,0) sin 2 theta.
+    ``estimate``: also solve with order - 1 on the same mesh (order 1: once refined mesh)
+    and report the difference as the discretization error estimate; ``adapt``: refine h until
+    the estimate is below tol (up to ``max_dofs``).
+    """
+    t_start = time.perf_counter()
+    g = check_real("g", g)
+    nu = check_real("nu", nu, 0.0)
+    a = check_real("a", a)
+    shear_source = check_real("shear_source", shear_source)
+    tol = check_real("tol", tol, 0.0, 0.1, lo_open=True)
+    order = check_int("order", order, 1, 4)
+    formulation = check_choice("formulation", formulation, ("factored", "plain"))
+    mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
+    weight = check_choice("weight", weight, ("auto", "iso", "none"))
+    intorder = 2 * order + 4 if intorder is None else check_int("intorder", intorder, 1, 40)
+    check_int("max_dofs", max_dofs, 100)
+    if abs(g) > 200:
+        raise ParameterError("g", g, "|g| <= 200")
+    auto_r = radius is None
+    if auto_r:
+        R = choose_radius(g, nu, tol / 10)
+    else:
+        R = check_real("radius", radius, 1.0, 2000.0)
+    if h_max is None:
+        h_max = _default_h(g, nu, order, tol)
+    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    if h_max > R / 4:
+        h_max = R / 4
+
+    M = None
+    if formulation == "factored" and weight != "none":
+        if nu > 0 and weight == "auto" and abs(g) > nu:
+            M = np.linalg.inv(ou_covariance(g, nu))
+        elif nu > 0:
+            M = nu * np.eye(2)
+    model = _model_name(g, nu, a)
+
+    s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
+    if tail is None:  # no coarsening where the density is not small (nu = 0, g != 0)
+        tail = 1.0 / (order + 1) if formulation == "factored" and not (nu == 0 and g != 0) else 0.0
+    tail_rate = check_real("tail", tail, 0.0, 2.0)
+
+    def one(h, refine_extra=0, p=order, rad=R):
+        msh = disk_mesh(rad, h_max=h, h_min=h_min, grading=grading, kind=mesh_kind,
+                        refine=refine + refine_extra, tail=tail_rate, s2=s2)
+        if msh.t.shape[1] < 8:
+            raise ParameterError("h_max", h, f"< {rad / 2:g}", "mesh too coarse to mean anything")
+        basis, u, lam, tm = _assemble_and_solve(msh, p, g, nu, a, formulation, M, intorder,
+                                                 shear_source)
+        s = FEMSolution(g=g, nu=nu, a=a, radius=rad, order=p, formulation=formulation, mesh=msh,
+                        basis=basis, coeffs=u, M=M, dofs=basis.N, multiplier=lam, model=model,
+                        timings=tm, shear_source=shear_source)
+        return s
+
+    h = h_max
+    sol = one(h)
+    est = math.nan
+    while True:
+        if estimate:
+            if order > 1:
+                low = FEMSolution(g=g, nu=nu, a=a, radius=R, order=order - 1,
+                                  formulation=formulation, mesh=sol.mesh,
+                                  basis=None, coeffs=None, M=M)
+                basis, u, lam, _ = _assemble_and_solve(sol.mesh, order - 1, g, nu, a, formulation,
+                                                       M, intorder, shear_source)
+                low.basis, low.coeffs = basis, u
+            else:
+                low = sol
+                sol = one(h, refine_extra=1)
+            est = relative_l2_difference(sol, low)
+        if not (estimate and adapt) or est <= tol / 2 or not math.isfinite(est):
+            break
+        if sol.dofs * 2.2 > max_dofs:
+            break
+        h = h / 1.5
+        sol = one(h)
+    sol.discretization_error = est
+
+    bd = _boundary_data(sol, intorder)
+    sol.boundary_term = bd["B"]
+    sol.identity_residual, _ = _second_moment_identity(sol, bd["B"])
+    # a posteriori truncated mass: the boundary density times the local decay length
+    decay = 1.0 / (1.0 + (R / s2 if s2 else 0.0))
+    sol.truncation_error = bd["circle_integral_f"] * decay
+    sol.boundary = {"circle_integral_f": bd["circle_integral_f"], "max_f": bd["max_f"],
+                    "normal_flux_l1": bd["normal_flux_l1"]}
+    sol.error_estimate = float(np.nansum([est, sol.truncation_error]))
+    sol.steady, sol.steady_reason = True, "nu > 0: well posed for every g" if nu > 0 else \
+        "g = 0: the exact steady state exp(-|q|)/(2 pi) is normalizable"
+    if nu == 0 and g != 0:
+        sol.steady = False
+        sol.steady_reason = ("nu = 0 and g != 0: the untruncated model has no steady state "
+                             "(bounded Coulomb friction cannot hold the linear shear at large |q|); "
+                             "this density is a property of the disk |q| <= R")
+        if study_radius:
+            big = one(h, rad=1.5 * R)
+            bb = _boundary_data(big, intorder)
+            m1, m2 = sol.summary_moments(), big.summary_moments()
+            rel = abs(m2["mean_q2"] - m1["mean_q2"]) / abs(m1["mean_q2"])
+            sol.radius_study = [
+                {"radius": R, **m1, "boundary_max_f": bd["max_f"],
+                 "circle_integral_f": bd["circle_integral_f"]},
+                {"radius": 1.5 * R, **m2, "boundary_max_f": bb["max_f"],
+                 "circle_integral_f": bb["circle_integral_f"]},
+            ]
+            sol.steady_reason += (f"; <q^2> changes by {rel:.2e} (relative) from R = {R:g} to "
+                                  f"{1.5 * R:g}, boundary term R oint f = {bd['B']:.3e}")
+            sol.truncation_error = max(sol.truncation_error, rel)
+            sol.error_estimate = float(np.nansum([est, sol.truncation_error]))
+    sol.seconds = time.perf_counter() - t_start
+    sol.timings["total"] = sol.seconds
+    msgs = []
+    if estimate and math.isfinite(est) and est > tol:
+        msgs.append(f"discretization error estimate {est:.2e} > tol {tol:.1e} with {sol.dofs} "
+                    f"dofs: raise max_dofs, lower h_max or raise order (<= 4)")
+    if sol.steady and sol.truncation_error > tol:
+        msgs.append(f"truncated mass {sol.truncation_error:.2e} > tol: increase radius"
+                    + ("" if auto_r else " (or leave it to be chosen from the tail)"))
+    fv = sol._nodal_and_qp_values()
+    fmax, fmin = float(fv.max()), float(fv.min())
+    if a == 0 and shear_source == 0 and fmin < -1e-10 * fmax:
+        msgs.append(f"min f = {fmin:.2e} < -1e-10 max f: spurious oscillations; refine the mesh")
+    if msgs:
+        sol.converged = False
+        sol.message = "; ".join(msgs)
+        warnings.warn("kramers.fem.solve: " + sol.message, RuntimeWarning, stacklevel=2)
+    return sol
+
+
+def _default_h(g: float, nu: float, order: int, tol: float) -> float:
+    """Starting spacing far from q = 0 (measured, docs/fem.md): coarser for higher order."""
+    base = {1: 0.25, 2: 0.6, 3: 0.9, 4: 1.2}[order]
+    if abs(g) > 1:
+        base /= min(4.0, math.sqrt(abs(g)))
+    return base
+
+
+def _model_name(g: float, nu: float, a: float) -> str:
+    if g == 0 and a == 0 and nu == 0:
+        return "closed-form exp(-|q|)/(2 pi) (solved as a check)"
+    if g == 0 and a == 0:
+        return "isotropic, nu > 0 (closed form exp(-|q| - nu q^2/2)/Z; solved as a check)"
+    parts = ["full 2D"]
+    if nu == 0 and g != 0:
+        parts.append("no steady state without drag: truncated disk")
+    return ", ".join(parts)
+
+
+def solve_scene(scene, **kwargs) -> FEMSolution:
+    """Solve for a :class:`kramers.scene.TracerScene` (or TracerParams): q-units inside."""
+    p = scene.dimensionless() if hasattr(scene, "dimensionless") else scene
+    return solve(g=p.g, nu=p.nu, a=p.a, **kwargs)
+
+
+def radius_study(g: float, nu: float = 0.0, radii=(10, 15, 20, 30, 40), **kwargs) -> list[dict]:
+    """Moments and boundary data of the truncated-disk solutions for growing R."""
+    out = []
+    for R in radii:
+        s = solve(g=g, nu=nu, radius=R, study_radius=False, adapt=False, **kwargs)
+        m = s.summary_moments()
+        out.append({"radius": R, **m, "boundary_term": s.boundary_term, **s.boundary,
+                    "dofs": s.dofs, "error_estimate": s.discretization_error})
+    return out

@@ -1,0 +1,145 @@
+"""Weak forms of the steady dimensionless Kramers (Fokker-Planck) operator in q (scikit-fem).
+
+The problem (docs/fem.md, DESIGN.md "Units and symbols"; paper Eq. (exponential) in q-units)::
+
+    div_q J = S,   J = grad f + b f,   b = q/|q| + nu q + g q_z e_y,
+    J . n = 0 on the boundary,  integral of f = 1.
+
+Multiplying by a test function v and integrating by parts (the boundary term vanishes by the
+zero-flux condition) gives the weak form used everywhere here::
+
+    integral J . grad v = - integral S v                                          (W)
+
+Two formulations of (W) are offered.
+
+*plain*: unknown f, ``J = grad f + b f`` with the discontinuous drift q/|q|.
+
+*factored*: ``f = exp(-phi) u`` with ``phi = |q| + q.M q / 2``, M symmetric. Then
+``J = exp(-phi) (grad u + (C q) u)`` with ``C = nu I + g N - M``, ``N = [[0, 1], [0, 0]]``,
+because ``grad phi = q/|q| + M q`` absorbs the Coulomb drift and the symmetric linear drift.
+With M = nu I this is ``exp(-phi)(grad u + g q_z e_y u)`` of the issue; at g = 0 the solution is
+u = const exactly; to first order in g, u is the polynomial 1/(2 pi) - g q_y q_z / (4 pi).
+For nu > 0 and large g the solver takes M = Sigma^-1, the inverse stationary covariance of the
+linear (Ornstein-Uhlenbeck) part, so that u does not grow like a Gaussian in the sheared tail.
+
+Every form takes its coefficients as keyword arguments of ``assemble``: ``wt`` the weight
+(``exp(-phi)`` or 1) at the quadrature points, and the 2x2 drift matrix entries ``c00, c01, c10,
+c11`` (for the plain form: ``C = nu I + g N``, and ``coul = 1`` switches the q/|q| part on).
+
+Sources (paper App. A, Eqs. (f01_1) and (f10_2) in q-units, kappa = 1):
+
+* order-eps:   ``S_a(q) = a (|q|^2 - 2|q|) sin(theta) exp(-|q|) / (2 pi)``
+  (``a = eps A / kappa^4``), whose first-order solution is
+  ``a f_1^(0,1)(|q|) sin(theta)`` with ``f_1^(0,1) = -q (3 + q + q^2) exp(-q) / (6 pi)``;
+* order-shear: ``S_g(q) = (|q|/2) sin(2 theta) exp(-|q|) / (2 pi) = q_y q_z exp(-|q|)/(2 pi |q|)``,
+  the term ``-div(q_z e_y f00)`` moved to the right; its solution is
+  ``f_2^(1,0)(|q|) sin(2 theta)`` with ``f_2^(1,0) = -q^2 exp(-q) / (8 pi)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from skfem import BilinearForm, Functional, LinearForm
+from skfem.helpers import dot, grad
+
+__all__ = [
+    "drift_matrix",
+    "weight",
+    "factored_operator",
+    "plain_operator",
+    "weighted_mass",
+    "source_load",
+    "source_eps",
+    "source_shear",
+    "f00",
+    "f1_01",
+    "f2_10",
+    "integral",
+]
+
+_N = np.array([[0.0, 1.0], [0.0, 0.0]])
+
+
+def drift_matrix(g: float, nu: float) -> np.ndarray:
+    """The linear part of the drift, ``nu I + g N``: b = q/|q| + (nu I + g N) q."""
+    return nu * np.eye(2) + g * _N
+
+
+def weight(x: np.ndarray, M: np.ndarray | None) -> np.ndarray:
+    """``exp(-phi)`` with ``phi = |q| + q.M q/2`` at points ``x`` of shape (2, ...)."""
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    phi = r
+    if M is not None:
+        phi = phi + 0.5 * (M[0, 0] * x[0] ** 2 + (M[0, 1] + M[1, 0]) * x[0] * x[1]
+                           + M[1, 1] * x[1] ** 2)
+    return np.exp(-phi)
+
+
+@BilinearForm
+def factored_operator(u, v, w):
+    """``exp(-phi) (grad u + (C q) u) . grad v`` -- (W) for ``f = exp(-phi) u``."""
+    x = w.x
+    cq0 = w.c00 * x[0] + w.c01 * x[1]
+    cq1 = w.c10 * x[0] + w.c11 * x[1]
+    gv = grad(v)
+    return w.wt * (dot(grad(u), gv) + u * (cq0 * gv[0] + cq1 * gv[1]))
+
+
+@BilinearForm
+def plain_operator(u, v, w):
+    """``(grad f + (q/|q| + C q) f) . grad v`` -- (W) for the unknown f itself."""
+    x = w.x
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    r = np.where(r > 0, r, 1.0)
+    b0 = w.coul * x[0] / r + w.c00 * x[0] + w.c01 * x[1]
+    b1 = w.coul * x[1] / r + w.c10 * x[0] + w.c11 * x[1]
+    gv = grad(v)
+    return dot(grad(u), gv) + u * (b0 * gv[0] + b1 * gv[1])
+
+
+@LinearForm
+def weighted_mass(v, w):
+    """``integral wt v``: the mass of f = wt u is ``m . u``."""
+    return w.wt * v
+
+
+@LinearForm
+def source_load(v, w):
+    """Right-hand side of (W): ``-S v`` with S given at the quadrature points as ``s``."""
+    return -w.s * v
+
+
+def f00(r):
+    """``exp(-q)/(2 pi)``: the steady density without shear, gradient and drag."""
+    return np.exp(-r) / (2 * np.pi)
+
+
+def f1_01(r):
+    """Radial factor of the order-eps solution (paper Eq. (f_2nd) block, q-units):
+    ``-q (3 + q + q^2) exp(-q) / (6 pi)``, multiplied by ``a sin(theta)``."""
+    return -r * (3 + r + r**2) * np.exp(-r) / (6 * np.pi)
+
+
+def f2_10(r):
+    """Radial factor of the order-shear solution (paper Eq. (f_2nd), q-units):
+    ``-q^2 exp(-q) / (8 pi)``, multiplied by ``g sin(2 theta)``."""
+    return -(r**2) * np.exp(-r) / (8 * np.pi)
+
+
+def source_eps(x: np.ndarray, a: float) -> np.ndarray:
+    """``S_a = a (q^2 - 2 q) sin(theta) f00(q) = a (q - 2) q_z f00(q)`` (paper Eq. (f01_1))."""
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    return a * (r - 2.0) * x[1] * f00(r)
+
+
+def source_shear(x: np.ndarray, g: float) -> np.ndarray:
+    """``S_g = g q_y q_z f00(q) / q``: ``-div(g q_z e_y f00)`` (paper Eq. (f10_2))."""
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    r = np.where(r > 0, r, 1.0)
+    return g * x[0] * x[1] * f00(r) / r
+
+
+@Functional
+def integral(w):
+    """``integral h`` of a field ``h`` given at the quadrature points."""
+    return w.h

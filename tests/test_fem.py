@@ -1,0 +1,249 @@
+"""Tests of kramers.fem / kramers.forms: exact solutions, perturbative limits, identities, orders.
+
+Every reference here is an exact solution or a derivation in the docstrings of kramers.forms
+(f00 = exp(-q)/(2 pi), f_1^(0,1), f_2^(1,0) in q-units), never a number read off a run.
+"""
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_continuous_lyapunov
+from scipy.special import k1
+
+from kramers import fem, forms
+from kramers.common import ParameterError
+
+
+def _rel_l2(sol, fn):
+    return fem.relative_l2_difference(sol, fn)
+
+
+def _polar(y, z):
+    r = np.hypot(y, z)
+    return r, np.where(r > 0, r, 1.0)
+
+
+def f2_sin2(y, z):
+    r, rr = _polar(y, z)
+    return forms.f2_10(r) * 2 * y * z / rr**2
+
+
+def f1_sin(y, z):
+    r, rr = _polar(y, z)
+    return forms.f1_01(r) * z / rr
+
+
+def f00(y, z):
+    return forms.f00(np.hypot(y, z))
+
+
+@pytest.fixture(autouse=True)
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
+
+
+# ---------------------------------------------------------------------------------------------
+# closed forms
+# ---------------------------------------------------------------------------------------------
+def test_g0_exact_exponential():
+    s = fem.solve(g=0.0, tol=1e-8)
+    assert s.steady and s.converged
+    # exact on the truncated domain (zero flux holds pointwise for exp(-|q|)) ...
+    err_disk = _rel_l2(s, lambda y, z: fem.exact_g0(y, z, 0.0, s.radius))
+    assert err_disk < 1e-9
+    # ... and within the truncated mass of the untruncated exp(-|q|)/(2 pi)
+    tail = (1 + s.radius) * math.exp(-s.radius)
+    assert tail < 1e-8
+    assert _rel_l2(s, f00) < 1e-8
+    assert abs(s.mass - 1) < 1e-12
+    m = s.summary_moments()
+    assert abs(m["mean_abs_q"] - 2) < 1e-6 and abs(m["mean_q2"] - 6) < 1e-5
+    assert abs(m["mean_qy_qz"]) < 1e-12
+
+
+def test_nu_closed_form():
+    nu = 0.7
+    s = fem.solve(g=0.0, nu=nu, tol=1e-8)
+    assert _rel_l2(s, lambda y, z: fem.exact_g0(y, z, nu)) < 1e-8
+    # identity: <|q|> + nu <q^2> = 2 - B
+    m = s.summary_moments()
+    assert abs(m["mean_abs_q"] + nu * m["mean_q2"] - (2 - s.boundary_term)) < 1e-9
+    assert 0 < s.boundary_term < 1e-6
+
+
+def test_ou_covariance_solves_lyapunov():
+    for g, nu in [(0.0, 1.0), (1.0, 1.0), (10.0, 0.5), (-3.0, 2.0)]:
+        A = -(nu * np.eye(2) + g * np.array([[0, 1], [0, 0]]))
+        ref = solve_continuous_lyapunov(A, -2 * np.eye(2))
+        assert np.allclose(fem.ou_covariance(g, nu), ref, rtol=1e-12, atol=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------
+# first-order sources against the paper's (corrected where needed) solutions
+# ---------------------------------------------------------------------------------------------
+def test_shear_source_gives_f2_10():
+    """S_g = b q_y q_z f00/q at g = 0: f = f00 + b f_2^(1,0) sin 2 theta (u is a quadratic)."""
+    b = 0.01
+    s = fem.solve(shear_source=b, radius=30.0, order=4, adapt=False)
+    assert _rel_l2(s, lambda y, z: f00(y, z) + b * f2_sin2(y, z)) < 1e-9
+    # sign check: without the source term the answer is different by the perturbation itself
+    assert _rel_l2(s, f00) > 1e-3
+
+
+def test_eps_source_gives_f1_01():
+    a = 0.01
+    s = fem.solve(a=a, radius=30.0, order=4, adapt=False)
+    # u = 1/(2 pi) - a q_z (3 + |q| + q^2)/(6 pi) has a |q| q_z term: not a polynomial
+    assert _rel_l2(s, lambda y, z: f00(y, z) + a * f1_sin(y, z)) < 1e-7
+    assert _rel_l2(s, f00) > 1e-3
+    # the identity with the source term (which integrates to ~0 by symmetry)
+    assert abs(s.identity_residual) < 1e-9
+
+
+# ---------------------------------------------------------------------------------------------
+# small shear
+# ---------------------------------------------------------------------------------------------
+def test_small_g_limit_and_rate():
+    """(f(g) - f00)/g -> f_2^(1,0) sin 2 theta with an observed rate ~1 (next term O(g))."""
+    gs = [0.04, 0.02, 0.01]
+    devs, mom = [], []
+    th = np.array([math.pi / 4, 3 * math.pi / 4])
+    for g in gs:
+        s = fem.solve(g=g, radius=16.0, order=4, adapt=False, study_radius=False)
+        assert not s.steady  # nu = 0: truncation dependent by construction
+        b = s.basis
+        x = b.mapping.F(b.quadrature[0])
+        d = (s.evaluate(*x) - f00(*x)) / g - f2_sin2(*x)
+        devs.append(math.sqrt(np.sum(d**2 * b.dx) / np.sum(f2_sin2(*x) ** 2 * b.dx)))
+        mom.append((s.moment(2, th, "y") - 3.0) / g)  # -> -7.5 sin 2 theta (paper: 3(1 - 5g/2 ..))
+    rate = np.polyfit(np.log(gs), np.log(devs), 1)[0]
+    assert 0.85 < rate < 1.15
+    assert devs[-1] < 0.1
+    errs = [np.abs(m - (-7.5 * np.sin(2 * th))).max() for m in mom]
+    assert errs[2] < errs[1] < errs[0]
+    assert np.polyfit(np.log(gs), np.log(errs), 1)[0] > 0.8
+
+
+# ---------------------------------------------------------------------------------------------
+# identity, symmetry, convergence
+# ---------------------------------------------------------------------------------------------
+def test_second_moment_identity_with_boundary_term():
+    """nu = 0, g = 0.3 on R = 12: the boundary term is large and the identity still holds."""
+    s = fem.solve(g=0.3, radius=12.0, order=3, adapt=False, study_radius=False)
+    assert s.boundary_term > 1e-3
+    assert abs(s.identity_residual) < 1e-9
+    m = s.summary_moments()
+    lhs = m["mean_abs_q"] + 0.3 * m["mean_qy_qz"]
+    assert abs(lhs - (2 - s.boundary_term)) < 1e-9
+    # on the disk B = R oint f ds; the polygon's q.n = R cos(pi/n) differs by ~1e-3 here
+    assert abs(s.boundary_term - s.radius * s.boundary["circle_integral_f"]) < 2e-3 * s.boundary_term
+
+
+def test_identity_p1_converges_at_order_two():
+    """P1 cannot represent q^2/2, so the identity holds only up to O(h^2)."""
+    res = []
+    hs = [1.0, 0.5, 0.25]
+    for h in hs:
+        s = fem.solve(g=0.3, nu=0.5, radius=8.0, order=1, formulation="plain", mesh="uniform",
+                      h_max=h, adapt=False, estimate=False)
+        res.append(abs(s.identity_residual))
+    slope = np.polyfit(np.log(hs), np.log(res), 1)[0]
+    assert 1.6 < slope < 2.6
+
+
+def test_mirror_negative_g():
+    kw = dict(nu=0.5, order=4, adapt=False, radius=10.0)
+    s1, s2 = fem.solve(g=0.7, **kw), fem.solve(g=-0.7, **kw)
+    d = _rel_l2(s2, lambda y, z: s1.evaluate(-y, z))
+    assert d < 5 * max(s1.discretization_error, s2.discretization_error)
+    m1, m2 = s1.summary_moments(), s2.summary_moments()
+    assert abs(m1["mean_qy_qz"] + m2["mean_qy_qz"]) < 1e-6
+
+
+def test_convergence_order_plain_uniform():
+    """Naive plain P1/P2 at g = 0 on uniform meshes: error ~ h^2 (P1) and limited by the cusp."""
+    errs = {1: [], 2: []}
+    hs = [1.0, 0.5, 0.25]
+    for p in (1, 2):
+        for h in hs[: 3 if p == 1 else 2]:
+            s = fem.solve(g=0.0, radius=10.0, order=p, formulation="plain", mesh="uniform",
+                          h_max=h, adapt=False, estimate=False)
+            errs[p].append(_rel_l2(s, lambda y, z: fem.exact_g0(y, z, 0.0, 10.0)))
+    s1 = np.polyfit(np.log(hs), np.log(errs[1]), 1)[0]
+    s2 = np.polyfit(np.log(hs[:2]), np.log(errs[2]), 1)[0]
+    assert 1.4 < s1 < 2.2  # measured ~1.65: the cusp of exp(-|q|) at q = 0
+    assert 1.7 < s2 < 2.4  # measured ~2.0: P2 gains one decade, not one order, from the cusp
+    assert errs[2][-1] < errs[1][1]
+
+
+def test_convergence_factored_graded():
+    """Factored P3 at (g, nu) = (1, 1): error against a fine P4 solve falls like h^p or faster
+    when all spacings are scaled together."""
+    ref = fem.solve(g=1.0, nu=1.0, order=4, h_max=0.25, grading=0.1, adapt=False, estimate=False)
+    errs, scales = [], [1.0, 0.5, 0.25]
+    for c in scales:
+        s = fem.solve(g=1.0, nu=1.0, order=2, h_max=1.0 * c, grading=0.4 * c, adapt=False,
+                      estimate=False, tail=0.0, radius=ref.radius)
+        errs.append(_rel_l2(s, ref))
+    slope = np.polyfit(np.log(scales), np.log(errs), 1)[0]
+    assert slope > 2.5
+
+
+# ---------------------------------------------------------------------------------------------
+# observables
+# ---------------------------------------------------------------------------------------------
+def test_marginal_and_moments_at_g0():
+    s = fem.solve(g=0.0, tol=1e-8)
+    x = np.array([0.0, 0.5, 2.0])
+    exact = np.where(x > 0, x * k1(np.where(x > 0, x, 1.0)), 1.0) / math.pi
+    assert np.allclose(s.marginal("y", x), exact, rtol=1e-6, atol=1e-9)
+    assert np.allclose(s.marginal("z", x), exact, rtol=1e-6, atol=1e-9)
+    rm = s.rotated_moments(np.array([0.0, 0.3]), orders=(2, 4))
+    assert np.allclose(rm["y2"], 3.0, rtol=1e-6) and np.allclose(rm["z4"], 45.0, rtol=1e-5)
+    qy, qz, f = s.grid(11)
+    assert f.shape == (11, 11) and np.isclose(f[5, 5], 1 / (2 * math.pi), rtol=1e-8)
+
+
+def test_nu0_positive_g_flags_truncation():
+    s = fem.solve(g=0.3, radius=10.0, order=3, adapt=False)
+    assert not s.steady and "no steady state" in s.steady_reason
+    assert len(s.radius_study) == 2
+    assert s.radius_study[1]["mean_q2"] > s.radius_study[0]["mean_q2"]
+
+
+# ---------------------------------------------------------------------------------------------
+# input validation and the command line
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kw", [dict(g=math.nan), dict(nu=-1.0), dict(tol=0.0), dict(tol=-1e-3),
+                                dict(order=7), dict(radius=0.5), dict(formulation="x")])
+def test_bad_input(kw):
+    with pytest.raises(ParameterError):
+        fem.solve(**kw)
+
+
+def test_too_coarse_mesh():
+    with pytest.raises(ParameterError):
+        fem.disk_mesh(2.0, h_max=1.5)
+
+
+def test_cli_solve_json(cli):
+    r = cli("kramers", "solve", "--g", "0.5", "--nu", "1", "--tol", "1e-6", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    for k in ("mass", "min_f", "dofs", "seconds", "error_estimate", "radius", "boundary_term",
+              "steady", "steady_reason"):
+        assert k in d
+    assert set(d["moments"]) >= {"mean_abs_q", "mean_q2", "mean_qy_qz"}
+    assert d["steady"] is True and abs(d["mass"] - 1) < 1e-10
+
+
+def test_cli_bad_input(cli):
+    r = cli("kramers", "solve", "--g", "nan", "--json")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = cli("kramers", "solve", "--g", "0", "--nu", "-1", "--json")
+    assert r.returncode == 2 and "nu" in r.stderr
