@@ -127,8 +127,9 @@ def _add_analyze(p):
     p.add_argument("--slab", type=float, nargs=2, default=(-0.5, 0.5), metavar=("LO", "HI"),
                    help="slab of the moments, distance from the interface into the gas "
                         "(default -0.5 0.5: centred on the interface)")
-    p.add_argument("--eps-definition", choices=("slope", "tanh"), default="slope",
-                   help="lambda = n0/|n'(z0)| (paper, default) or the tanh width")
+    p.add_argument("--eps-definition", choices=("slope", "tanh", "10-90"), default="slope",
+                   help="lambda = n0/|n'(z0)| (paper App. D, default), the tanh width, or the "
+                        "10-90 %% width")
     p.add_argument("--raw-moments", action="store_true",
                    help="fit raw moments (as the paper) instead of central ones")
     p.add_argument("--fit", action="store_true", help="fit even if the last frame is not plate+gas")

@@ -85,6 +85,14 @@ def test_interface_fit_exact_profile_and_lambda():
     assert abs(fit.lam - tanh_plate(3.0, 0.8, 0.05, 3.0, 1.2) / abs(slope)) < 1e-3
     assert abs(fit.eps - 1 / fit.lam) < 1e-12
     assert fit_interface(z, n, definition="tanh").lam == pytest.approx(1.2, rel=1e-6)
+    # 10-90 width: where n goes from 10 % to 90 % of the way from n_g to n_l (a thick plate,
+    # so that the two interfaces do not overlap)
+    z = np.linspace(-20, 20, 161)
+    lam = fit_interface(z, tanh_plate(z, 0.8, 0.05, 8.0, 1.2), definition="10-90").lam
+    zz = np.linspace(0.0, 16.0, 1600001)
+    frac = (tanh_plate(zz, 0.8, 0.05, 8.0, 1.2) - 0.05) / 0.75
+    width = zz[np.argmin(np.abs(frac - 0.1))] - zz[np.argmin(np.abs(frac - 0.9))]
+    assert abs(lam - width) < 1e-3
 
 
 def test_rotated_moments_numpy_reference_and_quarter_turn():

@@ -10,7 +10,9 @@ second assumption), i.e. lambda is the density at the midpoint over the slope th
 
     lambda = n0 / |n'(z0)| = w (n_l + n_g) / (n_l - n_g)       ("slope", the default)
 
-``definition="tanh"`` takes lambda = w instead. eps = sigma / lambda (sigma = 1).
+``definition="tanh"`` takes lambda = w instead, ``definition="10-90"`` the distance over which
+the density goes from 10 % to 90 % of the way between n_g and n_l, lambda = 2 atanh(0.8) w =
+2.197 w. eps = sigma / lambda (sigma = 1).
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from scipy.optimize import curve_fit
 from kramers.common import ParameterError, check_choice
 from md.analysis._common import tanh_plate
 
-__all__ = ["InterfaceFit", "fit_interface", "quick_half_thickness"]
+__all__ = ["InterfaceFit", "fit_interface", "quick_half_thickness", "DEFINITIONS"]
+
+DEFINITIONS = ("slope", "tanh", "10-90")
 
 
 @dataclass(frozen=True)
@@ -63,7 +67,7 @@ def quick_half_thickness(z_centers: np.ndarray, n: np.ndarray) -> float:
 
 def fit_interface(z_centers, density, stderr=None, definition: str = "slope") -> InterfaceFit:
     """Least-squares tanh fit of a plate profile in the cluster frame (module docstring)."""
-    definition = check_choice("definition", definition, ("slope", "tanh"))
+    definition = check_choice("definition", definition, DEFINITIONS)
     z = np.asarray(z_centers, float)
     n = np.asarray(density, float)
     if z.shape != n.shape or z.ndim != 1 or len(z) < 6:
@@ -99,8 +103,9 @@ def fit_interface(z_centers, density, stderr=None, definition: str = "slope") ->
         # gradient of lambda in (n_l, n_g, w)
         dl = np.array([w * (-2 * n_g) / (n_l - n_g) ** 2, w * (2 * n_l) / (n_l - n_g) ** 2, 0.0, fac])
     else:
-        lam = w
-        dl = np.array([0.0, 0.0, 0.0, 1.0])
+        c = 1.0 if definition == "tanh" else 2.0 * math.atanh(0.8)
+        lam = c * w
+        dl = np.array([0.0, 0.0, 0.0, c])
     lam_err = float(math.sqrt(max(dl @ cov @ dl, 0.0)))
     eps = 1.0 / lam
     return InterfaceFit(float(n_l), float(n_g), float(h), float(w), *map(float, perr), float(lam),
