@@ -9,7 +9,10 @@ from md.scene import MDScene
 
 def _add(p):
     p.add_argument("--quick", action="store_true",
-                   help="small, short run (about a minute): checks the chain, no plate forms")
+                   help="small, short run (about a minute) that checks the whole chain")
+    p.add_argument("--start", choices=("plate", "random"), default="plate",
+                   help="plate: a pre-formed plate plus gas (default; reaches plate+gas within the "
+                   "run); random: the paper's random placement (needs several hundred t0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the MD and the Langevin ensemble")
     p.add_argument("--N", type=int, default=None, help="number of particles (default: the size's)")
     p.add_argument("--steps", type=int, default=None, help="sheared MD steps (default: the size's)")
@@ -26,7 +29,7 @@ def _run(args):
     out = args.out or "report"
     summary = run_report(scene, seed=args.seed, out=out, quick=args.quick,
                          scene_name=args.scene or "interface",
-                         show_progress=None if not args.json else False)
+                         show_progress=None if not args.json else False, start=args.start)
     res = {k: summary[k] for k in ("analysis", "fit", "theory", "agreement", "speed_vs_error")}
     res.update(report=str(out), summary_file=f"{out}/summary.json", scene=scene, seed=args.seed,
                timings=summary["timings"])

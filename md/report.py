@@ -21,9 +21,11 @@ how the Kramers equation is solved; (5) agreement numbers: chi^2 per degree of f
 prediction against the measured marginals and moments (measured standard errors), and the solver
 diagnostics (FEM steady flag and error estimate, Langevin stationarity).
 
-Where no interface forms (``--quick`` runs are too short for a plate), the predictions use the
-paper's fitted parameters (preset ``interface-tracer``) against the densest-gradient slab, and
-the report says so.
+The MD starts from a pre-formed plate plus gas by default (``--start plate``): from the paper's
+random placement (``--start random``) the plate needs several hundred t0 to form (docs/phases.md),
+beyond a ten-minute budget. Where no interface is found (a random start that is still uniform),
+the predictions use the paper's fitted parameters (preset ``interface-tracer``) against the
+first slab of the cluster frame, and the report says so.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from kramers.common import (
     ParameterError,
     atomic_write_json,
     atomic_write_text,
+    check_choice,
     check_int,
     progress,
     result_metadata,
@@ -52,11 +55,15 @@ __all__ = ["run_report", "report_scene", "SIZES"]
 
 #: Run sizes. ``default`` finishes within ~10 minutes on 2 cores, ``quick`` within ~1 minute.
 SIZES = {
-    "default": dict(N=4000, equilibration_time=50.0, steps=40000, frame_every=400,
+    "default": dict(N=10000, equilibration_time=0.5, steps=20000, frame_every=250, skin=0.6,
                     tracers=200_000, langevin_steps=2000, fem_tol=1e-6),
-    "quick": dict(N=800, equilibration_time=2.0, steps=1200, frame_every=100,
+    "quick": dict(N=1000, equilibration_time=0.5, steps=1500, frame_every=75, skin=0.6,
                   tracers=20_000, langevin_steps=400, fem_tol=1e-4),
 }
+#: How the MD starts: "plate" (a pre-formed plate plus gas, md.analysis.patterns.plate_start, so
+#: that a run of 100 t0 sits in the plate+gas state) or "random" (the paper's protocol: random
+#: placement and WCA equilibration; the plate needs several hundred t0 to form, docs/phases.md).
+STARTS = ("plate", "random")
 
 
 class _FrameCollector:
@@ -73,12 +80,17 @@ class _FrameCollector:
 # ------------------------------------------------------------------------------------------
 # stages
 # ------------------------------------------------------------------------------------------
-def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar) -> tuple[list, dict]:
+def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar,
+              start: str = "plate") -> tuple[list, dict]:
     from md.engine import Simulation, summarize
     from md.observers import BlowUpGuard, Thermo, TrajectoryObserver
 
     mdout = out / "md"
     sim = Simulation(scene, seed)
+    if start == "plate":
+        from md.analysis.patterns import plate_start
+
+        sim.pos[:] = plate_start(scene.N, scene.box_length, 0.8, seed)
     sim.equilibrate(progress=bar)
     steps = scene.steps
     fe = min(size["frame_every"], max(steps // 4, 1))
@@ -187,6 +199,7 @@ def _stage_theory(ts: TracerScene, size: dict, seed: int, bar) -> dict:
     out = {"tracer_scene": ts, "params": p}
     t0 = time.perf_counter()
     out["analytic"] = PerturbativeSolution.from_scene(ts)
+    out["analytic"].marginal_velocity("y", np.linspace(-6, 6, 101))  # a timed 101-point marginal
     out["analytic_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fem = solve(g=p.g, nu=p.nu, a=p.a, tol=size["fem_tol"])
@@ -406,21 +419,28 @@ def _speed_table(md_sum: dict, th: dict) -> list[dict]:
          "seconds": th["langevin_seconds"],
          "error": (mq2.get("stderr", math.nan) / mq2.get("mean", math.nan)) if mq2 else math.nan,
          "error_kind": "relative standard error of <q^2>"},
-        {"solver": "analytic (kramers.analytic)", "speed": math.nan, "speed_unit": "",
+        {"solver": "analytic (kramers.analytic)", "speed": 101 / th["analytic_seconds"],
+         "speed_unit": "marginal points/s",
          "seconds": th["analytic_seconds"], "error": abs(th["params"].g) ** 2 + abs(th["params"].a) ** 2,
          "error_kind": "truncation O(g^2 + a^2)"},
     ]
+
+
+def _f(v, spec: str = ".3g") -> str:
+    """Format a number of the summary (None stands for a non-finite value)."""
+    return "n/a" if v is None else format(v, spec)
 
 
 def _page(out: Path, summary: dict, files: dict) -> None:
     s = summary
     lines = [f"# powdershear report: {s['scene_name']}", "",
              f"toolkit {s['meta']['toolkit_version']}, seed {s['meta']['seed']}, size {s['size']}, "
+             f"start {s['start']}, "
              f"total {s['timings']['total_seconds']:.1f} s", "",
              "## MD", "",
              f"N = {s['md']['N']}, {s['md']['steps']} sheared steps (t = {s['md']['time']:.1f} t0), "
-             f"{s['md']['atom_steps_per_s']:.3g} atom-steps/s, energy-budget residual "
-             f"{s['md']['energy_budget_residual']:.2e}.", "",
+             f"{_f(s['md']['atom_steps_per_s'])} atom-steps/s, energy-budget residual "
+             f"{_f(s['md']['energy_budget_residual'], '.2e')}.", "",
              f"Phase: **{s['analysis']['phase']}** (agreement over frames "
              f"{s['analysis']['phase_agreement']:.2f}; {s['analysis']['phase_reason']}).", "",
              f"![snapshot]({files['snapshot']})", "", f"![profiles]({files['profiles']})", "",
@@ -428,27 +448,33 @@ def _page(out: Path, summary: dict, files: dict) -> None:
              "| parameter | value | stderr |", "|---|---|---|"]
     for k, v in s["fit"]["parameters"].items():
         e = s["fit"].get("uncertainties", {}).get(k)
-        lines.append(f"| {k} | {v:.4g} | {'' if e is None else f'{e:.2g}'} |")
-    lines += ["", f"Dimensionless: g = {s['theory']['g']:.4g}, a = {s['theory']['a']:.4g}, "
-              f"nu = {s['theory']['nu']:.3g}. FEM steady: {s['theory']['fem_steady']} "
+        lines.append(f"| {k} | {_f(v, '.4g')} | {'' if e is None else _f(e, '.2g')} |")
+    lines += ["", f"Dimensionless: g = {_f(s['theory']['g'], '.4g')}, a = {_f(s['theory']['a'], '.4g')}, "
+              f"nu = {_f(s['theory']['nu'])}. FEM steady: {s['theory']['fem_steady']} "
               f"({s['theory']['fem_steady_reason']}); Langevin stationary: "
               f"{s['theory']['langevin_stationary']}.", "",
+              "All three predictions are rotated by the same node angle psi, so they differ only in "
+              "how the Kramers equation is solved: first order in (g, a) (analytic), the full "
+              "equation on a truncated disk (FEM), and tracer samples (Langevin, which has no "
+              "gradient source: its a = 0). Without viscous drag and with g > 0 the model has no "
+              "steady state (docs/fem.md): the FEM and Langevin numbers then describe the "
+              "quasi-steady bulk and are flagged above.", "",
               "## Agreement", "", "| quantity | analytic | FEM | Langevin |", "|---|---|---|---|"]
     ag = s["agreement"]
     for axis in ("y", "z"):
         lines.append(f"| chi2/dof P(u_{axis}) | " + " | ".join(
-            f"{ag['vdf_chi2_per_dof'][f'{n}_{axis}']:.3g}" for n in ("analytic", "fem", "langevin"))
+            _f(ag["vdf_chi2_per_dof"][f"{n}_{axis}"]) for n in ("analytic", "fem", "langevin"))
             + " |")
     for n in (2, 3, 4):
         lines.append(f"| chi2/dof moments order {n} | " + " | ".join(
-            f"{ag['moments_chi2_per_dof'][f'{m}_order{n}']:.3g}" for m in ("analytic", "fem", "langevin"))
+            _f(ag["moments_chi2_per_dof"][f"{m}_order{n}"]) for m in ("analytic", "fem", "langevin"))
             + " |")
     lines += ["", f"![vdf]({files['vdf']})", "", f"![moments]({files['moments']})", "",
               "## Speed against error", "", "| solver | speed | seconds | error | error measure |",
               "|---|---|---|---|---|"]
     for r in s["speed_vs_error"]:
-        lines.append(f"| {r['solver']} | {r['speed']:.3g} {r['speed_unit']} | {r['seconds']:.3g} | "
-                     f"{r['error']:.2e} | {r['error_kind']} |")
+        lines.append(f"| {r['solver']} | {_f(r['speed'])} {r['speed_unit']} | {_f(r['seconds'])} | "
+                     f"{_f(r['error'], '.2e')} | {r['error_kind']} |")
     md = "\n".join(lines) + "\n"
     atomic_write_text(out / "report.md", md)
     body = []
@@ -499,12 +525,12 @@ def report_scene(base: MDScene, size_name: str = "default") -> MDScene:
     """The scene at the report's run size (N, equilibration time, sheared steps)."""
     size = SIZES[size_name]
     return replace(base, N=int(size["N"]), equilibration_time=float(size["equilibration_time"]),
-                   steps=int(size["steps"]))
+                   steps=int(size["steps"]), skin=float(size["skin"]))
 
 
 def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick: bool = False,
                scene_name: str = "interface", size_overrides: dict | None = None,
-               show_progress: bool | None = None) -> dict:
+               show_progress: bool | None = None, start: str = "plate") -> dict:
     """Run the chain and write the report folder; return the summary (also summary.json).
 
     ``scene`` is run as given (use :func:`report_scene` for the report's sizes); ``quick``
@@ -522,7 +548,8 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     timings = {}
     stages = progress(total=5, desc="report", enabled=show_progress)
     t0 = time.perf_counter()
-    frames, md_sum = _stage_md(scene, seed, size, out, show_progress)
+    start = check_choice("start", start, STARTS)
+    frames, md_sum = _stage_md(scene, seed, size, out, show_progress, start)
     timings["md_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
@@ -548,6 +575,7 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     summary = {
         "scene_name": scene_name,
         "size": size_name,
+        "start": start,
         "md": {k: md_sum[k] for k in ("N", "steps", "time", "atom_steps_per_s", "neighbor_rebuilds",
                                       "energy_budget_residual", "temperature",
                                       "potential_energy_per_particle", "shear_stress")},
