@@ -173,12 +173,15 @@ def ou_covariance(g: float, nu: float) -> np.ndarray:
     return np.array([[1 / nu + g**2 / (2 * nu**3), -g / (2 * nu**2)], [-g / (2 * nu**2), 1 / nu]])
 
 
-def _tail_fraction(R: float, s2: float | None) -> float:
-    """Mass outside radius R of the radial density ``r exp(-r - r^2/(2 s2))`` (s2=None: nu=0)."""
+def _tail_fraction(R: float, s2: float | None, coulomb: bool = True) -> float:
+    """Mass outside radius R of the radial density ``r exp(-c r - r^2/(2 s2))``, c = 1 with the
+    Coulomb factor, c = 0 without (s2=None: nu = 0)."""
     from scipy.integrate import quad
 
+    c = 1.0 if coulomb else 0.0
+
     def dens(r):
-        return r * math.exp(-r - (r * r / (2 * s2) if s2 else 0.0))
+        return r * math.exp(-c * r - (r * r / (2 * s2) if s2 else 0.0))
 
     tot = quad(dens, 0, np.inf, limit=200)[0]
     out = quad(dens, R, np.inf, limit=200)[0]
@@ -188,18 +191,21 @@ def _tail_fraction(R: float, s2: float | None) -> float:
 def choose_radius(g: float, nu: float, tol: float, a: float = 0.0) -> float:
     """R such that the mass outside |q| = R is below ``tol`` (a priori, conservative).
 
-    The tail is bounded by the isotropic radial density r exp(-r - r^2/(2 s2)) with s2 the
-    largest eigenvalue of the Ornstein-Uhlenbeck covariance (nu > 0; s2 = inf at nu = 0).
-    At nu = 0 and g != 0 there is no tail to bound (no steady state): the g = 0 radius is
-    returned and the solver flags the result as truncation dependent.
+    g = 0: the exact radial density r exp(-r - nu r^2/2). nu > 0, g != 0: the isotropic
+    Gaussian with the largest variance s2 of the Ornstein-Uhlenbeck covariance, without the
+    Coulomb factor (measured: at g = 10, nu = 1 the Coulomb factor exp(-r) does not hold along
+    the sheared axis, and a radius that assumed it cut 1% of <q^2>). At nu = 0 and g != 0 there
+    is no tail to bound (no steady state): the g = 0 radius is returned and the solver flags
+    the result as truncation dependent.
     """
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
+    coulomb = g == 0 or nu == 0
     lo, hi = 1.0, 10.0
-    while _tail_fraction(hi, s2) > tol:
+    while _tail_fraction(hi, s2, coulomb) > tol:
         hi *= 1.5
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if _tail_fraction(mid, s2) > tol:
+        if _tail_fraction(mid, s2, coulomb) > tol:
             lo = mid
         else:
             hi = mid
@@ -255,6 +261,9 @@ class FEMSolution:
     radius_study: list = field(default_factory=list)
     boundary: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    domain: str = "disk"
+    to_unit: np.ndarray | None = field(default=None, repr=False)  # q -> x with the domain |x| <= rx
+    radius_unit: float = math.nan
     _qp: Any = field(default=None, repr=False)
     _finder: Any = field(default=None, repr=False)
 
@@ -309,7 +318,9 @@ class FEMSolution:
 
             tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
             self._finder = tri.get_trifinder()
-        inside = np.sqrt((pts**2).sum(0)) <= self.radius * (1 + 1e-12)
+        xu = pts if self.to_unit is None else self.to_unit @ pts
+        rx = self.radius if self.to_unit is None else self.radius_unit
+        inside = np.sqrt((xu**2).sum(0)) <= rx * (1 + 1e-12)
         if inside.any():
             pin = pts[:, inside]
             elems = np.asarray(self._finder(pin[0], pin[1]))  # -1 outside the polygon
@@ -408,6 +419,7 @@ class FEMSolution:
             "seconds": self.seconds, "error_estimate": self.error_estimate,
             "discretization_error": self.discretization_error,
             "truncation_error": self.truncation_error, "radius": self.radius,
+            "domain": self.domain,
             "boundary_term": self.boundary_term, "identity_residual": self.identity_residual,
             "multiplier": self.multiplier, "steady": self.steady,
             "steady_reason": self.steady_reason, "converged": self.converged,
@@ -574,10 +586,10 @@ _DEFAULTS = {"order": 4, "h_max": 1.0, "h_min": 2e-3, "grading": 0.4}
 def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
           radius: float | None = None, order: int = 4, formulation: str = "factored",
           mesh: str = "graded", h_max: float | None = None, h_min: float = 2e-3,
-          grading: float = 0.4, intorder: int | None = None, weight: str = "auto",
+          grading: float = 0.3, intorder: int | None = None, weight: str = "auto",
           estimate: bool = True, adapt: bool = True, max_dofs: int = 150_000,
           study_radius: bool = True, refine: int = 0, shear_source: float = 0.0,
-          tail: float | None = None) -> FEMSolution:
+          tail: float | None = None, domain: str = "auto") -> FEMSolution:
     """Solve the steady Kramers equation in q-units; see the module docstring.
 
     Parameters: shear ``g`` (any sign; negative g is the mirror image q_y -> -q_y), drag
@@ -585,8 +597,15 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     target relative L2 error ``tol`` (also the truncated mass allowed), disk ``radius``
     (default: from the tail), element ``order`` 1..4, ``formulation`` "factored" or "plain",
     ``mesh`` "graded" or "uniform" with spacing ``h_max`` (near q = 0: ``h_min``, growing by
-    ``grading``), quadrature ``intorder`` (default 2 order + 4), ``weight`` "auto" (OU
-    covariance when nu > 0 and |g| > nu, else nu I), "iso" (nu I) or "none".
+    ``grading``), quadrature ``intorder`` (default max(2 order, 6), + 4 with a source or on
+    the ellipse), ``weight`` "auto" or "ou"
+    (M = Sigma^-1 of the Ornstein-Uhlenbeck part when nu > 0; measured 10-50x smaller errors
+    than M = nu I at g = nu = 1, docs/fem.md), "iso" (M = nu I) or "none" (M = 0).
+    ``domain``: "disk" (|q| <= R), "ellipse" (q.Sigma^-1 q <= R_x^2, the level set of the
+    Ornstein-Uhlenbeck density, with a mesh that is a linear image of the graded disk mesh,
+    elements aligned with the sheared tail; ``radius`` is then its semi-major axis) or "auto"
+    (ellipse when nu > 0 and |g| >= 6 nu, where the disk would be mostly empty). At nu > 0 the
+    truncated mass is below tol either way, so the domain does not change the answer.
     ``tail``: growth rate of the elements where f is small (default 1/(order+1) for the
     factored form, 0 for the plain one; see :func:`disk_mesh`).
     ``shear_source``: strength b of the order-shear source S_g (kramers.forms.source_shear),
@@ -604,45 +623,75 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     order = check_int("order", order, 1, 4)
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
     mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
-    weight = check_choice("weight", weight, ("auto", "iso", "none"))
-    intorder = 2 * order + 4 if intorder is None else check_int("intorder", intorder, 1, 40)
+    weight = check_choice("weight", weight, ("auto", "iso", "ou", "none"))
+
     check_int("max_dofs", max_dofs, 100)
     if abs(g) > 200:
         raise ParameterError("g", g, "|g| <= 200")
+    domain = check_choice("domain", domain, ("auto", "disk", "ellipse"))
+    if domain == "auto":
+        domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu and formulation == "factored") else "disk"
+    if domain == "ellipse" and nu == 0:
+        raise ParameterError("domain", domain, "disk when nu = 0 (no Gaussian tail)")
+    if intorder is None:  # sources are not smooth at q = 0; the ellipse's elements are long
+        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md)
+        intorder = max(2 * order, 6) + (4 if hard else 0)
+    intorder = check_int("intorder", intorder, 1, 40)
     auto_r = radius is None
+    L = Linv = None
+    if domain == "ellipse":
+        Sig = ou_covariance(g, nu)
+        L = np.linalg.cholesky(Sig)
+        Linv = np.linalg.inv(L)
+        lam_max = float(np.linalg.eigvalsh(Sig).max())
     if auto_r:
-        R = choose_radius(g, nu, tol / 10)
+        if domain == "ellipse":  # standard 2D normal in x = L^-1 q: P(|x| > Rx) = exp(-Rx^2/2)
+            Rx = math.sqrt(2 * math.log(10.0 / tol))
+            R = Rx * math.sqrt(lam_max)
+        else:
+            R = choose_radius(g, nu, tol / 10)
     else:
         R = check_real("radius", radius, 1.0, 2000.0)
+        if domain == "ellipse":
+            Rx = R / math.sqrt(lam_max)
     if h_max is None:
         h_max = _default_h(g, nu, order, tol)
     h_max = check_real("h_max", h_max, 0.0, lo_open=True)
-    if h_max > R / 4:
+    if h_max > R / 4 and domain == "disk":
         h_max = R / 4
 
     M = None
     if formulation == "factored" and weight != "none":
-        if nu > 0 and weight == "auto" and abs(g) > nu:
+        if nu > 0 and weight in ("ou", "auto"):
             M = np.linalg.inv(ou_covariance(g, nu))
         elif nu > 0:
             M = nu * np.eye(2)
     model = _model_name(g, nu, a)
 
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
-    if tail is None:  # no coarsening where the density is not small (nu = 0, g != 0)
-        tail = 1.0 / (order + 1) if formulation == "factored" and not (nu == 0 and g != 0) else 0.0
+    if tail is None:  # coarsen the tail only where it is diffusive (measured: docs/fem.md)
+        mild = g == 0 or (nu > 0 and abs(g) <= 2 * nu)
+        tail = 1.0 / (order + 1) if formulation == "factored" and mild else 0.0
     tail_rate = check_real("tail", tail, 0.0, 2.0)
 
     def one(h, refine_extra=0, p=order, rad=R):
-        msh = disk_mesh(rad, h_max=h, h_min=h_min, grading=grading, kind=mesh_kind,
-                        refine=refine + refine_extra, tail=tail_rate, s2=s2)
+        if domain == "ellipse":
+            rx = Rx * rad / R
+            msh = disk_mesh(rx, h_max=min(h, rx / 4), h_min=h_min, grading=grading,
+                            kind=mesh_kind, refine=refine + refine_extra, tail=tail_rate, s2=1.0)
+            msh = MeshTri(np.ascontiguousarray(L @ msh.p), msh.t)
+        else:
+            msh = disk_mesh(rad, h_max=h, h_min=h_min, grading=grading, kind=mesh_kind,
+                            refine=refine + refine_extra, tail=tail_rate, s2=s2)
         if msh.t.shape[1] < 8:
             raise ParameterError("h_max", h, f"< {rad / 2:g}", "mesh too coarse to mean anything")
         basis, u, lam, tm = _assemble_and_solve(msh, p, g, nu, a, formulation, M, intorder,
                                                  shear_source)
         s = FEMSolution(g=g, nu=nu, a=a, radius=rad, order=p, formulation=formulation, mesh=msh,
                         basis=basis, coeffs=u, M=M, dofs=basis.N, multiplier=lam, model=model,
-                        timings=tm, shear_source=shear_source)
+                        timings=tm, shear_source=shear_source, domain=domain)
+        if domain == "ellipse":
+            s.to_unit, s.radius_unit = Linv, Rx * rad / R
         return s
 
     h = h_max
@@ -722,7 +771,7 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
 
 def _default_h(g: float, nu: float, order: int, tol: float) -> float:
     """Starting spacing far from q = 0 (measured, docs/fem.md): coarser for higher order."""
-    base = {1: 0.25, 2: 0.6, 3: 0.9, 4: 1.2}[order]
+    base = {1: 0.25, 2: 0.4, 3: 0.6, 4: 0.7}[order]
     if abs(g) > 1:
         base /= min(4.0, math.sqrt(abs(g)))
     return base

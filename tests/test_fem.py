@@ -247,3 +247,34 @@ def test_cli_bad_input(cli):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     r = cli("kramers", "solve", "--g", "0", "--nu", "-1", "--json")
     assert r.returncode == 2 and "nu" in r.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# large shear with drag, and the analytic module
+# ---------------------------------------------------------------------------------------------
+def test_large_g_with_drag_positive_and_identity():
+    """g = 10, nu = 1: ellipse domain aligned with the sheared tail; no oscillations."""
+    s = fem.solve(g=10.0, nu=1.0, h_max=0.5, grading=0.3, adapt=False, estimate=False)
+    assert s.domain == "ellipse" and s.steady
+    assert s.min_f >= -1e-10 * s.max_f
+    assert abs(s.identity_residual) < 1e-8 and abs(s.mass - 1) < 1e-12
+    assert s.truncation_error < 1e-8
+    # the shear makes <q_y q_z> negative and <q_y^2> > <q_z^2>
+    assert s.raw_moment(1, 1) < 0 and s.raw_moment(2, 0) > s.raw_moment(0, 2)
+
+
+def test_against_perturbative_solution():
+    """FEM - PerturbativeSolution(g, a) is O(g^2 + a^2): halving both quarters the difference."""
+    analytic = pytest.importorskip("kramers.analytic")
+    diffs, mdiffs = [], []
+    eps = [0.02, 0.01]
+    th = np.linspace(0.1, math.pi - 0.1, 7)
+    for e in eps:
+        s = fem.solve(g=e, a=e, radius=16.0, order=4, adapt=False, study_radius=False)
+        p = analytic.PerturbativeSolution(g=e, a=e)
+        diffs.append(_rel_l2(s, p.evaluate))
+        mdiffs.append(np.abs(s.moment(3, th, "y") - p.closed_form_moment(3, th, "y")).max())
+    rate = math.log(diffs[0] / diffs[1]) / math.log(2)
+    assert 1.7 < rate < 2.3
+    mrate = math.log(mdiffs[0] / mdiffs[1]) / math.log(2)
+    assert 1.6 < mrate < 2.4

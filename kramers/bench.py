@@ -1,0 +1,185 @@
+"""``python -m kramers bench``: speed against error of the finite-element methods (docs/fem.md).
+
+For (g, nu) = (0, 0), (1, 1), (10, 1) every method runs on a sequence of meshes; the relative
+L2 error of f is measured against the closed form exp(-|q|)/Z on the same disk (g = 0) or a much
+finer factored P4 solve on the same domain (whose own distance to a second fine solve is printed
+as its accuracy), and the wall time of the bare solve (no error estimate, no adaptation; best
+of two runs below one second) is recorded. The naive baseline, uniform P1 on the disk with the
+plain f formulation, runs in the same process, so the speed ratios are side by side.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+
+from kramers import fem
+from kramers.common import atomic_write_bytes
+
+__all__ = ["run", "METHODS", "CASES"]
+
+CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
+
+# name -> (solve keywords, list of mesh scales); scales multiply h_max (uniform) or both
+# h_max and grading (graded)
+METHODS = {
+    "baseline P1 uniform plain": (dict(order=1, formulation="plain", mesh="uniform"),
+                                  [1.0, 0.5, 0.25]),
+    "P2 uniform plain": (dict(order=2, formulation="plain", mesh="uniform"), [1.0, 0.5]),
+    "P4 graded plain": (dict(order=4, formulation="plain", mesh="graded", tail=0.0), [1.0, 0.5]),
+    "P2 graded factored": (dict(order=2), [1.0, 0.6, 0.35]),
+    "P3 graded factored": (dict(order=3), [1.0, 0.6, 0.4]),
+    "P4 graded factored": (dict(order=4), [1.5, 1.0, 0.7, 0.5]),
+}
+_BASE_H = {"uniform": 1.0, "graded": 0.7}
+_BASE_GRADING = 0.3
+
+
+def _kwargs(method_kw: dict, scale: float) -> dict:
+    kw = dict(method_kw)
+    mesh = kw.get("mesh", "graded")
+    kw["h_max"] = _BASE_H[mesh] * scale
+    if mesh == "graded":
+        kw["grading"] = min(0.6, _BASE_GRADING * scale)
+    return kw
+
+
+def _timed_solve(g, nu, radius, domain, kw):
+    best, sol = math.inf, None
+    for _ in range(2):
+        t0 = time.perf_counter()
+        s = fem.solve(g=g, nu=nu, radius=radius, adapt=False, estimate=False, study_radius=False,
+                      domain=domain, **kw)
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, sol = dt, s
+        if dt > 1.0:
+            break
+    return sol, best
+
+
+def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
+    rows, summary = [], {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for g, nu in CASES:
+            # factored methods use the solver's own domain choice (the ellipse at g >= 6 nu);
+            # the plain ones the disk; both truncate below 1e-10 of the mass
+            domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu) else "disk"
+            R = fem.choose_radius(g, nu, 1e-11)
+            if g == 0:
+                ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
+                ref_acc = 0.0
+                ref_name = "closed form on the disk"
+            else:
+                t0 = time.perf_counter()
+                fine = dict(order=4, h_max=0.25, grading=0.1, tail=0.1)
+                ref_sol = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
+                                    study_radius=False, domain=domain, **fine)
+                fine2 = dict(order=4, h_max=0.35, grading=0.14, tail=0.1)
+                ref_sol2 = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
+                                     study_radius=False, domain=domain, **fine2)
+                ref_acc = fem.relative_l2_difference(ref_sol2, ref_sol)
+                ref = ref_sol
+                ref_name = (f"factored P4, {ref_sol.dofs} dofs ({time.perf_counter() - t0:.1f} s"
+                            f" with its check)")
+            summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,
+                                        "reference_accuracy": ref_acc}
+            for name, (mkw, scales) in METHODS.items():
+                if quick:
+                    scales = scales[:2]
+                dom = domain if "factored" in name else "disk"
+                if dom == "disk" and domain == "ellipse" and "P4" in name:
+                    continue  # plain P4 on the disk of radius ~46: minutes, skipped
+                for sc in scales:
+                    kw = _kwargs(mkw, sc)
+                    try:
+                        s, dt = _timed_solve(g, nu, R, dom, kw)
+                    except Exception as e:  # noqa: BLE001 - a failed method is a bench result
+                        rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
+                                     "dofs": 0, "seconds": math.nan, "error": math.nan,
+                                     "note": f"failed: {e}"})
+                        continue
+                    err = fem.relative_l2_difference(s, ref)
+                    rel_min = s.min_f / s.max_f
+                    rows.append({"g": g, "nu": nu, "method": name, "scale": sc, "dofs": int(s.dofs),
+                                 "seconds": dt, "error": err, "min_f_over_max": rel_min,
+                                 "note": ""})
+    # speed ratios at equal error against the baseline, and time to reach 1e-8
+    for key in summary:
+        g, nu = map(float, key.split(","))
+        sel = [r for r in rows if r["g"] == g and r["nu"] == nu and math.isfinite(r["error"])]
+        base = [r for r in sel if r["method"].startswith("baseline")]
+        ours = [r for r in sel if "factored" in r["method"]]
+        if base and ours:
+            b = min(base, key=lambda r: r["error"])
+            ok = [r for r in ours if r["error"] <= b["error"]]
+            if ok:
+                f = min(ok, key=lambda r: r["seconds"])
+                summary[key]["speedup_at_baseline_best_error"] = b["seconds"] / f["seconds"]
+                summary[key]["baseline_best"] = {k: b[k] for k in ("error", "seconds", "dofs")}
+                summary[key]["fastest_at_that_error"] = {k: f[k] for k in
+                                                         ("method", "error", "seconds", "dofs")}
+        hit = [r for r in ours if r["error"] <= 1e-8]
+        summary[key]["fastest_to_1e-8"] = (
+            {k: min(hit, key=lambda r: r["seconds"])[k] for k in ("method", "error", "seconds",
+                                                                   "dofs")} if hit else None)
+        summary[key]["best_error"] = min((r["error"] for r in ours), default=math.nan)
+    table = _table(rows, summary)
+    path = _plot(rows, png)
+    return {"table": table, "rows": rows, "summary": summary, "png": str(path)}
+
+
+def _table(rows, summary) -> str:
+    out = [f"{'g':>4} {'nu':>3}  {'method':<27} {'scale':>5} {'dofs':>7} {'seconds':>8} "
+           f"{'rel L2 error':>12} {'min f/max f':>11}"]
+    for r in rows:
+        out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {r['scale']:>5g} {r['dofs']:>7d} "
+                   f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r.get('min_f_over_max', math.nan):>11.1e}"
+                   + (f"  {r['note']}" if r["note"] else ""))
+    out.append("")
+    for k, s in summary.items():
+        line = f"(g, nu) = ({k}): R = {s['radius']:.2f}, reference {s['reference']}"
+        if s["reference_accuracy"]:
+            line += f", its distance to a coarser fine solve {s['reference_accuracy']:.1e}"
+        out.append(line)
+        if "speedup_at_baseline_best_error" in s:
+            b, f = s["baseline_best"], s["fastest_at_that_error"]
+            out.append(f"   baseline best {b['error']:.2e} in {b['seconds']:.2f} s; {f['method']} "
+                       f"{f['error']:.2e} in {f['seconds']:.3f} s: "
+                       f"{s['speedup_at_baseline_best_error']:.0f}x less time")
+        f8 = s["fastest_to_1e-8"]
+        out.append("   rel. L2 error <= 1e-8: " + (f"{f8['method']} in {f8['seconds']:.3f} s "
+                                                    f"({f8['dofs']} dofs)" if f8 else
+                                                    f"not reached (best {s['best_error']:.1e})"))
+    return "\n".join(out)
+
+
+def _plot(rows, png):
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(CASES), figsize=(5 * len(CASES), 4.2), squeeze=False)
+    for ax, (g, nu) in zip(axes[0], CASES, strict=True):
+        for name in METHODS:
+            sel = [r for r in rows if r["g"] == g and r["nu"] == nu and r["method"] == name
+                   and math.isfinite(r["error"]) and r["error"] > 0]
+            if sel:
+                ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "o-",
+                          label=name, lw=2 if name.startswith("baseline") else 1)
+        ax.axhline(1e-8, color="k", ls=":", lw=0.8)
+        ax.axvline(1.0, color="k", ls=":", lw=0.8)
+        ax.set_title(f"g = {g:g}, nu = {nu:g}")
+        ax.set_xlabel("wall time of the solve [s]")
+        ax.set_ylabel("relative L2 error of f")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(png, buf.getvalue())
