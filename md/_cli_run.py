@@ -70,7 +70,7 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--equilibration-time", type=float, default=5.0,
                    help="WCA time of the bench start state (the speed after onset hardly "
                    "depends on it; the paper's 100 t0 via --set)")
-    p.add_argument("--skins", default="0.5,0.7,0.9", help="our skins to try (fastest reported)")
+    p.add_argument("--skins", default="0.4,0.5,0.7", help="our skins to try (fastest reported)")
     p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
     p.add_argument("--repeats", type=int, default=1,
                    help="alternate ours and LAMMPS this many times; medians reported")

@@ -51,7 +51,7 @@ def time_ours(start: Simulation, steps: int, skin: float | None = None) -> dict:
 
 
 def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000, 100000),
-              size_steps: int = 200, equilibration_time: float = 5.0, skins=(0.5, 0.7, 0.9),
+              size_steps: int = 200, equilibration_time: float = 5.0, skins=(0.4, 0.5, 0.7),
               lammps: bool = True, seed: int = 0, out=None, repeats: int = 1) -> dict:
     """The benchmark; returns the result dict (with a text ``table``) and writes bench.png."""
     t_all = time.perf_counter()
