@@ -487,9 +487,12 @@ def _set_velocities(lmp, v_by_id: np.ndarray) -> None:
 _RUN0 = "run 0 start 0 stop 1 post no"
 
 
-def _run_exact_start(lmp, deck: str, scene: MDScene, frame: Frame, tol: float = 1e-15,
+def _run_exact_start(lmp, deck: str, scene: MDScene, frame: Frame, tol: float = 1e-12,
                      max_iter: int = 20) -> None:
-    """Run a clock_shift=False deck so that step 1 already sees delta(t_1) (see run_lammps)."""
+    """Run a clock_shift=False deck so that step 1 already sees delta(t_1) (see run_lammps).
+
+    ``tol`` is relative to the largest speed: with LAMMPS's OpenMP force sums the fixed point
+    stalls at a few 1e-14 at N = 10^4 (summation order), so 1e-15 never converged there."""
     lines = deck.rstrip("\n").split("\n")
     cut = next(i for i, ln in enumerate(lines) if ln.startswith("dump ") or ln.startswith("run "))
     lmp.commands_string("\n".join(lines[:cut]))
