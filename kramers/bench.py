@@ -25,8 +25,8 @@ CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
 # h_max and grading (graded)
 METHODS = {
     "baseline P1 uniform plain": (dict(order=1, formulation="plain", mesh="uniform"),
-                                  [1.0, 0.5, 0.25]),
-    "P2 uniform plain": (dict(order=2, formulation="plain", mesh="uniform"), [1.0, 0.5]),
+                                  [2.0, 1.0, 0.5, 0.25]),
+    "P2 uniform plain": (dict(order=2, formulation="plain", mesh="uniform"), [2.0, 1.0, 0.5]),
     "P4 graded plain": (dict(order=4, formulation="plain", mesh="graded", tail=0.0), [1.0, 0.5]),
     "P2 graded factored": (dict(order=2), [1.0, 0.6, 0.35]),
     "P3 graded factored": (dict(order=3), [1.0, 0.6, 0.4]),
@@ -74,10 +74,10 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
                 ref_name = "closed form on the disk"
             else:
                 t0 = time.perf_counter()
-                fine = dict(order=4, h_max=0.25, grading=0.1, tail=0.1)
+                fine = dict(order=4, h_max=0.25, grading=0.1)  # solver's default tail
                 ref_sol = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
                                     study_radius=False, domain=domain, **fine)
-                fine2 = dict(order=4, h_max=0.35, grading=0.14, tail=0.1)
+                fine2 = dict(order=4, h_max=0.35, grading=0.14)
                 ref_sol2 = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
                                      study_radius=False, domain=domain, **fine2)
                 ref_acc = fem.relative_l2_difference(ref_sol2, ref_sol)
@@ -89,11 +89,20 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
             for name, (mkw, scales) in METHODS.items():
                 if quick:
                     scales = scales[:2]
+                last_dt = 0.0
                 dom = domain if "factored" in name else "disk"
                 if dom == "disk" and domain == "ellipse" and "P4" in name:
                     continue  # plain P4 on the disk of radius ~46: minutes, skipped
                 for sc in scales:
                     kw = _kwargs(mkw, sc)
+                    if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~2e5
+                        per = 20 * (1 if kw["order"] == 1 else 4)
+                        too_big = per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 2e5)
+                        if too_big or last_dt > 8.0:
+                            rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
+                                         "dofs": 0, "seconds": math.nan, "error": math.nan,
+                                         "note": "skipped: too many dofs or too slow"})
+                            continue
                     try:
                         s, dt = _timed_solve(g, nu, R, dom, kw)
                     except Exception as e:  # noqa: BLE001 - a failed method is a bench result
@@ -101,6 +110,7 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
                                      "dofs": 0, "seconds": math.nan, "error": math.nan,
                                      "note": f"failed: {e}"})
                         continue
+                    last_dt = dt
                     err = fem.relative_l2_difference(s, ref)
                     rel_min = s.min_f / s.max_f
                     rows.append({"g": g, "nu": nu, "method": name, "scale": sc, "dofs": int(s.dofs),

@@ -606,8 +606,9 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     elements aligned with the sheared tail; ``radius`` is then its semi-major axis) or "auto"
     (ellipse when nu > 0 and |g| >= 6 nu, where the disk would be mostly empty). At nu > 0 the
     truncated mass is below tol either way, so the domain does not change the answer.
-    ``tail``: growth rate of the elements where f is small (default 1/(order+1) for the
-    factored form, 0 for the plain one; see :func:`disk_mesh`).
+    ``tail``: growth rate of the elements where f is small (default 0.5/(order+1) for the
+    factored form when g = 0 or |g| <= 2 nu, else 0; see :func:`disk_mesh`; 1/(order+1)
+    produced negative values ~1e-7 max f at (1, 1)).
     ``shear_source``: strength b of the order-shear source S_g (kramers.forms.source_shear),
     so that at g = 0 the exact solution is f00 + b f_2^(1,0) sin 2 theta.
     ``estimate``: also solve with order - 1 on the same mesh (order 1: once refined mesh)
@@ -657,8 +658,10 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     if h_max is None:
         h_max = _default_h(g, nu, order, tol)
     h_max = check_real("h_max", h_max, 0.0, lo_open=True)
-    if h_max > R / 4 and domain == "disk":
-        h_max = R / 4
+    if h_max > R / 2 and domain == "disk":
+        raise ParameterError("h_max", h_max, f"<= radius/2 = {R / 2:g}",
+                             "mesh too coarse to mean anything")
+    h_max = min(h_max, R / 4) if domain == "disk" else h_max
 
     M = None
     if formulation == "factored" and weight != "none":
@@ -671,7 +674,7 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
     if tail is None:  # coarsen the tail only where it is diffusive (measured: docs/fem.md)
         mild = g == 0 or (nu > 0 and abs(g) <= 2 * nu)
-        tail = 1.0 / (order + 1) if formulation == "factored" and mild else 0.0
+        tail = 0.5 / (order + 1) if formulation == "factored" and mild else 0.0
     tail_rate = check_real("tail", tail, 0.0, 2.0)
 
     def one(h, refine_extra=0, p=order, rad=R):

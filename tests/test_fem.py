@@ -229,6 +229,14 @@ def test_bad_input(kw):
 def test_too_coarse_mesh():
     with pytest.raises(ParameterError):
         fem.disk_mesh(2.0, h_max=1.5)
+    with pytest.raises(ParameterError, match="too coarse"):
+        fem.solve(g=0.5, nu=1.0, radius=10.0, h_max=6.0)
+
+
+def test_unreachable_tolerance_says_what_to_change():
+    with pytest.warns(RuntimeWarning, match="max_dofs"):
+        s = fem.solve(g=1.0, nu=1.0, tol=1e-9, order=2, max_dofs=3000)
+    assert not s.converged and "max_dofs" in s.message
 
 
 def test_cli_solve_json(cli):
