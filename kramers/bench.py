@@ -176,12 +176,12 @@ def _plot(rows, png):
 
     fig, axes = plt.subplots(1, len(CASES), figsize=(5 * len(CASES), 4.2), squeeze=False)
     for ax, (g, nu) in zip(axes[0], CASES, strict=True):
-        for name in METHODS:
+        for i, name in enumerate(METHODS):  # one colour per method in every panel
             sel = [r for r in rows if r["g"] == g and r["nu"] == nu and r["method"] == name
                    and math.isfinite(r["error"]) and r["error"] > 0]
             if sel:
                 ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "o-",
-                          label=name, lw=2 if name.startswith("baseline") else 1)
+                          color=f"C{i}", label=name, lw=2 if name.startswith("baseline") else 1)
         ax.axhline(1e-8, color="k", ls=":", lw=0.8)
         ax.axvline(1.0, color="k", ls=":", lw=0.8)
         ax.set_title(f"g = {g:g}, nu = {nu:g}")
