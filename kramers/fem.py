@@ -700,6 +700,14 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     h = h_max
     sol = one(h)
     est = math.nan
+    target = tol
+    big = None
+    if nu == 0 and g != 0 and study_radius:
+        # no steady state: the answer moves with R by far more than tol; spend dofs only down
+        # to 1% of that truncation effect
+        big = one(h, rad=1.5 * R)
+        q1, q2 = sol.summary_moments()["mean_q2"], big.summary_moments()["mean_q2"]
+        target = max(tol, 0.01 * abs(q2 - q1) / abs(q1))
     while True:
         if estimate:
             if order > 1:
@@ -713,7 +721,7 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
                 low = sol
                 sol = one(h, refine_extra=1)
             est = relative_l2_difference(sol, low)
-        if not (estimate and adapt) or est <= tol / 2 or not math.isfinite(est):
+        if not (estimate and adapt) or est <= target / 2 or not math.isfinite(est):
             break
         if sol.dofs * 2.2 > max_dofs:
             break
@@ -738,7 +746,7 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
                              "(bounded Coulomb friction cannot hold the linear shear at large |q|); "
                              "this density is a property of the disk |q| <= R")
         if study_radius:
-            big = one(h, rad=1.5 * R)
+            big = big if big is not None else one(h, rad=1.5 * R)
             bb = _boundary_data(big, intorder)
             m1, m2 = sol.summary_moments(), big.summary_moments()
             rel = abs(m2["mean_q2"] - m1["mean_q2"]) / abs(m1["mean_q2"])
@@ -755,8 +763,8 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     sol.seconds = time.perf_counter() - t_start
     sol.timings["total"] = sol.seconds
     msgs = []
-    if estimate and math.isfinite(est) and est > tol:
-        msgs.append(f"discretization error estimate {est:.2e} > tol {tol:.1e} with {sol.dofs} "
+    if estimate and math.isfinite(est) and est > target:
+        msgs.append(f"discretization error estimate {est:.2e} > tol {target:.1e} with {sol.dofs} "
                     f"dofs: raise max_dofs, lower h_max or raise order (<= 4)")
     if sol.steady and sol.truncation_error > tol:
         msgs.append(f"truncated mass {sol.truncation_error:.2e} > tol: increase radius"
