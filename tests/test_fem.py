@@ -286,3 +286,22 @@ def test_against_perturbative_solution():
     assert 1.7 < rate < 2.3
     mrate = math.log(mdiffs[0] / mdiffs[1]) / math.log(2)
     assert 1.6 < mrate < 2.4
+
+
+def test_solve_scene_free_preset():
+    from kramers.scene import TracerScene
+
+    s = fem.solve_scene(TracerScene.preset("free"), tol=1e-8)
+    assert s.model.startswith("closed-form") and _rel_l2(s, f00) < 1e-8
+
+
+@pytest.mark.slow
+def test_bench_quick_writes_table_and_png(tmp_path):
+    from kramers import bench
+
+    r = bench.run(png=str(tmp_path / "b.png"), quick=True)
+    assert (tmp_path / "b.png").stat().st_size > 1000
+    assert "baseline P1 uniform plain" in r["table"]
+    # the factored solve beats the baseline's best error at every case
+    for key, s in r["summary"].items():
+        assert s["best_error"] < s.get("baseline_best", {"error": 1.0})["error"], key
