@@ -25,7 +25,7 @@ CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
 # h_max and grading (graded)
 METHODS = {
     "baseline P1 uniform plain": (dict(order=1, formulation="plain", mesh="uniform"),
-                                  [2.0, 1.0, 0.5, 0.25]),
+                                  [2.0, 1.0, 0.5, 0.25, 0.125]),
     "P2 uniform plain": (dict(order=2, formulation="plain", mesh="uniform"), [2.0, 1.0, 0.5]),
     "P4 graded plain": (dict(order=4, formulation="plain", mesh="graded", tail=0.0), [1.0, 0.5]),
     "P2 graded factored": (dict(order=2), [1.0, 0.6, 0.35]),
@@ -95,9 +95,9 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
                     continue  # plain P4 on the disk of radius ~46: minutes, skipped
                 for sc in scales:
                     kw = _kwargs(mkw, sc)
-                    if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~2e5
+                    if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~3e5
                         per = 20 * (1 if kw["order"] == 1 else 4)
-                        too_big = per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 2e5)
+                        too_big = per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 3e5)
                         if too_big or last_dt > 8.0:
                             rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
                                          "dofs": 0, "seconds": math.nan, "error": math.nan,
