@@ -65,14 +65,20 @@ SOLVE = Command("solve", "finite-element steady density of the Kramers equation 
 
 
 def _add_bench(p):
-    p.add_argument("--png", default="fem_bench.png", help="where to write the plot")
+    p.add_argument("--png", default=None,
+                   help="where to write the plot (default: fem_bench.png in --out, else here)")
     p.add_argument("--quick", action="store_true", help="fewer and smaller cases")
 
 
 def _run_bench(args):
     from kramers import bench
 
-    return bench.run(png=args.png, quick=args.quick)
+    png = args.png
+    if png is None:
+        from pathlib import Path
+
+        png = str(Path(args.out) / "fem_bench.png") if args.out else "fem_bench.png"
+    return bench.run(png=png, quick=args.quick)
 
 
 def _text_bench(r):
