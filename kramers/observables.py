@@ -31,6 +31,7 @@ optionally ``evaluate_polar(q, phi)``) gets ``moment``, ``rotated_moments``, ``m
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -46,6 +47,7 @@ __all__ = [
     "rotated_moments",
     "summary_moments",
     "marginal",
+    "rotated_density",
     "moment_key",
     "DensityObservables",
 ]
@@ -184,6 +186,18 @@ def summary_moments(density: DensityPolar, quad: PolarQuadrature | None = None) 
         "mean_qy_qz": float((qq**2 * (np.cos(phi) * np.sin(phi))[None, :] * W).sum()),
         "mass": float(W.sum()),
     }
+
+
+def rotated_density(density: DensityCart, psi: float) -> DensityCart:
+    """``density`` rotated counterclockwise by ``psi``: f_psi(q) = f(R(-psi) q) (the paper's node
+    angle, Sec. III B, applied to a density that has none of its own)."""
+    c, s = math.cos(psi), math.sin(psi)
+
+    def f(qy, qz):
+        qy, qz = np.asarray(qy, float), np.asarray(qz, float)
+        return density(c * qy + s * qz, -s * qy + c * qz)
+
+    return f
 
 
 def marginal(density: DensityCart, axis: str, x, quad: MarginalQuadrature | None = None) -> np.ndarray:

@@ -179,15 +179,10 @@ def _rotate_solution_moment(sol, n, theta, axis, psi):
 
 
 def _rotated_marginal(sol, axis: str, x: np.ndarray, psi: float, extent: float) -> np.ndarray:
-    """P(q_axis = x) of f(R(-psi) q): Gauss-Legendre over the other coordinate."""
-    t, w = np.polynomial.legendre.leggauss(400)
-    s = extent * t
-    w = extent * w
-    X, S = np.meshgrid(np.asarray(x, float), s, indexing="ij")
-    qy, qz = (X, S) if axis == "y" else (S, X)
-    c, sn = math.cos(psi), math.sin(psi)
-    ry, rz = c * qy + sn * qz, -sn * qy + c * qz
-    return sol.evaluate(ry, rz) @ w
+    """P(q_axis = x) of ``sol`` rotated by psi, for a density supported within |q| <= extent."""
+    from kramers.observables import MarginalQuadrature, marginal, rotated_density
+
+    return marginal(rotated_density(sol.evaluate, psi), axis, x, MarginalQuadrature(qmax=extent))
 
 
 def _stage_theory(ts: TracerScene, size: dict, seed: int, bar) -> dict:
@@ -261,7 +256,7 @@ def _prediction_marginals(th: dict, u: np.ndarray) -> dict:
     k, m, psi = ts.kappa, ts.mass, ts.psi
     mk = m * k
     lan, fem, ana = th["langevin"], th["fem"], th["analytic"]
-    R = float(lan.hist2d.bin_edges[0][-1])
+    R = math.sqrt(2.0) * float(lan.hist2d.bin_edges[0][-1])  # corners of the rotated square
     mean = {ax: float(ana.moment_p(1, 0.0 if ax == "y" else 0.5 * np.pi, "y")) / m
             for ax in ("y", "z")}
     fmean = {ax: float(_rotate_solution_moment(fem, 1, 0.0 if ax == "y" else 0.5 * np.pi, "y",

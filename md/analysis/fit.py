@@ -274,17 +274,6 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
     return fit
 
 
-class _Rotated:
-    """A q-density rotated by psi: f_psi(q) = f(R(-psi) q) (for the FEM solution)."""
-
-    def __init__(self, sol, psi):
-        self.sol, self.c, self.s = sol, math.cos(psi), math.sin(psi)
-
-    def evaluate(self, qy, qz):
-        qy, qz = np.asarray(qy, float), np.asarray(qz, float)
-        return self.sol.evaluate(self.c * qy + self.s * qz, -self.s * qy + self.c * qz)
-
-
 def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = False,
                    fem_tol: float = 1e-4) -> dict:
     """P(u_y), P(u_z) of the fitted model beside the measured histograms of ``vdf`` (a SlabVDF
@@ -294,7 +283,7 @@ def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = 
     measured u are fluctuations about the slab mean). ``fem=True`` adds the FEM solution of
     kramers.fem at the same (g, a), rotated by psi (it has no node angle of its own).
     """
-    from kramers.observables import marginal
+    from kramers.observables import marginal, rotated_density
 
     if u is None:
         u = vdf.bin_centers if vdf is not None else np.linspace(-5, 5, 101)
@@ -313,8 +302,8 @@ def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = 
         from kramers.fem import solve
 
         fs = solve(g=fit.g, nu=0.0, a=fit.a, tol=fem_tol)
-        rot = _Rotated(fs, fit.psi)
-        out["fem"] = {ax: mk * marginal(rot.evaluate, ax, mk * (u + mean[ax])) for ax in ("y", "z")}
+        rot = rotated_density(fs.evaluate, fit.psi)
+        out["fem"] = {ax: mk * marginal(rot, ax, mk * (u + mean[ax])) for ax in ("y", "z")}
     if vdf is not None:
         pdf, err = vdf.pdf()
         counts = vdf.bin_counts
