@@ -306,6 +306,9 @@ def _add_patterns(p):
     p.add_argument("--frames", type=int, default=10, help="frames kept and classified (default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dir", default="patterns", help="folder for snapshots, trajectories, JSON")
+    p.add_argument("--fresh", action="store_true",
+                   help="ignore checkpoints in --dir (default: resume or extend a run of the same "
+                        "scene and seed from its checkpoint)")
 
 
 def _run_patterns(args):
@@ -316,7 +319,8 @@ def _run_patterns(args):
     rows = []
     for p in presets:
         r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
-                        equilibration_time=args.equilibration, out=args.dir)
+                        equilibration_time=args.equilibration, out=args.dir,
+                        resume=not args.fresh)
         r.pop("scene", None)
         rows.append(r)
     return {"runs": rows, "matches": sum(r["match"] for r in rows), "seed": args.seed}

@@ -79,3 +79,35 @@ def test_table1_interface_point_small(tmp_path):
     assert r["phase"] in ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder",
                           "plate", "inverse-cylinder", "inverse-droplet", "unclear")
     assert (tmp_path / "table1-d.png").exists() and np.isfinite(r["wall_seconds"])
+
+
+def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
+    # a run stopped after half its segments and resumed from its checkpoint ends in the same
+    # state, with the same per-frame log, as the uninterrupted run; a kill between the log and
+    # the checkpoint (log one segment ahead) is repaired on resume
+    from md.analysis.patterns import run_pattern
+    from md.io import read_xyz
+
+    kw = dict(N=400, seed=3, equilibration_time=0.5)
+    whole = run_pattern("table1-a", time_units=2.0, frames=4, out=tmp_path / "whole", **kw)
+    run_pattern("table1-a", time_units=1.0, frames=2, out=tmp_path / "part", **kw)
+    part = tmp_path / "part"
+    # simulate a kill after the log of a third segment was written but before its checkpoint
+    saved = json.loads((part / "table1-a.partial.json").read_text())
+    for k in saved["log"]:
+        saved["log"][k].append(saved["log"][k][-1])
+    saved["log"]["step"][-1] += 100
+    (part / "table1-a.partial.json").write_text(json.dumps(saved))
+    write_xyz(part / "table1-a.xyz", read_xyz(part / "table1-a.xyz")[-1], append=True)
+    resumed = run_pattern("table1-a", time_units=2.0, frames=4, out=part, **kw)
+    assert resumed["resumed_from_step"] == 200 and whole["resumed_from_step"] is None
+    assert resumed["times"] == whole["times"] and resumed["labels"] == whole["labels"]
+    a = read_xyz(tmp_path / "whole" / "table1-a.xyz")
+    b = read_xyz(part / "table1-a.xyz")
+    assert len(a) == len(b) == 4
+    ia, ib = np.argsort(a[-1].ids), np.argsort(b[-1].ids)
+    assert np.array_equal(a[-1].positions[ia], b[-1].positions[ib])
+    assert np.array_equal(a[-1].velocities[ia], b[-1].velocities[ib])
+    # a different seed does not pick up the checkpoint
+    other = run_pattern("table1-a", time_units=1.0, frames=2, out=part, **{**kw, "seed": 4})
+    assert other["resumed_from_step"] is None and len(other["times"]) == 2

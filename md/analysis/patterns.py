@@ -10,6 +10,7 @@ returns the labels beside the paper's label, with N, run length and wall time.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import numpy as np
 from kramers.common import ParameterError, atomic_write_json, check_int, check_real, to_jsonable
 from md.scene import TABLE1, MDScene
 
-__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label"]
+__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label", "stable_since"]
 
 
 def expected_label(preset: str) -> str | None:
@@ -38,12 +39,36 @@ class _Keep:
         self.frames.append(sim.frame())
 
 
+def stable_since(times, labels) -> float | None:
+    """The time from which the label has stayed what it is in the last frame (None if empty)."""
+    if not labels:
+        return None
+    k = len(labels) - 1
+    while k > 0 and labels[k - 1] == labels[-1]:
+        k -= 1
+    return float(times[k])
+
+
+def _same_run(a: MDScene, b: MDScene) -> bool:
+    return a.replace(steps=0) == b.replace(steps=0)
+
+
 def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int = 0,
                 frames: int = 10, equilibration_time: float = 10.0, out=None,
-                progress: bool = False) -> dict:
-    """Run ``preset`` for ``time_units`` t0 of shear and classify (module docstring)."""
+                progress: bool = False, resume: bool = True) -> dict:
+    """Run ``preset`` for ``time_units`` t0 of shear and classify (module docstring).
+
+    The run advances in ``frames`` segments. After each one the frame is classified (the fast
+    single analysis; the last frame gets the five-variant confidence), and with ``out`` the
+    frame is appended to ``<preset>.xyz``, the labels so far go to ``<preset>.partial.json`` and
+    the state to ``<preset>.ckpt.npz`` (atomic writes, in that order). A killed run therefore
+    loses at most one segment: with ``resume`` the next call with the same scene and seed
+    restarts from the checkpoint, bit for bit, drops log entries and frames written after it,
+    and goes on; a larger ``time_units`` extends a finished run the same way.
+    """
     from md.analysis.phases import classify
     from md.engine import Simulation
+    from md.io import read_xyz, write_xyz
 
     if preset not in MDScene.PRESETS:
         raise ParameterError("preset", preset, "one of " + ", ".join(MDScene.PRESETS))
@@ -54,31 +79,69 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     steps = max(int(round(time_units / scene.dt)), frames)
     scene = scene.replace(steps=steps)
     every = max(steps // frames, 1)
+    outdir = Path(out) if out is not None else None
+    log = {"step": [], "time": [], "label": [], "fano": []}
+    wall_before = 0.0
+    sim = None
+    if outdir is not None:
+        outdir.mkdir(parents=True, exist_ok=True)
+        ckpt, partial, traj = (outdir / f"{preset}.ckpt.npz", outdir / f"{preset}.partial.json",
+                               outdir / f"{preset}.xyz")
+        if resume and ckpt.exists() and partial.exists():
+            old = Simulation.from_checkpoint(ckpt)
+            if old.seed == seed and _same_run(old.scene, scene):
+                sim = old
+                sim.scene = scene
+                saved = json.loads(partial.read_text())
+                keep_n = sum(1 for st in saved["log"]["step"] if st <= sim.step)
+                log = {k: list(v[:keep_n]) for k, v in saved["log"].items()}
+                wall_before = float(saved.get("wall_seconds", 0.0))
+                old_frames = read_xyz(traj, drop_truncated=True)[:keep_n] if traj.exists() else []
+                write_xyz(traj, old_frames)
+    resumed_from = sim.step if sim is not None else None
     t0 = time.perf_counter()
-    sim = Simulation(scene, seed)
-    sim.equilibrate(progress=progress)
-    keep = _Keep(every)
-    sim.run(steps, observers=[keep], progress=progress)
-    wall = time.perf_counter() - t0
-    results = [classify(f, variants=(i == len(keep.frames) - 1)) for i, f in enumerate(keep.frames)]
-    last = results[-1]
+    if sim is None:
+        sim = Simulation(scene, seed)
+        sim.equilibrate(progress=progress)
+        if outdir is not None and traj.exists():
+            traj.unlink()
+    last_frame = sim.frame() if sim.step >= steps else None
+    while sim.step < steps:
+        sim.run(min(every, steps - sim.step), progress=progress)
+        last_frame = sim.frame()
+        r = classify(last_frame, variants=False)
+        for k, v in (("step", sim.step), ("time", last_frame.time), ("label", r.label),
+                     ("fano", r.details.get("fano"))):
+            log[k].append(v)
+        if outdir is not None:
+            write_xyz(traj, last_frame, append=True)
+            atomic_write_json(partial, to_jsonable(
+                {"preset": preset, "N": N, "seed": seed, "target_steps": steps, "log": log,
+                 "wall_seconds": wall_before + time.perf_counter() - t0}))
+            sim.save_checkpoint(ckpt)
+    wall = wall_before + time.perf_counter() - t0
+    last = classify(last_frame, variants=True)
+    if log["label"]:
+        log["label"][-1] = last.label
+    since = stable_since(log["time"], log["label"])
     res = {"preset": preset, "expected": expected_label(preset), "phase": last.label,
-           "reason": last.reason, "confidence": last.confidence,
-           "labels": [r.label for r in results], "times": [f.time for f in keep.frames],
+           "reason": last.reason, "confidence": last.confidence, "margins": last.margins,
+           "labels": log["label"], "times": log["time"], "fano": log["fano"],
+           "stable_since_t0": since,
+           "stable_for_t0": (log["time"][-1] - since) if since is not None else None,
            "N": N, "box_length": scene.box_length, "steps": steps, "dt": scene.dt,
            "run_time_t0": steps * scene.dt, "equilibration_time_t0": scene.equilibration_time,
            "seed": seed, "wall_seconds": wall, "timings": dict(sim.timings), "scene": scene,
+           "neighbor_rebuilds": sim.rebuilds, "resumed_from_step": resumed_from,
            "match": last.label == expected_label(preset)}
-    if out is not None:
+    if outdir is not None:
         from md.analysis.render import snapshot
-        from md.io import write_xyz
 
-        outdir = Path(out)
-        outdir.mkdir(parents=True, exist_ok=True)
-        res["snapshot"] = str(snapshot(keep.frames[-1], outdir / f"{preset}.png",
+        res["snapshot"] = str(snapshot(last_frame, outdir / f"{preset}.png",
                                        title=f"{preset}: {last.label} (paper: {res['expected']}), "
                                              f"N={N}, t={steps * scene.dt:g}"))
-        res["trajectory"] = str(write_xyz(outdir / f"{preset}.xyz", keep.frames))
+        res["trajectory"] = str(traj)
+        res["checkpoint"] = str(ckpt)
         atomic_write_json(outdir / f"{preset}.json", to_jsonable(res))
     return res
 
