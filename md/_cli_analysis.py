@@ -323,7 +323,11 @@ def _run_patterns(args):
                         resume=not args.fresh)
         r.pop("scene", None)
         rows.append(r)
-    return {"runs": rows, "matches": sum(r["match"] for r in rows), "seed": args.seed}
+    from md.analysis.patterns import montage_from_runs
+
+    montage = str(montage_from_runs(args.dir, presets))
+    return {"runs": rows, "matches": sum(r["match"] for r in rows), "seed": args.seed,
+            "montage": montage}
 
 
 def _text_patterns(res):

@@ -108,6 +108,10 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     ia, ib = np.argsort(a[-1].ids), np.argsort(b[-1].ids)
     assert np.array_equal(a[-1].positions[ia], b[-1].positions[ib])
     assert np.array_equal(a[-1].velocities[ia], b[-1].velocities[ib])
+    from md.analysis.patterns import montage_from_runs
+
+    png = montage_from_runs(part)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a different seed does not pick up the checkpoint
     other = run_pattern("table1-a", time_units=1.0, frames=2, out=part, **{**kw, "seed": 4})
     assert other["resumed_from_step"] is None and len(other["times"]) == 2

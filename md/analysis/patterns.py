@@ -19,7 +19,8 @@ import numpy as np
 from kramers.common import ParameterError, atomic_write_json, check_int, check_real, to_jsonable
 from md.scene import TABLE1, MDScene
 
-__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label", "stable_since"]
+__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label", "stable_since",
+           "montage_from_runs"]
 
 
 def expected_label(preset: str) -> str | None:
@@ -144,6 +145,31 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         res["checkpoint"] = str(ckpt)
         atomic_write_json(outdir / f"{preset}.json", to_jsonable(res))
     return res
+
+
+def montage_from_runs(folder, presets=None, path=None):
+    """One PNG of the last frames of the runs in ``folder`` (their checkpoints), titled with the
+    paper's pattern and the label found, in the layout of the paper's Fig. steady."""
+    from md.analysis.render import montage
+    from md.engine import Simulation
+
+    folder = Path(folder)
+    presets = presets or sorted(p.name[: -len(".json")] for p in folder.glob("*.json")
+                                if not p.name.endswith(".partial.json"))
+    frames, titles = [], []
+    for p in presets:
+        jf, ck = folder / f"{p}.json", folder / f"{p}.ckpt.npz"
+        if not (jf.exists() and ck.exists()):
+            continue
+        r = json.loads(jf.read_text())
+        frames.append(Simulation.from_checkpoint(ck, threads=1).frame())
+        tag = p[7:] if p.startswith("table1-") else p
+        titles.append(f"({tag}) paper: {r['expected']}\nfound: {r['phase']} "
+                      f"(N={r['N']}, t={r['run_time_t0']:g})")
+    if not frames:
+        raise ParameterError("folder", str(folder), "a folder with finished runs "
+                             "(<preset>.json and <preset>.ckpt.npz)")
+    return montage(frames, titles, path or folder / "patterns.png")
 
 
 def plate_start(N: int, L: float, n_l: float = 0.8, seed: int = 0, min_gas_distance: float = 1.0):

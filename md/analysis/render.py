@@ -8,7 +8,7 @@ import io
 
 import numpy as np
 
-from kramers.common import atomic_write_bytes
+from kramers.common import ParameterError, atomic_write_bytes
 from md.analysis._common import as_frame
 
 __all__ = ["snapshot", "plot_interface"]
@@ -63,6 +63,48 @@ def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 
         a.tick_params(labelsize=7)
     fig.suptitle(title or f"N = {f.N}, L = {L:.3g}, t = {f.time:g}, delta = {f.shear_offset:.3g}",
                  fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def montage(frames, titles, path, max_points: int = 12000, seed: int = 0, ncols: int = 3):
+    """Write one PNG with a 3D view of each frame (the layout of the paper's Fig. steady):
+    points coloured by the smoothed local density of their cell, box edges drawn, y the flow and
+    z the gradient direction."""
+    from md.analysis.phases import density_grid
+
+    frames = [as_frame(f) for f in frames]
+    if len(titles) != len(frames):
+        raise ParameterError("titles", len(titles), f"one title per frame ({len(frames)})")
+    plt = _plt()
+    nrows = -(-len(frames) // ncols)
+    fig = plt.figure(figsize=(3.4 * ncols, 3.4 * nrows))
+    rng = np.random.default_rng(seed)
+    for k, (f, t) in enumerate(zip(frames, titles, strict=True)):
+        L = f.box_length
+        rho, _, M, _ = density_grid(f)
+        idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
+        c = rho[idx[:, 0], idx[:, 1], idx[:, 2]]
+        r = f.positions
+        if len(r) > max_points:
+            sel = rng.choice(len(r), max_points, replace=False)
+            r, c = r[sel], c[sel]
+        ax = fig.add_subplot(nrows, ncols, k + 1, projection="3d")
+        ax.scatter(r[:, 0], r[:, 1], r[:, 2], c=c, s=0.6, cmap="viridis", vmin=0, vmax=1.0,
+                   depthshade=False, linewidths=0)
+        h = 0.5 * L
+        for a in (-h, h):
+            for b in (-h, h):
+                ax.plot([-h, h], [a, a], [b, b], "k-", lw=0.4)
+                ax.plot([a, a], [-h, h], [b, b], "k-", lw=0.4)
+                ax.plot([a, a], [b, b], [-h, h], "k-", lw=0.4)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_zticks([])
+        ax.set_xlabel("x", fontsize=7, labelpad=-12)
+        ax.set_ylabel("y", fontsize=7, labelpad=-12)
+        ax.set_zlabel("z", fontsize=7, labelpad=-12)
+        ax.set_title(t, fontsize=8)
     fig.tight_layout()
     return _save(fig, path)
 
