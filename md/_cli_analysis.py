@@ -331,10 +331,13 @@ def _run_patterns(args):
 
 
 def _text_patterns(res):
-    out = [f"{'preset':<10} {'paper':<17} {'classified':<17} {'conf':>5} {'N':>6} {'t/t0':>6} {'wall s':>7}"]
+    out = [f"{'preset':<10} {'paper':<17} {'classified':<17} {'conf':>5} {'N':>6} {'t/t0':>6}"
+           f" {'held t0':>7} {'wall s':>7}"]
     for r in res["runs"]:
+        held = r.get("stable_for_t0")
         out.append(f"{r['preset']:<10} {r['expected'] or '-':<17} {r['phase']:<17} {r['confidence']:5.2f}"
-                   f" {r['N']:6d} {r['run_time_t0']:6g} {r['wall_seconds']:7.0f}")
+                   f" {r['N']:6d} {r['run_time_t0']:6g} {held if held is not None else '-':>7}"
+                   f" {r['wall_seconds']:7.0f}")
     return "\n".join(out)
 
 
