@@ -306,6 +306,10 @@ def _add_patterns(p):
     p.add_argument("--frames", type=int, default=10, help="frames kept and classified (default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dir", default="patterns", help="folder for snapshots, trajectories, JSON")
+    p.add_argument("--dt", type=float, default=None,
+                   help="time step in t0 (default: the scene's 0.005)")
+    p.add_argument("--skin", type=float, default=None,
+                   help="Verlet skin in sigma (default: the scene's 0.3)")
     p.add_argument("--fresh", action="store_true",
                    help="ignore checkpoints in --dir (default: resume or extend a run of the same "
                         "scene and seed from its checkpoint)")
@@ -320,7 +324,7 @@ def _run_patterns(args):
     for p in presets:
         r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
                         equilibration_time=args.equilibration, out=args.dir,
-                        resume=not args.fresh)
+                        resume=not args.fresh, dt=args.dt, skin=args.skin)
         r.pop("scene", None)
         rows.append(r)
     from md.analysis.patterns import montage_from_runs

@@ -56,7 +56,8 @@ def _same_run(a: MDScene, b: MDScene) -> bool:
 
 def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int = 0,
                 frames: int = 10, equilibration_time: float = 10.0, out=None,
-                progress: bool = False, resume: bool = True) -> dict:
+                progress: bool = False, resume: bool = True, dt: float | None = None,
+                skin: float | None = None) -> dict:
     """Run ``preset`` for ``time_units`` t0 of shear and classify (module docstring).
 
     The run advances in ``frames`` segments. After each one the frame is classified (the fast
@@ -77,6 +78,10 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     time_units = check_real("time_units", time_units, 0.0, lo_open=True)
     frames = check_int("frames", frames, 1, 10000)
     scene = MDScene.preset(preset).replace(N=N, equilibration_time=float(equilibration_time))
+    if dt is not None:
+        scene = scene.replace(dt=dt)
+    if skin is not None:
+        scene = scene.replace(skin=skin)
     steps = max(int(round(time_units / scene.dt)), frames)
     scene = scene.replace(steps=steps)
     every = max(steps // frames, 1)
