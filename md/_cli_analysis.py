@@ -316,22 +316,29 @@ def _add_patterns(p):
 
 
 def _run_patterns(args):
-    from md.analysis.patterns import run_pattern
+    from md.analysis.patterns import expected_label, montage_from_runs, run_pattern
+    from md.engine import BlowUpError
     from md.scene import TABLE1
 
     presets = args.presets or [f"table1-{k}" for k in TABLE1]
-    rows = []
+    rows, failed, first_error = [], [], None
     for p in presets:
-        r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
-                        equilibration_time=args.equilibration, out=args.dir,
-                        resume=not args.fresh, dt=args.dt, skin=args.skin)
+        try:
+            r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
+                            equilibration_time=args.equilibration, out=args.dir,
+                            resume=not args.fresh, dt=args.dt, skin=args.skin)
+        except BlowUpError as e:  # one unstable point does not stop the others
+            first_error = first_error or e
+            failed.append({"preset": p, "expected": expected_label(p), "error": str(e),
+                           "step": e.step, "checkpoint": e.checkpoint})
+            continue
         r.pop("scene", None)
         rows.append(r)
-    from md.analysis.patterns import montage_from_runs
-
-    montage = str(montage_from_runs(args.dir, presets))
-    return {"runs": rows, "matches": sum(r["match"] for r in rows), "seed": args.seed,
-            "montage": montage}
+    if not rows:  # every point failed: the first failure is the one-line error
+        raise first_error
+    montage = str(montage_from_runs(args.dir, [r["preset"] for r in rows]))
+    return {"runs": rows, "failed": failed, "matches": sum(r["match"] for r in rows),
+            "seed": args.seed, "montage": montage}
 
 
 def _text_patterns(res):
@@ -342,6 +349,8 @@ def _text_patterns(res):
         out.append(f"{r['preset']:<10} {r['expected'] or '-':<17} {r['phase']:<17} {r['confidence']:5.2f}"
                    f" {r['N']:6d} {r['run_time_t0']:6g} {held if held is not None else '-':>7}"
                    f" {r['wall_seconds']:7.0f}")
+    for r in res.get("failed", []):
+        out.append(f"{r['preset']:<10} {r['expected'] or '-':<17} failed: {r['error']}")
     return "\n".join(out)
 
 

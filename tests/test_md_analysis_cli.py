@@ -115,3 +115,25 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     # a different seed does not pick up the checkpoint
     other = run_pattern("table1-a", time_units=1.0, frames=2, out=part, **{**kw, "seed": 4})
     assert other["resumed_from_step"] is None and len(other["times"]) == 2
+
+
+def test_patterns_cli_records_a_blow_up_and_goes_on(tmp_path, monkeypatch, capsys):
+    # one unstable point is recorded with its message; the other points still run
+    import md.analysis.patterns as pat
+    from md.__main__ import main
+    from md.engine import BlowUpError
+
+    real = pat.run_pattern
+
+    def fake(preset, **kw):
+        if preset == "table1-b":
+            raise BlowUpError(0.005, 17, "a particle moved 0.2 sigma in one step", None)
+        return real(preset, **kw)
+
+    monkeypatch.setattr(pat, "run_pattern", fake)
+    rc = main(["patterns", "table1-b", "table1-a", "--N", "400", "--time", "0.5", "--frames", "1",
+               "--equilibration", "0.2", "--dir", str(tmp_path), "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and [r["preset"] for r in res["runs"]] == ["table1-a"]
+    assert res["failed"][0]["preset"] == "table1-b" and res["failed"][0]["step"] == 17
+    assert "0.2 sigma" in res["failed"][0]["error"] and (tmp_path / "patterns.png").exists()
