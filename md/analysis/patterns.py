@@ -86,7 +86,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     scene = scene.replace(steps=steps)
     every = max(steps // frames, 1)
     outdir = Path(out) if out is not None else None
-    log = {"step": [], "time": [], "label": [], "fano": []}
+    log = {"step": [], "time": [], "label": [], "fano": [], "gas_density": []}
     wall_before = 0.0
     sim = None
     if outdir is not None:
@@ -100,7 +100,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
                 sim.scene = scene
                 saved = json.loads(partial.read_text())
                 keep_n = sum(1 for st in saved["log"]["step"] if st <= sim.step)
-                log = {k: list(v[:keep_n]) for k, v in saved["log"].items()}
+                log = {k: list(saved["log"].get(k, [None] * keep_n)[:keep_n]) for k in log}
                 wall_before = float(saved.get("wall_seconds", 0.0))
                 old_frames = read_xyz(traj, drop_truncated=True)[:keep_n] if traj.exists() else []
                 write_xyz(traj, old_frames)
@@ -117,7 +117,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         last_frame = sim.frame()
         r = classify(last_frame, variants=False)
         for k, v in (("step", sim.step), ("time", last_frame.time), ("label", r.label),
-                     ("fano", r.details.get("fano"))):
+                     ("fano", r.details.get("fano")), ("gas_density", r.details.get("gas_density"))):
             log[k].append(v)
         if outdir is not None:
             write_xyz(traj, last_frame, append=True)
@@ -133,6 +133,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     res = {"preset": preset, "expected": expected_label(preset), "phase": last.label,
            "reason": last.reason, "confidence": last.confidence, "margins": last.margins,
            "labels": log["label"], "times": log["time"], "fano": log["fano"],
+           "gas_density": log["gas_density"],
            "stable_since_t0": since,
            "stable_for_t0": (log["time"][-1] - since) if since is not None else None,
            "N": N, "box_length": scene.box_length, "steps": steps, "dt": scene.dt,
