@@ -137,3 +137,15 @@ def test_patterns_cli_records_a_blow_up_and_goes_on(tmp_path, monkeypatch, capsy
     assert rc == 0 and [r["preset"] for r in res["runs"]] == ["table1-a"]
     assert res["failed"][0]["preset"] == "table1-b" and res["failed"][0]["step"] == 17
     assert "0.2 sigma" in res["failed"][0]["error"] and (tmp_path / "patterns.png").exists()
+
+
+def test_label_history_and_stable_since():
+    from md.analysis.patterns import label_history, stable_since
+
+    t = [10, 20, 30, 40, 50]
+    lab = ["uniform", "unclear", "plate", "plate", "plate"]
+    h = label_history(t, lab)
+    assert [(x["label"], x["from_t0"], x["to_t0"], x["frames"]) for x in h] == [
+        ("uniform", 10, 10, 1), ("unclear", 20, 20, 1), ("plate", 30, 50, 3)]
+    assert stable_since(t, lab) == 30 and stable_since(t, ["a"] * 5) == 10
+    assert stable_since([], []) is None and label_history([], []) == []

@@ -19,7 +19,7 @@ import numpy as np
 from kramers.common import ParameterError, atomic_write_json, check_int, check_real, to_jsonable
 from md.scene import TABLE1, MDScene
 
-__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label", "stable_since",
+__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label", "stable_since", "label_history",
            "montage_from_runs"]
 
 
@@ -48,6 +48,18 @@ def stable_since(times, labels) -> float | None:
     while k > 0 and labels[k - 1] == labels[-1]:
         k -= 1
     return float(times[k])
+
+
+def label_history(times, labels) -> list[dict]:
+    """Run-length form of a label series: [{"label", "from_t0", "to_t0", "frames"}, ...]."""
+    out = []
+    for t, lab in zip(times, labels, strict=True):
+        if out and out[-1]["label"] == lab:
+            out[-1]["to_t0"] = float(t)
+            out[-1]["frames"] += 1
+        else:
+            out.append({"label": lab, "from_t0": float(t), "to_t0": float(t), "frames": 1})
+    return out
 
 
 def _same_run(a: MDScene, b: MDScene) -> bool:
@@ -134,7 +146,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
            "reason": last.reason, "confidence": last.confidence, "margins": last.margins,
            "labels": log["label"], "times": log["time"], "fano": log["fano"],
            "gas_density": log["gas_density"],
-           "stable_since_t0": since,
+           "history": label_history(log["time"], log["label"]), "stable_since_t0": since,
            "stable_for_t0": (log["time"][-1] - since) if since is not None else None,
            "N": N, "box_length": scene.box_length, "steps": steps, "dt": scene.dt,
            "run_time_t0": steps * scene.dt, "equilibration_time_t0": scene.equilibration_time,
