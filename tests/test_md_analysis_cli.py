@@ -149,3 +149,19 @@ def test_label_history_and_stable_since():
         ("uniform", 10, 10, 1), ("unclear", 20, 20, 1), ("plate", 30, 50, 3)]
     assert stable_since(t, lab) == 30 and stable_since(t, ["a"] * 5) == 10
     assert stable_since([], []) is None and label_history([], []) == []
+
+
+@pytest.mark.parametrize("pattern", ["droplet+gas", "inverse-droplet"])
+def test_minority_center_finds_the_droplet_and_the_hole(pattern, tmp_path):
+    # the snapshot views are centred on the cluster (dilute box) or the vacancy (dense box);
+    # a droplet or bubble placed across the periodic corner is found within two grid cells
+    from md.analysis.render import minority_center, montage
+
+    L = 16.0
+    c0 = np.array([7.0, -6.5, 7.5])
+    f = pattern_frame(pattern, L=L, fraction=0.15, center=tuple(c0), seed=2)
+    d = minority_center(f) - c0
+    d -= L * np.round(d / L)
+    assert np.all(np.abs(d) < 2 * 1.6), d
+    png = montage([f, f], ["a", "b"], tmp_path / "m.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"

@@ -30,9 +30,30 @@ def _save(fig, path):
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 0):
-    """Write a PNG: 3D scatter (left) and the x-y, y-z, x-z projections, points coloured by the
-    smoothed local density of their cell (md.analysis.phases.density_grid)."""
+def minority_center(frame) -> np.ndarray:
+    """Centre (circular mean per axis) of the minority phase of the density grid: the cluster in
+    a dilute box, the vacancy in a dense one (Otsu split, md.analysis.phases)."""
+    from md.analysis.phases import density_grid, otsu_threshold
+
+    f = as_frame(frame)
+    L = f.box_length
+    rho, _, M, _ = density_grid(f)
+    dense = rho > otsu_threshold(rho)
+    mask = dense if dense.mean() <= 0.5 else ~dense
+    if not mask.any():
+        return np.zeros(3)
+    ang = (np.argwhere(mask) + 0.5) / M * 2.0 * np.pi
+    c = np.arctan2(np.sin(ang).mean(axis=0), np.cos(ang).mean(axis=0))
+    return (c / (2.0 * np.pi) % 1.0) * L - 0.5 * L
+
+
+def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 0,
+             slab: float | None = 1.0 / 3.0):
+    """Write a PNG: 3D scatter (left) and the x-y, y-z, x-z views, points coloured by the
+    smoothed local density of their cell (md.analysis.phases.density_grid). With ``slab`` (a
+    fraction of L) each 2D view shows only the slab of that thickness through the centre of the
+    minority phase (:func:`minority_center`), so that a hole inside a dense box shows; ``None``
+    projects the whole box."""
     from md.analysis.phases import density_grid
 
     f = as_frame(frame)
@@ -42,7 +63,11 @@ def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 
     idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
     c = rho[idx[:, 0], idx[:, 1], idx[:, 2]]
     r = f.positions
-    if len(r) > max_points:
+    centre = None
+    if slab is not None:  # views centred on the minority phase, wrapped the Lees-Edwards way
+        centre = minority_center(f)
+        r, c = _centred(f, max_points, np.random.default_rng(seed))
+    elif len(r) > max_points:
         sel = np.random.default_rng(seed).choice(len(r), max_points, replace=False)
         r, c = r[sel], c[sel]
     size = max(0.5, min(8.0, 3e4 / max(len(r), 1)))
@@ -53,58 +78,91 @@ def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 
     ax.set_xlabel("x")
     ax.set_ylabel("y (flow)")
     ax.set_zlabel("z (gradient)")
-    for k, (i, j, name) in enumerate(((0, 1, "x-y"), (1, 2, "y-z"), (0, 2, "x-z"))):
+    names = "xyz"
+    for k, (i, j) in enumerate(((0, 1), (1, 2), (0, 2))):
         a = fig.add_subplot(1, 4, k + 2)
-        a.scatter(r[:, i], r[:, j], c=c, s=size * 0.3, cmap="viridis", vmin=0, vmax=1.0, linewidths=0)
+        name = f"{names[i]}-{names[j]}"
+        keep = slice(None)
+        if centre is not None:
+            n = 3 - i - j
+            keep = np.abs(r[:, n]) < 0.5 * slab * L
+            name += f", slab |{names[n]}| < {0.5 * slab * L:.1f}"
+        a.scatter(r[keep, i], r[keep, j], c=c[keep], s=size * 0.3, cmap="viridis", vmin=0, vmax=1.0,
+                  linewidths=0)
         a.set_xlim(-L / 2, L / 2)
         a.set_ylim(-L / 2, L / 2)
         a.set_aspect("equal")
-        a.set_title(name, fontsize=9)
+        a.set_title(name, fontsize=8)
         a.tick_params(labelsize=7)
-    fig.suptitle(title or f"N = {f.N}, L = {L:.3g}, t = {f.time:g}, delta = {f.shear_offset:.3g}",
-                 fontsize=10)
+    sub = "" if centre is None else (" (coordinates from the centre of the minority phase, "
+                                     f"({centre[0]:.1f}, {centre[1]:.1f}, {centre[2]:.1f}))")
+    fig.suptitle((title or f"N = {f.N}, L = {L:.3g}, t = {f.time:g}, "
+                  f"delta = {f.shear_offset:.3g}") + sub, fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def montage(frames, titles, path, max_points: int = 12000, seed: int = 0, ncols: int = 3):
-    """Write one PNG with a 3D view of each frame (the layout of the paper's Fig. steady):
-    points coloured by the smoothed local density of their cell, box edges drawn, y the flow and
-    z the gradient direction."""
+def _centred(f, max_points, rng):
+    """Positions from the centre of the minority phase (Lees-Edwards wrap), subsampled, with the
+    smoothed local density of each particle's cell."""
     from md.analysis.phases import density_grid
 
+    L = f.box_length
+    rho, _, M, _ = density_grid(f)
+    idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
+    c = rho[idx[:, 0], idx[:, 1], idx[:, 2]]
+    r = f.positions - minority_center(f)
+    kz = np.round(r[:, 2] / L)
+    r[:, 2] -= kz * L
+    r[:, 1] -= kz * f.shear_offset
+    r[:, :2] -= L * np.round(r[:, :2] / L)
+    if len(r) > max_points:
+        sel = rng.choice(len(r), max_points, replace=False)
+        r, c = r[sel], c[sel]
+    return r, c
+
+
+def montage(frames, titles, path, max_points: int = 12000, seed: int = 0, ncols: int = 3,
+            slab: float = 1.0 / 3.0):
+    """Write one PNG with two views of each frame (the paper's Fig. steady): a 3D view and the
+    x-z slab of thickness ``slab`` L through the centre of the minority phase, which shows
+    plates as bands, cylinders along y and droplets as disks and the holes of the inverse
+    patterns. Points are coloured by the smoothed local density of their cell; y is the flow and
+    z the gradient direction."""
     frames = [as_frame(f) for f in frames]
     if len(titles) != len(frames):
         raise ParameterError("titles", len(titles), f"one title per frame ({len(frames)})")
     plt = _plt()
     nrows = -(-len(frames) // ncols)
-    fig = plt.figure(figsize=(3.4 * ncols, 3.4 * nrows))
+    fig = plt.figure(figsize=(5.2 * ncols, 2.8 * nrows))
     rng = np.random.default_rng(seed)
     for k, (f, t) in enumerate(zip(frames, titles, strict=True)):
         L = f.box_length
-        rho, _, M, _ = density_grid(f)
-        idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
-        c = rho[idx[:, 0], idx[:, 1], idx[:, 2]]
-        r = f.positions
-        if len(r) > max_points:
-            sel = rng.choice(len(r), max_points, replace=False)
-            r, c = r[sel], c[sel]
-        ax = fig.add_subplot(nrows, ncols, k + 1, projection="3d")
-        ax.scatter(r[:, 0], r[:, 1], r[:, 2], c=c, s=0.6, cmap="viridis", vmin=0, vmax=1.0,
-                   depthshade=False, linewidths=0)
         h = 0.5 * L
+        r, c = _centred(f, max_points, rng)
+        ax = fig.add_subplot(nrows, 2 * ncols, 2 * k + 1, projection="3d")
+        ax.scatter(r[:, 0], r[:, 1], r[:, 2], c=c, s=0.5, cmap="viridis", vmin=0, vmax=1.0,
+                   depthshade=False, linewidths=0)
         for a in (-h, h):
             for b in (-h, h):
                 ax.plot([-h, h], [a, a], [b, b], "k-", lw=0.4)
                 ax.plot([a, a], [-h, h], [b, b], "k-", lw=0.4)
                 ax.plot([a, a], [b, b], [-h, h], "k-", lw=0.4)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_zticks([])
+        for setter in (ax.set_xticks, ax.set_yticks, ax.set_zticks):
+            setter([])
         ax.set_xlabel("x", fontsize=7, labelpad=-12)
         ax.set_ylabel("y", fontsize=7, labelpad=-12)
         ax.set_zlabel("z", fontsize=7, labelpad=-12)
-        ax.set_title(t, fontsize=8)
+        ax.set_title(t, fontsize=7)
+        a2 = fig.add_subplot(nrows, 2 * ncols, 2 * k + 2)
+        keep = np.abs(r[:, 1]) < 0.5 * slab * L
+        a2.scatter(r[keep, 0], r[keep, 2], c=c[keep], s=0.8, cmap="viridis", vmin=0, vmax=1.0,
+                   linewidths=0)
+        a2.set_xlim(-h, h)
+        a2.set_ylim(-h, h)
+        a2.set_aspect("equal")
+        a2.set_title(f"x-z slab |y| < {0.5 * slab * L:.1f}", fontsize=7)
+        a2.tick_params(labelsize=6)
     fig.tight_layout()
     return _save(fig, path)
 
