@@ -11,16 +11,17 @@ returns the labels beside the paper's label, with N, run length and wall time.
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, atomic_write_json, check_int, check_real, to_jsonable
+from kramers.common import ParameterError, atomic_write_json, check_choice, check_int, check_real, to_jsonable
 from md.scene import TABLE1, MDScene
 
-__all__ = ["run_pattern", "run_from_plate", "plate_start", "expected_label", "stable_since", "label_history",
-           "montage_from_runs"]
+__all__ = ["run_pattern", "run_from_plate", "plate_start", "cylinder_start", "expected_label",
+           "stable_since", "label_history", "montage_from_runs"]
 
 
 def expected_label(preset: str) -> str | None:
@@ -190,15 +191,38 @@ def montage_from_runs(folder, presets=None, path=None):
     return montage(frames, titles, path or folder / "patterns.png")
 
 
+def _fill_gas(dense, N, L, excluded, rng, min_gas_distance):
+    """Add random gas points (outside ``excluded(p)``, at least ``min_gas_distance`` from every
+    point) to the dense points until there are N."""
+    n = N / L**3
+    pts = [p for p in dense]
+    tries = 0
+    while len(pts) < N:
+        tries += 1
+        if tries > 200 * N:
+            raise ParameterError("N", N, f"a gas that fits outside the dense phase at n* = {n:.3g}")
+        p = rng.uniform(-0.5 * L, 0.5 * L, 3)
+        if excluded(p):
+            continue
+        d = np.asarray(pts) - p
+        d -= L * np.round(d / L)
+        if np.min(np.einsum("ij,ij->i", d, d)) >= min_gas_distance**2:
+            pts.append(p)
+    return np.asarray(pts)
+
+
+def _lattice(L, n_l):
+    a = n_l ** (-1.0 / 3.0)
+    m = int(L // a)
+    return L / m, m  # lattice commensurate with the box
+
+
 def plate_start(N: int, L: float, n_l: float = 0.8, seed: int = 0, min_gas_distance: float = 1.0):
     """Positions of a pre-formed plate normal to z (a jittered simple cubic lattice at density
     ``n_l`` for |z| < h) plus gas (random, at least ``min_gas_distance`` from any particle),
     N in total at the box density N/L^3, for starting a run near the plate+gas state."""
     rng = np.random.default_rng(seed)
-    n = N / L**3
-    a = n_l ** (-1.0 / 3.0)
-    m = int(L // a)
-    a = L / m  # lattice commensurate with the box in x and y
+    a, m = _lattice(L, n_l)
     nz_layers = max(1, int(round(0.8 * N / (m * m))))  # 80 % of the particles in the plate
     nz_layers = min(nz_layers, int(L // a) - 2)
     k = np.arange(m)
@@ -209,29 +233,38 @@ def plate_start(N: int, L: float, n_l: float = 0.8, seed: int = 0, min_gas_dista
     dense += rng.uniform(-0.05, 0.05, dense.shape)
     if len(dense) > N:
         dense = dense[rng.choice(len(dense), N, replace=False)]
-    pts = [p for p in dense]
     h = 0.5 * nz_layers * a
-    tries = 0
-    while len(pts) < N:
-        tries += 1
-        if tries > 200 * N:
-            raise ParameterError("N", N, f"a gas that fits outside the plate at n* = {n:.3g}")
-        p = rng.uniform(-0.5 * L, 0.5 * L, 3)
-        if abs(p[2]) < h + 0.5:
-            continue
-        d = np.asarray(pts) - p
-        d -= L * np.round(d / L)
-        if np.min(np.einsum("ij,ij->i", d, d)) >= min_gas_distance**2:
-            pts.append(p)
-    return np.asarray(pts)
+    return _fill_gas(dense, N, L, lambda p: abs(p[2]) < h + 0.5, rng, min_gas_distance)
+
+
+def cylinder_start(N: int, L: float, n_l: float = 0.8, seed: int = 0,
+                   min_gas_distance: float = 1.0, fraction: float = 0.8):
+    """Like :func:`plate_start` for a pre-formed cylinder along y (the flow direction, Fig.
+    steady (c), (f)) holding ``fraction`` of the particles, plus gas."""
+    rng = np.random.default_rng(seed)
+    a, m = _lattice(L, n_l)
+    R = min(math.sqrt(fraction * N * a**3 / (math.pi * L)), 0.5 * L - 1.5 * a)
+    k = np.arange(m) * a - 0.5 * L + 0.5 * a
+    X, Y, Z = np.meshgrid(k, k, k, indexing="ij")
+    dense = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    dense = dense[dense[:, 0] ** 2 + dense[:, 2] ** 2 < R**2]
+    dense += rng.uniform(-0.05, 0.05, dense.shape)
+    if len(dense) > N:
+        dense = dense[rng.choice(len(dense), N, replace=False)]
+    return _fill_gas(dense, N, L, lambda p: p[0] ** 2 + p[2] ** 2 < (R + 0.5) ** 2, rng,
+                     min_gas_distance)
+
+
+_STARTS = {"plate": plate_start, "cylinder": cylinder_start}
 
 
 def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float = 150.0,
                    seed: int = 0, frames: int = 50, equilibration_time: float = 0.5, out=None,
-                   n_l: float = 0.8, progress: bool = False) -> dict:
+                   n_l: float = 0.8, progress: bool = False, shape: str = "plate") -> dict:
     """Like :func:`run_pattern`, but the particles start as a pre-formed plate plus gas
-    (:func:`plate_start`) instead of random placement, so that a short run reaches the
-    plate+gas state of the interface point; the WCA stage is kept short (default 0.5 t0)."""
+    (:func:`plate_start`; ``shape="cylinder"``: :func:`cylinder_start`) instead of random
+    placement, so that a short run reaches the coexistence state, or shows that it does not
+    survive; the WCA stage is kept short (default 0.5 t0)."""
     from md.analysis.phases import classify
     from md.engine import Simulation
 
@@ -241,24 +274,28 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
     scene = scene.replace(steps=steps)
     t0 = time.perf_counter()
     sim = Simulation(scene, seed)
-    sim.pos[:] = plate_start(N, scene.box_length, n_l, seed)
+    start = _STARTS[check_choice("shape", shape, tuple(_STARTS))]
+    sim.pos[:] = start(N, scene.box_length, n_l, seed)
     sim.equilibrate(progress=progress)
     keep = _Keep(max(steps // frames, 1))
     sim.run(steps, observers=[keep], progress=progress)
     wall = time.perf_counter() - t0
     results = [classify(f, variants=(i == len(keep.frames) - 1)) for i, f in enumerate(keep.frames)]
-    res = {"preset": preset, "start": "pre-formed plate", "expected": expected_label(preset),
+    res = {"preset": preset, "start": f"pre-formed {shape}", "expected": expected_label(preset),
            "phase": results[-1].label, "confidence": results[-1].confidence,
            "labels": [r.label for r in results], "N": N, "box_length": scene.box_length,
            "steps": steps, "run_time_t0": steps * scene.dt, "wall_seconds": wall,
-           "timings": dict(sim.timings), "reason": results[-1].reason}
+           "timings": dict(sim.timings), "reason": results[-1].reason,
+           "times": [f.time for f in keep.frames],
+           "gas_density": [r.details.get("gas_density") for r in results],
+           "history": label_history([f.time for f in keep.frames], [r.label for r in results])}
     if out is not None:
         from md.analysis.render import snapshot
         from md.io import write_xyz
 
         outdir = Path(out)
         outdir.mkdir(parents=True, exist_ok=True)
-        res["snapshot"] = str(snapshot(keep.frames[-1], outdir / f"{preset}-plate.png"))
-        res["trajectory"] = str(write_xyz(outdir / f"{preset}-plate.xyz", keep.frames))
-        atomic_write_json(outdir / f"{preset}-plate.json", to_jsonable(res))
+        res["snapshot"] = str(snapshot(keep.frames[-1], outdir / f"{preset}-{shape}.png"))
+        res["trajectory"] = str(write_xyz(outdir / f"{preset}-{shape}.xyz", keep.frames))
+        atomic_write_json(outdir / f"{preset}-{shape}.json", to_jsonable(res))
     return res
