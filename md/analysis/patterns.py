@@ -260,7 +260,8 @@ _STARTS = {"plate": plate_start, "cylinder": cylinder_start}
 
 def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float = 150.0,
                    seed: int = 0, frames: int = 50, equilibration_time: float = 0.5, out=None,
-                   n_l: float = 0.8, progress: bool = False, shape: str = "plate") -> dict:
+                   n_l: float = 0.8, progress: bool = False, shape: str = "plate",
+                   dt: float | None = None) -> dict:
     """Like :func:`run_pattern`, but the particles start as a pre-formed plate plus gas
     (:func:`plate_start`; ``shape="cylinder"``: :func:`cylinder_start`) instead of random
     placement, so that a short run reaches the coexistence state, or shows that it does not
@@ -270,6 +271,8 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
 
     scene = MDScene.preset(preset).replace(N=check_int("N", N, 2),
                                            equilibration_time=float(equilibration_time))
+    if dt is not None:
+        scene = scene.replace(dt=dt)
     steps = max(int(round(check_real("time_units", time_units, 0.0, lo_open=True) / scene.dt)), frames)
     scene = scene.replace(steps=steps)
     t0 = time.perf_counter()
