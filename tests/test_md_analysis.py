@@ -177,31 +177,19 @@ def test_bad_inputs():
         p.compute(plate_frame(L=14.0, seed=0))
 
 
-def test_plate_start_is_a_plate_without_overlaps():
-    from md.analysis.patterns import plate_start
+@pytest.mark.parametrize("shape,n,label", [("plate", 0.305, "plate+gas"),
+                                           ("cylinder", 0.156, "cylinder+gas")])
+def test_preformed_start_has_its_shape_and_no_overlaps(shape, n, label):
+    from md.analysis.patterns import cylinder_start, plate_start
     from md.analysis.phases import classify
 
-    N, n = 1500, 0.305
+    start = {"plate": plate_start, "cylinder": cylinder_start}[shape]
+    N = 1500
     L = (N / n) ** (1 / 3)
-    r = plate_start(N, L, seed=1)
+    r = start(N, L, seed=1)
     assert r.shape == (N, 3) and np.all(np.abs(r) <= L / 2)
     d = r[:, None, :] - r[None, :, :]
     d -= L * np.round(d / L)
     d2 = np.einsum("ijk,ijk->ij", d, d) + np.eye(N) * 1e9
     assert d2.min() > 0.9**2
-    assert classify(Frame(r, np.zeros_like(r), L)).label == "plate+gas"
-
-
-def test_cylinder_start_is_a_cylinder_without_overlaps():
-    from md.analysis.patterns import cylinder_start
-    from md.analysis.phases import classify
-
-    N, n = 1500, 0.156
-    L = (N / n) ** (1 / 3)
-    r = cylinder_start(N, L, seed=1)
-    assert r.shape == (N, 3) and np.all(np.abs(r) <= L / 2)
-    d = r[:, None, :] - r[None, :, :]
-    d -= L * np.round(d / L)
-    d2 = np.einsum("ijk,ijk->ij", d, d) + np.eye(N) * 1e9
-    assert d2.min() > 0.9**2
-    assert classify(Frame(r, np.zeros_like(r), L)).label == "cylinder+gas"
+    assert classify(Frame(r, np.zeros_like(r), L)).label == label

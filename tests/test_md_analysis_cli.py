@@ -108,8 +108,11 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     ia, ib = np.argsort(a[-1].ids), np.argsort(b[-1].ids)
     assert np.array_equal(a[-1].positions[ia], b[-1].positions[ib])
     assert np.array_equal(a[-1].velocities[ia], b[-1].velocities[ib])
+    from kramers.common import ParameterError
     from md.analysis.patterns import montage_from_runs
 
+    with pytest.raises(ParameterError, match="time_units"):  # the checkpoint is already past 1 t0
+        run_pattern("table1-a", time_units=1.0, frames=2, out=part, **kw)
     png = montage_from_runs(part)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a different seed does not pick up the checkpoint

@@ -109,6 +109,11 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         if resume and ckpt.exists() and partial.exists():
             old = Simulation.from_checkpoint(ckpt)
             if old.seed == seed and _same_run(old.scene, scene):
+                if old.step > steps:
+                    raise ParameterError("time_units", time_units,
+                                         f">= {old.step * scene.dt:g}, where the checkpoint "
+                                         f"{ckpt} already is (or start over with resume=False, "
+                                         "--fresh)")
                 sim = old
                 sim.scene = scene
                 saved = json.loads(partial.read_text())
