@@ -33,11 +33,16 @@ def _save(fig, path):
 def minority_center(frame) -> np.ndarray:
     """Centre (circular mean per axis) of the minority phase of the density grid: the cluster in
     a dilute box, the vacancy in a dense one (Otsu split, md.analysis.phases)."""
-    from md.analysis.phases import density_grid, otsu_threshold
+    from md.analysis.phases import density_grid
 
     f = as_frame(frame)
-    L = f.box_length
     rho, _, M, _ = density_grid(f)
+    return _minority_center(rho, M, f.box_length)
+
+
+def _minority_center(rho, M, L):
+    from md.analysis.phases import otsu_threshold
+
     dense = rho > otsu_threshold(rho)
     mask = dense if dense.mean() <= 0.5 else ~dense
     if not mask.any():
@@ -54,22 +59,11 @@ def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 
     fraction of L) each 2D view shows only the slab of that thickness through the centre of the
     minority phase (:func:`minority_center`), so that a hole inside a dense box shows; ``None``
     projects the whole box."""
-    from md.analysis.phases import density_grid
-
     f = as_frame(frame)
     plt = _plt()
     L = f.box_length
-    rho, _, M, _ = density_grid(f)
-    idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
-    c = rho[idx[:, 0], idx[:, 1], idx[:, 2]]
-    r = f.positions
-    centre = None
-    if slab is not None:  # views centred on the minority phase, wrapped the Lees-Edwards way
-        centre = minority_center(f)
-        r, c = _centred(f, max_points, np.random.default_rng(seed))
-    elif len(r) > max_points:
-        sel = np.random.default_rng(seed).choice(len(r), max_points, replace=False)
-        r, c = r[sel], c[sel]
+    # with a slab, the views are centred on the minority phase (wrapped the Lees-Edwards way)
+    r, c, centre = _points(f, max_points, np.random.default_rng(seed), slab is not None)
     size = max(0.5, min(8.0, 3e4 / max(len(r), 1)))
     fig = plt.figure(figsize=(11, 3.4))
     ax = fig.add_subplot(1, 4, 1, projection="3d")
@@ -102,24 +96,28 @@ def snapshot(frame, path, title: str = "", max_points: int = 20000, seed: int = 
     return _save(fig, path)
 
 
-def _centred(f, max_points, rng):
-    """Positions from the centre of the minority phase (Lees-Edwards wrap), subsampled, with the
-    smoothed local density of each particle's cell."""
+def _points(f, max_points, rng, centred: bool = True):
+    """(positions, the smoothed local density of each particle's cell, centre) from one density
+    grid; with ``centred`` the positions are taken from the centre of the minority phase
+    (Lees-Edwards wrap), else centre is None; subsampled to ``max_points``."""
     from md.analysis.phases import density_grid
 
     L = f.box_length
     rho, _, M, _ = density_grid(f)
     idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
     c = rho[idx[:, 0], idx[:, 1], idx[:, 2]]
-    r = f.positions - minority_center(f)
-    kz = np.round(r[:, 2] / L)
-    r[:, 2] -= kz * L
-    r[:, 1] -= kz * f.shear_offset
-    r[:, :2] -= L * np.round(r[:, :2] / L)
+    r, centre = f.positions, None
+    if centred:
+        centre = _minority_center(rho, M, L)
+        r = r - centre
+        kz = np.round(r[:, 2] / L)
+        r[:, 2] -= kz * L
+        r[:, 1] -= kz * f.shear_offset
+        r[:, :2] -= L * np.round(r[:, :2] / L)
     if len(r) > max_points:
         sel = rng.choice(len(r), max_points, replace=False)
         r, c = r[sel], c[sel]
-    return r, c
+    return r, c, centre
 
 
 def montage(frames, titles, path, max_points: int = 12000, seed: int = 0, ncols: int = 3,
@@ -139,7 +137,7 @@ def montage(frames, titles, path, max_points: int = 12000, seed: int = 0, ncols:
     for k, (f, t) in enumerate(zip(frames, titles, strict=True)):
         L = f.box_length
         h = 0.5 * L
-        r, c = _centred(f, max_points, rng)
+        r, c, _ = _points(f, max_points, rng)
         ax = fig.add_subplot(nrows, 2 * ncols, 2 * k + 1, projection="3d")
         ax.scatter(r[:, 0], r[:, 1], r[:, 2], c=c, s=0.5, cmap="viridis", vmin=0, vmax=1.0,
                    depthshade=False, linewidths=0)
