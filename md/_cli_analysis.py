@@ -313,6 +313,10 @@ def _add_patterns(p):
     p.add_argument("--fresh", action="store_true",
                    help="ignore checkpoints in --dir (default: resume or extend a run of the same "
                         "scene and seed from its checkpoint)")
+    p.add_argument("--hold", type=float, default=None,
+                   help="stop a point once its label has held this many t0 (default: run --time)")
+    p.add_argument("--start", choices=("boundary-driven", "imposed-profile"), default="boundary-driven",
+                   help="start protocol (default: the paper's boundary-driven start)")
 
 
 def _run_patterns(args):
@@ -326,7 +330,8 @@ def _run_patterns(args):
         try:
             r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
                             equilibration_time=args.equilibration, out=args.dir,
-                            resume=not args.fresh, dt=args.dt, skin=args.skin)
+                            resume=not args.fresh, dt=args.dt, skin=args.skin, hold=args.hold,
+                            impose_profile=args.start == "imposed-profile")
         except BlowUpError as e:  # one unstable point does not stop the others
             first_error = first_error or e
             failed.append({"preset": p, "expected": expected_label(p), "error": str(e),

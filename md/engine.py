@@ -7,9 +7,10 @@ F = -zeta Theta(sigma - r)(v_ij . r_hat) r_hat (Eq. dashpot); Newtonian dynamics
 Set-up (Sec. II B): random placement of N particles in the box of density n*, overlap removal
 by steepest descent of a soft repulsion, WCA equilibration at T = init_temperature for
 equilibration_time with a Berendsen thermostat (the only thermostat: it acts in equilibration
-only), then the switch to LJ + dashpot under shear at t = 0. With ``impose_profile`` (default
-True) the linear profile gamma-dot z e_y is added to the velocities at the switch; otherwise the
-system starts at rest on average and the shear enters through the boundary.
+only), then the switch to LJ + dashpot under shear at t = 0. By default (the paper's start,
+``start == "boundary-driven"``) the particles keep their equilibrium velocities and the shear
+enters through the boundary only; with ``impose_profile`` the linear profile gamma-dot z e_y is
+added to the velocities at the switch (``start == "imposed-profile"``).
 
 Integrator: velocity Verlet with a predicted velocity for the velocity-dependent force,
 v(t+dt/2) = v + dt/2 F(t); x += dt v(t+dt/2); v_pred = v(t+dt/2) + dt/2 F(t);
@@ -146,6 +147,7 @@ class Simulation:
             "neighbors": getattr(self, "nlist", None) and self.nlist.method,
             "equilibration": f"WCA + Berendsen at T = {self.scene.init_temperature:g} "
                              f"for {self.scene.equilibration_time:g} t0",
+            "start": self.scene.start,
             "impose_profile": bool(self.scene.impose_profile),
             "threads": self.threads,
             "chunks": K.NCHUNK,

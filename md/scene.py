@@ -29,6 +29,10 @@ _PRESETS = {
                   " plate+gas coexistence (Table I (d))",
                   dict(density=0.305, shear_rate=10**-0.2, dissipation=10**0.2)),
 }
+_PRESETS["initial-configuration"] = (
+    "the paper's Fig. initial_configuration point (n*, gamma-dot*, zeta*) = (0.305, 10^-3, 10^-2),"
+    " where the pattern depends on the initial velocities", dict(density=0.305, shear_rate=1e-3,
+                                                                 dissipation=1e-2))
 for _k, (_n, _g, _z, _phase) in TABLE1.items():
     _PRESETS[f"table1-{_k}"] = (f"Table I ({_k}): expected pattern {_phase}",
                                 dict(density=_n, shear_rate=_g, dissipation=_z))
@@ -53,7 +57,14 @@ class MDScene(Scene):
     equilibration_time: float = param(100.0, lo=0.0, doc="WCA equilibration at T_init", unit="t0")
     init_temperature: float = param(1.0, lo=0.0, lo_open=True, doc="temperature of the WCA stage")
     steps: int = param(20000, lo=0, doc="sheared steps after equilibration")
-    impose_profile: bool = param(True, doc="add the linear profile gamma-dot z e_y at the switch")
+    impose_profile: bool = param(False, doc="add the linear profile gamma-dot z e_y at the switch "
+                                 "(false: the paper's start, shear enters through the boundary only)")
+
+    @property
+    def start(self) -> str:
+        """Which start protocol runs: ``boundary-driven`` (the paper's, Sec. II B: after the WCA
+        stage only the sheared boundary is switched on) or ``imposed-profile``."""
+        return "imposed-profile" if self.impose_profile else "boundary-driven"
 
     @property
     def box_length(self) -> float:

@@ -103,6 +103,21 @@ def test_only_what_the_scene_needs():
     assert s2.model["boundary"] == "lees-edwards" and s2.model["dashpot_kernel"]
 
 
+def test_default_start_is_boundary_driven():
+    """The paper's protocol (Sec. II B): after the WCA stage only the sheared boundary is
+    switched on; no velocity profile is added. Fails if the default start changes."""
+    assert MDScene().impose_profile is False and MDScene().start == "boundary-driven"
+    for name in MDScene.PRESETS:
+        assert MDScene.preset(name).start == "boundary-driven", name
+    sim = Simulation(small_scene(equilibration_time=0.2), seed=2)
+    assert sim.model["start"] == "boundary-driven"
+    sim.equilibrate()
+    # no imposed profile: the mean v_y does not grow with z at t = 0
+    z, vy = sim.pos[:, 2], sim.vel[:, 1]
+    slope = np.polyfit(z - z.mean(), vy, 1)[0]
+    assert abs(slope) < 0.3 * sim.scene.shear_rate, slope
+
+
 def test_impose_profile_option():
     for flag in (True, False):
         sim = Simulation(small_scene(impose_profile=flag, equilibration_time=0.2), seed=2)

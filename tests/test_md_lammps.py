@@ -127,8 +127,9 @@ def test_deck_maps_the_model_onto_lammps_styles():
     own = ml.lammps_deck(sc, seed=1)
     assert "create_atoms    1 random 10000" in own and "fix             bath all langevin" in own
     assert f"run             {round(sc.equilibration_time / sc.dt)}" in own
-    assert "velocity        all ramp vy" in own
-    assert "velocity        all ramp vy" not in ml.lammps_deck(sc.replace(impose_profile=False))
+    # the paper's start is boundary-driven: no velocity ramp unless the profile is asked for
+    assert "velocity        all ramp vy" not in own
+    assert "velocity        all ramp vy" in ml.lammps_deck(sc.replace(impose_profile=True), seed=1)
 
 
 def test_deck_refuses_what_it_cannot_express():
@@ -423,7 +424,11 @@ def test_export_lammps_cli(cli, tmp_path):
         assert r.frame.N == 400 and r.frame.step == 21  # LAMMPS's clock: sheared steps + 1
         assert r.frame.box_length == pytest.approx(MDScene.preset("interface").replace(N=400).box_length)
         assert len(r.thermo["temperature"]) == 2 and np.all(np.isfinite(r.thermo["shear_stress"]))
-        assert r.thermo["temperature"][0] == pytest.approx(1.0, abs=0.3)  # after WCA at T = 1
+        # after WCA at T = 1, measured against the affine profile that the boundary-driven start
+        # does not impose: the peculiar temperature adds m <(gamma-dot z)^2> / 3 = (gamma-dot L)^2 / 36
+        sc = MDScene.preset("interface").replace(N=400)
+        extra = (sc.shear_rate * sc.box_length) ** 2 / 36.0
+        assert r.thermo["temperature"][0] == pytest.approx(1.0 + extra, abs=0.3)
     bad = cli("md", "export-lammps", "--scene", "interface", "--set", "boundary=walls",
               "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "boundary" in bad.stderr and "Traceback" not in bad.stderr

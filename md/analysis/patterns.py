@@ -70,7 +70,8 @@ def _same_run(a: MDScene, b: MDScene) -> bool:
 def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int = 0,
                 frames: int = 10, equilibration_time: float = 10.0, out=None,
                 progress: bool = False, resume: bool = True, dt: float | None = None,
-                skin: float | None = None) -> dict:
+                skin: float | None = None, hold: float | None = None,
+                impose_profile: bool | None = None) -> dict:
     """Run ``preset`` for ``time_units`` t0 of shear and classify (module docstring).
 
     The run advances in ``frames`` segments. After each one the frame is classified (the fast
@@ -80,6 +81,10 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     loses at most one segment: with ``resume`` the next call with the same scene and seed
     restarts from the checkpoint, bit for bit, drops log entries and frames written after it,
     and goes on; a larger ``time_units`` extends a finished run the same way.
+
+    With ``hold`` the run stops early, at the end of the first segment after which the label has
+    held for ``hold`` t0 (``stopped_early`` in the result); ``impose_profile`` overrides the
+    scene's start (default: the paper's boundary-driven start).
     """
     from md.analysis.phases import classify
     from md.engine import Simulation
@@ -95,6 +100,10 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         scene = scene.replace(dt=dt)
     if skin is not None:
         scene = scene.replace(skin=skin)
+    if impose_profile is not None:
+        scene = scene.replace(impose_profile=bool(impose_profile))
+    if hold is not None:
+        hold = check_real("hold", hold, 0.0, lo_open=True)
     steps = max(int(round(time_units / scene.dt)), frames)
     scene = scene.replace(steps=steps)
     every = max(steps // frames, 1)
@@ -130,7 +139,15 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         if outdir is not None and traj.exists():
             traj.unlink()
     last_frame = sim.frame() if sim.step >= steps else None
-    while sim.step < steps:
+
+    def held():
+        if hold is None or not log["label"]:
+            return False
+        return log["time"][-1] - stable_since(log["time"], log["label"]) >= hold - 1e-9
+
+    if last_frame is None and held():  # a resumed run that had already held long enough
+        last_frame = sim.frame()
+    while sim.step < steps and not held():
         sim.run(min(every, steps - sim.step), progress=progress)
         last_frame = sim.frame()
         r = classify(last_frame, variants=False)
@@ -154,8 +171,10 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
            "gas_density": log["gas_density"],
            "history": label_history(log["time"], log["label"]), "stable_since_t0": since,
            "stable_for_t0": (log["time"][-1] - since) if since is not None else None,
-           "N": N, "box_length": scene.box_length, "steps": steps, "dt": scene.dt,
-           "run_time_t0": steps * scene.dt, "equilibration_time_t0": scene.equilibration_time,
+           "N": N, "box_length": scene.box_length, "steps": sim.step, "dt": scene.dt,
+           "run_time_t0": sim.step * scene.dt, "target_steps": steps, "hold_t0": hold,
+           "stopped_early": sim.step < steps, "start": scene.start,
+           "equilibration_time_t0": scene.equilibration_time,
            "seed": seed, "wall_seconds": wall, "timings": dict(sim.timings), "scene": scene,
            "neighbor_rebuilds": sim.rebuilds, "resumed_from_step": resumed_from,
            "match": last.label == expected_label(preset)}
@@ -164,7 +183,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
 
         res["snapshot"] = str(snapshot(last_frame, outdir / f"{preset}.png",
                                        title=f"{preset}: {last.label} (paper: {res['expected']}), "
-                                             f"N={N}, t={steps * scene.dt:g}"))
+                                             f"N={N}, t={sim.step * scene.dt:g}"))
         res["trajectory"] = str(traj)
         res["checkpoint"] = str(ckpt)
         atomic_write_json(outdir / f"{preset}.json", to_jsonable(res))
