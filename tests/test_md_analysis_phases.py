@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md.analysis import NotComputedError
-from md.analysis.phases import PHASES, PhaseClassifier, classify, components, otsu_threshold
+from md.analysis import NotComputedError, phases
+from md.analysis.phases import (
+    PHASES,
+    PhaseClassifier,
+    _components_reference,
+    classify,
+    components,
+    otsu_threshold,
+)
 from md.analysis.synthetic import PATTERN_SHAPES, pattern_frame
 from md.frame import Frame
 
@@ -77,3 +84,55 @@ def test_bad_input():
         classify(f, cell=-1.0)
     with pytest.raises(ParameterError):
         classify(np.zeros((5, 3)))
+
+
+# ---- compiled labelling against the pure-Python flood fill --------------------------------------
+def _same_components(mask, s):
+    new, ref = components(mask, s), _components_reference(mask, s)
+    assert len(new) == len(ref)
+    for a, b in zip(new, ref, strict=True):
+        assert (a["size"], a["rank"], a["wraps"]) == (b["size"], b["rank"], b["wraps"])
+        assert np.array_equal(a["cells"], b["cells"])  # same BFS order, cell for cell
+    return new
+
+
+@pytest.mark.parametrize("M", [5, 8, 11])
+def test_compiled_components_equal_flood_fill_on_random_masks(M):
+    # random masks near the percolation threshold: many components, loops across every face;
+    # offsets integer, half-integer (rounding ties), negative and larger than the box
+    rng = np.random.default_rng(M)
+    for s in (0.0, 2.5, -3.5, 1.3, M + 0.7, -2 * M - 0.25):
+        for p in (0.25, 0.5, 0.75):
+            m = rng.uniform(size=(M, M, M)) < p
+            _same_components(m, s)
+            _same_components(~m, s)
+
+
+@pytest.mark.parametrize("pattern", ["droplet", "cylinder", "plate", "inverse-cylinder", "inverse-droplet",
+                                     "droplet+gas", "plate+gas"])
+def test_compiled_classifier_equals_flood_fill_across_corners(pattern, monkeypatch):
+    # shapes centred on a periodic corner and on the Lees-Edwards boundary with non-zero offsets
+    L = 12.0
+    for k, (delta, center) in enumerate([(3.7, (L / 2, L / 2, L / 2)), (-5.5, (0.0, L / 2, L / 2 - 0.3)),
+                                         (L / 2, (L / 2 - 0.1, 0.0, L / 2))]):
+        f = pattern_frame(pattern, L=L, delta=delta, center=center, seed=k, fraction=0.2)
+        new = classify(f).to_dict()
+        with monkeypatch.context() as mp:
+            mp.setattr(phases, "components", phases._components_reference)
+            ref = classify(f).to_dict()
+        assert new == ref
+        assert new["phase"] == pattern, (delta, center, new["reason"])
+        rho, _, M, s = phases.density_grid(f)
+        dense = rho > phases.otsu_threshold(rho)
+        _same_components(dense, s)
+        _same_components(~dense, s)
+
+
+def test_cell_counts_match_numpy_histogram():
+    f = pattern_frame("droplet+gas", L=12.0, delta=2.0, seed=5, fraction=0.2)
+    L = f.box_length
+    for M in (4, 7, 13):
+        idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
+        ref = np.zeros((M, M, M))
+        np.add.at(ref, (idx[:, 0], idx[:, 1], idx[:, 2]), 1.0)
+        assert np.array_equal(phases._cell_counts(f.positions, L, M), ref)

@@ -39,6 +39,7 @@ import numpy as np
 
 from kramers.common import ParameterError, check_real
 from md.analysis._common import Compute, as_frame
+from md.analysis._kernels import _DIRS, cell_counts, label_components
 
 __all__ = ["PHASES", "PhaseResult", "PhaseClassifier", "classify", "density_grid", "components",
            "otsu_threshold"]
@@ -88,14 +89,21 @@ def _smooth(c: np.ndarray, s: float) -> np.ndarray:
     return (2 * out + up + down) / 4
 
 
+def _grid_size(L: float, cell: float) -> int:
+    return int(min(max(round(L / cell), 4), 64))
+
+
+def _cell_counts(positions: np.ndarray, L: float, M: int) -> np.ndarray:
+    """Particles per cell of an M^3 grid over [-L/2, L/2)^3 (floats; exact integers)."""
+    return cell_counts(np.ascontiguousarray(positions, dtype=float), float(L), int(M))
+
+
 def density_grid(frame, cell: float = 1.6, smooth: bool = True):
     """(density on an M^3 grid [sigma^-3], raw counts, M, shift in cells) of a frame."""
     f = as_frame(frame)
     L = f.box_length
-    M = int(min(max(round(L / cell), 4), 64))
-    idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M
-    counts = np.zeros((M, M, M))
-    np.add.at(counts, (idx[:, 0], idx[:, 1], idx[:, 2]), 1.0)
+    M = _grid_size(L, cell)
+    counts = _cell_counts(f.positions, L, M)
     s = (f.shear_offset / L) * M
     vol = (L / M) ** 3
     field_ = _smooth(counts, s) if smooth else counts
@@ -132,7 +140,27 @@ def _rank(vectors: list[np.ndarray]) -> int:
 
 def components(mask: np.ndarray, s: float) -> list[dict]:
     """Connected components of a boolean M^3 grid in the Lees-Edwards box (module docstring),
-    largest first: {"size", "rank", "wraps" (integer lattice vectors), "cells" (flat indices)}."""
+    largest first: {"size", "rank", "wraps" (integer lattice vectors), "cells" (flat indices)}.
+
+    Compiled breadth-first search (md.analysis._kernels.label_components); identical, cell order
+    and wrap vectors included, to the pure-Python :func:`_components_reference`."""
+    mask = np.ascontiguousarray(mask, dtype=np.bool_)
+    if mask.ndim != 3 or len(set(mask.shape)) != 1:
+        raise ParameterError("mask", f"shape {mask.shape}", "a boolean M x M x M grid")
+    order, starts, wraps, wstarts = label_components(mask, float(s), _DIRS)
+    sizes = np.diff(starts)
+    out = []
+    for c in np.argsort(-sizes, kind="stable"):
+        w = wraps[wstarts[c]:wstarts[c + 1]]
+        wl = sorted(tuple(int(a) for a in row) for row in w)
+        out.append({"size": int(sizes[c]), "rank": _rank([np.array(v) for v in wl]), "wraps": wl[:6],
+                    "cells": order[starts[c]:starts[c + 1]]})
+    return out
+
+
+def _components_reference(mask: np.ndarray, s: float) -> list[dict]:
+    """:func:`components` in pure Python (a flood fill with a deque): the reference the compiled
+    kernel is tested against, and the baseline of md._bench_classifier."""
     M = mask.shape[0]
     seen = np.full(mask.shape, False)
     pos = np.zeros(mask.shape + (3,))
@@ -187,9 +215,7 @@ def components(mask: np.ndarray, s: float) -> list[dict]:
 def _fano(frame, L: float) -> float:
     f = as_frame(frame)
     K = max(2, min(int(L // 2.0), 4)) if L < 8 else 4
-    idx = np.floor((f.positions + 0.5 * L) / L * K).astype(int) % K
-    counts = np.zeros((K, K, K))
-    np.add.at(counts, (idx[:, 0], idx[:, 1], idx[:, 2]), 1.0)
+    counts = _cell_counts(f.positions, L, K)
     m = counts.mean()
     return float(counts.var(ddof=1) / m) if m > 0 else math.inf
 
@@ -210,10 +236,16 @@ def _erode_touching(dense: np.ndarray, s: float) -> np.ndarray:
 
 
 def _analyse(frame, cell: float, threshold_scale: float, fano_uniform: float, gas_density: float,
-             fano: float) -> dict:
+             fano: float, grids: dict | None = None) -> dict:
+    """One analysis (steps 2-4); ``grids`` caches density_grid by grid size across variants."""
     f = as_frame(frame)
     L = f.box_length
-    rho, counts, M, s = density_grid(f, cell)
+    M = _grid_size(L, cell)
+    if grids is None:
+        grids = {}
+    if M not in grids:
+        grids[M] = density_grid(f, cell)
+    rho, counts, M, s = grids[M]
     vol = (L / M) ** 3
     t = otsu_threshold(rho) * threshold_scale
     dense = rho > t
@@ -268,12 +300,13 @@ def classify(frame, cell: float = 1.6, fano_uniform: float = 3.0, gas_density: f
     if f.N < 8:
         raise ParameterError("frame", f"N = {f.N}", "a configuration of >= 8 particles")
     fano = _fano(f, f.box_length)
-    main = _analyse(f, cell, 1.0, fano_uniform, gas_density, fano)
+    grids = {}
+    main = _analyse(f, cell, 1.0, fano_uniform, gas_density, fano, grids)
     runs = [main]
     if variants:
         for cs, ts in ((1.0, 0.8), (1.0, 1.25), (0.8, 1.0), (1.25, 1.0)):
             c = min(max(cell * cs, 0.5), f.box_length / 4)
-            runs.append(_analyse(f, c, ts, fano_uniform, gas_density, fano))
+            runs.append(_analyse(f, c, ts, fano_uniform, gas_density, fano, grids))
     agree = sum(r["label"] == main["label"] for r in runs) / len(runs)
     margins = {"log_fano_over_threshold": math.log(fano / fano_uniform) if fano > 0 else -math.inf}
     if "gas_density" in main:
