@@ -25,6 +25,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 from numba import njit, prange  # noqa: E402
 
+from md import pair as _pair  # noqa: E402
+
 NCHUNK = 8
 
 MODE_PERIODIC = 0
@@ -291,6 +293,21 @@ def _chunk_bounds(c, N, nchunk):
     return (c * N) // nchunk, ((c + 1) * N) // nchunk
 
 
+# ---- pair forces (md.pair, compiled and inlined into every force kernel) -------------------------
+_lj_untruncated = njit(inline="always", cache=True)(_pair.lj_pair)
+dashpot = njit(inline="always", cache=True)(_pair.dashpot)
+
+
+@njit(inline="always", cache=True)
+def lj_pair(r2, rc2):
+    """(U, F/r) of md.pair.lj_pair truncated at r^2 = rc2: both 0 beyond (branch-free selects,
+    not jumps: listed pairs are inside r_c at random, and mispredicted branches cost more than
+    the arithmetic)."""
+    inside = r2 < rc2
+    u, fr = _lj_untruncated(r2)
+    return (u if inside else 0.0), (fr if inside else 0.0)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc, force):
     """LJ forces (Eq. LJ), truncated at sqrt(rc2) and shifted by ``eshift`` (0 for the paper's
@@ -324,13 +341,8 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc
                 dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
-                # branch-free cutoff (a select, not a jump): listed pairs are inside r_c at
-                # random, and mispredicted branches cost more than the arithmetic
                 inside = r2 < rc2
-                ir2 = 1.0 / r2
-                ir6 = ir2 * ir2 * ir2
-                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr r_ij
-                fr = fr if inside else 0.0
+                e, fr = lj_pair(r2, rc2)  # F_ij = fr r_ij
                 fx = fr * dx
                 fy = fr * dy
                 fz = fr * dz
@@ -342,8 +354,7 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc
                 fb[j, 2] -= fz
                 pw += n * fy
                 if full:  # only on observation steps
-                    e = 4.0 * ir6 * (ir6 - 1.0) + eshift
-                    u += e if inside else 0.0
+                    u += (e + eshift) if inside else 0.0
                     vxx += dx * fx
                     vyy += dy * fy
                     vzz += dz * fz
@@ -410,17 +421,13 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full
                 dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
-                inside = r2 < rc2  # branch-free cutoff, as in forces_lj
-                ir2 = 1.0 / r2
-                ir6 = ir2 * ir2 * ir2
-                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
-                fr = fr if inside else 0.0
+                inside = r2 < rc2
+                e, fr = lj_pair(r2, rc2)
                 fx = fr * dx
                 fy = fr * dy
                 fz = fr * dz
                 if full:  # only on observation steps
-                    e = 4.0 * ir6 * (ir6 - 1.0)
-                    u += e if inside else 0.0
+                    u += e
                     vxx += dx * fx
                     vyy += dy * fy
                     vzz += dz * fz
@@ -430,9 +437,8 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full
                     npair += 1 if inside else 0
                 if r2 < 1.0:
                     # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
-                    vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                          + (uzi - vel[j, 2]) * dz) * ir2
-                    g = -zeta * vr
+                    g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                                   + (uzi - vel[j, 2]) * dz, r2, zeta)
                     gx = g * dx
                     gy = g * dy
                     gz = g * dz
@@ -443,7 +449,7 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full
                         dxy += dx * gy
                         dxz += dx * gz
                         dyz += dy * gz
-                    diss += zeta * vr * vr * r2
+                    diss += q
                     fx += gx
                     fy += gy
                     fz += gz
@@ -501,13 +507,7 @@ def forces_lj_lean(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc,
                 dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
-                # branch-free cutoff (a select, not a jump): listed pairs are inside r_c at
-                # random, and mispredicted branches cost more than the arithmetic
-                inside = r2 < rc2
-                ir2 = 1.0 / r2
-                ir6 = ir2 * ir2 * ir2
-                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2  # F_ij = fr r_ij
-                fr = fr if inside else 0.0
+                _, fr = lj_pair(r2, rc2)  # F_ij = fr r_ij
                 fx = fr * dx
                 fy = fr * dy
                 fz = fr * dz
@@ -555,23 +555,18 @@ def forces_lj_dashpot_lean(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta,
                 dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
                                               L, delta, mode)
                 r2 = dx * dx + dy * dy + dz * dz
-                inside = r2 < rc2  # branch-free cutoff, as in forces_lj
-                ir2 = 1.0 / r2
-                ir6 = ir2 * ir2 * ir2
-                fr = 24.0 * ir6 * (2.0 * ir6 - 1.0) * ir2
-                fr = fr if inside else 0.0
+                _, fr = lj_pair(r2, rc2)
                 fx = fr * dx
                 fy = fr * dy
                 fz = fr * dz
                 if r2 < 1.0:
                     # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
-                    vr = ((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                          + (uzi - vel[j, 2]) * dz) * ir2
-                    g = -zeta * vr
+                    g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                                   + (uzi - vel[j, 2]) * dz, r2, zeta)
                     gx = g * dx
                     gy = g * dy
                     gz = g * dz
-                    diss += zeta * vr * vr * r2
+                    diss += q
                     fx += gx
                     fy += gy
                     fz += gz

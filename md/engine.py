@@ -40,6 +40,7 @@ from md import _kernels as K
 from md.box import Box, wrap_offset
 from md.frame import Frame
 from md.neighbors import NeighborList
+from md.pair import lj_energy
 from md.scene import MDScene
 
 __all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
@@ -452,8 +453,7 @@ class Simulation:
         doing work (the forces are those of the potential shifted to zero at r_c)."""
         self._ensure_full()
         rc = self.scene.cutoff
-        u_rc = 4.0 * (rc**-12 - rc**-6)
-        return u_rc * (int(self.accsum[K.A_PAIRS]) - self.pairs0)
+        return lj_energy(rc) * (int(self.accsum[K.A_PAIRS]) - self.pairs0)
 
     def energy_budget(self) -> dict:
         """Delta(K + U) = W - Q + C since the switch: W the work through the sheared boundary

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from kramers.common import ParameterError, check_choice, check_real
+from md.pair import lj_pair
 
 __all__ = ["FCCWall", "SiteEnergy", "activation_table", "bulk_lattice_energy"]
 
@@ -35,8 +36,7 @@ QUANTITIES = ("binding", "hop_barrier", "top_barrier", "bridge_binding", "top_bi
 
 def _lj(r2: np.ndarray, cutoff: float) -> float:
     m = r2 < cutoff * cutoff
-    inv6 = 1.0 / r2[m] ** 3
-    return float(np.sum(4.0 * (inv6 * inv6 - inv6)))
+    return float(np.sum(lj_pair(r2[m])[0]))
 
 
 @dataclass(frozen=True)

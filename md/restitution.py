@@ -37,6 +37,7 @@ import numpy as np
 from scipy.integrate import quad, solve_ivp
 
 from kramers.common import ParameterError, check_real
+from md.pair import dashpot, lj_energy, lj_radial_force
 
 __all__ = ["Collision", "restitution_coefficient", "restitution_verlet", "lj_potential",
            "first_order_loss", "FIG1_SPEEDS"]
@@ -49,13 +50,18 @@ FIG1_SPEEDS = (4.0 * math.sqrt(1.0 / math.pi), 4.0 * math.sqrt(3.0 / (2.0 * math
 def lj_potential(r, cutoff: float = 3.0):
     """U(r) = 4 (r^-12 - r^-6) for r < r_c, 0 beyond (Eq. LJ, reduced units)."""
     r = np.asarray(r, dtype=float)
-    u = 4.0 * (r**-12 - r**-6)
-    return np.where(r < cutoff, u, 0.0)
+    return np.where(r < cutoff, lj_energy(r), 0.0)
 
 
 def _lj_force(r: float) -> float:
     """-dU/dr for r < r_c."""
-    return 24.0 * (2.0 * r**-13 - r**-7)
+    return lj_radial_force(r)
+
+
+def _dashpot_force(r: float, v: float, zeta: float) -> float:
+    """The dashpot force along r_hat for the relative coordinate r with radial velocity v
+    (md.pair.dashpot with v_ij . r_ij = v r): -zeta v inside sigma."""
+    return dashpot(v * r, r * r, zeta)[0] * r
 
 
 @dataclass(frozen=True)
@@ -94,13 +100,13 @@ def restitution_coefficient(zeta: float, speed: float, cutoff: float = 3.0, mass
     zeta, v0, rc, m = _validate(zeta, speed, cutoff, mass)
     mr = 0.5 * m
     sigma = 1.0
-    u_rc = 4.0 * (rc**-12 - rc**-6)
+    u_rc = lj_energy(rc)
 
     def rhs_free(t, y):
         return [y[1], _lj_force(y[0]) / mr]
 
     def rhs_damped(t, y):
-        return [y[1], (_lj_force(y[0]) - zeta * y[1]) / mr]
+        return [y[1], (_lj_force(y[0]) + _dashpot_force(y[0], y[1], zeta)) / mr]
 
     def at_sigma(t, y):
         return y[0] - sigma
@@ -119,7 +125,7 @@ def restitution_coefficient(zeta: float, speed: float, cutoff: float = 3.0, mass
         # turning point outside sigma: elastic; find it from U_eff(r) = mr v0^2 / 2.
         from scipy.optimize import brentq
 
-        rmin = brentq(lambda r: 4.0 * (r**-12 - r**-6) - u_rc - 0.5 * mr * v0**2, sigma,
+        rmin = brentq(lambda r: lj_energy(r) - u_rc - 0.5 * mr * v0**2, sigma,
                       2.0 ** (1.0 / 6.0))
         return Collision(zeta, v0, 1.0, float("nan"), 1.0, 0.0, 0.0, v0, 0.0, rmin, False, rc)
     vs_in = math.sqrt(vs2)
@@ -151,15 +157,15 @@ def first_order_loss(speed: float, cutoff: float = 3.0, mass: float = 1.0) -> fl
     mr = 0.5 * check_real("mass", mass, 0.0, lo_open=True)
     rc = check_real("cutoff", cutoff, 1.2, 10.0)
     v0 = check_real("speed", speed, 0.0, lo_open=True)
-    u_rc = 4.0 * (rc**-12 - rc**-6)
+    u_rc = lj_energy(rc)
     vs2 = v0**2 + 2.0 * u_rc / mr
     if vs2 <= 0:
         return 0.0
     e_kin = 0.5 * mr * vs2  # at sigma, where U = 0
-    rt = brentq(lambda r: 4.0 * (r**-12 - r**-6) - e_kin, 0.3, 1.0)
+    rt = brentq(lambda r: lj_energy(r) - e_kin, 0.3, 1.0)
 
     def v_of_r(r):
-        return math.sqrt(max(2.0 * (e_kin - 4.0 * (r**-12 - r**-6)) / mr, 0.0))
+        return math.sqrt(max(2.0 * (e_kin - lj_energy(r)) / mr, 0.0))
 
     integral, _ = quad(v_of_r, rt, 1.0, limit=200)
     return 2.0 * integral / e_kin
@@ -180,7 +186,7 @@ def restitution_verlet(zeta: float, speed: float, dt: float, cutoff: float = 3.0
             return 0.0
         f = _lj_force(r)
         if r < 1.0:
-            f -= zeta * v
+            f += _dashpot_force(r, v, zeta)
         return f
 
     a = force(r, v) / mr

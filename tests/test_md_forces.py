@@ -265,3 +265,27 @@ def test_observation_flag_changes_only_the_observables():
     assert a1[K.A_POWER] == a0[K.A_POWER] and a1[K.A_DISS] == a0[K.A_DISS]
     assert a1[K.A_PAIRS] > 0 and a1[K.A_U] != 0.0
     assert a0[K.A_PAIRS] == 0 and a0[K.A_U] == 0.0 and np.all(a0[K.A_VIR:K.A_DVIR + 6] == 0.0)
+
+
+def test_pair_helpers_compiled_equal_numpy_and_the_textbook_forms():
+    # md.pair is the one place of the LJ and dashpot formulas; the kernels inline it compiled
+    from md import pair
+
+    rng = np.random.default_rng(7)
+    r = rng.uniform(0.8, 3.2, 200)
+    r2 = r * r
+    u, fr = pair.lj_pair(r2)
+    for k in range(0, 200, 7):  # the inlined helper, called on scalars, gives the same bits
+        uk, fk = K.lj_pair(r2[k], 9.0)
+        inside = r2[k] < 9.0
+        assert (uk, fk) == ((u[k], fr[k]) if inside else (0.0, 0.0))
+        g, q = K.dashpot(0.3 * r[k], r2[k], 1.7)
+        assert (g, q) == pair.dashpot(0.3 * r[k], r2[k], 1.7)
+    np.testing.assert_allclose(u, 4 * (r**-12 - r**-6), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(pair.lj_radial_force(r), 24 * (2 * r**-13 - r**-7), rtol=1e-12, atol=1e-15)
+    # dashpot: g r_ij = -zeta (v . r_hat) r_hat and q = zeta (v . r_hat)^2, for a 3D pair
+    d, v = rng.normal(size=3) * 0.5, rng.normal(size=3)
+    g, q = pair.dashpot(v @ d, d @ d, 2.0)
+    rh = d / np.linalg.norm(d)
+    np.testing.assert_allclose(g * d, -2.0 * (v @ rh) * rh, rtol=1e-13)
+    assert q == pytest.approx(2.0 * (v @ rh) ** 2, rel=1e-13)
