@@ -245,20 +245,32 @@ GROUP = 8  # tracers advanced in lockstep: their independent dependency chains o
 
 
 @njit(cache=True, parallel=True)
-def run_momentum(qy, qz, rng, chunk_start, scheme, h, g, nu, lin, n_burn, n_batches, batch_len,
-                 hist_every, hlim, rmax, sums, h2, hy, hz, hr, r_mid, r_end):
+def run_momentum(state, chunk_start, model, schedule, ranges, out):
     """Advance every tracer ``n_burn + n_batches * batch_len`` steps and accumulate.
 
-    ``qy, qz`` (in/out) are the states at the measurement point; ``rng`` (in/out) the streams.
-    Histograms ``h2[c, iy, iz]``, ``hy[c, i]``, ``hz[c, i]`` on [-hlim, hlim], ``hr[c, i]`` of
-    |q| on [0, rmax] are sampled every ``hist_every`` steps of the averaging window.
-    ``r_mid``/``r_end``: |q| at the end of the first half and at the end of the window.
+    Arguments, grouped by role:
+
+    * ``state = (qy, qz, rng)`` (in/out): the states at the measurement point and the streams;
+    * ``chunk_start``: tracer c of chunk k is chunk_start[k] <= c < chunk_start[k + 1];
+    * ``model = (scheme, h, g, nu, lin)``: scheme code, time step, shear rate, friction and
+      the exact linear-flow coefficients ``lin`` (e_d, e_o, c_yy, c_yz, c_zz);
+    * ``schedule = (n_burn, n_batches, batch_len, hist_every)``;
+    * ``ranges = (hlim, rmax)``: the histogram ranges;
+    * ``out = (sums, h2, hy, hz, hr, r_mid, r_end)`` (accumulated): batch sums ``sums[c, b, k]``;
+      histograms ``h2[c, iy, iz]``, ``hy[c, i]``, ``hz[c, i]`` on [-hlim, hlim], ``hr[c, i]`` of
+      |q| on [0, rmax], sampled every ``hist_every`` steps of the averaging window;
+      ``r_mid``/``r_end``: |q| at the end of the first half and at the end of the window.
 
     Within a chunk, groups of ``GROUP`` tracers advance in lockstep (step-outer, tracer-inner
     loop): one tracer's step is a chain of dependent sqrt/div/normal operations, and
     interleaving independent tracers lets the CPU overlap them (about 2.5x faster than one
     tracer at a time). The summation order is fixed by the chunk layout, not by the threads.
     """
+    qy, qz, rng = state
+    scheme, h, g, nu, lin = model
+    n_burn, n_batches, batch_len, hist_every = schedule
+    hlim, rmax = ranges
+    sums, h2, hy, hz, hr, r_mid, r_end = out
     n_chunks = chunk_start.shape[0] - 1
     nb = h2.shape[1]
     nrb = hr.shape[1]

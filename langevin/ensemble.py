@@ -257,8 +257,9 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     r_end = np.zeros(n)
     _warm_up(sch.code)
     t0 = time.perf_counter()
-    _kernels.run_momentum(qy, qz, rng, bounds, sch.code, dt, g, nu, lin, burn, n_batches,
-                          batch_len, every, q_max, q_max, sums, h2, hy, hz, hr, r_mid, r_end)
+    _kernels.run_momentum((qy, qz, rng), bounds, (sch.code, float(dt), float(g), float(nu), lin),
+                          (int(burn), int(n_batches), int(batch_len), int(every)),
+                          (float(q_max), float(q_max)), (sums, h2, hy, hz, hr, r_mid, r_end))
     seconds = time.perf_counter() - t0
     rate = n * (burn + window) / seconds if seconds > 0 else float("inf")
 
@@ -350,9 +351,11 @@ def _warm_up(code: int) -> None:
     seed_streams(0, 0, rng)
     qy, qz = np.zeros(n), np.zeros(n)
     _kernels.init_exponential(qy, qz, rng)
-    _kernels.run_momentum(qy, qz, rng, np.array([0, 1, 2], dtype=np.int64), code, 0.1, 0.0, 0.0,
-                          linear_flow(0.1, 0.0, 0.0), 1, 2, 1, 1, 1.0, 1.0,
-                          np.zeros((2, 2, _kernels.N_OBS)), np.zeros((2, 1, 1), dtype=np.int64),
-                          np.zeros((2, 1), dtype=np.int64), np.zeros((2, 1), dtype=np.int64),
-                          np.zeros((2, 1), dtype=np.int64), np.zeros(n), np.zeros(n))
+    _kernels.run_momentum((qy, qz, rng), np.array([0, 1, 2], dtype=np.int64),
+                          (int(code), 0.1, 0.0, 0.0, linear_flow(0.1, 0.0, 0.0)), (1, 2, 1, 1),
+                          (1.0, 1.0), (np.zeros((2, 2, _kernels.N_OBS)),
+                                       np.zeros((2, 1, 1), dtype=np.int64),
+                                       np.zeros((2, 1), dtype=np.int64),
+                                       np.zeros((2, 1), dtype=np.int64),
+                                       np.zeros((2, 1), dtype=np.int64), np.zeros(n), np.zeros(n)))
     _WARM.add(code)
