@@ -16,6 +16,9 @@ from unittest import mock
 
 import numpy as np
 
+from md.analysis import phases
+from md.analysis.synthetic import pattern_frame
+
 __all__ = ["bench_classifier", "main"]
 
 TARGET_SECONDS = {10_000: 0.020, 100_000: 0.200}
@@ -41,9 +44,6 @@ def bench_classifier(sizes=(10_000, 100_000), pattern: str = "plate+gas", repeat
                      old_repeats: int = 3, delta_fraction: float = 0.17, seed: int = 1) -> list[dict]:
     """Rows {N, box_length, cells_per_side, pattern, old_seconds, new_seconds, speedup,
     target_seconds, label_old, label_new, same} (median seconds per classified frame)."""
-    from md.analysis import phases
-    from md.analysis.synthetic import pattern_frame
-
     rows = []
     for n in sizes:
         # n_dense 0.8 in 35 % of the volume, gas 0.04 elsewhere: 0.306 sigma^-3 on average

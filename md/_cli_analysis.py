@@ -5,6 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from kramers.common import Command, ParameterError, Timer
+from md.errors import BlowUpError
+from md.frame import Frame
+from md.io import read_trajectory
+from md.scene import TABLE1
 
 __all__ = ["RESTITUTION", "FCC_ENERGY", "ANALYZE", "PATTERNS", "COMMANDS"]
 
@@ -149,8 +153,6 @@ def _frames(args):
 
     path = Path(args.trajectory)
     if path.suffix == ".npz":
-        from md.frame import Frame
-
         try:
             d = np.load(path)
             fr = Frame(d["positions"], d["velocities"], float(d["box_length"]),
@@ -161,8 +163,6 @@ def _frames(args):
         except (KeyError, ValueError, OSError) as e:
             raise ParameterError("trajectory", str(path), "an engine final.npz", str(e)) from None
         return [fr]
-    from md.io import read_trajectory
-
     frames = read_trajectory(path, args.format, shear_rate=args.shear_rate)
     if not frames:
         raise ParameterError("trajectory", str(path), "a file with at least one frame")
@@ -321,8 +321,6 @@ def _add_patterns(p):
 
 def _run_patterns(args):
     from md.analysis.patterns import expected_label, montage_from_runs, run_pattern
-    from md.engine import BlowUpError
-    from md.scene import TABLE1
 
     presets = args.presets or [f"table1-{k}" for k in TABLE1]
     rows, failed, first_error = [], [], None

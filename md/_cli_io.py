@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from kramers.common import Command, ParameterError, check_int, scene_from_args
+from md.io import iter_trajectory
 from md.scene import MDScene
 
 __all__ = ["EXPORT_LAMMPS"]
@@ -41,8 +42,6 @@ def _run(args: argparse.Namespace) -> dict:
     frame = None
     source = "deck (create_atoms random + WCA equilibration in LAMMPS)"
     if args.from_file is not None:
-        from md.io import iter_trajectory
-
         for f in iter_trajectory(args.from_file, shear_rate=scene.shear_rate):
             frame = f
         if frame is None:

@@ -38,8 +38,12 @@ from kramers.common import ParameterError, Timer, atomic_savez, atomic_write_jso
 from kramers.common import progress as progress_bar
 from md import _kernels as K
 from md.box import Box, wrap_offset
+from md.checkpoint import load_checkpoint, save_checkpoint
+from md.errors import BlowUpError
 from md.frame import Frame
+from md.io import write_xyz
 from md.neighbors import NeighborList
+from md.observers import BlowUpGuard, CheckpointWriter, Thermo, TrajectoryObserver
 from md.pair import lj_energy
 from md.scene import MDScene
 
@@ -52,17 +56,6 @@ SERIAL_BELOW = 3000
 _OVERLAP_DISTANCE = 0.85  # smallest pair distance accepted after overlap removal [sigma]
 _OVERLAP_MAX_ITER = 5000
 _THERMOSTAT_TAU = 0.5  # Berendsen time constant of the equilibration stage [t0]
-
-
-class BlowUpError(ParameterError):
-    """The run became unstable (NaN, a particle moving more than half the skin in a step, or an
-    energy runaway). Reported as bad input (dt too large for the state), exit status 2."""
-
-    def __init__(self, dt, step, reason, checkpoint=None):
-        self.step, self.reason, self.checkpoint = step, reason, checkpoint
-        where = f"last good checkpoint: {checkpoint}" if checkpoint else "no checkpoint written"
-        super().__init__("dt", dt, "a smaller time step (or a gentler state)",
-                         f"blow-up at sheared step {step}: {reason}; {where}")
 
 
 def block_average(x, nblocks: int = 10) -> tuple[float, float]:
@@ -498,8 +491,6 @@ class Simulation:
 
     def save_checkpoint(self, path) -> Path:
         """Rebuild the list (so a restart sums in the same order) and write the checkpoint."""
-        from md.checkpoint import save_checkpoint
-
         self._ensure_full()
         self.request_rebuild()
         p = save_checkpoint(self, path)
@@ -508,8 +499,6 @@ class Simulation:
 
     @classmethod
     def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
-        from md.checkpoint import load_checkpoint
-
         ck = load_checkpoint(path)
         return cls(ck["scene"], ck["seed"], threads=threads, _restore=ck)
 
@@ -572,8 +561,6 @@ def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,
     the end, final.npz and final.xyz (the last frame), result.json is left to the caller (the
     CLI). Returns the summary dict that ``python -m md run --json`` prints.
     """
-    from md.observers import BlowUpGuard, CheckpointWriter, Thermo, TrajectoryObserver
-
     steps = scene.steps if steps is None else check_int("steps", steps, 0)
     thermo_every = check_int("thermo_every", thermo_every, 1)
     trajectory_every = check_int("trajectory_every", trajectory_every, 0)
@@ -601,12 +588,7 @@ def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,
             box_length=np.float64(fr.box_length), shear_offset=np.float64(fr.shear_offset),
             shear_rate=np.float64(fr.shear_rate), time=np.float64(fr.time),
             step=np.int64(fr.step), ids=fr.ids))
-        try:
-            from md.io import write_xyz
-
-            files["final_xyz"] = str(write_xyz(outdir / "final.xyz", fr))
-        except ImportError:  # pragma: no cover - md.io ships with the toolkit
-            pass
+        files["final_xyz"] = str(write_xyz(outdir / "final.xyz", fr))
         files["checkpoint"] = str(ckpath)
         files["thermo_csv"] = str(outdir / "thermo.csv")
         if trajectory_every:

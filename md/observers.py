@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from kramers.common import atomic_savez, atomic_write_text, check_int
+from md.errors import BlowUpError
+from md.io import TrajectoryWriter
 
 __all__ = ["Thermo", "TrajectoryObserver", "CheckpointWriter", "BlowUpGuard"]
 
@@ -80,8 +82,6 @@ class TrajectoryObserver:
     """Write ``sim.frame()`` every ``every`` steps with :class:`md.io.TrajectoryWriter`."""
 
     def __init__(self, every: int, path, fmt: str | None = None, append: bool = False):
-        from md.io import TrajectoryWriter
-
         self.every = check_int("trajectory_every", every, 1)
         self.writer = TrajectoryWriter(path, fmt=fmt, append=append)
         self.path = self.writer.path
@@ -120,8 +120,6 @@ class BlowUpGuard:
         self.factor = float(factor)
 
     def __call__(self, sim):
-        from md.engine import BlowUpError
-
         K = sim.kinetic_energy() / sim.N
         U = sim.potential_energy() / sim.N
         if not (math.isfinite(K) and math.isfinite(U)):

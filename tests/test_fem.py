@@ -13,7 +13,7 @@ import pytest
 from scipy.linalg import solve_continuous_lyapunov
 from scipy.special import k1
 
-from kramers import fem, forms
+from kramers import analytic, fem, forms
 from kramers.common import ParameterError
 
 
@@ -273,7 +273,6 @@ def test_large_g_with_drag_positive_and_identity():
 
 def test_against_perturbative_solution():
     """FEM - PerturbativeSolution(g, a) is O(g^2 + a^2): halving both quarters the difference."""
-    analytic = pytest.importorskip("kramers.analytic")
     diffs, mdiffs = [], []
     eps = [0.02, 0.01]
     th = np.linspace(0.1, math.pi - 0.1, 7)

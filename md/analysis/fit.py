@@ -43,6 +43,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from kramers.common import ParameterError, check_choice, check_real
+from md.analysis.vdf import rotation_weights
 
 __all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "predicted_vdfs"]
 
@@ -144,8 +145,6 @@ class TracerFit:
                                        self.psi_grad, self.centered)
 
     def rotated(self, n: int, theta, axis: str = "y") -> np.ndarray:
-        from md.analysis.vdf import rotation_weights
-
         return rotation_weights(n, theta, axis) @ self.model_moments(n)
 
     def solution(self):

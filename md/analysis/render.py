@@ -10,6 +10,7 @@ import numpy as np
 
 from kramers.common import ParameterError, atomic_write_bytes
 from md.analysis._common import as_frame
+from md.analysis.phases import density_grid, otsu_threshold
 
 __all__ = ["snapshot", "plot_interface"]
 
@@ -33,16 +34,12 @@ def _save(fig, path):
 def minority_center(frame) -> np.ndarray:
     """Centre (circular mean per axis) of the minority phase of the density grid: the cluster in
     a dilute box, the vacancy in a dense one (Otsu split, md.analysis.phases)."""
-    from md.analysis.phases import density_grid
-
     f = as_frame(frame)
     rho, _, M, _ = density_grid(f)
     return _minority_center(rho, M, f.box_length)
 
 
 def _minority_center(rho, M, L):
-    from md.analysis.phases import otsu_threshold
-
     dense = rho > otsu_threshold(rho)
     mask = dense if dense.mean() <= 0.5 else ~dense
     if not mask.any():
@@ -100,8 +97,6 @@ def _points(f, max_points, rng, centred: bool = True):
     """(positions, the smoothed local density of each particle's cell, centre) from one density
     grid; with ``centred`` the positions are taken from the centre of the minority phase
     (Lees-Edwards wrap), else centre is None; subsampled to ``max_points``."""
-    from md.analysis.phases import density_grid
-
     L = f.box_length
     rho, _, M, _ = density_grid(f)
     idx = np.floor((f.positions + 0.5 * L) / L * M).astype(int) % M

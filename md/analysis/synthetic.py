@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from kramers.common import ParameterError, check_choice, check_real
+from md.analysis._common import tanh_plate
 from md.frame import Frame
 
 __all__ = ["PATTERN_SHAPES", "min_image", "sample_frame", "pattern_frame", "plate_frame"]
@@ -114,8 +115,6 @@ def plate_frame(L: float = 16.0, n_l: float = 0.8, n_g: float = 0.05, h: float =
     plate velocity for every particle and the streaming profile gamma-dot (z - z0) e_y measured
     from the plate centre (the plate is at rest in its own frame, up to plate_velocity).
     """
-    from md.analysis._common import tanh_plate
-
     rng = np.random.default_rng(seed)
     m = rng.poisson(max(n_l, n_g) * L**3)
     r = rng.uniform(-0.5 * L, 0.5 * L, size=(m, 3))
