@@ -9,10 +9,9 @@ a standard error here.
 import numpy as np
 import pytest
 
+from kramers import fem
 from langevin.ensemble import Save, integrate
 from langevin.estimators import histogram_fit
-
-fem = pytest.importorskip("kramers.fem")
 
 P_MIN = 1e-4
 

@@ -368,7 +368,6 @@ def test_sigkill_mid_sweep_loses_nothing_and_rerun_completes(tmp_path):
 # ---- the real engine ------------------------------------------------------------------------
 def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
     """run_point drives md.engine at a tiny size and hands the final frame to the classifier."""
-    pytest.importorskip("md.engine")
     import types
 
     from md.frame import Frame
@@ -401,7 +400,6 @@ def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
 def test_checkpointed_run_continues_after_a_kill(tmp_path, monkeypatch):
     """With checkpoint_every, a run killed mid-way continues from its checkpoint and ends
     bit for bit where an uninterrupted run ends, with the same thermo samples."""
-    pytest.importorskip("md.engine")
     import types
 
     from md.sweep import _simulate_resumable
@@ -435,7 +433,6 @@ def test_checkpointed_run_continues_after_a_kill(tmp_path, monkeypatch):
 
 
 def test_missing_classifier_fails_with_its_message(tmp_path, monkeypatch):
-    pytest.importorskip("md.engine")
     monkeypatch.setitem(sys.modules, "md.analysis.phases", None)
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0,),
                      base=MDScene(N=200, steps=10, equilibration_time=0.1))
@@ -446,7 +443,6 @@ def test_missing_classifier_fails_with_its_message(tmp_path, monkeypatch):
 
 def test_blow_up_is_recorded(tmp_path):
     """A real blow-up of the engine (a time step far too large) becomes a failed record."""
-    pytest.importorskip("md.engine")
     grid = SweepGrid(densities=(0.723,), shear_rates=(1.0,), dissipations=(0.0,), seeds=(0,),
                      base=MDScene(N=300, steps=200, equilibration_time=0.0, dt=0.02, init_temperature=50.0))
     res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
@@ -500,8 +496,6 @@ def test_lammps_decks_round_trip(tmp_path, monkeypatch, cli):
 def test_real_engine_tiny_sweep(tmp_path):
     """The sweep on a real LocalCluster gives what a direct run of the engine and the classifier
     gives for the same scene and seed (the workers run 1 numba thread each, this process more)."""
-    pytest.importorskip("md.engine")
-    pytest.importorskip("md.analysis.phases")
     from md.analysis.phases import classify
     from md.engine import simulate
     from md.frame import Frame
