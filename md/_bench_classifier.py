@@ -10,6 +10,7 @@ by the variants stays, so the baseline is, if anything, faster than the old code
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from unittest import mock
@@ -31,19 +32,28 @@ def _cell_counts_add_at(positions, L, M):
     return counts
 
 
-def _median_seconds(fn, repeats: int) -> float:
-    out = []
+def _median_seconds(fn, repeats: int, budget: float = math.inf) -> tuple[float, float, int]:
+    """(median wall seconds, median CPU seconds, repeats done) of ``fn()``; stops early once
+    ``budget`` seconds are spent (after at least one call)."""
+    wall, cpu = [], []
+    t_start = time.perf_counter()
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        out.append(time.perf_counter() - t)
-    return statistics.median(out)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+        if time.perf_counter() - t_start > budget:
+            break
+    return statistics.median(wall), statistics.median(cpu), len(wall)
 
 
-def bench_classifier(sizes=(10_000, 100_000), pattern: str = "plate+gas", repeats: int = 5,
-                     old_repeats: int = 3, delta_fraction: float = 0.17, seed: int = 1) -> list[dict]:
-    """Rows {N, box_length, cells_per_side, pattern, old_seconds, new_seconds, speedup,
-    target_seconds, label_old, label_new, same} (median seconds per classified frame)."""
+def bench_classifier(sizes=(10_000, 100_000), pattern: str = "plate+gas", repeats: int = 7,
+                     old_repeats: int = 3, old_budget: float = 30.0, delta_fraction: float = 0.17,
+                     seed: int = 1) -> list[dict]:
+    """One row per size: {N, box_length, cells_per_side, pattern, old_seconds, new_seconds,
+    old_cpu_seconds, new_cpu_seconds, speedup, target_seconds, label_old, label_new, same,
+    repeats, old_repeats} (median seconds per classified frame, wall and CPU). The baseline stops
+    repeating once ``old_budget`` seconds are spent."""
     rows = []
     for n in sizes:
         # n_dense 0.8 in 35 % of the volume, gas 0.04 elsewhere: 0.306 sigma^-3 on average
@@ -51,37 +61,43 @@ def bench_classifier(sizes=(10_000, 100_000), pattern: str = "plate+gas", repeat
         f = pattern_frame(pattern, L=L, delta=delta_fraction * L, center=(0.3 * L, 0.1, 0.45 * L),
                           seed=seed)
         new = phases.classify(f)  # warm-up (numba cache load)
-        t_new = _median_seconds(lambda f=f: phases.classify(f), repeats)
+        t_new, c_new, n_new = _median_seconds(lambda f=f: phases.classify(f), repeats)
         with mock.patch.object(phases, "components", phases._components_reference), \
                 mock.patch.object(phases, "_cell_counts", _cell_counts_add_at):
             old = phases.classify(f)
-            t_old = _median_seconds(lambda f=f: phases.classify(f), old_repeats)
+            t_old, c_old, n_old = _median_seconds(lambda f=f: phases.classify(f), old_repeats,
+                                                  old_budget)
         rows.append({"N": f.N, "box_length": L, "cells_per_side": new.details["cells_per_side"],
                      "pattern": pattern, "old_seconds": t_old, "new_seconds": t_new,
+                     "old_cpu_seconds": c_old, "new_cpu_seconds": c_new,
                      "speedup": t_old / t_new, "target_seconds": TARGET_SECONDS.get(n),
                      "label_old": old.label, "label_new": new.label,
-                     "same": old.to_dict() == new.to_dict(), "repeats": repeats,
-                     "old_repeats": old_repeats})
+                     "same": old.to_dict() == new.to_dict(), "repeats": n_new,
+                     "old_repeats": n_old})
     return rows
 
 
 def table(rows: list[dict]) -> str:
     lines = [f"{'N':>7} {'M':>3} {'pattern':>12} {'old [ms]':>9} {'new [ms]':>9} {'speedup':>8} "
-             f"{'target':>7} {'labels':>22} same"]
+             f"{'old cpu':>9} {'new cpu':>8} {'target':>7} {'labels (old/new)':>26} same"]
     for r in rows:
         tgt = f"{r['target_seconds'] * 1e3:.0f}" if r["target_seconds"] else "-"
         lines.append(f"{r['N']:>7} {r['cells_per_side']:>3} {r['pattern']:>12} "
                      f"{r['old_seconds'] * 1e3:>9.1f} {r['new_seconds'] * 1e3:>9.1f} "
-                     f"{r['speedup']:>8.1f} {tgt:>7} {r['label_old'] + '/' + r['label_new']:>22} "
-                     f"{'yes' if r['same'] else 'NO'}")
+                     f"{r['speedup']:>8.1f} {r['old_cpu_seconds'] * 1e3:>9.1f} "
+                     f"{r['new_cpu_seconds'] * 1e3:>8.1f} {tgt:>7} "
+                     f"{r['label_old'] + '/' + r['label_new']:>26} {'yes' if r['same'] else 'NO'}")
     return "\n".join(lines)
 
 
-def main(sizes=(10_000, 100_000), repeats: int = 5, old_repeats: int = 3) -> list[dict]:
+def main(sizes=(10_000, 100_000), patterns=("plate+gas", "cylinder+gas", "droplet+gas"),
+         repeats: int = 7, old_repeats: int = 3, old_budget: float = 30.0) -> list[dict]:
+    """Print the table (milliseconds per frame, medians; 'cpu' = process time) and return rows."""
     rows = []
-    for pattern in ("plate+gas", "cylinder+gas", "droplet+gas"):
-        rows += bench_classifier(sizes, pattern, repeats, old_repeats)
-    print("phase classifier, median seconds per frame (5 variants), old = pure-Python flood fill")
+    for pattern in patterns:
+        rows += bench_classifier(sizes, pattern, repeats, old_repeats, old_budget)
+    print("phase classifier (5 variants per frame): old = pure-Python flood fill, new = compiled "
+          "labelling; medians, wall and CPU milliseconds per frame")
     print(table(rows))
     return rows
 
