@@ -11,6 +11,10 @@ kernels, the engine, the restitution and the FCC code all evaluate these lines:
 
 Cut-offs (the LJ truncation at r_c, the dashpot's Theta) are the caller's: the kernels apply
 them branch-free, the Python code with masks.
+
+numba's on-disk cache is keyed to the file of each cached function, so an edit here does not
+invalidate the compiled force kernels: after changing this file, touch md/_kernels.py (or delete
+md/__pycache__). The force tests compare the kernels with brute-force sums of their own formula.
 """
 
 from __future__ import annotations
