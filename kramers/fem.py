@@ -173,43 +173,56 @@ def ou_covariance(g: float, nu: float) -> np.ndarray:
     return np.array([[1 / nu + g**2 / (2 * nu**3), -g / (2 * nu**2)], [-g / (2 * nu**2), 1 / nu]])
 
 
-def _tail_fraction(R: float, s2: float | None, coulomb: bool = True) -> float:
-    """Mass outside radius R of the radial density ``r exp(-c r - r^2/(2 s2))``, c = 1 with the
-    Coulomb factor, c = 0 without (s2=None: nu = 0)."""
+def _tail_fraction(R: float, s2: float | None, coulomb: bool = True, power: int = 0) -> float:
+    """Weight outside radius R of the radial density ``r^(1 + power) exp(-c r - r^2/(2 s2))``,
+    c = 1 with the Coulomb factor, c = 0 without (s2=None: nu = 0). ``power`` = n gives the
+    share of the moment <|q|^n> carried by |q| > R."""
     from scipy.integrate import quad
 
     c = 1.0 if coulomb else 0.0
 
     def dens(r):
-        return r * math.exp(-c * r - (r * r / (2 * s2) if s2 else 0.0))
+        return r ** (1 + power) * math.exp(-c * r - (r * r / (2 * s2) if s2 else 0.0))
 
     tot = quad(dens, 0, np.inf, limit=200)[0]
     out = quad(dens, R, np.inf, limit=200)[0]
     return out / tot
 
 
-def choose_radius(g: float, nu: float, tol: float, a: float = 0.0) -> float:
-    """R such that the mass outside |q| = R is below ``tol`` (a priori, conservative).
+def choose_radius(g: float, nu: float, tol: float, a: float = 0.0, moment_order: int = 0) -> float:
+    """R such that the mass outside |q| = R, and the share of <|q|^n> outside it for every
+    n <= ``moment_order``, is below ``tol`` (a priori, conservative).
 
     g = 0: the exact radial density r exp(-r - nu r^2/2). nu > 0, g != 0: the isotropic
     Gaussian with the largest variance s2 of the Ornstein-Uhlenbeck covariance, without the
     Coulomb factor (measured: at g = 10, nu = 1 the Coulomb factor exp(-r) does not hold along
     the sheared axis, and a radius that assumed it cut 1% of <q^2>). At nu = 0 and g != 0 there
     is no tail to bound (no steady state): the g = 0 radius is returned and the solver flags
-    the result as truncation dependent.
+    the result as truncation dependent. The tail share grows with n, so n = ``moment_order``
+    decides.
     """
+    n = check_int("moment_order", moment_order, 0, 12)
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
     coulomb = g == 0 or nu == 0
     lo, hi = 1.0, 10.0
-    while _tail_fraction(hi, s2, coulomb) > tol:
+    while _tail_fraction(hi, s2, coulomb, n) > tol:
         hi *= 1.5
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if _tail_fraction(mid, s2, coulomb) > tol:
+        if _tail_fraction(mid, s2, coulomb, n) > tol:
             lo = mid
         else:
             hi = mid
     return max(hi, 6.0)
+
+
+def _ellipse_radius(tol: float, moment_order: int = 0) -> float:
+    """R_x with the Gaussian weight of x = L^-1 q outside |x| = R_x below ``tol``, for the mass
+    and for <|q|^n>, n = ``moment_order``: |q|^n = |x|^n |L e|^n, the angular factor cancels,
+    and the share is the regularized upper incomplete gamma function Q(1 + n/2, R_x^2/2)."""
+    from scipy.special import gammainccinv
+
+    return math.sqrt(2.0 * float(gammainccinv(1.0 + moment_order / 2.0, tol)))
 
 
 def exact_g0(qy, qz, nu: float = 0.0, radius: float = math.inf):
@@ -264,6 +277,8 @@ class FEMSolution:
     domain: str = "disk"
     to_unit: np.ndarray | None = field(default=None, repr=False)  # q -> x with the domain |x| <= rx
     radius_unit: float = math.nan
+    moment_order: int = 2  # the truncation radius holds <|q|^n> for n <= moment_order
+    moment_error: dict = field(default_factory=dict)  # estimated relative errors of the moments
     _qp: Any = field(default=None, repr=False)
     _finder: Any = field(default=None, repr=False)
 
@@ -278,6 +293,11 @@ class FEMSolution:
             fw = (wt * u * b.dx).ravel()
             self._qp = (x.reshape(2, -1), fw)
         return self._qp
+
+    @property
+    def moment_error_max(self) -> float:
+        """Largest estimated relative error of the summary moments (0 without an estimate)."""
+        return max(self.moment_error.values(), default=0.0)
 
     @property
     def mass(self) -> float:
@@ -418,6 +438,7 @@ class FEMSolution:
             "mass": self.mass, "min_f": self.min_f, "max_f": self.max_f, "dofs": self.dofs,
             "seconds": self.seconds, "error_estimate": self.error_estimate,
             "discretization_error": self.discretization_error,
+            "moment_error": self.moment_error, "moment_order": self.moment_order,
             "truncation_error": self.truncation_error, "radius": self.radius,
             "domain": self.domain,
             "boundary_term": self.boundary_term, "identity_residual": self.identity_residual,
@@ -439,17 +460,23 @@ def _graded_edges(half: float, n: int) -> np.ndarray:
 # assembly and solve
 # --------------------------------------------------------------------------------------------
 def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
-    """Assemble (W) with the bordered mass constraint and solve. Returns (basis, u, lambda)."""
-    timings = {}
+    """Assemble (W) and solve it with unit mass. Returns (basis, u, multiplier, timings)."""
     t0 = time.perf_counter()
+    basis, K, m, rhs = _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear)
+    t1 = time.perf_counter()
+    u, lam = _solve_unit_mass(basis, K, m, rhs)
+    return basis, u, lam, {"assemble": t1 - t0, "solve": time.perf_counter() - t1}
+
+
+def _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
+    """The operator K of (W), the weighted mass vector m (mass of f = m . u) and the load."""
     basis = Basis(mesh, _ELEMENTS[order](), intorder=intorder)
     x = np.asarray(basis.global_coordinates())
     D = forms.drift_matrix(g, nu)
     if formulation == "factored":
         C = D - (M if M is not None else 0.0)
         wt = forms.weight(x, M)
-        K = forms.factored_operator.assemble(basis, wt=wt, c00=C[0, 0], c01=C[0, 1],
-                                             c10=C[1, 0], c11=C[1, 1])
+        K = forms.assemble_factored(basis, wt, C)
     else:
         wt = np.ones(x.shape[1:])
         K = forms.plain_operator.assemble(basis, coul=1.0, c00=D[0, 0], c01=D[0, 1],
@@ -461,13 +488,17 @@ def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear
     if s_shear != 0.0:
         s = s + forms.source_shear(x, s_shear)
     rhs = forms.source_load.assemble(basis, s=s) if np.any(s) else np.zeros(basis.N)
-    timings["assemble"] = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    return basis, K, m, rhs
+
+
+def _solve_unit_mass(basis, K, m, rhs):
+    """Solve K u = rhs with m . u = 1 without densifying (returns u and the multiplier).
+
+    The columns of K sum to zero (conservation), so one equation is redundant. Drop the row and
+    column of the dof at q = 0, solve the homogeneous problem with u_0 = 1 and the source
+    problem with u_0 = 0 from one factorisation, then fix the multiple of the homogeneous
+    solution by the mass. The residual of the dropped equation is the multiplier."""
     N = basis.N
-    # unit mass without densifying: the columns of K sum to zero (conservation), so one
-    # equation is redundant. Drop the row and column of the dof at q = 0, solve the homogeneous
-    # problem with u_0 = 1 and the source problem with u_0 = 0 from one factorisation, then fix
-    # the multiple of the homogeneous solution by the mass m . u = 1.
     i0 = int(np.argmin((basis.doflocs**2).sum(0)))
     keep = np.concatenate([np.arange(i0), np.arange(i0 + 1, N)])
     Kc = K.tocsc()
@@ -495,10 +526,7 @@ def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear
         u = u + us - np.dot(m, us) * u
     # the dropped equation holds when the others do (conservation): report its residual
     r = K @ u - rhs
-    lam = float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
-    sol = np.append(u, lam)
-    timings["solve"] = time.perf_counter() - t1
-    return basis, sol[:N], float(sol[N]), timings
+    return u, float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
 
 
 def _sparse_solve(A, B):
@@ -524,7 +552,9 @@ def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
     b = s1.basis
     x = b.mapping.F(b.quadrature[0])
     dx = b.dx
-    f1 = s1.evaluate(x[0], x[1])
+    f1 = np.asarray(b.interpolate(s1.coeffs))  # s1 at its own quadrature points
+    if s1.formulation == "factored":
+        f1 = f1 * forms.weight(x, s1.M)
     ev = s2.evaluate if hasattr(s2, "evaluate") else s2
     f2 = ev(x[0], x[1])
     return float(np.sqrt(np.sum((f1 - f2) ** 2 * dx) / np.sum(f2**2 * dx)))
@@ -541,9 +571,7 @@ def _boundary_data(sol: FEMSolution, intorder: int) -> dict:
         wt = forms.weight(x, sol.M)
         f = wt * u
         # grad f = wt (grad u - (q/|q| + M q) u)
-        r = np.sqrt((x**2).sum(0))
-        Mq = np.einsum("ij,j...->i...", sol.M, x) if sol.M is not None else 0.0
-        gf = wt * (ug - (x / r + Mq) * u)
+        gf = wt * (ug - forms.grad_phi(x, sol.M) * u)
     else:
         f = u
         gf = ug
@@ -580,7 +608,51 @@ def _second_moment_identity(sol: FEMSolution, B: float) -> tuple[float, float]:
 # --------------------------------------------------------------------------------------------
 # public entry
 # --------------------------------------------------------------------------------------------
-_DEFAULTS = {"order": 4, "h_max": 1.0, "h_min": 2e-3, "grading": 0.4}
+# Convergence exponent k of the relative L2 error in the number of dofs, e ~ N^-k, when all
+# spacings of the graded mesh are scaled together (factored form). Asymptotically (p + 1)/2; P4
+# measured 2.6 ... 4 at (g, nu) = (0.5, 1), (1, 1), (2, 1) between 3e3 and 3e4 dofs (docs/fem.md).
+_RATE = {1: 1.0, 2: 1.5, 3: 2.0, 4: 3.0}
+# moments are linear functionals of f: their error falls like h^(2p) = N^-p (superconvergence;
+# measured faster still at (1, 1), P4: <q^2> 7e-8 -> 8e-10 for twice the dofs)
+_MOMENT_RATE = {1: 1.0, 2: 2.0, 3: 3.0, 4: 4.0}
+# relative L2 error at scale 1 measured at (g, nu) = (1, 1): only sets the first mesh for a tol
+_ERR_AT_SCALE1 = {1: 1e-3, 2: 1e-6, 3: 1e-7, 4: 7e-9}
+_STEP = 1.5  # the coarse solution of the error estimate has all spacings 1.5 times larger
+_TRUNCATION_SHARE = 0.1  # the radius leaves this share of tol to the truncation
+
+
+@dataclass
+class _Setup:
+    """The validated parameters of one :func:`solve` call and the model choices made from them."""
+
+    g: float
+    nu: float
+    a: float
+    shear_source: float
+    tol: float
+    order: int
+    formulation: str
+    mesh_kind: str
+    intorder: int
+    M: np.ndarray | None
+    model: str
+    domain: str
+    radius: float
+    auto_radius: bool
+    radius_unit: float  # R_x of the ellipse q.Sigma^-1 q <= R_x^2 (nan on the disk)
+    L: np.ndarray | None  # q = L x on the ellipse
+    h_max: float
+    h_min: float
+    grading: float
+    tail: float
+    refine: int
+    scale0: float
+    s2: float | None
+    estimate: bool
+    adapt: bool
+    max_dofs: int
+    study_radius: bool
+    moment_order: int
 
 
 def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
@@ -589,16 +661,18 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
           grading: float = 0.3, intorder: int | None = None, weight: str = "auto",
           estimate: bool = True, adapt: bool = True, max_dofs: int = 150_000,
           study_radius: bool = True, refine: int = 0, shear_source: float = 0.0,
-          tail: float | None = None, domain: str = "auto") -> FEMSolution:
+          tail: float | None = None, domain: str = "auto",
+          moment_order: int = 2) -> FEMSolution:
     """Solve the steady Kramers equation in q-units; see the module docstring.
 
     Parameters: shear ``g`` (any sign; negative g is the mirror image q_y -> -q_y), drag
     ``nu >= 0``, gradient source strength ``a`` (paper's first-order eps source, App. A),
-    target relative L2 error ``tol`` (also the truncated mass allowed), disk ``radius``
-    (default: from the tail), element ``order`` 1..4, ``formulation`` "factored" or "plain",
-    ``mesh`` "graded" or "uniform" with spacing ``h_max`` (near q = 0: ``h_min``, growing by
-    ``grading``), quadrature ``intorder`` (default max(2 order, 6), + 4 with a source or on
-    the ellipse), ``weight`` "auto" or "ou"
+    target relative error ``tol`` of f (L2) and of the reported moments, disk ``radius``
+    (default: from the tail, so that the truncated share of the mass and of <|q|^n>,
+    n <= ``moment_order``, is below tol/10), element ``order`` 1..4, ``formulation`` "factored"
+    or "plain", ``mesh`` "graded" or "uniform" with spacing ``h_max`` (near q = 0: ``h_min``,
+    growing by ``grading``; default: chosen from tol), quadrature ``intorder`` (default
+    max(2 order, 6), + 4 with a source or on the ellipse), ``weight`` "auto" or "ou"
     (M = Sigma^-1 of the Ornstein-Uhlenbeck part when nu > 0; measured 10-50x smaller errors
     than M = nu I at g = nu = 1, docs/fem.md), "iso" (M = nu I) or "none" (M = 0).
     ``domain``: "disk" (|q| <= R), "ellipse" (q.Sigma^-1 q <= R_x^2, the level set of the
@@ -611,12 +685,32 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     produced negative values ~1e-7 max f at (1, 1)).
     ``shear_source``: strength b of the order-shear source S_g (kramers.forms.source_shear),
     so that at g = 0 the exact solution is f00 + b f_2^(1,0) sin 2 theta.
-    ``estimate``: also solve with order - 1 on the same mesh (order 1: once refined mesh)
-    and report the difference as the discretization error estimate; ``adapt``: refine h until
-    the estimate is below tol (up to ``max_dofs``).
+    ``estimate``: also solve on a mesh with all spacings 1.5 times larger and estimate the
+    error of the returned solution from the difference (:func:`_estimate_error`); ``adapt``:
+    refine until the estimate is below tol (up to ``max_dofs``).
     """
     t_start = time.perf_counter()
+    st = _setup(g=g, nu=nu, a=a, tol=tol, radius=radius, order=order, formulation=formulation,
+                mesh=mesh, h_max=h_max, h_min=h_min, grading=grading, intorder=intorder,
+                weight=weight, estimate=estimate, adapt=adapt, max_dofs=max_dofs,
+                study_radius=study_radius, refine=refine, shear_source=shear_source, tail=tail,
+                domain=domain, moment_order=moment_order)
+    sol, target, big = _adaptive_solve(st)
+    _finish(st, sol, target, big)
+    sol.seconds = time.perf_counter() - t_start
+    sol.timings["total"] = sol.seconds
+    if not sol.converged:
+        warnings.warn("kramers.fem.solve: " + sol.message, RuntimeWarning, stacklevel=2)
+    return sol
+
+
+# ---- setup: validation and model choice ------------------------------------------------------
+def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, grading, intorder,
+           weight, estimate, adapt, max_dofs, study_radius, refine, shear_source, tail, domain,
+           moment_order) -> _Setup:
     g = check_real("g", g)
+    if abs(g) > 200:
+        raise ParameterError("g", g, "|g| <= 200")
     nu = check_real("nu", nu, 0.0)
     a = check_real("a", a)
     shear_source = check_real("shear_source", shear_source)
@@ -625,167 +719,253 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
     mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
     weight = check_choice("weight", weight, ("auto", "iso", "ou", "none"))
+    max_dofs = check_int("max_dofs", max_dofs, 100)
+    moment_order = check_int("moment_order", moment_order, 0, 12)
+    domain = _choose_domain(domain, g, nu, formulation)
+    if intorder is None:  # sources are not smooth at q = 0; the ellipse's elements are long
+        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md)
+        intorder = max(2 * order, 6) + (4 if hard else 0)
+    intorder = check_int("intorder", intorder, 1, 40)
+    R, Rx, L = _choose_radius(domain, radius, g, nu, tol, moment_order)
+    scale0 = 1.0 if h_max is not None else _first_scale(order, tol)
+    if g == 0 and a == 0 and shear_source == 0 and formulation == "factored" and h_max is None:
+        scale0 = max(scale0, 1.0)  # u = const is in every space: only quadrature errs
+    h_max = _default_h(g, nu, order, tol) if h_max is None else h_max
+    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    if h_max > R / 2 and domain == "disk":
+        raise ParameterError("h_max", h_max, f"<= radius/2 = {R / 2:g}",
+                             "mesh too coarse to mean anything")
+    if tail is None:  # coarsen the tail only where it is diffusive (measured: docs/fem.md)
+        mild = g == 0 or (nu > 0 and abs(g) <= 2 * nu)
+        tail = 0.5 / (order + 1) if formulation == "factored" and mild else 0.0
+    return _Setup(
+        g=g, nu=nu, a=a, shear_source=shear_source, tol=tol, order=order,
+        formulation=formulation, mesh_kind=mesh_kind, intorder=intorder,
+        M=_choose_weight(formulation, weight, g, nu), model=_model_name(g, nu, a),
+        domain=domain, radius=R, auto_radius=radius is None, radius_unit=Rx, L=L,
+        h_max=h_max, h_min=check_real("h_min", h_min, 0.0, lo_open=True),
+        grading=check_real("grading", grading, 0.0, lo_open=True),
+        tail=check_real("tail", tail, 0.0, 2.0), refine=check_int("refine", refine, 0, 4),
+        scale0=scale0, s2=float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None,
+        estimate=bool(estimate), adapt=bool(adapt), max_dofs=max_dofs,
+        study_radius=bool(study_radius), moment_order=moment_order)
 
-    check_int("max_dofs", max_dofs, 100)
-    if abs(g) > 200:
-        raise ParameterError("g", g, "|g| <= 200")
+
+def _choose_domain(domain: str, g: float, nu: float, formulation: str) -> str:
     domain = check_choice("domain", domain, ("auto", "disk", "ellipse"))
     if domain == "auto":
         domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu and formulation == "factored") else "disk"
     if domain == "ellipse" and nu == 0:
         raise ParameterError("domain", domain, "disk when nu = 0 (no Gaussian tail)")
-    if intorder is None:  # sources are not smooth at q = 0; the ellipse's elements are long
-        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md)
-        intorder = max(2 * order, 6) + (4 if hard else 0)
-    intorder = check_int("intorder", intorder, 1, 40)
-    auto_r = radius is None
-    L = Linv = None
-    if domain == "ellipse":
-        Sig = ou_covariance(g, nu)
-        L = np.linalg.cholesky(Sig)
-        Linv = np.linalg.inv(L)
-        lam_max = float(np.linalg.eigvalsh(Sig).max())
-    if auto_r:
-        if domain == "ellipse":  # standard 2D normal in x = L^-1 q: P(|x| > Rx) = exp(-Rx^2/2)
-            Rx = math.sqrt(2 * math.log(10.0 / tol))
-            R = Rx * math.sqrt(lam_max)
-        else:
-            R = choose_radius(g, nu, tol / 10)
+    return domain
+
+
+def _choose_radius(domain, radius, g, nu, tol, moment_order):
+    """(R, R_x, L): the radius (semi-major axis on the ellipse), and on the ellipse R_x and the
+    Cholesky factor L of Sigma (q = L x maps |x| <= R_x onto the domain)."""
+    share = _TRUNCATION_SHARE * tol
+    if domain == "disk":
+        if radius is None:
+            return choose_radius(g, nu, share, moment_order=moment_order), math.nan, None
+        return check_real("radius", radius, 1.0, 2000.0), math.nan, None
+    Sig = ou_covariance(g, nu)
+    lam_max = float(np.linalg.eigvalsh(Sig).max())
+    if radius is None:  # standard 2D normal in x = L^-1 q
+        Rx = _ellipse_radius(share, moment_order)
+        R = Rx * math.sqrt(lam_max)
     else:
         R = check_real("radius", radius, 1.0, 2000.0)
-        if domain == "ellipse":
-            Rx = R / math.sqrt(lam_max)
-    if h_max is None:
-        h_max = _default_h(g, nu, order, tol)
-    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
-    if h_max > R / 2 and domain == "disk":
-        raise ParameterError("h_max", h_max, f"<= radius/2 = {R / 2:g}",
-                             "mesh too coarse to mean anything")
-    h_max = min(h_max, R / 4) if domain == "disk" else h_max
+        Rx = R / math.sqrt(lam_max)
+    return R, Rx, np.linalg.cholesky(Sig)
 
-    M = None
-    if formulation == "factored" and weight != "none":
-        if nu > 0 and weight in ("ou", "auto"):
-            M = np.linalg.inv(ou_covariance(g, nu))
-        elif nu > 0:
-            M = nu * np.eye(2)
-    model = _model_name(g, nu, a)
 
-    s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
-    if tail is None:  # coarsen the tail only where it is diffusive (measured: docs/fem.md)
-        mild = g == 0 or (nu > 0 and abs(g) <= 2 * nu)
-        tail = 0.5 / (order + 1) if formulation == "factored" and mild else 0.0
-    tail_rate = check_real("tail", tail, 0.0, 2.0)
-
-    def one(h, refine_extra=0, p=order, rad=R):
-        if domain == "ellipse":
-            rx = Rx * rad / R
-            msh = disk_mesh(rx, h_max=min(h, rx / 4), h_min=h_min, grading=grading,
-                            kind=mesh_kind, refine=refine + refine_extra, tail=tail_rate, s2=1.0)
-            msh = MeshTri(np.ascontiguousarray(L @ msh.p), msh.t)
-        else:
-            msh = disk_mesh(rad, h_max=h, h_min=h_min, grading=grading, kind=mesh_kind,
-                            refine=refine + refine_extra, tail=tail_rate, s2=s2)
-        if msh.t.shape[1] < 8:
-            raise ParameterError("h_max", h, f"< {rad / 2:g}", "mesh too coarse to mean anything")
-        basis, u, lam, tm = _assemble_and_solve(msh, p, g, nu, a, formulation, M, intorder,
-                                                 shear_source)
-        s = FEMSolution(g=g, nu=nu, a=a, radius=rad, order=p, formulation=formulation, mesh=msh,
-                        basis=basis, coeffs=u, M=M, dofs=basis.N, multiplier=lam, model=model,
-                        timings=tm, shear_source=shear_source, domain=domain)
-        if domain == "ellipse":
-            s.to_unit, s.radius_unit = Linv, Rx * rad / R
-        return s
-
-    h = h_max
-    sol = one(h)
-    est = math.nan
-    target = tol
-    big = None
-    if nu == 0 and g != 0 and study_radius:
-        # no steady state: the answer moves with R by far more than tol; spend dofs only down
-        # to 1% of that truncation effect
-        big = one(h, rad=1.5 * R)
-        q1, q2 = sol.summary_moments()["mean_q2"], big.summary_moments()["mean_q2"]
-        target = max(tol, 0.01 * abs(q2 - q1) / abs(q1))
-    while True:
-        if estimate:
-            if order > 1:
-                low = FEMSolution(g=g, nu=nu, a=a, radius=R, order=order - 1,
-                                  formulation=formulation, mesh=sol.mesh,
-                                  basis=None, coeffs=None, M=M)
-                basis, u, lam, _ = _assemble_and_solve(sol.mesh, order - 1, g, nu, a, formulation,
-                                                       M, intorder, shear_source)
-                low.basis, low.coeffs = basis, u
-            else:
-                low = sol
-                sol = one(h, refine_extra=1)
-            est = relative_l2_difference(sol, low)
-        if not (estimate and adapt) or est <= target / 2 or not math.isfinite(est):
-            break
-        if sol.dofs * 2.2 > max_dofs:
-            break
-        h = h / 1.5
-        sol = one(h)
-    sol.discretization_error = est
-
-    bd = _boundary_data(sol, intorder)
-    sol.boundary_term = bd["B"]
-    sol.identity_residual, _ = _second_moment_identity(sol, bd["B"])
-    # a posteriori truncated mass: the boundary density times the local decay length
-    decay = 1.0 / (1.0 + (R / s2 if s2 else 0.0))
-    sol.truncation_error = bd["circle_integral_f"] * decay
-    sol.boundary = {"circle_integral_f": bd["circle_integral_f"], "max_f": bd["max_f"],
-                    "normal_flux_l1": bd["normal_flux_l1"]}
-    sol.error_estimate = float(np.nansum([est, sol.truncation_error]))
-    sol.steady, sol.steady_reason = True, "nu > 0: well posed for every g" if nu > 0 else \
-        "g = 0: the exact steady state exp(-|q|)/(2 pi) is normalizable"
-    if nu == 0 and g != 0:
-        sol.steady = False
-        sol.steady_reason = ("nu = 0 and g != 0: the untruncated model has no steady state "
-                             "(bounded Coulomb friction cannot hold the linear shear at large |q|); "
-                             "this density is a property of the disk |q| <= R")
-        if study_radius:
-            big = big if big is not None else one(h, rad=1.5 * R)
-            bb = _boundary_data(big, intorder)
-            m1, m2 = sol.summary_moments(), big.summary_moments()
-            rel = abs(m2["mean_q2"] - m1["mean_q2"]) / abs(m1["mean_q2"])
-            sol.radius_study = [
-                {"radius": R, **m1, "boundary_max_f": bd["max_f"],
-                 "circle_integral_f": bd["circle_integral_f"]},
-                {"radius": 1.5 * R, **m2, "boundary_max_f": bb["max_f"],
-                 "circle_integral_f": bb["circle_integral_f"]},
-            ]
-            sol.steady_reason += (f"; <q^2> changes by {rel:.2e} (relative) from R = {R:g} to "
-                                  f"{1.5 * R:g}, boundary term R oint f = {bd['B']:.3e}")
-            sol.truncation_error = max(sol.truncation_error, rel)
-            sol.error_estimate = float(np.nansum([est, sol.truncation_error]))
-    sol.seconds = time.perf_counter() - t_start
-    sol.timings["total"] = sol.seconds
-    msgs = []
-    if estimate and math.isfinite(est) and est > target:
-        msgs.append(f"discretization error estimate {est:.2e} > tol {target:.1e} with {sol.dofs} "
-                    f"dofs: raise max_dofs, lower h_max or raise order (<= 4)")
-    if sol.steady and sol.truncation_error > tol:
-        msgs.append(f"truncated mass {sol.truncation_error:.2e} > tol: increase radius"
-                    + ("" if auto_r else " (or leave it to be chosen from the tail)"))
-    fv = sol._nodal_and_qp_values()
-    fmax, fmin = float(fv.max()), float(fv.min())
-    if a == 0 and shear_source == 0 and fmin < -1e-10 * fmax:
-        msgs.append(f"min f = {fmin:.2e} < -1e-10 max f: spurious oscillations; refine the mesh")
-    if msgs:
-        sol.converged = False
-        sol.message = "; ".join(msgs)
-        warnings.warn("kramers.fem.solve: " + sol.message, RuntimeWarning, stacklevel=2)
-    return sol
+def _choose_weight(formulation: str, weight: str, g: float, nu: float) -> np.ndarray | None:
+    """M of the factored weight exp(-|q| - q.M q/2); None for M = 0 or the plain form."""
+    if formulation != "factored" or weight == "none" or nu == 0:
+        return None
+    if weight in ("ou", "auto"):
+        return np.linalg.inv(ou_covariance(g, nu))
+    return nu * np.eye(2)
 
 
 def _default_h(g: float, nu: float, order: int, tol: float) -> float:
-    """Starting spacing far from q = 0 (measured, docs/fem.md): coarser for higher order."""
+    """Spacing far from q = 0 at scale 1 (measured, docs/fem.md): coarser for higher order."""
     base = {1: 0.25, 2: 0.4, 3: 0.6, 4: 0.7}[order]
     if abs(g) > 1:
         base /= min(4.0, math.sqrt(abs(g)))
     return base
+
+
+def _first_scale(order: int, tol: float) -> float:
+    """The mesh scale expected to give an error of 0.3 tol at (g, nu) = (1, 1)."""
+    s = (0.3 * tol / _ERR_AT_SCALE1[order]) ** (1.0 / (2 * _RATE[order]))
+    return min(max(s, 0.3), 1.5)  # above 1.5 the coarse mesh of the estimate stops coarsening
+
+
+# ---- domain and mesh -------------------------------------------------------------------------
+def _mesh_at(st: _Setup, scale: float, rad: float) -> MeshTri:
+    """The mesh of the domain of radius ``rad`` with all spacings (but h_min) times ``scale``."""
+    h = st.h_max * scale
+    grading = min(0.7, st.grading * scale)
+    kw = dict(h_min=st.h_min, grading=grading, kind=st.mesh_kind, refine=st.refine, tail=st.tail)
+    if st.domain == "ellipse":
+        rx = st.radius_unit * rad / st.radius
+        msh = disk_mesh(rx, h_max=min(h, rx / 4), s2=1.0, **kw)
+        return MeshTri(np.ascontiguousarray(st.L @ msh.p), msh.t)
+    return disk_mesh(rad, h_max=min(h, rad / 4), s2=st.s2, **kw)
+
+
+def _level(st: _Setup, scale: float, rad: float | None = None) -> FEMSolution:
+    """Mesh, assemble and solve at one mesh scale: an FEMSolution without error estimates."""
+    rad = st.radius if rad is None else rad
+    msh = _mesh_at(st, scale, rad)
+    if msh.t.shape[1] < 8:
+        raise ParameterError("h_max", st.h_max * scale, f"< {rad / 2:g}",
+                             "mesh too coarse to mean anything")
+    basis, u, lam, tm = _assemble_and_solve(msh, st.order, st.g, st.nu, st.a, st.formulation,
+                                            st.M, st.intorder, st.shear_source)
+    s = FEMSolution(g=st.g, nu=st.nu, a=st.a, radius=rad, order=st.order,
+                    formulation=st.formulation, mesh=msh, basis=basis, coeffs=u, M=st.M,
+                    dofs=basis.N, multiplier=lam, model=st.model, timings=tm,
+                    shear_source=st.shear_source, domain=st.domain, moment_order=st.moment_order)
+    if st.domain == "ellipse":
+        s.to_unit, s.radius_unit = np.linalg.inv(st.L), st.radius_unit * rad / st.radius
+    return s
+
+
+# ---- adaptive loop and error estimate ----------------------------------------------------------
+def _adaptive_solve(st: _Setup):
+    """Solve at the first scale and, with ``estimate``, once more 1.5 times coarser; while the
+    estimate exceeds the target, go to the scale predicted from it (e ~ N^-k). Returns the
+    finest solution (its estimates set), the target and, at nu = 0 != g, the solve at 1.5 R."""
+    s = st.scale0
+    fine = _level(st, s)
+    target, big = st.tol, None
+    if st.nu == 0 and st.g != 0 and st.study_radius:
+        # no steady state: the answer moves with R by far more than tol; spend dofs only down
+        # to 1% of that truncation effect
+        big = _level(st, s, rad=1.5 * st.radius)
+        q1, q2 = fine.summary_moments()["mean_q2"], big.summary_moments()["mean_q2"]
+        target = max(st.tol, 0.01 * abs(q2 - q1) / abs(q1))
+    if not st.estimate:
+        return fine, target, big
+    coarse = _level(st, s * _STEP)
+    # what the truncation leaves of the target (a posteriori; it hardly depends on the mesh)
+    trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None else 0
+    accept = max(target - trunc, 0.5 * target)
+    while True:
+        _estimate_error(fine, coarse)
+        err = max(fine.discretization_error, fine.moment_error_max)
+        if not st.adapt or not err > accept:
+            break
+        s_new = _next_scale(s, err, accept, fine.dofs, st.max_dofs, st.order)
+        if s_new is None:
+            break
+        nxt = _level(st, s_new)
+        if nxt.dofs < 1.1 * fine.dofs:  # the mesh no longer changes with the scale
+            break
+        coarse, fine, s = fine, nxt, s_new
+    return fine, target, big
+
+
+def _next_scale(s, err, accept, dofs, max_dofs, order):
+    """The scale expected to give 0.6 of the accepted error, at most a factor 2 finer (4x the
+    dofs); None when even that would exceed max_dofs by too much to be worth a step."""
+    f = (0.6 * accept / err) ** (1.0 / (2 * _RATE[order]))
+    f = min(max(f, 0.5), 0.85)
+    if dofs / f**2 > max_dofs:
+        f = math.sqrt(dofs / max_dofs)
+        if f > 0.9:
+            return None
+    return s * f
+
+
+def _estimate_error(fine: FEMSolution, coarse: FEMSolution) -> None:
+    """Richardson estimate of the error of ``fine`` from its difference to ``coarse``.
+
+    With e ~ N^-k (k = _RATE[order], _MOMENT_RATE for moments) the two errors have the ratio
+    r = (N_c/N_f)^k, the difference is d ~ e_c - e_f = e_f (1 - r)/r, so ``e_f = d r/(1 - r)``. Applied to the
+    relative L2 norm of f (``discretization_error``) and to each summary moment
+    (``moment_error``: relative; <q_y q_z> relative to <q^2>, since it vanishes at g = 0)."""
+    def factor(k):
+        r = (coarse.dofs / fine.dofs) ** k
+        return r / (1 - r) if r < 1 else math.nan
+
+    fine.discretization_error = relative_l2_difference(fine, coarse) * factor(_RATE[fine.order])
+    fac = factor(_MOMENT_RATE[fine.order])
+    mf, mc = fine.summary_moments(), coarse.summary_moments()
+    ref = {"mean_abs_q": mf["mean_abs_q"], "mean_q2": mf["mean_q2"], "mean_qy_qz": mf["mean_q2"]}
+    fine.moment_error = {k: abs(mf[k] - mc[k]) * fac / max(abs(v), 1e-300) for k, v in ref.items()}
+    fine.timings["coarse_dofs"] = coarse.dofs
+
+
+# ---- result: boundary, identity, truncation, steady state, messages --------------------------
+def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None) -> None:
+    bd = _boundary_data(sol, st.intorder)
+    sol.boundary_term = bd["B"]
+    sol.identity_residual, _ = _second_moment_identity(sol, bd["B"])
+    sol.boundary = {"circle_integral_f": bd["circle_integral_f"], "max_f": bd["max_f"],
+                    "normal_flux_l1": bd["normal_flux_l1"]}
+    sol.truncation_error = _truncation_estimate(sol, st, bd)
+    sol.steady, sol.steady_reason = True, "nu > 0: well posed for every g" if st.nu > 0 else \
+        "g = 0: the exact steady state exp(-|q|)/(2 pi) is normalizable"
+    if st.nu == 0 and st.g != 0:
+        _no_steady_state(st, sol, bd, big)
+    est = sol.discretization_error
+    sol.error_estimate = float(np.nansum([max(est, sol.moment_error_max), sol.truncation_error]))
+    msgs = []
+    if st.estimate and math.isfinite(est) and max(est, sol.moment_error_max) > target:
+        msgs.append(f"discretization error estimate {max(est, sol.moment_error_max):.2e} > tol "
+                    f"{target:.1e} with {sol.dofs} dofs: raise max_dofs, lower h_max or raise "
+                    f"order (<= 4)")
+    if sol.steady and sol.truncation_error > st.tol:
+        msgs.append(f"truncated mass {sol.truncation_error:.2e} > tol: increase radius"
+                    + ("" if st.auto_radius else " (or leave it to be chosen from the tail)"))
+    fv = sol._nodal_and_qp_values()
+    fmax, fmin = float(fv.max()), float(fv.min())
+    floor = max(1e-10, 0.1 * st.tol)  # negative values below the accuracy asked for are noise
+    if st.a == 0 and st.shear_source == 0 and fmin < -floor * fmax:
+        msgs.append(f"min f = {fmin:.2e} < -{floor:.0e} max f: spurious oscillations; refine the "
+                    "mesh")
+    if msgs:
+        sol.converged = False
+        sol.message = "; ".join(msgs)
+
+
+def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> float:
+    """A posteriori truncated share: the boundary density times the local decay length (mass),
+    and that times R^n / <|q|^n> for the highest moment reported (n = moment_order)."""
+    decay = 1.0 / (1.0 + (sol.radius / st.s2 if st.s2 else 0.0))
+    mass = bd["circle_integral_f"] * decay
+    n = st.moment_order
+    if n == 0:
+        return mass
+    x, fw = sol._quad()
+    mn = float(np.dot(fw, np.sqrt((x**2).sum(0)) ** n))
+    return max(mass, mass * sol.radius**n / max(mn, 1e-300))
+
+
+def _no_steady_state(st: _Setup, sol: FEMSolution, bd: dict, big: FEMSolution | None) -> None:
+    """nu = 0, g != 0: flag the result and compare with the solve at 1.5 R."""
+    R = sol.radius
+    sol.steady = False
+    sol.steady_reason = ("nu = 0 and g != 0: the untruncated model has no steady state "
+                         "(bounded Coulomb friction cannot hold the linear shear at large |q|); "
+                         "this density is a property of the disk |q| <= R")
+    if not st.study_radius:
+        return
+    bb = _boundary_data(big, st.intorder)
+    m1, m2 = sol.summary_moments(), big.summary_moments()
+    rel = abs(m2["mean_q2"] - m1["mean_q2"]) / abs(m1["mean_q2"])
+    sol.radius_study = [
+        {"radius": R, **m1, "boundary_max_f": bd["max_f"],
+         "circle_integral_f": bd["circle_integral_f"]},
+        {"radius": 1.5 * R, **m2, "boundary_max_f": bb["max_f"],
+         "circle_integral_f": bb["circle_integral_f"]},
+    ]
+    sol.steady_reason += (f"; <q^2> changes by {rel:.2e} (relative) from R = {R:g} to "
+                          f"{1.5 * R:g}, boundary term R oint f = {bd['B']:.3e}")
+    sol.truncation_error = max(sol.truncation_error, rel)
 
 
 def _model_name(g: float, nu: float, a: float) -> str:
