@@ -20,6 +20,9 @@ def _add_solve(p):
     p.add_argument("--formulation", default="factored", help="factored (default) or plain")
     p.add_argument("--mesh", default="graded", help="graded (default) or uniform")
     p.add_argument("--h-max", type=float, default=None, help="largest element size")
+    p.add_argument("--moment-order", type=int, default=2,
+                   help="highest moment <|q|^n> whose truncated share must be below tol/10, so that "
+                        "the moments meet tol (default 2: the moments printed)")
 
 
 def _run_solve(args):
@@ -29,7 +32,7 @@ def _run_solve(args):
         warnings.simplefilter("always", RuntimeWarning)
         sol = fem.solve(g=args.g, nu=args.nu, a=args.a, tol=args.tol, radius=args.radius,
                         order=args.order, formulation=args.formulation, mesh=args.mesh,
-                        h_max=args.h_max)
+                        h_max=args.h_max, moment_order=args.moment_order)
     d = sol.to_dict()
     timings = d.pop("timings")
     d["warnings"] = [str(w.message) for w in caught]
@@ -48,7 +51,8 @@ def _text_solve(r):
         f"{r['seconds']:.3f} s)",
         f"radius {r['radius']:.4g}   mass {r['mass']:.15f}   min f {r['min_f']:.3e}",
         f"error estimate {r['error_estimate']:.3e} (discretization "
-        f"{r['discretization_error']:.3e}, truncation {r['truncation_error']:.3e})",
+        f"{r['discretization_error']:.3e}, moments {max(r['moment_error'].values(), default=0):.1e}, "
+        f"truncation {r['truncation_error']:.3e})",
         f"<|q|> = {m['mean_abs_q']:.10g}   <q^2> = {m['mean_q2']:.10g}   "
         f"<q_y q_z> = {m['mean_qy_qz']:.10g}",
         f"identity <|q|> + nu <q^2> + g <q_y q_z> = 2 - B:  B = {r['boundary_term']:.3e}, "

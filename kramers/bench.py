@@ -1,11 +1,18 @@
 """``python -m kramers bench``: speed against error of the finite-element methods (docs/fem.md).
 
-For (g, nu) = (0, 0), (1, 1), (10, 1) every method runs on a sequence of meshes; the relative
-L2 error of f is measured against the closed form exp(-|q|)/Z on the same disk (g = 0) or a much
-finer factored P4 solve on the same domain (whose own distance to a second fine solve is printed
-as its accuracy), and the wall time of the bare solve (no error estimate, no adaptation; best
-of two runs below one second) is recorded. The naive baseline, uniform P1 on the disk with the
-plain f formulation, runs in the same process, so the speed ratios are side by side.
+For (g, nu) = (0, 0), (1, 1), (10, 1):
+
+* **the path users call**: ``fem.solve(g, nu, tol=t)`` with everything chosen by the solver
+  (radius, mesh, adaptation, error estimate) for each requested tol; printed are the wall time,
+  the dofs, the true relative L2 error of f, the solver's own estimate and their ratio, and
+  the largest true relative error of <|q|>, <q^2>, <q_y q_z>;
+* **the methods on fixed meshes** (no estimate, no adaptation; best of two runs below one
+  second), among them the naive baseline, uniform P1 on the disk with the plain f formulation.
+
+The true error is measured against the closed form exp(-|q|)/Z (g = 0; the moments against
+the untruncated 2, 6, 0) or a much finer factored P4 solve on a larger domain (whose own
+distance to a second fine solve is printed as its accuracy). Everything runs in one process,
+so the speed ratios against the baseline are side by side.
 """
 
 from __future__ import annotations
@@ -17,9 +24,13 @@ import warnings
 from kramers import fem
 from kramers.common import atomic_write_bytes
 
-__all__ = ["run", "METHODS", "CASES"]
+__all__ = ["run", "METHODS", "CASES", "TOLS"]
 
 CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
+# tolerances asked of solve(tol=...) per case; at (10, 1) the reference is good to ~5e-5 only
+TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
+        (10.0, 1.0): (1e-2, 1e-3)}
+_MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
 
 # name -> (solve keywords, list of mesh scales); scales multiply h_max (uniform) or both
 # h_max and grading (graded)
@@ -59,6 +70,30 @@ def _timed_solve(g, nu, radius, domain, kw):
     return sol, best
 
 
+def _tol_row(g, nu, tol, ref, ref_moments) -> dict:
+    """solve(g, nu, tol=tol) as a user calls it: time (best of two below one second), dofs,
+    the true error beside the solver's estimate, and the true relative error of the moments."""
+    best, s = math.inf, None
+    for _ in range(2):
+        t0 = time.perf_counter()
+        sol = fem.solve(g=g, nu=nu, tol=tol)
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, s = dt, sol
+        if dt > 1.0:
+            break
+    err = fem.relative_l2_difference(s, ref)
+    m = s.summary_moments()
+    merr = math.nan
+    if ref_moments is not None:  # <q_y q_z> relative to <q^2> (it vanishes at g = 0)
+        merr = max(abs(m[k] - ref_moments[k]) / abs(ref_moments["mean_q2" if k == "mean_qy_qz"
+                                                                  else k]) for k in _MOMENTS)
+    return {"g": g, "nu": nu, "method": f"solve(tol={tol:.0e})", "scale": math.nan,
+            "dofs": int(s.dofs), "seconds": best, "error": err, "tol": tol,
+            "estimate": s.error_estimate, "moment_error": merr, "converged": s.converged,
+            "min_f_over_max": s.min_f / s.max_f, "note": "" if s.converged else "not converged"}
+
+
 def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
     rows, summary = [], {}
     with warnings.catch_warnings():
@@ -67,11 +102,13 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
             # factored methods use the solver's own domain choice (the ellipse at g >= 6 nu);
             # the plain ones the disk; both truncate below 1e-10 of the mass
             domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu) else "disk"
-            R = fem.choose_radius(g, nu, 1e-11)
+            R = fem.choose_radius(g, nu, 1e-12, moment_order=2)
             if g == 0:
                 ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
                 ref_acc = 0.0
                 ref_name = "closed form on the disk"
+                ref_moments = {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": 0.0} if nu == 0 \
+                    else None
             else:
                 t0 = time.perf_counter()
                 fine = dict(order=4, h_max=0.25, grading=0.1)  # solver's default tail
@@ -82,10 +119,13 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
                                      study_radius=False, domain=domain, **fine2)
                 ref_acc = fem.relative_l2_difference(ref_sol2, ref_sol)
                 ref = ref_sol
+                ref_moments = ref_sol.summary_moments()
                 ref_name = (f"factored P4, {ref_sol.dofs} dofs ({time.perf_counter() - t0:.1f} s"
                             f" with its check)")
             summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,
                                         "reference_accuracy": ref_acc}
+            for tol in TOLS[(g, nu)][: 2 if quick else None]:
+                rows.append(_tol_row(g, nu, tol, ref, ref_moments))
             for name, (mkw, scales) in METHODS.items():
                 if quick:
                     scales = scales[:2]
@@ -122,6 +162,13 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
         sel = [r for r in rows if r["g"] == g and r["nu"] == nu and math.isfinite(r["error"])]
         base = [r for r in sel if r["method"].startswith("baseline")]
         ours = [r for r in sel if "factored" in r["method"]]
+        summary[key]["solve_tol"] = [
+            {k: r[k] for k in ("tol", "seconds", "dofs", "error", "estimate", "moment_error",
+                               "converged")}
+            | {"speedup_vs_baseline_best": (min(base, key=lambda b: b["error"])["seconds"]
+                                            / r["seconds"]) if base and r["error"] <=
+               min(b["error"] for b in base) else math.nan}
+            for r in sel if r["method"].startswith("solve(")]
         if base and ours:
             b = min(base, key=lambda r: r["error"])
             ok = [r for r in ours if r["error"] <= b["error"]]
@@ -145,6 +192,13 @@ def _table(rows, summary) -> str:
     out = [f"{'g':>4} {'nu':>3}  {'method':<27} {'scale':>5} {'dofs':>7} {'seconds':>8} "
            f"{'rel L2 error':>12} {'min f/max f':>11}"]
     for r in rows:
+        if r["method"].startswith("solve("):
+            out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {'auto':>5} {r['dofs']:>7d} "
+                       f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r['min_f_over_max']:>11.1e}  "
+                       f"estimate {r['estimate']:.2e} ({r['estimate'] / r['error']:.2g}x the true "
+                       f"error), moments {r['moment_error']:.1e}" + (f"  {r['note']}" if r["note"]
+                                                                     else ""))
+            continue
         out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {r['scale']:>5g} {r['dofs']:>7d} "
                    f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r.get('min_f_over_max', math.nan):>11.1e}"
                    + (f"  {r['note']}" if r["note"] else ""))
@@ -159,6 +213,11 @@ def _table(rows, summary) -> str:
             out.append(f"   baseline best {b['error']:.2e} in {b['seconds']:.2f} s; {f['method']} "
                        f"{f['error']:.2e} in {f['seconds']:.3f} s: "
                        f"{s['speedup_at_baseline_best_error']:.0f}x less time")
+        for t in s.get("solve_tol", []):
+            sp = t["speedup_vs_baseline_best"]
+            out.append(f"   solve(tol={t['tol']:.0e}): {t['seconds']:.3f} s, {t['dofs']} dofs, true error "
+                       f"{t['error']:.2e}, estimate {t['estimate']:.2e}, moments {t['moment_error']:.1e}"
+                       + (f"; {sp:.0f}x less time than the baseline's best" if math.isfinite(sp) else ""))
         f8 = s["fastest_to_1e-8"]
         out.append("   rel. L2 error <= 1e-8: " + (f"{f8['method']} in {f8['seconds']:.3f} s "
                                                     f"({f8['dofs']} dofs)" if f8 else
@@ -182,6 +241,14 @@ def _plot(rows, png):
             if sel:
                 ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "o-",
                           color=f"C{i}", label=name, lw=2 if name.startswith("baseline") else 1)
+        sel = [r for r in rows if r["g"] == g and r["nu"] == nu and r["method"].startswith("solve(")
+               and math.isfinite(r["error"]) and r["error"] > 0]
+        if sel:
+            ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "k*", ms=11,
+                      label="solve(tol=...): the path users call")
+            for r in sel:
+                ax.annotate(f"tol {r['tol']:.0e}", (r["seconds"], r["error"]), fontsize=7,
+                            xytext=(4, 4), textcoords="offset points")
         ax.axhline(1e-8, color="k", ls=":", lw=0.8)
         ax.axvline(1.0, color="k", ls=":", lw=0.8)
         ax.set_title(f"g = {g:g}, nu = {nu:g}")

@@ -872,7 +872,7 @@ def _next_scale(s, err, accept, dofs, max_dofs, order):
     """The scale expected to give 0.6 of the accepted error, at most a factor 2 finer (4x the
     dofs); None when even that would exceed max_dofs by too much to be worth a step."""
     f = (0.6 * accept / err) ** (1.0 / (2 * _RATE[order]))
-    f = min(max(f, 0.5), 0.85)
+    f = min(max(f, 0.5), 0.8)
     if dofs / f**2 > max_dofs:
         f = math.sqrt(dofs / max_dofs)
         if f > 0.9:

@@ -195,6 +195,88 @@ def test_convergence_factored_graded():
 
 
 # ---------------------------------------------------------------------------------------------
+# error estimate, truncation radius from the moments, assembly
+# ---------------------------------------------------------------------------------------------
+def _exact_eps(a):
+    return lambda y, z: f00(y, z) + a * f1_sin(y, z)
+
+
+@pytest.mark.parametrize("a", [0.3])
+def test_error_estimate_within_factor_3_of_the_exact_error(a):
+    """The eps source at g = 0 has the exact solution f00 + a f_1^(0,1) sin theta, whose u
+    contains |q| q_z (not a polynomial): the FEM error is real and known. The estimate of
+    the returned solution (from the 1.5x coarser solve) is within a factor 3 of it."""
+    for tol in (1e-6, 1e-7):
+        s = fem.solve(a=a, radius=30.0, tol=tol)
+        err = _rel_l2(s, _exact_eps(a))
+        assert s.converged and err <= tol
+        assert err / 3 <= s.discretization_error <= 3 * err, (tol, s.discretization_error, err)
+
+
+def test_moments_meet_tol_at_g0():
+    """Radius from the moments reported: <q^2> = 6 and <|q|^4> = 5!/1! = 120 exactly at g = 0,
+    and the radius chosen from the mass alone would leave more than tol of <q^2> outside."""
+    tol = 1e-9
+    s = fem.solve(g=0.0, tol=tol)
+    assert abs(s.summary_moments()["mean_q2"] - 6.0) / 6.0 <= tol
+    s4 = fem.solve(g=0.0, tol=tol, moment_order=4)
+    q4 = s4.raw_moment(4, 0) + 2 * s4.raw_moment(2, 2) + s4.raw_moment(0, 4)
+    assert abs(q4 - 120.0) / 120.0 <= tol
+    assert abs(s4.summary_moments()["mean_q2"] - 6.0) / 6.0 <= tol
+    assert s4.radius > s.radius > fem.choose_radius(0.0, 0.0, tol / 10)
+    # the tail share of <q^2> at the mass-only radius is exp(-R)(R^3 + 3R^2 + 6R + 6)/6 > tol
+    r0 = fem.choose_radius(0.0, 0.0, tol / 10)
+    assert math.exp(-r0) * (r0**3 + 3 * r0**2 + 6 * r0 + 6) / 6 > tol
+
+
+@pytest.mark.parametrize("n", [0, 2, 4])
+def test_ellipse_radius_is_the_gaussian_moment_tail(n):
+    from scipy.integrate import quad
+
+    rx = fem._ellipse_radius(1e-9, n)
+    share = quad(lambda x: x ** (n + 1) * math.exp(-x * x / 2), rx, np.inf)[0] / \
+        quad(lambda x: x ** (n + 1) * math.exp(-x * x / 2), 0, np.inf)[0]
+    assert abs(share - 1e-9) < 1e-12
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_vectorised_assembly_equals_the_weak_form(order):
+    from skfem import Basis, ElementTriP2, ElementTriP4
+
+    m = fem.disk_mesh(6.0, h_max=1.2)
+    b = Basis(m, (ElementTriP2 if order == 2 else ElementTriP4)(), intorder=2 * order)
+    M = np.linalg.inv(fem.ou_covariance(1.0, 1.0))
+    C = forms.drift_matrix(1.0, 1.0) - M
+    wt = forms.weight(np.asarray(b.global_coordinates()), M)
+    K1 = forms.factored_operator.assemble(b, wt=wt, c00=C[0, 0], c01=C[0, 1], c10=C[1, 0],
+                                          c11=C[1, 1])
+    K2 = forms.assemble_factored(b, wt, C)
+    assert abs(K1 - K2).max() <= 1e-13 * abs(K1).max()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("g,nu,tols", [(1.0, 1.0, (1e-6, 1e-8)), (2.0, 1.0, (1e-7,)),
+                                       (1.0, 2.0, (1e-7,)), (10.0, 1.0, (1e-2, 1e-3))])
+def test_error_estimate_against_a_fine_reference(g, nu, tols):
+    """solve(tol) as users call it: estimate within 3x of the error against a much finer P4
+    solve on a larger domain (its own accuracy checked against a second fine solve)."""
+    ell = abs(g) >= 6 * nu
+    R = None if ell else fem.choose_radius(g, nu, 1e-12, moment_order=2)
+    h = 0.08 if ell else 0.25
+    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h, grading=0.1, adapt=False,
+                    estimate=False)
+    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=1.4 * h, grading=0.14, adapt=False,
+                     estimate=False)
+    ref_acc = _rel_l2(ref2, ref)
+    for tol in tols:
+        s = fem.solve(g=g, nu=nu, tol=tol)
+        err = _rel_l2(s, ref)
+        assert err > 10 * ref_acc  # the reference resolves this error
+        assert err / 3 <= s.error_estimate <= 3 * err, (tol, s.error_estimate, err)
+        assert err <= tol
+
+
+# ---------------------------------------------------------------------------------------------
 # observables
 # ---------------------------------------------------------------------------------------------
 def test_marginal_and_moments_at_g0():
@@ -273,7 +355,8 @@ def test_large_g_with_drag_positive_and_identity():
 
 def test_against_perturbative_solution():
     """FEM - PerturbativeSolution(g, a) is O(g^2 + a^2): halving both quarters the difference."""
-    analytic = pytest.importorskip("kramers.analytic")
+    from kramers import analytic
+
     diffs, mdiffs = [], []
     eps = [0.02, 0.01]
     th = np.linspace(0.1, math.pi - 0.1, 7)
