@@ -124,7 +124,7 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
                             f" with its check)")
             summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,
                                         "reference_accuracy": ref_acc}
-            for tol in TOLS[(g, nu)][: 2 if quick else None]:
+            for tol in TOLS[(g, nu)]:
                 rows.append(_tol_row(g, nu, tol, ref, ref_moments))
             for name, (mkw, scales) in METHODS.items():
                 if quick:

@@ -1,6 +1,6 @@
 """Finite-element solver (scikit-fem) of the steady 2D Kramers equation in q for any shear.
 
-Solves (dimensionless, DESIGN.md "Units and symbols"; paper Eq. (exponential) at steady state
+Solves (dimensionless, docs/units.md; paper Eq. (exponential) at steady state
 with kappa = 1, plus the optional viscous drag nu and the first-order sources of App. A)::
 
     div_q( grad f + (q/|q|) f + nu q f + g q_z e_y f ) = S   on |q| <= R,
@@ -27,8 +27,8 @@ The second-moment identity (multiply the equation by q^2/2, integrate, use the z
 
 (B = R oint_{|q|=R} f ds on the disk) is evaluated for every solution; ``boundary_term`` is B.
 
-At nu = 0 and g != 0 the untruncated model has no steady state (DESIGN.md "Shear without
-viscous drag"); the solver then solves on the requested disk, repeats at a larger radius and
+At nu = 0 and g != 0 the untruncated model has no steady state (docs/fem.md "Shear without
+drag"); the solver then solves on the requested disk, repeats at a larger radius and
 reports ``steady = False`` with the change of the moments and the density and flux at the
 boundary (:func:`radius_study`).
 """
@@ -279,6 +279,7 @@ class FEMSolution:
     radius_unit: float = math.nan
     moment_order: int = 2  # the truncation radius holds <|q|^n> for n <= moment_order
     moment_error: dict = field(default_factory=dict)  # estimated relative errors of the moments
+    convergence_rate: float = math.nan  # k in e ~ dofs^-k used by the estimate
     _qp: Any = field(default=None, repr=False)
     _finder: Any = field(default=None, repr=False)
 
@@ -439,6 +440,7 @@ class FEMSolution:
             "seconds": self.seconds, "error_estimate": self.error_estimate,
             "discretization_error": self.discretization_error,
             "moment_error": self.moment_error, "moment_order": self.moment_order,
+            "convergence_rate": self.convergence_rate,
             "truncation_error": self.truncation_error, "radius": self.radius,
             "domain": self.domain,
             "boundary_term": self.boundary_term, "identity_residual": self.identity_residual,
@@ -849,12 +851,12 @@ def _adaptive_solve(st: _Setup):
         target = max(st.tol, 0.01 * abs(q2 - q1) / abs(q1))
     if not st.estimate:
         return fine, target, big
-    coarse = _level(st, s * _STEP)
+    coarse, prev = _level(st, s * _STEP), None
     # what the truncation leaves of the target (a posteriori; it hardly depends on the mesh)
     trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None else 0
     accept = max(target - trunc, 0.5 * target)
     while True:
-        _estimate_error(fine, coarse)
+        prev = _estimate_error(fine, coarse, prev)
         err = max(fine.discretization_error, fine.moment_error_max)
         if not st.adapt or not err > accept:
             break
@@ -880,23 +882,34 @@ def _next_scale(s, err, accept, dofs, max_dofs, order):
     return s * f
 
 
-def _estimate_error(fine: FEMSolution, coarse: FEMSolution) -> None:
+def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     """Richardson estimate of the error of ``fine`` from its difference to ``coarse``.
 
     With e ~ N^-k (k = _RATE[order], _MOMENT_RATE for moments) the two errors have the ratio
     r = (N_c/N_f)^k, the difference is d ~ e_c - e_f = e_f (1 - r)/r, so ``e_f = d r/(1 - r)``. Applied to the
     relative L2 norm of f (``discretization_error``) and to each summary moment
-    (``moment_error``: relative; <q_y q_z> relative to <q^2>, since it vanishes at g = 0)."""
+    (``moment_error``: relative; <q_y q_z> relative to <q^2>, since it vanishes at g = 0).
+
+    ``prev`` = (difference, fine dofs, coarse dofs) of the previous pair: from the third
+    level on, the rate observed between the two differences caps k (never assume faster
+    convergence than seen: at (10, 1) P4 converges like N^-1.4 in the range reached, docs/fem.md).
+    Returns this pair's (difference, fine dofs, coarse dofs)."""
     def factor(k):
         r = (coarse.dofs / fine.dofs) ** k
         return r / (1 - r) if r < 1 else math.nan
 
-    fine.discretization_error = relative_l2_difference(fine, coarse) * factor(_RATE[fine.order])
-    fac = factor(_MOMENT_RATE[fine.order])
+    d = relative_l2_difference(fine, coarse)
+    k = _RATE[fine.order]
+    if prev is not None and prev[0] > 0 and d > 0 and prev[1] > prev[2]:
+        k = min(k, max(0.5, math.log(prev[0] / d) / math.log(prev[1] / prev[2])))
+    fine.convergence_rate = k
+    fine.discretization_error = d * factor(k)
+    fac = factor(max(k, _MOMENT_RATE[fine.order] * k / _RATE[fine.order]))
     mf, mc = fine.summary_moments(), coarse.summary_moments()
     ref = {"mean_abs_q": mf["mean_abs_q"], "mean_q2": mf["mean_q2"], "mean_qy_qz": mf["mean_q2"]}
-    fine.moment_error = {k: abs(mf[k] - mc[k]) * fac / max(abs(v), 1e-300) for k, v in ref.items()}
+    fine.moment_error = {key: abs(mf[key] - mc[key]) * fac / max(abs(v), 1e-300) for key, v in ref.items()}
     fine.timings["coarse_dofs"] = coarse.dofs
+    return d, fine.dofs, coarse.dofs
 
 
 # ---- result: boundary, identity, truncation, steady state, messages --------------------------

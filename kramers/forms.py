@@ -1,6 +1,6 @@
 """Weak forms of the steady dimensionless Kramers (Fokker-Planck) operator in q (scikit-fem).
 
-The problem (docs/fem.md, DESIGN.md "Units and symbols"; paper Eq. (exponential) in q-units)::
+The problem (docs/fem.md, docs/units.md; paper Eq. (exponential) in q-units)::
 
     div_q J = S,   J = grad f + b f,   b = q/|q| + nu q + g q_z e_y,
     J . n = 0 on the boundary,  integral of f = 1.
