@@ -100,92 +100,92 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
         warnings.simplefilter("ignore", RuntimeWarning)
         for g, nu in CASES:
             # factored methods use the solver's own domain choice (the ellipse at g >= 6 nu);
-            # the plain ones the disk; both truncate below 1e-10 of the mass
+            # the plain ones the disk; both truncate below 1e-12 of the mass and of <q^2>
             domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu) else "disk"
             R = fem.choose_radius(g, nu, 1e-12, moment_order=2)
-            if g == 0:
-                ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
-                ref_acc = 0.0
-                ref_name = "closed form on the disk"
-                ref_moments = {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": 0.0} if nu == 0 \
-                    else None
-            else:
-                t0 = time.perf_counter()
-                fine = dict(order=4, h_max=0.25, grading=0.1)  # solver's default tail
-                ref_sol = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
-                                    study_radius=False, domain=domain, **fine)
-                fine2 = dict(order=4, h_max=0.35, grading=0.14)
-                ref_sol2 = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
-                                     study_radius=False, domain=domain, **fine2)
-                ref_acc = fem.relative_l2_difference(ref_sol2, ref_sol)
-                ref = ref_sol
-                ref_moments = ref_sol.summary_moments()
-                ref_name = (f"factored P4, {ref_sol.dofs} dofs ({time.perf_counter() - t0:.1f} s"
-                            f" with its check)")
+            ref, ref_moments, ref_acc, ref_name = _reference(g, nu, R, domain)
             summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,
                                         "reference_accuracy": ref_acc}
             for tol in TOLS[(g, nu)]:
                 rows.append(_tol_row(g, nu, tol, ref, ref_moments))
-            for name, (mkw, scales) in METHODS.items():
-                if quick:
-                    scales = scales[:2]
-                last_dt = 0.0
-                dom = domain if "factored" in name else "disk"
-                if dom == "disk" and domain == "ellipse" and "P4" in name:
-                    continue  # plain P4 on the disk of radius ~46: minutes, skipped
-                for sc in scales:
-                    kw = _kwargs(mkw, sc)
-                    if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~3e5
-                        per = 20 * (1 if kw["order"] == 1 else 4)
-                        too_big = per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 3e5)
-                        if too_big or last_dt > 8.0:
-                            rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
-                                         "dofs": 0, "seconds": math.nan, "error": math.nan,
-                                         "note": "skipped: too many dofs or too slow"})
-                            continue
-                    try:
-                        s, dt = _timed_solve(g, nu, R, dom, kw)
-                    except Exception as e:  # noqa: BLE001 - a failed method is a bench result
-                        rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
-                                     "dofs": 0, "seconds": math.nan, "error": math.nan,
-                                     "note": f"failed: {e}"})
-                        continue
-                    last_dt = dt
-                    err = fem.relative_l2_difference(s, ref)
-                    rel_min = s.min_f / s.max_f
-                    rows.append({"g": g, "nu": nu, "method": name, "scale": sc, "dofs": int(s.dofs),
-                                 "seconds": dt, "error": err, "min_f_over_max": rel_min,
-                                 "note": ""})
-    # speed ratios at equal error against the baseline, and time to reach 1e-8
+            rows += _method_rows(g, nu, R, domain, ref, quick)
     for key in summary:
-        g, nu = map(float, key.split(","))
-        sel = [r for r in rows if r["g"] == g and r["nu"] == nu and math.isfinite(r["error"])]
-        base = [r for r in sel if r["method"].startswith("baseline")]
-        ours = [r for r in sel if "factored" in r["method"]]
-        summary[key]["solve_tol"] = [
-            {k: r[k] for k in ("tol", "seconds", "dofs", "error", "estimate", "moment_error",
-                               "converged")}
-            | {"speedup_vs_baseline_best": (min(base, key=lambda b: b["error"])["seconds"]
-                                            / r["seconds"]) if base and r["error"] <=
-               min(b["error"] for b in base) else math.nan}
-            for r in sel if r["method"].startswith("solve(")]
-        if base and ours:
-            b = min(base, key=lambda r: r["error"])
-            ok = [r for r in ours if r["error"] <= b["error"]]
-            if ok:
-                f = min(ok, key=lambda r: r["seconds"])
-                summary[key]["speedup_at_baseline_best_error"] = b["seconds"] / f["seconds"]
-                summary[key]["baseline_best"] = {k: b[k] for k in ("error", "seconds", "dofs")}
-                summary[key]["fastest_at_that_error"] = {k: f[k] for k in
-                                                         ("method", "error", "seconds", "dofs")}
-        hit = [r for r in ours if r["error"] <= 1e-8]
-        summary[key]["fastest_to_1e-8"] = (
-            {k: min(hit, key=lambda r: r["seconds"])[k] for k in ("method", "error", "seconds",
-                                                                   "dofs")} if hit else None)
-        summary[key]["best_error"] = min((r["error"] for r in ours), default=math.nan)
+        summary[key].update(_summarise(rows, *map(float, key.split(","))))
     table = _table(rows, summary)
     path = _plot(rows, png)
     return {"table": table, "rows": rows, "summary": summary, "png": str(path)}
+
+
+def _reference(g, nu, R, domain):
+    """(reference f, its moments, its accuracy, its name): the closed form at g = 0, else a fine
+    factored P4 solve checked against a second, coarser fine solve."""
+    if g == 0:
+        ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
+        exact = {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": 0.0} if nu == 0 else None
+        return ref, exact, 0.0, "closed form on the disk"
+    t0 = time.perf_counter()
+    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain=domain, order=4)
+    ref = fem.solve(g=g, nu=nu, h_max=0.25, grading=0.1, **kw)  # solver's default tail
+    ref2 = fem.solve(g=g, nu=nu, h_max=0.35, grading=0.14, **kw)
+    acc = fem.relative_l2_difference(ref2, ref)
+    name = f"factored P4, {ref.dofs} dofs ({time.perf_counter() - t0:.1f} s with its check)"
+    return ref, ref.summary_moments(), acc, name
+
+
+def _method_rows(g, nu, R, domain, ref, quick) -> list[dict]:
+    """Every method of METHODS on its fixed meshes (the baseline among them)."""
+    rows = []
+    for name, (mkw, scales) in METHODS.items():
+        scales = scales[:2] if quick else scales
+        last_dt = 0.0
+        dom = domain if "factored" in name else "disk"
+        if dom == "disk" and domain == "ellipse" and "P4" in name:
+            continue  # plain P4 on the disk of radius ~46: minutes, skipped
+        for sc in scales:
+            row = {"g": g, "nu": nu, "method": name, "scale": sc, "dofs": 0,
+                   "seconds": math.nan, "error": math.nan, "note": ""}
+            kw = _kwargs(mkw, sc)
+            if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~3e5
+                per = 20 * (1 if kw["order"] == 1 else 4)
+                if per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 3e5) or last_dt > 8.0:
+                    rows.append(row | {"note": "skipped: too many dofs or too slow"})
+                    continue
+            try:
+                s, dt = _timed_solve(g, nu, R, dom, kw)
+            except Exception as e:  # noqa: BLE001 - a failed method is a bench result
+                rows.append(row | {"note": f"failed: {e}"})
+                continue
+            last_dt = dt
+            rows.append(row | {"dofs": int(s.dofs), "seconds": dt,
+                               "error": fem.relative_l2_difference(s, ref),
+                               "min_f_over_max": s.min_f / s.max_f})
+    return rows
+
+
+def _summarise(rows, g, nu) -> dict:
+    """Speed ratios at equal error against the baseline, the solve(tol) rows, time to 1e-8."""
+    out = {}
+    sel = [r for r in rows if r["g"] == g and r["nu"] == nu and math.isfinite(r["error"])]
+    base = [r for r in sel if r["method"].startswith("baseline")]
+    ours = [r for r in sel if "factored" in r["method"]]
+    b = min(base, key=lambda r: r["error"]) if base else None
+    out["solve_tol"] = [
+        {k: r[k] for k in ("tol", "seconds", "dofs", "error", "estimate", "moment_error",
+                           "converged")}
+        | {"speedup_vs_baseline_best": b["seconds"] / r["seconds"] if b and r["error"] <= b["error"]
+           else math.nan}
+        for r in sel if r["method"].startswith("solve(")]
+    ok = [r for r in ours if b and r["error"] <= b["error"]]
+    if ok:
+        f = min(ok, key=lambda r: r["seconds"])
+        out["speedup_at_baseline_best_error"] = b["seconds"] / f["seconds"]
+        out["baseline_best"] = {k: b[k] for k in ("error", "seconds", "dofs")}
+        out["fastest_at_that_error"] = {k: f[k] for k in ("method", "error", "seconds", "dofs")}
+    hit = [r for r in ours if r["error"] <= 1e-8]
+    out["fastest_to_1e-8"] = ({k: min(hit, key=lambda r: r["seconds"])[k] for k in
+                               ("method", "error", "seconds", "dofs")} if hit else None)
+    out["best_error"] = min((r["error"] for r in ours), default=math.nan)
+    return out
 
 
 def _table(rows, summary) -> str:

@@ -280,6 +280,7 @@ class FEMSolution:
     moment_order: int = 2  # the truncation radius holds <|q|^n> for n <= moment_order
     moment_error: dict = field(default_factory=dict)  # estimated relative errors of the moments
     convergence_rate: float = math.nan  # k in e ~ dofs^-k used by the estimate
+    moment_truncation_error: float = math.nan  # share of <|q|^moment_order> outside the domain
     _qp: Any = field(default=None, repr=False)
     _finder: Any = field(default=None, repr=False)
 
@@ -441,6 +442,7 @@ class FEMSolution:
             "discretization_error": self.discretization_error,
             "moment_error": self.moment_error, "moment_order": self.moment_order,
             "convergence_rate": self.convergence_rate,
+            "moment_truncation_error": self.moment_truncation_error,
             "truncation_error": self.truncation_error, "radius": self.radius,
             "domain": self.domain,
             "boundary_term": self.boundary_term, "identity_residual": self.identity_residual,
@@ -852,12 +854,15 @@ def _adaptive_solve(st: _Setup):
     if not st.estimate:
         return fine, target, big
     coarse, prev = _level(st, s * _STEP), None
-    # what the truncation leaves of the target (a posteriori; it hardly depends on the mesh)
-    trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None else 0
-    accept = max(target - trunc, 0.5 * target)
+    # what the truncation leaves of the target, for f and for the moments (a posteriori; it
+    # hardly depends on the mesh)
+    trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None \
+        else (0.0, 0.0)
+    accept = max(target - trunc[0], 0.5 * target)
+    scale_m = accept / max(target - trunc[1], 0.5 * target)  # moments: compared on f's scale
     while True:
         prev = _estimate_error(fine, coarse, prev)
-        err = max(fine.discretization_error, fine.moment_error_max)
+        err = max(fine.discretization_error, fine.moment_error_max * scale_m)
         if not st.adapt or not err > accept:
             break
         s_new = _next_scale(s, err, accept, fine.dofs, st.max_dofs, st.order)
@@ -919,20 +924,21 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
     sol.identity_residual, _ = _second_moment_identity(sol, bd["B"])
     sol.boundary = {"circle_integral_f": bd["circle_integral_f"], "max_f": bd["max_f"],
                     "normal_flux_l1": bd["normal_flux_l1"]}
-    sol.truncation_error = _truncation_estimate(sol, st, bd)
+    sol.truncation_error, sol.moment_truncation_error = _truncation_estimate(sol, st, bd)
     sol.steady, sol.steady_reason = True, "nu > 0: well posed for every g" if st.nu > 0 else \
         "g = 0: the exact steady state exp(-|q|)/(2 pi) is normalizable"
     if st.nu == 0 and st.g != 0:
         _no_steady_state(st, sol, bd, big)
     est = sol.discretization_error
-    sol.error_estimate = float(np.nansum([max(est, sol.moment_error_max), sol.truncation_error]))
+    sol.error_estimate = float(np.nansum([est, sol.truncation_error]))
     msgs = []
     if st.estimate and math.isfinite(est) and max(est, sol.moment_error_max) > target:
         msgs.append(f"discretization error estimate {max(est, sol.moment_error_max):.2e} > tol "
                     f"{target:.1e} with {sol.dofs} dofs: raise max_dofs, lower h_max or raise "
                     f"order (<= 4)")
-    if sol.steady and sol.truncation_error > st.tol:
-        msgs.append(f"truncated mass {sol.truncation_error:.2e} > tol: increase radius"
+    if sol.steady and max(sol.truncation_error, sol.moment_truncation_error) > st.tol:
+        msgs.append(f"truncated share {max(sol.truncation_error, sol.moment_truncation_error):.2e}"
+                    f" > tol: increase radius"
                     + ("" if st.auto_radius else " (or leave it to be chosen from the tail)"))
     fv = sol._nodal_and_qp_values()
     fmax, fmin = float(fv.max()), float(fv.min())
@@ -945,17 +951,16 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
         sol.message = "; ".join(msgs)
 
 
-def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> float:
-    """A posteriori truncated share: the boundary density times the local decay length (mass),
-    and that times R^n / <|q|^n> for the highest moment reported (n = moment_order)."""
+def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> tuple[float, float]:
+    """A posteriori truncated shares: of the mass, the boundary density times the local decay
+    length (what the relative L2 error of f sees); of <|q|^n> for the highest moment reported
+    (n = moment_order), that times R^n / <|q|^n>."""
     decay = 1.0 / (1.0 + (sol.radius / st.s2 if st.s2 else 0.0))
     mass = bd["circle_integral_f"] * decay
     n = st.moment_order
-    if n == 0:
-        return mass
     x, fw = sol._quad()
     mn = float(np.dot(fw, np.sqrt((x**2).sum(0)) ** n))
-    return max(mass, mass * sol.radius**n / max(mn, 1e-300))
+    return mass, max(mass, mass * sol.radius**n / max(mn, 1e-300))
 
 
 def _no_steady_state(st: _Setup, sol: FEMSolution, bd: dict, big: FEMSolution | None) -> None:
