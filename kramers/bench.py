@@ -1,11 +1,18 @@
 """``python -m kramers bench``: speed against error of the finite-element methods (docs/fem.md).
 
-For (g, nu) = (0, 0), (1, 1), (10, 1) every method runs on a sequence of meshes; the relative
-L2 error of f is measured against the closed form exp(-|q|)/Z on the same disk (g = 0) or a much
-finer factored P4 solve on the same domain (whose own distance to a second fine solve is printed
-as its accuracy), and the wall time of the bare solve (no error estimate, no adaptation; best
-of two runs below one second) is recorded. The naive baseline, uniform P1 on the disk with the
-plain f formulation, runs in the same process, so the speed ratios are side by side.
+For (g, nu) = (0, 0), (1, 1), (10, 1):
+
+* **the path users call**: ``fem.solve(g, nu, tol=t)`` with everything chosen by the solver
+  (radius, mesh, adaptation, error estimate) for each requested tol; printed are the wall time,
+  the dofs, the true relative L2 error of f, the solver's own estimate and their ratio, and
+  the largest true relative error of <|q|>, <q^2>, <q_y q_z>;
+* **the methods on fixed meshes** (no estimate, no adaptation; best of two runs below one
+  second), among them the naive baseline, uniform P1 on the disk with the plain f formulation.
+
+The true error is measured against the closed form exp(-|q|)/Z (g = 0; the moments against
+the untruncated 2, 6, 0) or a much finer factored P4 solve on a larger domain (whose own
+distance to a second fine solve is printed as its accuracy). Everything runs in one process,
+so the speed ratios against the baseline are side by side.
 """
 
 from __future__ import annotations
@@ -17,9 +24,13 @@ import warnings
 from kramers import fem
 from kramers.common import atomic_write_bytes
 
-__all__ = ["run", "METHODS", "CASES"]
+__all__ = ["run", "METHODS", "CASES", "TOLS"]
 
 CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
+# tolerances asked of solve(tol=...) per case; at (10, 1) the reference is good to ~5e-5 only
+TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
+        (10.0, 1.0): (1e-2, 1e-3)}
+_MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
 
 # name -> (solve keywords, list of mesh scales); scales multiply h_max (uniform) or both
 # h_max and grading (graded)
@@ -59,92 +70,135 @@ def _timed_solve(g, nu, radius, domain, kw):
     return sol, best
 
 
+def _tol_row(g, nu, tol, ref, ref_moments) -> dict:
+    """solve(g, nu, tol=tol) as a user calls it: time (best of two below one second), dofs,
+    the true error beside the solver's estimate, and the true relative error of the moments."""
+    best, s = math.inf, None
+    for _ in range(2):
+        t0 = time.perf_counter()
+        sol = fem.solve(g=g, nu=nu, tol=tol)
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, s = dt, sol
+        if dt > 1.0:
+            break
+    err = fem.relative_l2_difference(s, ref)
+    m = s.summary_moments()
+    merr = math.nan
+    if ref_moments is not None:  # <q_y q_z> relative to <q^2> (it vanishes at g = 0)
+        merr = max(abs(m[k] - ref_moments[k]) / abs(ref_moments["mean_q2" if k == "mean_qy_qz"
+                                                                  else k]) for k in _MOMENTS)
+    return {"g": g, "nu": nu, "method": f"solve(tol={tol:.0e})", "scale": math.nan,
+            "dofs": int(s.dofs), "seconds": best, "error": err, "tol": tol,
+            "estimate": s.error_estimate, "moment_error": merr, "converged": s.converged,
+            "min_f_over_max": s.min_f / s.max_f, "note": "" if s.converged else "not converged"}
+
+
 def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
     rows, summary = [], {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         for g, nu in CASES:
             # factored methods use the solver's own domain choice (the ellipse at g >= 6 nu);
-            # the plain ones the disk; both truncate below 1e-10 of the mass
+            # the plain ones the disk; both truncate below 1e-12 of the mass and of <q^2>
             domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu) else "disk"
-            R = fem.choose_radius(g, nu, 1e-11)
-            if g == 0:
-                ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
-                ref_acc = 0.0
-                ref_name = "closed form on the disk"
-            else:
-                t0 = time.perf_counter()
-                fine = dict(order=4, h_max=0.25, grading=0.1)  # solver's default tail
-                ref_sol = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
-                                    study_radius=False, domain=domain, **fine)
-                fine2 = dict(order=4, h_max=0.35, grading=0.14)
-                ref_sol2 = fem.solve(g=g, nu=nu, radius=R, adapt=False, estimate=False,
-                                     study_radius=False, domain=domain, **fine2)
-                ref_acc = fem.relative_l2_difference(ref_sol2, ref_sol)
-                ref = ref_sol
-                ref_name = (f"factored P4, {ref_sol.dofs} dofs ({time.perf_counter() - t0:.1f} s"
-                            f" with its check)")
+            R = fem.choose_radius(g, nu, 1e-12, moment_order=2)
+            ref, ref_moments, ref_acc, ref_name = _reference(g, nu, R, domain)
             summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,
                                         "reference_accuracy": ref_acc}
-            for name, (mkw, scales) in METHODS.items():
-                if quick:
-                    scales = scales[:2]
-                last_dt = 0.0
-                dom = domain if "factored" in name else "disk"
-                if dom == "disk" and domain == "ellipse" and "P4" in name:
-                    continue  # plain P4 on the disk of radius ~46: minutes, skipped
-                for sc in scales:
-                    kw = _kwargs(mkw, sc)
-                    if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~3e5
-                        per = 20 * (1 if kw["order"] == 1 else 4)
-                        too_big = per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 3e5)
-                        if too_big or last_dt > 8.0:
-                            rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
-                                         "dofs": 0, "seconds": math.nan, "error": math.nan,
-                                         "note": "skipped: too many dofs or too slow"})
-                            continue
-                    try:
-                        s, dt = _timed_solve(g, nu, R, dom, kw)
-                    except Exception as e:  # noqa: BLE001 - a failed method is a bench result
-                        rows.append({"g": g, "nu": nu, "method": name, "scale": sc,
-                                     "dofs": 0, "seconds": math.nan, "error": math.nan,
-                                     "note": f"failed: {e}"})
-                        continue
-                    last_dt = dt
-                    err = fem.relative_l2_difference(s, ref)
-                    rel_min = s.min_f / s.max_f
-                    rows.append({"g": g, "nu": nu, "method": name, "scale": sc, "dofs": int(s.dofs),
-                                 "seconds": dt, "error": err, "min_f_over_max": rel_min,
-                                 "note": ""})
-    # speed ratios at equal error against the baseline, and time to reach 1e-8
+            for tol in TOLS[(g, nu)]:
+                rows.append(_tol_row(g, nu, tol, ref, ref_moments))
+            rows += _method_rows(g, nu, R, domain, ref, quick)
     for key in summary:
-        g, nu = map(float, key.split(","))
-        sel = [r for r in rows if r["g"] == g and r["nu"] == nu and math.isfinite(r["error"])]
-        base = [r for r in sel if r["method"].startswith("baseline")]
-        ours = [r for r in sel if "factored" in r["method"]]
-        if base and ours:
-            b = min(base, key=lambda r: r["error"])
-            ok = [r for r in ours if r["error"] <= b["error"]]
-            if ok:
-                f = min(ok, key=lambda r: r["seconds"])
-                summary[key]["speedup_at_baseline_best_error"] = b["seconds"] / f["seconds"]
-                summary[key]["baseline_best"] = {k: b[k] for k in ("error", "seconds", "dofs")}
-                summary[key]["fastest_at_that_error"] = {k: f[k] for k in
-                                                         ("method", "error", "seconds", "dofs")}
-        hit = [r for r in ours if r["error"] <= 1e-8]
-        summary[key]["fastest_to_1e-8"] = (
-            {k: min(hit, key=lambda r: r["seconds"])[k] for k in ("method", "error", "seconds",
-                                                                   "dofs")} if hit else None)
-        summary[key]["best_error"] = min((r["error"] for r in ours), default=math.nan)
+        summary[key].update(_summarise(rows, *map(float, key.split(","))))
     table = _table(rows, summary)
     path = _plot(rows, png)
     return {"table": table, "rows": rows, "summary": summary, "png": str(path)}
+
+
+def _reference(g, nu, R, domain):
+    """(reference f, its moments, its accuracy, its name): the closed form at g = 0, else a fine
+    factored P4 solve checked against a second, coarser fine solve."""
+    if g == 0:
+        ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
+        exact = {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": 0.0} if nu == 0 else None
+        return ref, exact, 0.0, "closed form on the disk"
+    t0 = time.perf_counter()
+    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain=domain, order=4)
+    ref = fem.solve(g=g, nu=nu, h_max=0.25, grading=0.1, **kw)  # solver's default tail
+    ref2 = fem.solve(g=g, nu=nu, h_max=0.35, grading=0.14, **kw)
+    acc = fem.relative_l2_difference(ref2, ref)
+    name = f"factored P4, {ref.dofs} dofs ({time.perf_counter() - t0:.1f} s with its check)"
+    return ref, ref.summary_moments(), acc, name
+
+
+def _method_rows(g, nu, R, domain, ref, quick) -> list[dict]:
+    """Every method of METHODS on its fixed meshes (the baseline among them)."""
+    rows = []
+    for name, (mkw, scales) in METHODS.items():
+        scales = scales[:2] if quick else scales
+        last_dt = 0.0
+        dom = domain if "factored" in name else "disk"
+        if dom == "disk" and domain == "ellipse" and "P4" in name:
+            continue  # plain P4 on the disk of radius ~46: minutes, skipped
+        for sc in scales:
+            row = {"g": g, "nu": nu, "method": name, "scale": sc, "dofs": 0,
+                   "seconds": math.nan, "error": math.nan, "note": ""}
+            kw = _kwargs(mkw, sc)
+            if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~3e5
+                per = 20 * (1 if kw["order"] == 1 else 4)
+                if per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 3e5) or last_dt > 8.0:
+                    rows.append(row | {"note": "skipped: too many dofs or too slow"})
+                    continue
+            try:
+                s, dt = _timed_solve(g, nu, R, dom, kw)
+            except Exception as e:  # noqa: BLE001 - a failed method is a bench result
+                rows.append(row | {"note": f"failed: {e}"})
+                continue
+            last_dt = dt
+            rows.append(row | {"dofs": int(s.dofs), "seconds": dt,
+                               "error": fem.relative_l2_difference(s, ref),
+                               "min_f_over_max": s.min_f / s.max_f})
+    return rows
+
+
+def _summarise(rows, g, nu) -> dict:
+    """Speed ratios at equal error against the baseline, the solve(tol) rows, time to 1e-8."""
+    out = {}
+    sel = [r for r in rows if r["g"] == g and r["nu"] == nu and math.isfinite(r["error"])]
+    base = [r for r in sel if r["method"].startswith("baseline")]
+    ours = [r for r in sel if "factored" in r["method"]]
+    b = min(base, key=lambda r: r["error"]) if base else None
+    out["solve_tol"] = [
+        {k: r[k] for k in ("tol", "seconds", "dofs", "error", "estimate", "moment_error",
+                           "converged")}
+        | {"speedup_vs_baseline_best": b["seconds"] / r["seconds"] if b and r["error"] <= b["error"]
+           else math.nan}
+        for r in sel if r["method"].startswith("solve(")]
+    ok = [r for r in ours if b and r["error"] <= b["error"]]
+    if ok:
+        f = min(ok, key=lambda r: r["seconds"])
+        out["speedup_at_baseline_best_error"] = b["seconds"] / f["seconds"]
+        out["baseline_best"] = {k: b[k] for k in ("error", "seconds", "dofs")}
+        out["fastest_at_that_error"] = {k: f[k] for k in ("method", "error", "seconds", "dofs")}
+    hit = [r for r in ours if r["error"] <= 1e-8]
+    out["fastest_to_1e-8"] = ({k: min(hit, key=lambda r: r["seconds"])[k] for k in
+                               ("method", "error", "seconds", "dofs")} if hit else None)
+    out["best_error"] = min((r["error"] for r in ours), default=math.nan)
+    return out
 
 
 def _table(rows, summary) -> str:
     out = [f"{'g':>4} {'nu':>3}  {'method':<27} {'scale':>5} {'dofs':>7} {'seconds':>8} "
            f"{'rel L2 error':>12} {'min f/max f':>11}"]
     for r in rows:
+        if r["method"].startswith("solve("):
+            out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {'auto':>5} {r['dofs']:>7d} "
+                       f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r['min_f_over_max']:>11.1e}  "
+                       f"estimate {r['estimate']:.2e} ({r['estimate'] / r['error']:.2g}x the true "
+                       f"error), moments {r['moment_error']:.1e}" + (f"  {r['note']}" if r["note"]
+                                                                     else ""))
+            continue
         out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {r['scale']:>5g} {r['dofs']:>7d} "
                    f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r.get('min_f_over_max', math.nan):>11.1e}"
                    + (f"  {r['note']}" if r["note"] else ""))
@@ -159,6 +213,11 @@ def _table(rows, summary) -> str:
             out.append(f"   baseline best {b['error']:.2e} in {b['seconds']:.2f} s; {f['method']} "
                        f"{f['error']:.2e} in {f['seconds']:.3f} s: "
                        f"{s['speedup_at_baseline_best_error']:.0f}x less time")
+        for t in s.get("solve_tol", []):
+            sp = t["speedup_vs_baseline_best"]
+            out.append(f"   solve(tol={t['tol']:.0e}): {t['seconds']:.3f} s, {t['dofs']} dofs, true error "
+                       f"{t['error']:.2e}, estimate {t['estimate']:.2e}, moments {t['moment_error']:.1e}"
+                       + (f"; {sp:.0f}x less time than the baseline's best" if math.isfinite(sp) else ""))
         f8 = s["fastest_to_1e-8"]
         out.append("   rel. L2 error <= 1e-8: " + (f"{f8['method']} in {f8['seconds']:.3f} s "
                                                     f"({f8['dofs']} dofs)" if f8 else
@@ -182,6 +241,14 @@ def _plot(rows, png):
             if sel:
                 ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "o-",
                           color=f"C{i}", label=name, lw=2 if name.startswith("baseline") else 1)
+        sel = [r for r in rows if r["g"] == g and r["nu"] == nu and r["method"].startswith("solve(")
+               and math.isfinite(r["error"]) and r["error"] > 0]
+        if sel:
+            ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "k*", ms=11,
+                      label="solve(tol=...): the path users call")
+            for r in sel:
+                ax.annotate(f"tol {r['tol']:.0e}", (r["seconds"], r["error"]), fontsize=7,
+                            xytext=(4, 4), textcoords="offset points")
         ax.axhline(1e-8, color="k", ls=":", lw=0.8)
         ax.axvline(1.0, color="k", ls=":", lw=0.8)
         ax.set_title(f"g = {g:g}, nu = {nu:g}")
