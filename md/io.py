@@ -7,13 +7,16 @@ b = (0, L, 0), c = (0, delta, L)). docs/formats.md describes every format and co
 
 * :func:`write_xyz`, :func:`iter_xyz`, :func:`read_xyz` -- extended XYZ with
   ``Lattice="L 0 0 0 L 0 0 0 delta L"``, ``Origin``, ``Properties=species:S:1:pos:R:3:velo:R:3``
-  and ``Time``, ``Step``, ``shear_offset``, ``shear_rate`` in the comment line (OVITO, ASE).
+  (species ``Ar``, the type's name in ``type_name``) and ``Time``, ``Step``, ``shear_offset``,
+  ``shear_rate`` in the comment line; by default the cell's corner is the origin and every
+  particle lies inside the tilted cell (OVITO, ASE).
 * :func:`write_lammps_dump`, :func:`iter_lammps_dump`, :func:`read_lammps_dump` -- ``dump
   custom`` text with ``id type x y z vx vy vz``, orthogonal (``ITEM: BOX BOUNDS pp pp pp``) or
   triclinic (``ITEM: BOX BOUNDS xy xz yz pp pp pp``, whose first two columns are LAMMPS's
-  *bounding box* ``xlo_bound = xlo + min(0, xy, xz, xy + xz)`` etc., not the box itself).
-* :func:`write_gsd`, :func:`iter_gsd` -- HOOMD's GSD when the optional ``gsd`` package imports
-  (single precision, as the HOOMD schema prescribes).
+  *bounding box* ``xlo_bound = xlo + min(0, xy, xz, xy + xz)`` etc., not the box itself), with
+  the nine header lines MDAnalysis expects (no ``ITEM: TIME`` unless asked for).
+* :func:`write_gsd`, :func:`iter_gsd` -- HOOMD's GSD (package ``gsd``): HOOMD's centred box
+  with tilt factors, single precision, as the HOOMD schema prescribes.
 * :class:`TrajectoryWriter` -- open once, ``write(frame)`` (or call it as an observer with a
   frame or anything that has ``.frame()``), ``flush()``, ``close()``. Each frame goes to the
   file in one ``write`` followed by flush and fsync, so after a crash at most the last frame is
@@ -112,14 +115,26 @@ def to_cube(positions: np.ndarray, velocities: np.ndarray, L: float, delta: floa
     return r, v
 
 
+def _in_cell(positions: np.ndarray, L: float, delta: float, centred: bool = False) -> np.ndarray:
+    """Cube coordinates moved into the sheared cell a = (L,0,0), b = (0,L,0), c = (0,delta,L).
+
+    Only y changes, by multiples of L (a lattice vector b: no velocity changes). ``centred=False``
+    is LAMMPS's cell with the corner (-L/2)^3 (its lower y face at height z lies at
+    -L/2 + delta (z + L/2) / L); ``centred=True`` is HOOMD's box, centred on 0, whose lower y face
+    lies at -L/2 + delta z / L.
+    """
+    r = np.array(positions, dtype=np.float64, copy=True)
+    half = 0.5 * L
+    face = delta * (r[:, 2] / L) if centred else delta * ((r[:, 2] + half) / L)
+    r[:, 1] -= L * np.floor((r[:, 1] + half - face) / L)
+    lam = (r[:, 1] + half - face) / L  # one rounding may leave lam == 1 or a hair below 0
+    r[:, 1] = np.where(lam >= 1.0, r[:, 1] - L, np.where(lam < 0.0, r[:, 1] + L, r[:, 1]))
+    return r
+
+
 def _to_cell(positions: np.ndarray, L: float, delta: float) -> np.ndarray:
     """Cube coordinates to the sheared parallelepiped with origin (-L/2)^3 (shift y by +-L)."""
-    r = positions.copy()
-    half = 0.5 * L
-    lam_z = (r[:, 2] + half) / L
-    lam_y = (r[:, 1] + half - delta * lam_z) / L
-    r[:, 1] -= L * np.floor(lam_y)
-    return r
+    return _in_cell(positions, L, delta, centred=False)
 
 
 def _rel_close(a: float, b: float, tol: float = 1e-9) -> bool:
@@ -196,12 +211,30 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def xyz_frame_text(frame: Frame, wrap: str = "none", species: str = "A") -> str:
+XYZ_SPECIES = "Ar"
+"""The element symbol written as ``species`` (ASE needs an element; LJ units are argon's)."""
+XYZ_TYPE = "A"
+"""The particle type's name, in the ``type_name`` column (as GSD's ``particles.types``)."""
+
+
+def _below(x: np.ndarray, hi: float) -> np.ndarray:
+    """``x`` with values that rounded up to ``hi`` moved one ulp below it."""
+    return np.where(x >= hi, np.nextafter(hi, -np.inf), x)
+
+
+def xyz_frame_text(frame: Frame, wrap: str = "cell", species: str = XYZ_SPECIES) -> str:
     """One extended-XYZ frame as text (see :func:`write_xyz`)."""
     check_choice("wrap", wrap, ("none", "cell"))
     L, d = float(frame.box_length), float(frame.shear_offset)
-    h = -0.5 * L
-    pos = frame.positions if wrap == "none" else _to_cell(frame.positions, L, d)
+    if wrap == "cell":
+        # the tilted cell with its corner at the origin (ASE has no cell origin): every
+        # coordinate + L/2, y moved into the parallelepiped by multiples of L
+        pos = _in_cell(frame.positions, L, d) + 0.5 * L
+        pos[:, 0] = _below(np.maximum(pos[:, 0], 0.0), L)
+        pos[:, 2] = _below(np.maximum(pos[:, 2], 0.0), L)
+        h = 0.0
+    else:
+        pos, h = frame.positions, -0.5 * L
     props = "species:S:1:pos:R:3:velo:R:3"
     data = np.hstack([pos, frame.velocities])
     fmt = f"{species} %r %r %r %r %r %r"
@@ -212,19 +245,23 @@ def xyz_frame_text(frame: Frame, wrap: str = "none", species: str = "A") -> str:
                                                    strict=True)]
     else:
         rows = [fmt % tuple(row) for row in data.tolist()]
+    props += ":type_name:S:1"
     comment = (f'Lattice="{_fmt(L)} 0 0 0 {_fmt(L)} 0 0 {_fmt(d)} {_fmt(L)}" '
                f'Origin="{_fmt(h)} {_fmt(h)} {_fmt(h)}" Properties={props} '
                f'Time={_fmt(frame.time)} Step={int(frame.step)} shear_offset={_fmt(d)} '
                f'shear_rate={_fmt(frame.shear_rate)} pbc="T T T"')
-    return f"{frame.N}\n{comment}\n" + "\n".join(rows) + "\n"
+    return f"{frame.N}\n{comment}\n" + "".join(f"{r} {XYZ_TYPE}\n" for r in rows)
 
 
 def write_xyz(path: str | os.PathLike, frames: Frame | Iterable[Frame], append: bool = False,
-              wrap: str = "none") -> Path:
-    """Write frames as extended XYZ (multi-frame, back to back; OVITO reads the sheared cell).
+              wrap: str = "cell") -> Path:
+    """Write frames as extended XYZ (multi-frame, back to back) that OVITO and ASE read.
 
-    ``wrap="none"`` keeps the Frame's cube coordinates (exact round trip); ``"cell"`` moves y
-    into the sheared parallelepiped, as LAMMPS and OVITO's "wrap" would.
+    ``wrap="cell"`` (default): the cell's corner is the origin (``Origin="0 0 0"``; ASE has no
+    cell origin) and every particle lies inside the tilted cell: file coordinates are the
+    Frame's + L/2, with y moved by multiples of L into the parallelepiped. ``"none"``: the
+    Frame's cube coordinates with ``Origin`` = (-L/2)^3 (an exact round trip; the particles
+    near the tilted faces lie outside the declared cell).
     """
     with TrajectoryWriter(path, fmt="xyz", append=append, wrap=wrap) as w:
         for f in [frames] if isinstance(frames, Frame) else frames:
@@ -348,7 +385,7 @@ def _xyz_frame(kv: dict, lines: list[str], n: int, path, start: int, shear_rate)
         want.append(cols["id"][0])
     data = _floats(lines, ncol, want, path, start + 2, "atom lines") if n else np.zeros((0, len(want)))
     _check_finite(data, path, start + 2, "atom lines")
-    pos = data[:, 0:3] + (origin + 0.5 * L)  # relative to the centred cube (exact if origin = -L/2)
+    pos = data[:, 0:3] - (origin + 0.5 * L)  # cell [origin, origin + L) -> cube (exact if origin = -L/2)
     vel = data[:, 3:6] if vkey is not None else np.zeros_like(pos)
     pos, vel = to_cube(pos, vel, L, delta, gdot)
     ids = data[:, -1].astype(np.int64) if "id" in cols else None
@@ -388,8 +425,12 @@ def dump_box_bounds(L: float, delta: float, triclinic: bool) -> list[tuple[float
 
 
 def lammps_dump_frame_text(frame: Frame, triclinic: bool | None = None, wrap: str = "cell",
-                           atom_type: int = 1) -> str:
-    """One ``dump custom`` frame: TIME, TIMESTEP, NUMBER OF ATOMS, BOX BOUNDS, ATOMS."""
+                           atom_type: int = 1, time: bool = False) -> str:
+    """One ``dump custom`` frame: TIMESTEP, NUMBER OF ATOMS, BOX BOUNDS, ATOMS.
+
+    ``time=True`` puts LAMMPS's ``ITEM: TIME`` block (``dump_modify time yes``) first, as LAMMPS
+    does; MDAnalysis cannot read such a file (it expects exactly nine header lines).
+    """
     check_choice("wrap", wrap, ("none", "cell"))
     L, d = float(frame.box_length), float(frame.shear_offset)
     if triclinic is None:
@@ -406,20 +447,23 @@ def lammps_dump_frame_text(frame: Frame, triclinic: bool | None = None, wrap: st
     data = np.hstack([pos, frame.velocities]).tolist()
     atoms = "".join(f"{i} {atom_type} %r %r %r %r %r %r\n" % tuple(r)
                     for i, r in zip(ids.tolist(), data, strict=True))
-    return (f"ITEM: TIME\n{float(frame.time)!r}\nITEM: TIMESTEP\n{int(frame.step)}\n"
+    head = f"ITEM: TIME\n{float(frame.time)!r}\n" if time else ""
+    return (f"{head}ITEM: TIMESTEP\n{int(frame.step)}\n"
             f"ITEM: NUMBER OF ATOMS\n{frame.N}\n{box}ITEM: ATOMS id type x y z vx vy vz\n{atoms}")
 
 
 def write_lammps_dump(path, frames: Frame | Iterable[Frame], append: bool = False,
-                      triclinic: bool | None = None, wrap: str = "cell") -> Path:
+                      triclinic: bool | None = None, wrap: str = "cell", time: bool = False) -> Path:
     """Write frames as a LAMMPS ``dump custom`` text file (id type x y z vx vy vz).
 
     ``triclinic=None`` chooses the triclinic header when the frame is sheared (shear_rate or
     shear_offset non-zero). Positions go into the sheared cell (``wrap="cell"``, as LAMMPS
-    writes them) or stay in the cube (``"none"``).
+    writes them) or stay in the cube (``"none"``). The frame's time is not in the file (read
+    it back as ``step * dt`` with ``dt=``) unless ``time=True`` writes ``ITEM: TIME``, which
+    MDAnalysis cannot read.
     """
     with TrajectoryWriter(path, fmt="lammps-dump", append=append, triclinic=triclinic,
-                          wrap=wrap) as w:
+                          wrap=wrap, time=time) as w:
         for f in [frames] if isinstance(frames, Frame) else frames:
             w.write(f)
     return Path(path)
@@ -624,16 +668,39 @@ def _gsd_module():
     return gsd.hoomd
 
 
+def _gsd_positions(frame: Frame) -> tuple[np.ndarray, list[float]]:
+    """float32 positions inside HOOMD's box (centred on 0, tilt yz = delta / L) and the box.
+
+    The wrap is done in double precision against the float32 box that is stored; a particle
+    that single-precision rounding leaves on or outside a face is moved one float32 ulp in.
+    """
+    L32 = np.float32(frame.box_length)
+    t32 = np.float32(float(frame.shear_offset) / float(frame.box_length))
+    L, t = float(L32), float(t32)
+    r = _in_cell(frame.positions * (L / float(frame.box_length)), L, t * L, centred=True)
+    r32 = r.astype(np.float32)
+    for _ in range(4):
+        x, y, z = (r32[:, k].astype(np.float64) for k in range(3))
+        s = np.column_stack([(x + 0.5 * L) / L, (y - t * z + 0.5 * L) / L, (z + 0.5 * L) / L])
+        lo, hi = s < 0.0, s >= 1.0
+        if not (lo.any() or hi.any()):
+            break
+        r32 = np.where(lo, np.nextafter(r32, np.float32(np.inf)),
+                       np.where(hi, np.nextafter(r32, np.float32(-np.inf)), r32))
+    return r32, [L, L, L, 0.0, 0.0, t]
+
+
 def _gsd_frame(hoomd, frame: Frame):
     L, d = float(frame.box_length), float(frame.shear_offset)
     f = hoomd.Frame()
     f.configuration.step = int(frame.step)
-    # HOOMD tilts are dimensionless: a3 = (xz Lz, yz Lz, Lz); the box is centred on 0
-    f.configuration.box = [L, L, L, 0.0, 0.0, d / L]
+    f.configuration.dimensions = 3
+    # HOOMD's box: centred on 0, dimensionless tilts, a3 = (xz Lz, yz Lz, Lz)
+    pos, f.configuration.box = _gsd_positions(frame)
     f.particles.N = frame.N
-    f.particles.types = ["A"]
+    f.particles.types = [XYZ_TYPE]
     f.particles.typeid = np.zeros(frame.N, dtype=np.uint32)
-    f.particles.position = _to_cell(frame.positions, L, d).astype(np.float32)
+    f.particles.position = pos
     f.particles.velocity = frame.velocities.astype(np.float32)
     f.log["md/time"] = np.array([frame.time], dtype=np.float64)
     f.log["md/shear_rate"] = np.array([frame.shear_rate], dtype=np.float64)
@@ -787,9 +854,10 @@ class TrajectoryWriter:
 
     def _text(self, frame: Frame) -> str:
         if self.format == "xyz":
-            return xyz_frame_text(frame, wrap=self.options.get("wrap", "none"))
+            return xyz_frame_text(frame, wrap=self.options.get("wrap", "cell"))
         return lammps_dump_frame_text(frame, triclinic=self.options.get("triclinic"),
-                                      wrap=self.options.get("wrap", "cell"))
+                                      wrap=self.options.get("wrap", "cell"),
+                                      time=bool(self.options.get("time", False)))
 
     def write(self, frame: Frame) -> None:
         if self._fh is None:

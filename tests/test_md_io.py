@@ -2,6 +2,7 @@
 
 import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,25 +31,61 @@ def _same(a: Frame, b: Frame, tol=0.0):
 
 # ---- round trips ---------------------------------------------------------------------------
 def test_xyz_round_trip_is_exact(tmp_path):
+    """wrap="none" writes the Frame's cube coordinates with Origin (-L/2)^3: exact."""
     frames = [_frame(0), _frame(1, delta=-2.9, step=240), _frame(2, delta=0.0, gdot=0.0)]
-    p = io.write_xyz(tmp_path / "t.xyz", frames)
+    p = io.write_xyz(tmp_path / "t.xyz", frames, wrap="none")
     back = io.read_xyz(p)
     assert len(back) == 3
     for a, b in zip(frames, back, strict=True):
         _same(a, b)
         assert b.shear_rate == a.shear_rate and b.time == a.time
     head = p.read_text().splitlines()[1]
-    assert 'Lattice="6.0 0 0 0 6.0 0 0 1.7 6.0"' in head
-    assert "Properties=species:S:1:pos:R:3:velo:R:3" in head
+    assert 'Lattice="6.0 0 0 0 6.0 0 0 1.7 6.0"' in head and 'Origin="-3.0 -3.0 -3.0"' in head
+    assert "Properties=species:S:1:pos:R:3:velo:R:3:type_name:S:1" in head
     for key in ("Time=", "Step=120", "shear_offset=1.7", "shear_rate=0.4"):
         assert key in head
 
 
-def test_xyz_cell_wrap_and_ids_round_trip(tmp_path):
-    f = _frame(3, ids=np.arange(100, 130))
-    back = io.read_xyz(io.write_xyz(tmp_path / "t.xyz", f, wrap="cell"))[0]
-    _same(f, back, tol=1e-15)
-    assert np.array_equal(back.ids, f.ids)
+def test_xyz_default_layout(tmp_path):
+    """The default: element Ar, the type's name in type_name, the cell's corner at the origin,
+    every particle inside the tilted cell; read back within a rounding of L."""
+    L, d = 6.0, -2.9
+    f = _frame(15, N=200, L=L, delta=d, ids=np.arange(200))
+    p = io.write_xyz(tmp_path / "t.xyz", f)
+    lines = p.read_text().splitlines()
+    assert 'Origin="0.0 0.0 0.0"' in lines[1]
+    assert "Properties=species:S:1:pos:R:3:velo:R:3:id:I:1:type_name:S:1" in lines[1]
+    rows = [ln.split() for ln in lines[2:]]
+    assert {r[0] for r in rows} == {"Ar"} and {r[-1] for r in rows} == {"A"}
+    xyz = np.array([r[1:4] for r in rows], float)
+    lam_z = xyz[:, 2] / L
+    lam_y = (xyz[:, 1] - d * lam_z) / L
+    for lam in (xyz[:, 0] / L, lam_y, lam_z):
+        assert np.all((lam >= 0) & (lam < 1))
+    # the file position is the frame's + L/2, y moved by whole box lengths only
+    shift = xyz - (f.positions + L / 2)
+    assert np.abs(shift[:, [0, 2]]).max() <= 1e-15 * L
+    assert np.abs(shift[:, 1] / L - np.round(shift[:, 1] / L)).max() <= 1e-15
+    assert np.array_equal(np.array([r[4:7] for r in rows], float), f.velocities)
+    _same(f, io.read_xyz(p)[0], tol=1e-15)
+
+
+def test_xyz_origin_is_honoured(tmp_path):
+    """A cell whose corner is elsewhere (or absent: ASE writes none, i.e. 0) reads the same."""
+    L, d = 6.0, 1.1
+    f = _frame(16, N=40, L=L, delta=d)
+    text = io.xyz_frame_text(f, wrap="none").splitlines()
+    for corner in (np.array([0.0, 0.0, 0.0]), np.array([2.5, -7.0, 1.0])):
+        head = text[1].replace('Origin="-3.0 -3.0 -3.0"',
+                               'Origin="{} {} {}"'.format(*corner) if corner.any() else "")
+        rows = []
+        for ln in text[2:]:
+            t = ln.split()
+            r = np.array(t[1:4], float) + corner + L / 2
+            rows.append(" ".join([t[0], *map(repr, r.tolist()), *t[4:]]))
+        p = tmp_path / "o.xyz"
+        p.write_text("\n".join([text[0], head] + rows) + "\n")
+        _same(f, io.read_xyz(p)[0], tol=1e-14)
 
 
 @pytest.mark.parametrize("delta,gdot", [(0.0, 0.0), (1.7, 0.4), (-2.2, 0.4)])
@@ -57,10 +94,15 @@ def test_lammps_dump_round_trip(tmp_path, delta, gdot):
     p = io.write_lammps_dump(tmp_path / "t.dump", [f, f])
     text = p.read_text()
     assert ("BOX BOUNDS xy xz yz pp pp pp" in text) == (delta != 0 or gdot != 0)
+    assert "ITEM: TIME\n" not in text and text.startswith("ITEM: TIMESTEP\n120\n")  # MDAnalysis
     back = io.read_lammps_dump(p, shear_rate=gdot)
     assert len(back) == 2
     _same(f, back[1], tol=1e-15)  # y moved into the cell and back: a rounding of L at most
-    assert back[0].time == f.time
+    assert np.isnan(back[0].time)  # a dump holds steps; time = step * dt with dt given
+    assert io.read_lammps_dump(p, shear_rate=gdot, dt=0.005)[0].time == f.time
+    q = io.write_lammps_dump(tmp_path / "time.dump", f, time=True)  # LAMMPS's dump_modify time yes
+    assert q.read_text().startswith(f"ITEM: TIME\n{f.time!r}\nITEM: TIMESTEP\n")
+    assert io.read_lammps_dump(q, shear_rate=gdot)[0].time == f.time
 
 
 def test_dump_positions_lie_in_the_sheared_cell(tmp_path):
@@ -181,22 +223,22 @@ def test_malformed_lines_name_file_and_line(tmp_path):
     p = tmp_path / "bad.xyz"
     io.write_xyz(p, [_frame(11, N=4), _frame(12, N=4)])
     lines = p.read_text().splitlines(keepends=True)
-    lines[8] = "A 0.1 zero 0.3 0 0 0\n"  # line 9: second frame's first atom
+    lines[8] = "Ar 0.1 zero 0.3 0 0 0 A\n"  # line 9: second frame's first atom
     p.write_text("".join(lines))
     it = io.iter_xyz(p)
     next(it)  # streaming: the first frame is read before the bad line is reached
     with pytest.raises(ParameterError) as e:
         next(it)
     assert f"{p}:9" in str(e.value)
-    lines[8] = "A 0.1 0.2\n"
+    lines[8] = "Ar 0.1 0.2\n"
     p.write_text("".join(lines))
-    with pytest.raises(ParameterError, match=r":9'.*7 columns"):
+    with pytest.raises(ParameterError, match=r":9'.*8 columns"):
         io.read_xyz(p)
     q = tmp_path / "bad.dump"
     io.write_lammps_dump(q, _frame(13, N=3))
     text = q.read_text().replace("ITEM: NUMBER OF ATOMS\n3", "ITEM: NUMBER OF ATOMS\nthree")
     q.write_text(text)
-    with pytest.raises(ParameterError, match=r"bad.dump:6'"):
+    with pytest.raises(ParameterError, match=r"bad.dump:4'"):
         io.read_lammps_dump(q)
     with pytest.raises(ParameterError, match="existing"):
         io.read_xyz(tmp_path / "missing.xyz")
@@ -247,7 +289,6 @@ def test_to_cube_folds_through_the_lees_edwards_boundary():
 
 
 def test_gsd_round_trip(tmp_path):
-    pytest.importorskip("gsd.hoomd")
     f = _frame(14, ids=np.arange(1, 31))
     p = io.write_gsd(tmp_path / "t.gsd", [f, f])
     back = io.read_trajectory(p)
@@ -259,6 +300,78 @@ def test_gsd_round_trip(tmp_path):
         p.write_bytes(data[:cut])
         with pytest.raises(ParameterError, match="GSD file"):
             io.read_trajectory(p)
+
+
+def test_gsd_positions_lie_in_hoomds_box_at_the_faces():
+    """Particles on or a rounding away from every face (where float32 rounding pushes some
+    out) are stored inside HOOMD's centred box; the file keeps them within float32 rounding."""
+    L, d = 7.3, -2.9
+    eps = np.array([0.0, 1e-16, 1e-9, -1e-16]) * L
+    h = 0.5 * L
+    pts = []
+    for e in eps:
+        for edge in (-h, h - 2e-16 * L):
+            pts += [[edge + e, 0.1, 0.2], [0.3, edge + e, 0.1], [0.2, 0.4, edge + e]]
+    pos = np.clip(np.array(pts), -h, np.nextafter(h, 0))
+    f = Frame(pos, np.zeros_like(pos), L, shear_offset=d, shear_rate=0.3)
+    r32, box = io._gsd_positions(f)
+    Lb, t = box[0], box[5]
+    x, y, z = (r32[:, k].astype(np.float64) for k in range(3))
+    s = np.column_stack([(x + Lb / 2) / Lb, (y - t * z + Lb / 2) / Lb, (z + Lb / 2) / Lb])
+    assert ((s >= 0) & (s < 1)).all()
+    back, _ = io.to_cube(r32.astype(np.float64), np.zeros_like(pos), L, d, 0.3)
+    # a particle on a face may come back as its periodic (Lees-Edwards) image
+    dr = back - pos
+    k = np.round(dr[:, 2] / L)
+    dr[:, 2] -= k * L
+    dr[:, 1] -= k * d
+    dr[:, :2] -= L * np.round(dr[:, :2] / L)
+    assert np.abs(dr).max() <= 1e-6 * L
+
+
+# ---- files written by the earlier layout (tests/data/formats_v0) ---------------------------
+OLD = Path(__file__).resolve().parent / "data" / "formats_v0"
+
+
+def _old_frames():
+    d = np.load(OLD / "frames.npz")
+    return [Frame(d[f"pos{k}"], d[f"vel{k}"], float(d["L"]), shear_offset=float(d["offsets"][k]),
+                  shear_rate=float(d["shear_rate"]), time=float(d["times"][k]), step=int(d["steps"][k]),
+                  ids=np.arange(len(d[f"pos{k}"]))) for k in range(2)]
+
+
+@pytest.mark.parametrize("name,tol", [("old.xyz", 0.0), ("old-cell.xyz", 1e-15), ("old.dump", 1e-15),
+                                      ("old.gsd", 1e-6)])
+def test_old_files_still_read(name, tol):
+    """The earlier writers' files: xyz with species A in cube coordinates or the corner-origin
+    cell with Origin (-L/2)^3, dumps with ITEM: TIME before ITEM: TIMESTEP, GSD with the
+    corner-origin cell."""
+    frames = _old_frames()
+    head = (OLD / name).read_bytes()[:200]
+    if name.endswith(".xyz"):
+        assert b"\nA " in head and b'Origin="-3.0 -3.0 -3.0"' in head
+    if name.endswith(".dump"):
+        assert head.startswith(b"ITEM: TIME\n0.5\nITEM: TIMESTEP\n100\n")
+    back = io.read_trajectory(OLD / name, shear_rate=frames[0].shear_rate)
+    assert len(back) == 2
+    for a, b in zip(frames, back, strict=True):
+        _same(a, b, tol=tol)
+        assert np.array_equal(a.ids, b.ids) and b.time == pytest.approx(a.time, rel=1e-15)
+
+
+def test_old_gsd_was_outside_hoomds_box():
+    """The earlier GSD writer used the corner-origin cell: the HOOMD box check (freud) fails
+    on it, and passes on what the writer writes now."""
+    import freud
+    import gsd.hoomd
+
+    with gsd.hoomd.open(str(OLD / "old.gsd"), mode="r") as t:
+        inside = [freud.box.Box.from_box(g.configuration.box).contains(g.particles.position).all()
+                  for g in t]
+    assert inside == [True, False]  # frame 0: by chance all 12 in the overlap of both cells
+    for f in _old_frames():
+        r32, box = io._gsd_positions(f)
+        assert freud.box.Box.from_box(box).contains(r32).all()
 
 
 def test_unknown_format():
