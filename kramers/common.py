@@ -512,6 +512,8 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
     """Parse, run, print (text or one JSON object) and save. Returns the exit status."""
     global _QUIET
     parser = _Parser(prog=prog, description=description)
+    parser.add_argument("--version", action="version", version=f"powdershear {toolkit_version()} ({prog})",
+                        help="print the toolkit's version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     by_name = {}
     for c in commands:

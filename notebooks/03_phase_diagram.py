@@ -93,6 +93,7 @@ path = nb.OUT / "03_phase_diagram.png"
 png = plot_phase_diagram(from_dir, path, title=f"N = {grid.base.N}, {grid.base.steps * grid.base.dt:g} t0 "
                                                f"of shear, seeds {list(grid.seeds)}")
 print(f"[figure] {path}")
+nb.show_png(path)
 nb.check(path.is_file() and png[:8] == b"\x89PNG\r\n\x1a\n", "phase diagram written")
 nb.record(grid=grid.to_dict(), counts=res["counts"], points=res["points"], timings=res["timings"])
 nb.write_summary("03_phase_diagram")

@@ -4,6 +4,10 @@
   the notebooks small, docs/notebooks.md gives the full-size commands).
 * ``OUT``: the folder for figures and result files, ``POWDERSHEAR_NB_OUT`` or notebooks/out/.
 * :func:`savefig` writes a matplotlib figure as PNG atomically (kramers.common.atomic_write_bytes).
+  In Jupyter (``IN_KERNEL``) the figure stays open and appears inline below the cell (the
+  inline backend shows it; under any other backend the saved PNG is displayed); run as a script
+  the figures are drawn off-screen (Agg) and closed once saved. :func:`show_png` displays a PNG
+  file that another function wrote (inline in Jupyter, nothing as a script).
 * :func:`check` is the notebooks' assertion: it prints what was checked and raises
   ``AssertionError`` with the numbers when the check fails, so running a notebook is a test.
 * :func:`record` collects the numbers a notebook measured; :func:`write_summary` writes them as
@@ -28,7 +32,17 @@ except ImportError:  # pragma: no cover
 
 import matplotlib
 
-matplotlib.use("Agg")
+
+def in_kernel() -> bool:
+    """True when running inside a Jupyter (IPython) kernel."""
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    return shell is not None and getattr(shell, "kernel", None) is not None
+
+
+IN_KERNEL = in_kernel()
+if not IN_KERNEL:  # a script: figures go to files only
+    matplotlib.use("Agg")
 
 from kramers.common import atomic_write_bytes, atomic_write_json, to_jsonable  # noqa: E402
 
@@ -41,15 +55,32 @@ PROGRESS = sys.stderr.isatty() and os.environ.get("CI", "") == ""
 _RECORD: dict = {"size": "small" if SMALL else "full", "checks": []}
 
 
+def show_png(path) -> None:
+    """Display a PNG file inline when in Jupyter (nothing when run as a script)."""
+    if IN_KERNEL:
+        from IPython.display import Image, display
+
+        display(Image(filename=str(path)))
+
+
 def savefig(fig, name: str, dpi: int = 110) -> Path:
-    """Write ``fig`` to OUT/name (PNG) atomically and close it; returns the path."""
+    """Write ``fig`` to OUT/name (PNG) atomically; returns the path.
+
+    As a script the figure is closed. In Jupyter it stays open so that the inline backend shows
+    it below the cell; under another backend (say ``MPLBACKEND=Agg``) the saved PNG is
+    displayed instead and the figure closed, so each figure appears exactly once.
+    """
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
     path = atomic_write_bytes(OUT / name, buf.getvalue())
     print(f"[figure] {path}")
+    if not IN_KERNEL:
+        plt.close(fig)
+    elif "inline" not in matplotlib.get_backend():
+        show_png(path)
+        plt.close(fig)
     return path
 
 

@@ -1,10 +1,14 @@
-"""Each notebook (jupytext percent script in notebooks/) runs headless at its small size.
+"""Each notebook (jupytext percent script in notebooks/) runs at its small size, through a real
+Jupyter kernel, and as a plain script.
 
 A notebook is a check: it asserts its own sanity numbers (exact limits, agreement between
-methods within standard errors) and fails with a non-zero exit status otherwise. Here each one
-runs in a subprocess with ``POWDERSHEAR_NB_OUT`` set to a temporary folder and ``CI=true``;
-the test asserts exit status 0, that every expected figure was written as a non-empty PNG, and
-that the notebook's summary file records only passed checks.
+methods within standard errors) and fails otherwise. Here each one is converted with jupytext
+and executed cell by cell by nbclient in an ipykernel kernel, with ``POWDERSHEAR_NB_OUT`` set
+to a temporary folder and ``CI=true``; the test asserts that no cell failed, that every figure
+appears inline (one ``image/png`` output per ``[figure]`` line the notebook prints), that every
+expected figure was also written as a non-empty PNG, and that the notebook's summary file
+records only passed checks. One notebook also runs as a script (``python notebooks/NN.py``,
+off-screen), which must write the same files.
 """
 
 import json
@@ -32,33 +36,83 @@ NOTEBOOKS = {
 def run_notebook(name: str, out: Path, timeout: float = 600) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("POWDERSHEAR_FULL", None)
-    env.update(POWDERSHEAR_NB_OUT=str(out), CI="true", MPLBACKEND="Agg",
+    env.pop("MPLBACKEND", None)  # the notebook helper chooses Agg itself outside a kernel
+    env.update(POWDERSHEAR_NB_OUT=str(out), CI="true",
                PYTHONPATH=str(ROOT) + os.pathsep + env.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, str(ROOT / "notebooks" / f"{name}.py")],
                           capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env,
                           stdin=subprocess.DEVNULL)
 
 
-@pytest.mark.notebook
-@pytest.mark.parametrize("name", sorted(NOTEBOOKS))
-def test_notebook_runs_small(name, tmp_path):
-    r = run_notebook(name, tmp_path)
-    assert r.returncode == 0, f"{name} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+def check_outputs(name: str, out: Path) -> None:
     for png in NOTEBOOKS[name]:
-        p = tmp_path / png
-        assert p.is_file(), f"{name} did not write {png}; wrote {sorted(x.name for x in tmp_path.iterdir())}"
+        p = out / png
+        assert p.is_file(), f"{name} did not write {png}; wrote {sorted(x.name for x in out.iterdir())}"
         data = p.read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 2000, f"{png} is not a real PNG"
-    summary = json.loads((tmp_path / f"{name}.json").read_text())
+    summary = json.loads((out / f"{name}.json").read_text())
     assert summary["size"] == "small"
     assert summary["checks"], "the notebook checked nothing"
     assert all(c["ok"] for c in summary["checks"])
+
+
+def run_in_kernel(name: str, out: Path, monkeypatch, timeout: float = 900):
+    """Execute the notebook with nbclient in an ipykernel kernel; returns the executed notebook."""
+    import jupytext
+    import nbclient
+
+    monkeypatch.delenv("POWDERSHEAR_FULL", raising=False)
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's own (inline) backend
+    monkeypatch.setenv("POWDERSHEAR_NB_OUT", str(out))
+    monkeypatch.setenv("CI", "true")
+    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # the kernelspec starts "python": this interpreter's
+    monkeypatch.setenv("PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
+    nbk = jupytext.read(ROOT / "notebooks" / f"{name}.py")
+    client = nbclient.NotebookClient(nbk, timeout=timeout, kernel_name="python3",
+                                     resources={"metadata": {"path": str(ROOT / "notebooks")}})
+    client.execute()
+    return nbk
+
+
+def outputs(nbk, kind: str) -> list:
+    return [o for c in nbk.cells if c.cell_type == "code" for o in c.get("outputs", [])
+            if o.get("output_type") == kind]
+
+
+@pytest.mark.notebook
+@pytest.mark.parametrize("name", sorted(NOTEBOOKS))
+def test_notebook_runs_in_a_kernel(name, tmp_path, monkeypatch):
+    nbk = run_in_kernel(name, tmp_path, monkeypatch)
+    assert not outputs(nbk, "error")
+    text = "".join(o.get("text", "") for o in outputs(nbk, "stream"))
+    assert "[FAILED]" not in text and "[ok]" in text
+    shown = [o for o in outputs(nbk, "display_data") + outputs(nbk, "execute_result")
+             if "image/png" in o.get("data", {})]
+    printed = text.count("[figure] ")
+    assert printed >= 1 and len(shown) == printed, (
+        f"{name}: {len(shown)} inline images for {printed} figures")
+    for o in shown:
+        import base64
+
+        assert base64.b64decode(o["data"]["image/png"]).startswith(PNG_MAGIC)
+    check_outputs(name, tmp_path)
+
+
+@pytest.mark.notebook
+def test_notebook_runs_as_a_script(tmp_path):
+    """As a plain script (off-screen, Agg) a notebook writes its figures and summary."""
+    name = "01_restitution"
+    r = run_notebook(name, tmp_path)
+    assert r.returncode == 0, f"{name} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     assert "[FAILED]" not in r.stdout
+    check_outputs(name, tmp_path)
 
 
 def test_notebooks_are_jupytext_percent_scripts():
     """Every notebook opens as a notebook (jupytext) and has the size switch at the top."""
-    jupytext = pytest.importorskip("jupytext")
+    import jupytext
+
     for name in NOTEBOOKS:
         path = ROOT / "notebooks" / f"{name}.py"
         nbk = jupytext.read(path)
