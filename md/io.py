@@ -824,7 +824,7 @@ class TrajectoryWriter:
     flush, fsync) before ``write`` returns; ``flush()`` and ``close()`` as usual; a context
     manager. Calling the writer, ``w(obj)``, writes ``obj`` if it is a Frame or ``obj.frame()``
     otherwise, on every ``every``-th call. With ``append=True`` an incomplete last frame left
-    by a crash is cut off first. Options: ``wrap`` (xyz, dump), ``triclinic`` (dump).
+    by a crash is cut off first. Options: ``wrap`` (xyz, dump), ``triclinic`` and ``time`` (dump).
     """
 
     def __init__(self, path, fmt: str | None = None, append: bool = False, every: int = 1,
