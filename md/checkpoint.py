@@ -5,7 +5,9 @@ opening a file never runs code from it) with the float64/int64 arrays of the sta
 ``header`` entry: the UTF-8 bytes of a JSON object with
 
 * ``magic`` = ``"powdershear-md-checkpoint"`` and ``format_version`` = 1,
-* ``scene_toml`` (the full MDScene), ``seed``, ``step``, the scalars of the state, the numpy
+* ``scene_toml`` (the full MDScene), ``seed``, ``step``, ``initial`` (how the configuration
+  was made: ``random`` or the name of a given one; absent in older files, read as ``random``),
+  the scalars of the state, the numpy
   ``rng`` state, and
 * ``checksum``: SHA-256 over the names, dtypes, shapes and bytes of every array in sorted order
   and over the JSON of the scalars.
@@ -57,6 +59,7 @@ def save_checkpoint(sim, path) -> Path:
         "scene_toml": sim.scene.to_toml(),
         "seed": sim.seed,
         "step": sim.step,
+        "initial": getattr(sim, "initial", "random"),
         "scalars": scalars,
         "rng": st["rng"],
         "checksum": _checksum(arrays, scalars),

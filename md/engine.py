@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, Timer, atomic_savez, atomic_write_json, check_int
+from kramers.common import ParameterError, Timer, check_int
 from kramers.common import progress as progress_bar
 from md import _kernels as K
 from md.box import Box, wrap_offset
@@ -127,6 +127,9 @@ class Simulation:
         # the production box is checked right away (minimum-image limit)
         self._shear_box = Box(self.L, self.gamma, 0.0, self.boundary, scene.cutoff + scene.skin)
         self.ids = np.arange(self.N, dtype=np.int64)
+        #: how the configuration was made: "random" (the paper's placement) or the name given
+        #: to :meth:`set_configuration`; recorded in checkpoints and the model
+        self.initial = "random"
         if _restore is not None:
             self._restore(_restore)
             return
@@ -148,6 +151,7 @@ class Simulation:
             "equilibration": f"WCA + Berendsen at T = {self.scene.init_temperature:g} "
                              f"for {self.scene.equilibration_time:g} t0",
             "start": self.scene.start,
+            "initial": self.initial,
             "impose_profile": bool(self.scene.impose_profile),
             "threads": self.threads,
             "chunks": K.NCHUNK,
@@ -189,6 +193,35 @@ class Simulation:
         self.force = np.zeros((N, 3))
         self.vpred = np.zeros((N, 3))
         self.stage = "placed"
+
+    def set_configuration(self, positions, velocities=None, name: str = "given") -> Simulation:
+        """Start from given positions (and velocities) instead of the random placement.
+
+        Allowed only before the equilibration. ``positions`` is an (N, 3) array in the box
+        (points outside are wrapped into [-L/2, L/2)); without ``velocities`` the Maxwell
+        velocities drawn at set-up stay. ``name`` says what the configuration is (a pre-formed
+        ``plate``, say); it is recorded in checkpoints (``initial``) and the model."""
+        if self.stage != "placed":
+            raise ParameterError("stage", self.stage, "'placed' (a configuration is set before "
+                                 "the equilibration)")
+        pos = self._checked_array("positions", positions)
+        L = self.L
+        out = (pos < -0.5 * L) | (pos >= 0.5 * L)
+        if out.any():
+            pos = np.where(out, pos - L * np.floor(pos / L + 0.5), pos)
+        self.pos = np.ascontiguousarray(pos)
+        if velocities is not None:
+            self.vel = np.ascontiguousarray(self._checked_array("velocities", velocities))
+        self.initial = str(name)
+        return self
+
+    def _checked_array(self, what: str, a) -> np.ndarray:
+        a = np.array(a, dtype=np.float64)
+        if a.shape != (self.N, 3):
+            raise ParameterError(what, f"shape {a.shape}", f"an array of shape ({self.N}, 3)")
+        if not np.all(np.isfinite(a)):
+            raise ParameterError(what, "non-finite values", "finite numbers")
+        return a
 
     def _configure(self, stage: str):
         """Box, list and force kernel of a stage: 'wca' (equilibration) or 'shear'."""
@@ -508,9 +541,11 @@ class Simulation:
 
     @classmethod
     def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
+        """Restart from a checkpoint file (or the dict :func:`md.checkpoint.load_checkpoint`
+        returned for one)."""
         from md.checkpoint import load_checkpoint
 
-        ck = load_checkpoint(path)
+        ck = path if isinstance(path, dict) else load_checkpoint(path)
         return cls(ck["scene"], ck["seed"], threads=threads, _restore=ck)
 
     def _restore(self, ck: dict):
@@ -540,6 +575,7 @@ class Simulation:
         self.accsum = self.acc.sum(axis=0)
         self._full = True
         self.stage = "sheared"
+        self.initial = str(ck.get("header", {}).get("initial", "random"))
         self.last_checkpoint = str(ck.get("path"))
 
 
@@ -564,60 +600,25 @@ class _using_threads:
 
 def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,
              trajectory_every: int = 0, thermo_every: int = 100, checkpoint_every: int = 0,
-             progress=False, trajectory_format: str = "xyz", threads: int | None = None) -> dict:
-    """Set up, equilibrate and run ``steps`` sheared steps (default ``scene.steps``).
+             progress=False, trajectory_format: str = "xyz", threads: int | None = None,
+             resume: bool = False) -> dict:
+    """Set up, equilibrate and run ``steps`` sheared steps (default ``scene.steps``) through
+    the run driver (:func:`md.driver.run`).
 
     With ``out`` (a folder): thermo.csv / thermo.npz (time series), trajectory.<fmt> every
     ``trajectory_every`` steps (0: none), checkpoint.npz every ``checkpoint_every`` steps and at
-    the end, final.npz and final.xyz (the last frame), result.json is left to the caller (the
-    CLI). Returns the summary dict that ``python -m md run --json`` prints.
+    the end, final.npz and final.xyz (the last frame), summary.json; result.json is left to the
+    caller (the CLI). With ``resume`` a checkpoint of the same scene and seed in ``out`` is
+    continued (md/driver.py). Returns the summary dict that ``python -m md run --json`` prints.
     """
-    from md.observers import BlowUpGuard, CheckpointWriter, Thermo, TrajectoryObserver
+    from md.driver import RunFiles, RunPlan, run
 
-    steps = scene.steps if steps is None else check_int("steps", steps, 0)
-    thermo_every = check_int("thermo_every", thermo_every, 1)
-    trajectory_every = check_int("trajectory_every", trajectory_every, 0)
-    checkpoint_every = check_int("checkpoint_every", checkpoint_every, 0)
-    outdir = Path(out) if out is not None else None
-    sim = Simulation(scene, seed, threads=threads)
-    sim.equilibrate(progress=progress)
-    thermo = Thermo(thermo_every, path=outdir)
-    obs = [thermo, BlowUpGuard(thermo_every)]
-    if outdir is not None and trajectory_every:
-        obs.append(TrajectoryObserver(trajectory_every, outdir / f"trajectory.{trajectory_format}"))
-    ckpath = None
-    if outdir is not None:
-        ckpath = outdir / "checkpoint.npz"
-        if checkpoint_every:
-            obs.append(CheckpointWriter(checkpoint_every, ckpath))
-    sim.run(steps, observers=obs, progress=progress)
-    files = {}
-    if outdir is not None:
-        if sim.last_checkpoint is None or sim.step % max(checkpoint_every, 1) or not checkpoint_every:
-            sim.save_checkpoint(ckpath)
-        fr = sim.frame()
-        files["final_frame"] = str(atomic_savez(
-            outdir / "final.npz", positions=fr.positions, velocities=fr.velocities,
-            box_length=np.float64(fr.box_length), shear_offset=np.float64(fr.shear_offset),
-            shear_rate=np.float64(fr.shear_rate), time=np.float64(fr.time),
-            step=np.int64(fr.step), ids=fr.ids))
-        try:
-            from md.io import write_xyz
-
-            files["final_xyz"] = str(write_xyz(outdir / "final.xyz", fr))
-        except ImportError:  # pragma: no cover - md.io ships with the toolkit
-            pass
-        files["checkpoint"] = str(ckpath)
-        files["thermo_csv"] = str(outdir / "thermo.csv")
-        if trajectory_every:
-            files["trajectory"] = str(outdir / f"trajectory.{trajectory_format}")
-    summary = summarize(sim, thermo)
-    summary["files"] = files
-    if outdir is not None:
-        summary["final_frame_path"] = files["final_frame"]
-        summary["checkpoint_path"] = files["checkpoint"]
-        atomic_write_json(outdir / "summary.json", summary)
-    return summary
+    plan = RunPlan(scene, seed, steps=steps, out=out, resume=resume,
+                   checkpoint_every=checkpoint_every, trajectory_every=trajectory_every,
+                   trajectory_format=trajectory_format, thermo_every=check_int("thermo_every",
+                                                                               thermo_every, 1),
+                   files=RunFiles(log=None), threads=threads)
+    return run(plan, progress=progress).summary
 
 
 def summarize(sim: Simulation, thermo) -> dict:

@@ -54,6 +54,8 @@ __all__ = [
     "iter_trajectory",
     "read_trajectory",
     "TrajectoryWriter",
+    "trajectory_index",
+    "rewind_trajectory",
     "to_cube",
     "TruncatedFrameWarning",
 ]
@@ -747,6 +749,81 @@ def _complete_text_length(path: Path, kind: str) -> int:
                         if not ln.endswith(b"\n"):
                             return good
                     good, n = fh.tell(), None
+
+
+def trajectory_index(path, fmt: str | None = None) -> list[tuple[int, int]]:
+    """(step, end byte offset) of each complete frame of a text trajectory (xyz or LAMMPS dump),
+    in file order; an incomplete last frame is left out. Reads headers only."""
+    path = Path(path)
+    kind = guess_format(path, fmt)
+    if kind not in ("xyz", "lammps-dump"):
+        raise ParameterError("trajectory", str(path), "an xyz or LAMMPS dump text trajectory",
+                             f"format {kind} cannot be indexed")
+    out: list[tuple[int, int]] = []
+    step_re = re.compile(rb"\bStep=(-?\d+)")
+    with open(path, "rb") as fh:
+        if kind == "xyz":
+            while True:
+                line = fh.readline()
+                if not line or not line.endswith(b"\n"):
+                    return out
+                if not line.strip():
+                    continue
+                try:
+                    n = int(line.split()[0])
+                except ValueError:
+                    return out
+                comment = fh.readline()
+                if not comment.endswith(b"\n"):
+                    return out
+                m = step_re.search(comment)
+                for _ in range(n):
+                    if not fh.readline().endswith(b"\n"):
+                        return out
+                out.append((int(m.group(1)) if m else -1, fh.tell()))
+        step, n = -1, None
+        while True:
+            line = fh.readline()
+            if not line or not line.endswith(b"\n"):
+                return out
+            if line.startswith(b"ITEM: TIMESTEP"):
+                try:
+                    step = int(fh.readline())
+                except ValueError:
+                    return out
+            elif line.startswith(b"ITEM: NUMBER OF ATOMS"):
+                try:
+                    n = int(fh.readline())
+                except ValueError:
+                    return out
+            elif line.startswith(b"ITEM: ATOMS"):
+                if n is None:
+                    return out
+                for _ in range(n):
+                    if not fh.readline().endswith(b"\n"):
+                        return out
+                out.append((step, fh.tell()))
+                step, n = -1, None
+
+
+def rewind_trajectory(path, step: int, fmt: str | None = None) -> int:
+    """Cut a text trajectory back to its frames of steps <= ``step``, keeping the leading run of
+    frames with strictly increasing steps (a frame written again after a kill, or any torn
+    tail, is cut). Returns the number of frames kept; a missing file keeps 0."""
+    path = Path(path)
+    if not path.exists():
+        return 0
+    keep, end, last = 0, 0, None
+    for s, off in trajectory_index(path, fmt):
+        if s > step or (last is not None and s <= last):
+            break
+        keep, end, last = keep + 1, off, s
+    if end < path.stat().st_size:
+        with open(path, "r+b") as fh:
+            fh.truncate(end)
+            fh.flush()
+            os.fsync(fh.fileno())
+    return keep
 
 
 class TrajectoryWriter:

@@ -41,8 +41,12 @@ class Thermo:
         self.rows: list[dict] = []
         self._t0 = time.perf_counter()
 
-    def start(self, sim):
+    def restart_clock(self):
+        """Count ``wall_seconds`` on from the last row (a run continued from a checkpoint)."""
         self._t0 = time.perf_counter() - (self.rows[-1]["wall_seconds"] if self.rows else 0.0)
+
+    def start(self, sim):
+        self.restart_clock()
         if not self.rows or self.rows[-1]["step"] != sim.step:
             self(sim, initial=True)
 
