@@ -1,4 +1,4 @@
-"""``python -m md run`` (one MD run, md.engine.simulate) and ``python -m md bench`` (md.bench)."""
+"""``python -m md run`` (one MD run, md.driver.run) and ``python -m md bench`` (md.bench)."""
 
 from __future__ import annotations
 
@@ -25,6 +25,19 @@ def _add_run(p: argparse.ArgumentParser) -> None:
                    help="extended XYZ or LAMMPS dump (both open in OVITO)")
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="K",
                    help="checkpoint interval (default 0: only at the end)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its checkpoint.npz (after a kill, or to "
+                   "extend it to a larger --steps): bit for bit, with thermo and trajectory cut "
+                   "back to the checkpoint's step; a checkpoint of another scene, seed or start, "
+                   "or one past --steps, is refused; no checkpoint: a fresh run (default: a "
+                   "fresh run that replaces the folder's files)")
+    p.add_argument("--start", choices=("boundary-driven", "imposed-profile"), default=None,
+                   help="shear onset: boundary-driven (the paper's, default: only the sheared "
+                   "boundary is switched on) or imposed-profile (adds gamma-dot z e_y to the "
+                   "velocities at the switch; scene key impose_profile)")
+    p.add_argument("--initial", choices=("random", "plate", "cylinder"), default="random",
+                   help="placement: random (the paper's, default) or a pre-formed plate / cylinder "
+                   "plus gas (md/initial.py)")
     p.add_argument("--threads", type=int, default=None,
                    help="numba threads (default: 1 below N = 3000, else all; results do not "
                    "depend on it)")
@@ -34,18 +47,23 @@ def _run(args: argparse.Namespace) -> dict:
     scene = scene_from_args(args, MDScene, N=args.N, steps=args.steps, dt=args.dt)
     if not args.out:
         raise ParameterError("out", None, "a folder for the run's files (--out DIR)")
-    from md.engine import simulate
+    from md.driver import RunFiles, RunPlan, run
 
+    if args.start is not None:
+        scene = scene.replace(impose_profile=args.start == "imposed-profile")
     seed = check_int("seed", args.seed, 0)
-    fmt = {"xyz": "xyz", "dump": "dump"}[args.trajectory_format]
-    return simulate(scene, seed, steps=scene.steps, out=args.out,
-                    trajectory_every=args.trajectory_every, thermo_every=args.thermo_every,
-                    checkpoint_every=args.checkpoint_every, progress=None,
-                    trajectory_format=fmt, threads=args.threads)
+    plan = RunPlan(scene, seed, steps=scene.steps, start=args.initial, out=args.out,
+                   resume=args.resume, checkpoint_every=args.checkpoint_every,
+                   trajectory_every=args.trajectory_every,
+                   trajectory_format=args.trajectory_format,
+                   thermo_every=check_int("thermo-every", args.thermo_every, 1),
+                   files=RunFiles(log=None), threads=args.threads)
+    return run(plan, progress=None).summary
 
 
 def _text_run(r: dict) -> str:
-    out = [f"model: {r['model']['boundary']}, {r['model']['forces']}",
+    out = [f"model: {r['model']['boundary']}, {r['model']['forces']}, start "
+           f"{r['model']['start']} ({r['model'].get('initial', 'random')} placement)",
            f"N = {r['N']}, {r['steps']} sheared steps of dt = {r['dt']:g}",
            f"atom_steps_per_s      {r['atom_steps_per_s']:.4g}",
            f"neighbor_rebuilds     {r['neighbor_rebuilds']} (every {r['steps_per_rebuild']:.3g} steps)",
@@ -54,6 +72,8 @@ def _text_run(r: dict) -> str:
         out.append(f"{k:<30} {r[k]['mean']:.6g} +- {r[k]['sem']:.2g}")
     out.append(f"final frame: {r.get('final_frame_path')}")
     out.append(f"checkpoint:  {r.get('checkpoint_path')}")
+    if r.get("resumed_from_step") is not None:
+        out.append(f"resumed from sheared step {r['resumed_from_step']}")
     return "\n".join(out)
 
 

@@ -52,7 +52,6 @@ import numpy as np
 from kramers.common import (
     ParameterError,
     Timer,
-    atomic_savez,
     atomic_write_json,
     atomic_write_text,
     check_int,
@@ -310,64 +309,19 @@ def check_checkpoint_every(value: Any) -> int:
     return k
 
 
-class _CheckpointWithThermo:
-    """Every ``every`` steps: the thermo rows so far, then the engine's checkpoint; so after a
-    kill the saved thermo covers every sample up to the checkpoint's step."""
-
-    def __init__(self, every: int, path: Path, thermo):
-        self.every, self.path, self.thermo = every, path, thermo
-
-    def __call__(self, sim):
-        self.thermo.write()
-        sim.save_checkpoint(self.path)
-
-
 def _simulate_resumable(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int,
                         thermo_every: int = THERMO_EVERY) -> dict:
     """``md.engine.simulate`` that checkpoints every ``checkpoint_every`` sheared steps and,
     when ``out_dir`` holds a checkpoint of this scene and seed (a run killed mid-way), continues
-    from it (bit for bit, see md/checkpoint.py) with the thermo rows saved up to that step.
-    Writes the files of ``simulate`` (thermo, checkpoint.npz, final.npz, summary.json)."""
-    from md.engine import Simulation, summarize
-    from md.observers import BlowUpGuard, Thermo
+    from it (bit for bit, md/driver.py) with the thermo rows saved up to that step; an
+    unreadable or foreign checkpoint is replaced by a fresh run. Writes the files of
+    ``simulate`` (thermo, checkpoint.npz, final.npz, summary.json)."""
+    from md.driver import RunFiles, RunPlan, run
 
-    ck = out_dir / "checkpoint.npz"
-    sim, resumed_from = None, None
-    if ck.exists():
-        try:
-            sim = Simulation.from_checkpoint(ck)
-        except Exception:  # noqa: BLE001 -- unreadable or foreign: start afresh
-            sim = None
-        if sim is not None and (sim.seed != seed or sim.scene.replace(steps=scene.steps) != scene
-                                or sim.step > scene.steps):
-            sim = None
-    thermo = Thermo(thermo_every, path=out_dir)
-    if sim is not None:
-        try:
-            with np.load(out_dir / "thermo.npz") as d:
-                cols = {k: d[k] for k in d.files}
-            keep = np.flatnonzero(cols["step"] <= sim.step)
-            thermo.rows = [{k: v[i].item() for k, v in cols.items()} for i in keep]
-            resumed_from = sim.step
-        except (OSError, KeyError, ValueError):
-            sim = None
-    if sim is None:
-        sim = Simulation(scene, int(seed))
-        sim.equilibrate()
-    sim.run(scene.steps - sim.step, observers=[thermo, BlowUpGuard(thermo_every),
-                                               _CheckpointWithThermo(checkpoint_every, ck, thermo)])
-    sim.save_checkpoint(ck)
-    fr = sim.frame()
-    atomic_savez(out_dir / "final.npz", positions=fr.positions, velocities=fr.velocities,
-                 box_length=np.float64(fr.box_length), shear_offset=np.float64(fr.shear_offset),
-                 shear_rate=np.float64(fr.shear_rate), time=np.float64(fr.time),
-                 step=np.int64(fr.step), ids=fr.ids)
-    summary = summarize(sim, thermo)
-    summary["resumed_from_step"] = resumed_from
-    summary["checkpoint_path"] = str(ck)
-    summary["final_frame_path"] = str(out_dir / "final.npz")
-    atomic_write_json(out_dir / "summary.json", summary)
-    return summary
+    plan = RunPlan(scene, int(seed), steps=scene.steps, out=Path(out_dir), resume=True,
+                   mismatch="restart", checkpoint_every=checkpoint_every, thermo_every=thermo_every,
+                   files=RunFiles(log=None))
+    return run(plan).summary
 
 
 def run_point(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int = 0) -> dict:
@@ -394,7 +348,8 @@ def run_point(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int = 
     if summary is None and checkpoint_every:
         summary = _simulate_resumable(scene, int(seed), out_dir, checkpoint_every)
     elif summary is None:
-        summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir)
+        summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir,
+                                  thermo_every=THERMO_EVERY)
     frame = _final_frame(summary, out_dir)
     if frame is None:
         raise RuntimeError(f"no final frame from md.engine.simulate in {out_dir}")
