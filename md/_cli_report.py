@@ -10,18 +10,21 @@ from md.scene import MDScene
 def _add(p):
     p.add_argument("--quick", action="store_true",
                    help="small, short run (about a minute) that checks the whole chain")
-    p.add_argument("--start", choices=("plate", "random"), default="plate",
-                   help="plate: a pre-formed plate plus gas (default; reaches plate+gas within the "
-                   "run); random: the paper's random placement (needs several hundred t0)")
+    p.add_argument("--start", choices=("random", "plate", "imposed-profile"), default="random",
+                   help="random: the paper's protocol (random placement, WCA, boundary-driven "
+                   "onset; default); plate: a pre-formed plate plus gas (WCA 0.5 t0); "
+                   "imposed-profile: random placement with the linear profile added at the switch")
     p.add_argument("--seed", type=int, default=0, help="seed of the MD and the Langevin ensemble")
     p.add_argument("--N", type=int, default=None, help="number of particles (default: the size's)")
-    p.add_argument("--steps", type=int, default=None, help="sheared MD steps (default: the size's)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="cap on the sheared MD steps (default: the size's; the run stops earlier "
+                   "once plate+gas has held)")
 
 
 def _run(args):
     size = "quick" if args.quick else "default"
     base = scene_from_args(args, MDScene)
-    scene = report_scene(base, size)
+    scene = report_scene(base, size, args.start)
     if args.set:  # explicit --set wins over the report size
         scene = scene.with_overrides(args.set)
     scene = scene.with_overrides({k: v for k, v in (("N", args.N), ("steps", args.steps))
@@ -30,7 +33,8 @@ def _run(args):
     summary = run_report(scene, seed=args.seed, out=out, quick=args.quick,
                          scene_name=args.scene or "interface",
                          show_progress=None if not args.json else False, start=args.start)
-    res = {k: summary[k] for k in ("analysis", "fit", "theory", "agreement", "speed_vs_error")}
+    res = {k: summary[k] for k in ("analysis", "fit", "theory", "agreement", "speed_vs_error",
+                                   "protocol", "fit_refused", "model")}
     res.update(report=str(out), summary_file=f"{out}/summary.json", scene=scene, seed=args.seed,
                timings=summary["timings"])
     return res
@@ -38,8 +42,13 @@ def _run(args):
 
 def _text(r):
     a = r["agreement"]
+    p = r["protocol"]
     return (f"report written to {r['report']}/ (index.html, report.md, summary.json)\n"
-            f"phase: {r['analysis']['phase']}; tracer parameters from {r['fit']['source']}\n"
+            f"MD: {p['placement']} placement, {p['onset']} onset, {p['run_time_t0']:g} t0; "
+            f"plate+gas first at t = {p['plate_gas_first_t0']}, {p['analysed_frames']} frames "
+            f"analysed\n"
+            + (f"fit refused: {r['fit_refused']}\n" if r.get("fit_refused") else "")
+            + f"phase: {r['analysis']['phase']}; tracer parameters from {r['fit']['source']}\n"
             f"chi2/dof of P(u_y): " + ", ".join(f"{k} {v:.3g}" for k, v in a["vdf_chi2_per_dof"].items()
                                                if k.endswith("_y")))
 

@@ -86,7 +86,9 @@ class Simulation:
     Construction places the particles and removes overlaps; :meth:`equilibrate` runs the WCA
     stage and switches to the sheared LJ + dashpot system; :meth:`run` advances it with
     observers (callables taking the simulation, see md/observers.py). :meth:`frame` gives the
-    current configuration in particle-id order.
+    current configuration in particle-id order. :meth:`set_configuration` replaces the random
+    placement by given positions (a pre-formed plate, say). Jobs run it through the run driver
+    (md/driver.py), which owns thermo, trajectory, checkpoints and resume.
     """
 
     def __init__(self, scene: MDScene, seed: int = 0, *, threads: int | None = None,

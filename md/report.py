@@ -10,8 +10,11 @@ paper (Sec. II and III B) on one scene and writes a report folder:
   against-error table of each solver;
 * ``md/`` -- the MD run: thermo.csv, trajectory.xyz (OVITO), checkpoint.npz, summary.json.
 
-Stages: (1) MD of the scene (equilibration, then the sheared run; frames of the second half are
-analysed); (2) analysis: the phase of every analysed frame, profiles in the frame of the dense
+Stages: (1) MD of the scene by the paper's protocol (Sec. II B): random placement, WCA
+equilibration, boundary-driven shear onset, then the sheared run through the run driver
+(md/driver.py), a frame classified every ``frame_every`` steps as ``md patterns`` does, until
+plate+gas has held ``hold`` t0 (or the step cap); the plate+gas frames of that stretch are
+analysed; (2) analysis: the phase of every analysed frame, profiles in the frame of the dense
 cluster, the interface and eps = sigma / lambda, slab VDFs and rotated moments in the first slab
 (width sigma) on the gas side of the interface; (3) the tracer-model fit to the moments (kappa,
 D, A, psi with uncertainties; eps from the interface width); (4) predictions of the fitted model by
@@ -21,11 +24,11 @@ how the Kramers equation is solved; (5) agreement numbers: chi^2 per degree of f
 prediction against the measured marginals and moments (measured standard errors), and the solver
 diagnostics (FEM steady flag and error estimate, Langevin stationarity).
 
-The MD starts from a pre-formed plate plus gas by default (``--start plate``): from the paper's
-random placement (``--start random``) the plate needs several hundred t0 to form (docs/phases.md),
-beyond a ten-minute budget. Where no interface is found (a random start that is still uniform),
-the predictions use the paper's fitted parameters (preset ``interface-tracer``) against the
-first slab of the cluster frame, and the report says so.
+When the run ends without a plate+gas stretch (at least MIN_FIT_FRAMES frames), the fit is
+refused: ``fit_refused`` in summary.json says why and the report says so in a line; the
+predictions then use the paper's fitted parameters (preset ``interface-tracer``) against the
+second half of the frames. ``--start plate`` starts from a pre-formed plate plus gas instead
+(md/initial.py, WCA 0.5 t0); ``--start imposed-profile`` adds the linear profile at the switch.
 """
 
 from __future__ import annotations
@@ -54,56 +57,92 @@ from md.scene import MDScene
 __all__ = ["run_report", "report_scene", "SIZES"]
 
 #: Run sizes. ``default`` finishes within ~10 minutes on 2 cores, ``quick`` within ~1 minute.
+#: The MD runs the paper's protocol (Sec. II B): WCA for ``equilibration_time`` t0, then the
+#: sheared run, a frame every ``frame_every`` steps classified as it comes (md patterns' rule),
+#: until plate+gas has held ``hold`` t0 or ``steps`` sheared steps (the cap) have run.
 SIZES = {
-    "default": dict(N=10000, equilibration_time=0.5, steps=20000, frame_every=250, skin=0.6,
-                    tracers=200_000, langevin_steps=2000, fem_tol=1e-6),
-    "quick": dict(N=1000, equilibration_time=0.5, steps=1500, frame_every=75, skin=0.6,
-                  tracers=20_000, langevin_steps=400, fem_tol=1e-4),
+    "default": dict(N=10000, equilibration_time=100.0, steps=40000, frame_every=250, hold=50.0,
+                    skin=0.6, tracers=200_000, langevin_steps=2000, fem_tol=1e-6),
+    "quick": dict(N=2000, equilibration_time=5.0, steps=8000, frame_every=200, hold=10.0,
+                  skin=0.6, tracers=20_000, langevin_steps=400, fem_tol=1e-4),
 }
-#: How the MD starts: "plate" (a pre-formed plate plus gas, md.analysis.patterns.plate_start, so
-#: that a run of 100 t0 sits in the plate+gas state) or "random" (the paper's protocol: random
-#: placement and WCA equilibration; the plate needs several hundred t0 to form, docs/phases.md).
-STARTS = ("plate", "random")
-
-
-class _FrameCollector:
-    """Observer that keeps frames in memory from ``start`` on, every ``every`` steps."""
-
-    def __init__(self, every: int, start: int):
-        self.every, self.start_step, self.frames = every, start, []
-
-    def __call__(self, sim):
-        if sim.step >= self.start_step:
-            self.frames.append(sim.frame())
+#: How the MD starts: "random" (the paper's protocol: random placement, WCA equilibration,
+#: boundary-driven onset; the default), "plate" (a pre-formed plate plus gas, md/initial.py, with
+#: a WCA stage of PLATE_EQUILIBRATION t0) or "imposed-profile" (random placement, the linear
+#: profile added at the switch: scene key impose_profile).
+STARTS = ("random", "plate", "imposed-profile")
+PLATE_EQUILIBRATION = 0.5
+#: the pattern whose interface the report analyses and fits
+FIT_PATTERN = "plate+gas"
+#: fewest plate+gas frames a fit is made from (a run that ends before the label has held)
+MIN_FIT_FRAMES = 4
 
 
 # ------------------------------------------------------------------------------------------
 # stages
 # ------------------------------------------------------------------------------------------
 def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar,
-              start: str = "plate") -> tuple[list, dict]:
-    from md.engine import Simulation, summarize
-    from md.observers import BlowUpGuard, Thermo, TrajectoryObserver
+              start: str = "random") -> tuple[list, dict, dict]:
+    """The MD through the run driver (md/driver.py): every ``frame_every`` steps a frame is
+    classified and kept; the run stops once plate+gas has held ``hold`` t0. Returns the frames
+    to analyse, the engine summary and the protocol record (labels, when plate+gas formed, how
+    long it held, and ``fit_refused`` with the reason when no plate+gas stretch can be fitted)."""
+    from md.analysis.patterns import label_history, stable_since
+    from md.analysis.phases import classify
+    from md.driver import RunPlan, run
 
-    mdout = out / "md"
-    sim = Simulation(scene, seed)
-    if start == "plate":
-        from md.analysis.patterns import plate_start
-
-        sim.pos[:] = plate_start(scene.N, scene.box_length, 0.8, seed)
-    sim.equilibrate(progress=bar)
     steps = scene.steps
-    fe = min(size["frame_every"], max(steps // 4, 1))
-    thermo = Thermo(max(fe // 4, 1), path=mdout)
-    traj = TrajectoryObserver(fe, mdout / "trajectory.xyz")
-    coll = _FrameCollector(fe, steps // 2 + sim.step)
-    sim.run(steps, observers=[thermo, traj, coll, BlowUpGuard(max(fe // 4, 1))], progress=bar)
-    sim.save_checkpoint(mdout / "checkpoint.npz")
-    summary = summarize(sim, thermo)
-    atomic_write_json(mdout / "summary.json", summary)
-    if not coll.frames:
-        coll.frames.append(sim.frame())
-    return coll.frames, summary
+    fe = check_int("frame_every", min(size["frame_every"], max(steps // 4, 1)), 1)
+    hold = float(size["hold"])
+    kept = []
+
+    def on_segment(frame):
+        kept.append(frame)
+        return {"label": classify(frame, variants=False).label}
+
+    def held(records):
+        times, labels = [r["time"] for r in records], [r["label"] for r in records]
+        return labels[-1] == FIT_PATTERN and times[-1] - stable_since(times, labels) >= hold - 1e-9
+
+    plan = RunPlan(scene, seed, steps=steps, start="plate" if start == "plate" else "random",
+                   out=out / "md", segment_every=fe, trajectory_every=fe,
+                   thermo_every=max(fe // 4, 1), on_segment=on_segment, stop=held,
+                   log_header={"job": "report"})
+    done = run(plan, progress=bar)
+    times = [r["time"] for r in done.records]
+    labels = [r["label"] for r in done.records]
+    since = stable_since(times, labels)
+    n_last = sum(1 for t in times if since is not None and t >= since)
+    first = next((t for t, lab in zip(times, labels, strict=True) if lab == FIT_PATTERN), None)
+    proto = {"placement": plan.start.label, "onset": scene.start,
+             "equilibration_time_t0": scene.equilibration_time, "hold_t0": hold,
+             "frame_every_t0": fe * scene.dt, "max_time_t0": steps * scene.dt,
+             "run_time_t0": done.sim.time, "stopped_early": done.stopped_early,
+             "last_label": labels[-1] if labels else None, "stable_since_t0": since,
+             "held_t0": (times[-1] - since) if since is not None else None,
+             "plate_gas_first_t0": first, "history": label_history(times, labels),
+             "fit_refused": None}
+    if labels and labels[-1] == FIT_PATTERN and n_last >= MIN_FIT_FRAMES:
+        frames = [f for f in kept if f.time >= since - 1e-9]
+        if proto["held_t0"] < hold - 1e-9:
+            proto["note"] = (f"plate+gas held only {proto['held_t0']:g} t0 (< {hold:g}) when the "
+                             f"run reached its cap of {steps * scene.dt:g} t0")
+    else:
+        if not labels:
+            why = "no frame was classified"
+        elif labels[-1] == FIT_PATTERN:
+            why = (f"plate+gas only in the last {n_last} frame(s) ({proto['held_t0']:g} t0), fewer "
+                   f"than {MIN_FIT_FRAMES}, by the cap of {steps * scene.dt:g} t0")
+        else:
+            why = (f"no plate+gas at the end of the run: the label was {labels[-1]} for the last "
+                   f"{proto['held_t0']:g} t0 of {done.sim.time:g} t0"
+                   + (f" (plate+gas first seen at t = {first:g})" if first is not None else
+                      " (plate+gas never seen)"))
+        proto["fit_refused"] = why
+        frames = kept[len(kept) // 2:] or [done.frame]
+    proto["analysed_frames"] = len(frames)
+    proto["analysed_from_t0"], proto["analysed_to_t0"] = frames[0].time, frames[-1].time
+    return frames, done.summary, proto
 
 
 def _stage_analysis(frames: list) -> dict:
@@ -426,6 +465,16 @@ def _f(v, spec: str = ".3g") -> str:
     return "n/a" if v is None else format(v, spec)
 
 
+def _protocol_line(s: dict) -> str:
+    """How the MD ran: placement, onset, WCA time, when plate+gas formed and how long it held."""
+    p = s.get("protocol") or {}
+    return (f"Protocol: {p.get('placement')} placement, WCA {_f(p.get('equilibration_time_t0'), 'g')}"
+            f" t0, {p.get('onset')} onset; plate+gas first at t = {_f(p.get('plate_gas_first_t0'), 'g')}"
+            f", last label {p.get('last_label')} held {_f(p.get('held_t0'), 'g')} t0 (hold "
+            f"{_f(p.get('hold_t0'), 'g')} t0); {p.get('analysed_frames')} frames analysed, t = "
+            f"{_f(p.get('analysed_from_t0'), '.4g')} .. {_f(p.get('analysed_to_t0'), '.4g')}.")
+
+
 def _page(out: Path, summary: dict, files: dict) -> None:
     s = summary
     lines = [f"# powdershear report: {s['scene_name']}", "",
@@ -436,6 +485,8 @@ def _page(out: Path, summary: dict, files: dict) -> None:
              f"N = {s['md']['N']}, {s['md']['steps']} sheared steps (t = {s['md']['time']:.1f} t0), "
              f"{_f(s['md']['atom_steps_per_s'])} atom-steps/s, energy-budget residual "
              f"{_f(s['md']['energy_budget_residual'], '.2e')}.", "",
+             _protocol_line(s), "",
+             *([f"**Fit refused**: {s['fit_refused']}.", ""] if s.get("fit_refused") else []),
              f"Phase: **{s['analysis']['phase']}** (agreement over frames "
              f"{s['analysis']['phase_agreement']:.2f}; {s['analysis']['phase_reason']}).", "",
              f"![snapshot]({files['snapshot']})", "", f"![profiles]({files['profiles']})", "",
@@ -516,43 +567,56 @@ def _close_tables(text: str) -> str:
 # ------------------------------------------------------------------------------------------
 # entry point
 # ------------------------------------------------------------------------------------------
-def report_scene(base: MDScene, size_name: str = "default") -> MDScene:
-    """The scene at the report's run size (N, equilibration time, sheared steps)."""
-    size = SIZES[size_name]
-    return replace(base, N=int(size["N"]), equilibration_time=float(size["equilibration_time"]),
-                   steps=int(size["steps"]), skin=float(size["skin"]))
+def report_scene(base: MDScene, size_name: str = "default", start: str = "random") -> MDScene:
+    """The scene at the report's run size (N, equilibration time, sheared-step cap, skin) for
+    ``start`` (the pre-formed plate keeps a short WCA stage; imposed-profile sets the scene's
+    impose_profile)."""
+    size = SIZES[check_choice("size", size_name, tuple(SIZES))]
+    start = check_choice("start", start, STARTS)
+    eq = PLATE_EQUILIBRATION if start == "plate" else float(size["equilibration_time"])
+    sc = replace(base, N=int(size["N"]), equilibration_time=eq, steps=int(size["steps"]),
+                 skin=float(size["skin"]))
+    return sc.replace(impose_profile=True) if start == "imposed-profile" else sc
 
 
 def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick: bool = False,
                scene_name: str = "interface", size_overrides: dict | None = None,
-               show_progress: bool | None = None, start: str = "plate") -> dict:
+               show_progress: bool | None = None, start: str = "random") -> dict:
     """Run the chain and write the report folder; return the summary (also summary.json).
 
-    ``scene`` is run as given (use :func:`report_scene` for the report's sizes); ``quick``
-    selects the quick sizes of the Langevin ensemble and the frame interval.
+    ``scene`` is run as given (use :func:`report_scene` for the report's sizes; its ``steps``
+    caps the sheared run); ``quick`` selects the quick sizes of the Langevin ensemble, the frame
+    interval and the hold. When the MD ends without a plate+gas stretch to fit, the fit is
+    refused (``fit_refused`` in the summary and a line in the report) and the predictions use
+    the paper's fitted parameters.
     """
     t_start = time.perf_counter()
     seed = check_int("seed", seed, 0, 2**31 - 1)
     size_name = "quick" if quick else "default"
     size = dict(SIZES[size_name])
     size.update(size_overrides or {})
+    start = check_choice("start", start, STARTS)
     if scene is None:
-        scene = report_scene(MDScene.preset("interface"), size_name)
+        scene = report_scene(MDScene.preset("interface"), size_name, start)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     timings = {}
     stages = progress(total=5, desc="report", enabled=show_progress)
     t0 = time.perf_counter()
-    start = check_choice("start", start, STARTS)
-    frames, md_sum = _stage_md(scene, seed, size, out, show_progress, start)
+    frames, md_sum, protocol = _stage_md(scene, seed, size, out, show_progress, start)
     timings["md_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
     ana = _stage_analysis(frames)
+    if protocol["fit_refused"]:  # the decision whether to fit: only a plate+gas stretch
+        ana["has_interface"] = False
     timings["analysis_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
     ts, fit_info = _stage_fit(ana, frames)
+    if protocol["fit_refused"]:
+        fit_info["fit_refused"] = protocol["fit_refused"]
+        fit_info["source"] = f"not fitted ({protocol['fit_refused']}); " + fit_info["source"]
     timings["fit_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     th = _stage_theory(ts, size, seed, stages)
@@ -571,6 +635,9 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
         "scene_name": scene_name,
         "size": size_name,
         "start": start,
+        "model": md_sum["model"],
+        "protocol": protocol,
+        "fit_refused": protocol["fit_refused"],
         "md": {k: md_sum[k] for k in ("N", "steps", "time", "atom_steps_per_s", "neighbor_rebuilds",
                                       "energy_budget_residual", "temperature",
                                       "potential_energy_per_particle", "shear_stress")},

@@ -24,7 +24,7 @@
 # * **Fig. prob**: the measured P(u_y), P(u_z) against the fitted model (analytic and FEM,
 #   `md.analysis.fit.predicted_vdfs`), with chi^2 per bin.
 #
-# The run starts from a pre-formed plate plus gas (`md.analysis.patterns.plate_start`), so a
+# The run starts from a pre-formed plate plus gas (`md.initial.plate_start`), so a
 # short run already has an interface. Small (default): N = 1000, 4 t0 of shear, a noisy but
 # complete chain. Full (`POWDERSHEAR_FULL=1`): N = 10^4 (the paper's), 300 t0, frames every
 # t0 after the first 100 t0 (about a day on 2 cores).
@@ -43,10 +43,10 @@ from kramers.analytic import PerturbativeSolution
 from kramers.common import ParameterError, Timer
 from md.analysis import Profiles, RotatedMoments, SlabVDF
 from md.analysis.fit import fit_tracer, predicted_vdfs
-from md.analysis.patterns import plate_start
 from md.analysis.phases import classify
 from md.analysis.synthetic import sample_tracer
 from md.engine import Simulation
+from md.initial import plate_start
 from md.scene import MDScene
 
 SMALL = nb.SMALL
@@ -123,7 +123,7 @@ class Keep:
 
 with Timer() as t_md:
     sim = Simulation(scene, seed=0)
-    sim.pos[:] = plate_start(scene.N, scene.box_length, 0.8, seed=0)
+    sim.set_configuration(plate_start(scene.N, scene.box_length, 0.8, seed=0), name="plate")
     sim.equilibrate(progress=nb.PROGRESS)
     keep = Keep()
     sim.run(steps, observers=[keep], progress=nb.PROGRESS)
