@@ -101,6 +101,7 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     write_xyz(part / "table1-a.xyz", read_xyz(part / "table1-a.xyz")[-1], append=True)
     resumed = run_pattern("table1-a", time_units=2.0, frames=4, out=part, **kw)
     assert resumed["resumed_from_step"] == 200 and whole["resumed_from_step"] is None
+    assert whole["start"] == resumed["start"] == "boundary-driven"
     assert resumed["times"] == whole["times"] and resumed["labels"] == whole["labels"]
     a = read_xyz(tmp_path / "whole" / "table1-a.xyz")
     b = read_xyz(part / "table1-a.xyz")

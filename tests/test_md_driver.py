@@ -244,3 +244,18 @@ def test_kill_9_of_md_run_then_resume(tmp_path):
     ta, tb = read_xyz(out / "trajectory.xyz"), read_xyz(tmp_path / "ref" / "trajectory.xyz")
     assert [f.step for f in ta] == [f.step for f in tb] == list(range(0, 4001, 100))
     assert res["steps"] == ref["steps"] == 4000
+
+
+def test_every_entry_point_defaults_to_the_boundary_driven_start(capsys):
+    from md.__main__ import main
+    from md.sweep import SweepGrid
+
+    assert RunPlan(MDScene()).scene.start == "boundary-driven" and RunPlan(MDScene()).start.kind == "random"
+    grid = SweepGrid(densities=(0.305,), shear_rates=(0.3,), dissipations=(1.0,), seeds=(0,))
+    assert all(s.start == "boundary-driven" for s in grid.scenes())
+    for cmd, default in (("run", "boundary-driven (the paper's, default"),
+                         ("patterns", "default: the paper's boundary-driven start"),
+                         ("report", "random: the paper's protocol")):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        assert default in " ".join(capsys.readouterr().out.split()), cmd

@@ -213,6 +213,8 @@ def test_cli_run(cli, tmp_path):
         assert set(d[k]) == {"mean", "sem"}
     assert d["meta"]["seed"] == 0 and d["meta"]["scene"]["N"] == 300
     assert (tmp_path / "result.json").exists() and d["checkpoint_path"].endswith("checkpoint.npz")
+    assert d["model"]["start"] == "boundary-driven" and d["model"]["initial"] == "random"
+    assert d["resumed_from_step"] is None
 
 
 @pytest.mark.parametrize("args,word", [
