@@ -77,7 +77,8 @@ def _text_run(r: dict) -> str:
     return "\n".join(out)
 
 
-RUN = Command("run", "one MD run: set-up, WCA equilibration, sheared LJ + dashpot steps",
+RUN = Command("run", "one MD run: set-up, WCA equilibration, sheared LJ + dashpot steps "
+              "(--resume continues a killed run from its checkpoint)",
               _add_run, _run, _text_run, scene_class=MDScene)
 
 

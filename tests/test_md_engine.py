@@ -118,6 +118,19 @@ def test_default_start_is_boundary_driven():
     assert abs(slope) < 0.3 * sim.scene.shear_rate, slope
 
 
+@pytest.mark.slow
+def test_interface_scene_from_random_start_reaches_plate_gas():
+    """The paper's protocol at N = 4000 (random placement, WCA 100 t0, boundary-driven onset):
+    the interface scene (Table I (d)) is classified plate+gas within 50 t0 of shear (measured at
+    N = 10^4 it is from t = 10 on; with the imposed profile it stays uniform to t = 80)."""
+    from md.analysis.patterns import run_pattern
+
+    r = run_pattern("interface", N=4000, time_units=50.0, frames=25, equilibration_time=100.0,
+                    seed=0)
+    assert r["start"] == "boundary-driven"
+    assert "plate+gas" in r["labels"], r["history"]
+
+
 def test_impose_profile_option():
     for flag in (True, False):
         sim = Simulation(small_scene(impose_profile=flag, equilibration_time=0.2), seed=2)
