@@ -14,10 +14,14 @@ from md.scene import MDScene
 
 
 def _fake_classifier(monkeypatch, labels):
-    """classify() that returns labels[k] for the k-th call (the last one after the end)."""
+    """The per-frame classify(frame, variants=False) of the MD stage returns labels[k] for the
+    k-th call (the last one after the end); every other call goes to the real classifier."""
     calls = {"k": 0}
+    real = phases.classify
 
-    def classify(frame, variants=True):
+    def classify(frame, *args, **kw):
+        if args or kw != {"variants": False}:
+            return real(frame, *args, **kw)
         lab = labels[min(calls["k"], len(labels) - 1)]
         calls["k"] += 1
         return types.SimpleNamespace(label=lab, details={}, reason="fake", confidence=1.0)
