@@ -45,7 +45,9 @@ def _text(r):
     p = r["protocol"]
     return (f"report written to {r['report']}/ (index.html, report.md, summary.json)\n"
             f"MD: {p['placement']} placement, {p['onset']} onset, {p['run_time_t0']:g} t0; "
-            f"plate+gas first at t = {p['plate_gas_first_t0']}, {p['analysed_frames']} frames "
+            + ("plate+gas never seen" if p["plate_gas_first_t0"] is None else
+               f"plate+gas first at t = {p['plate_gas_first_t0']:g}")
+            + f", {p['analysed_frames']} frames "
             f"analysed\n"
             + (f"fit refused: {r['fit_refused']}\n" if r.get("fit_refused") else "")
             + f"phase: {r['analysis']['phase']}; tracer parameters from {r['fit']['source']}\n"
