@@ -29,7 +29,7 @@ LAYERS = [
     ("md core", ("md", "md.frame", "md.scene", "md.errors", "md.pair", "md.box", "md._kernels",
                  "md.neighbors"), ("kramers",)),
     ("md formats", ("md.io", "md.lammps"), ("kramers", "md core")),
-    ("md engine", ("md.engine", "md.observers", "md.checkpoint"), ("kramers", "md core", "md formats")),
+    ("md engine", ("md.engine", "md.observers", "md.checkpoint", "md.driver", "md.initial"), ("kramers", "md core", "md formats")),
     ("md analysis", ("md.analysis",), ("kramers", "langevin", "md core")),  # compute classes only
     ("md physics", ("md.restitution", "md.fcc"), ("kramers", "md core")),
     ("md jobs", ("md.report", "md.sweep", "md.phase_diagram", "md.bench", "md._bench_classifier"),
@@ -46,6 +46,8 @@ ALLOWED = {
     # md.report also takes its plate start from there. Both go when patterns moves to the jobs.
     ("md.analysis.patterns", "md.engine"): "patterns runs MD from inside md.analysis",
     ("md.analysis.patterns", "md.io"): "patterns writes snapshots (xyz) from inside md.analysis",
+    ("md.analysis.patterns", "md.driver"): "patterns runs MD from inside md.analysis",
+    ("md.analysis.patterns", "md.initial"): "patterns builds pre-formed starts from inside md.analysis",
 }
 
 
