@@ -17,7 +17,7 @@
 # the paper's example "e = 0.994 for zeta = sqrt(eps/(m sigma^2)) and incident speed
 # sqrt(eps/m)".
 #
-# `md.restitution` integrates the relative coordinate event by event (DOP853, the dashpot switch
+# `md.physics.restitution` integrates the relative coordinate event by event (DOP853, the dashpot switch
 # at r = sigma as an event), so no time-step error enters. It reports three ratios of outgoing
 # to incoming relative speed: at r >= r_c (`e`, what a far observer sees; the default), at
 # contact r = sigma (`e_contact`) and at the LJ minimum (`e_well`). The velocity-Verlet
@@ -32,7 +32,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy.optimize import brentq
 
-from md.restitution import (
+from md.physics.restitution import (
     FIG1_SPEEDS,
     first_order_loss,
     restitution_coefficient,

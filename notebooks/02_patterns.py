@@ -16,7 +16,7 @@
 #
 # 1. The classifier (`md.analysis.phases.classify`) is checked on synthetic configurations of
 #    each pattern with a known answer (`md.analysis.synthetic.pattern_frame`).
-# 2. Each preset `table1-a` .. `table1-i` is run with the MD engine (`md.analysis.patterns.
+# 2. Each preset `table1-a` .. `table1-i` is run with the MD engine (`md.jobs.patterns.
 #    run_pattern`: random placement, WCA equilibration, LJ + dashpot under Lees-Edwards shear)
 #    and its frames are classified; snapshots are rendered (`md.analysis.render.snapshot`).
 #
@@ -31,9 +31,9 @@ import _nbutil as nb
 import matplotlib.pyplot as plt
 import numpy as np
 
-from md.analysis.patterns import expected_label, run_pattern
 from md.analysis.phases import PHASES, classify
 from md.analysis.synthetic import PATTERN_SHAPES, pattern_frame
+from md.jobs.patterns import expected_label, run_pattern
 from md.scene import TABLE1, MDScene
 
 SMALL = nb.SMALL

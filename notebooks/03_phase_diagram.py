@@ -12,9 +12,9 @@
 #
 # The paper classifies the steady pattern of one MD run per state point (n*, gamma-dot*, zeta*)
 # and initial-velocity seed, and draws one panel per density with log10 gamma-dot* across and
-# log10 zeta* up. `md.sweep.run_sweep` runs such a grid as independent, resumable tasks (a Dask
+# log10 zeta* up. `md.jobs.sweep.run_sweep` runs such a grid as independent, resumable tasks (a Dask
 # LocalCluster by default; every run's result is an atomic JSON file, so a second call only runs
-# what is missing), and `md.phase_diagram.plot_phase_diagram` draws the figure with the
+# what is missing), and `md.jobs.phase_diagram.plot_phase_diagram` draws the figure with the
 # paper's markers and a cross where the seeds of a point disagree.
 #
 # Small (default): one density, 2 x 2 points, one seed, N = 300 for 1 t0, in this process
@@ -32,9 +32,9 @@ import json
 import _nbutil as nb
 
 from md.analysis.phases import PHASES
-from md.phase_diagram import plot_phase_diagram, points_from_dir
+from md.jobs.phase_diagram import plot_phase_diagram, points_from_dir
+from md.jobs.sweep import SweepGrid, parse_axis, run_sweep
 from md.scene import MDScene
-from md.sweep import SweepGrid, parse_axis, run_sweep
 
 SMALL = nb.SMALL
 if SMALL:

@@ -24,7 +24,7 @@
 # * **Fig. prob**: the measured P(u_y), P(u_z) against the fitted model (analytic and FEM,
 #   `md.analysis.fit.predicted_vdfs`), with chi^2 per bin.
 #
-# The run starts from a pre-formed plate plus gas (`md.initial.plate_start`), so a
+# The run starts from a pre-formed plate plus gas (`md.engine.initial.plate_start`), so a
 # short run already has an interface. Small (default): N = 1000, 4 t0 of shear, a noisy but
 # complete chain. Full (`POWDERSHEAR_FULL=1`): N = 10^4 (the paper's), 300 t0, frames every
 # t0 after the first 100 t0 (about a day on 2 cores).
@@ -46,7 +46,7 @@ from md.analysis.fit import fit_tracer, predicted_vdfs
 from md.analysis.phases import classify
 from md.analysis.synthetic import sample_tracer
 from md.engine import Simulation
-from md.initial import plate_start
+from md.engine.initial import plate_start
 from md.scene import MDScene
 
 SMALL = nb.SMALL

@@ -1,4 +1,4 @@
-"""FCC wall energies (md.fcc, paper Appendix B): a lattice-sum identity against the bulk crystal,
+"""FCC wall energies (md.physics.fcc, paper Appendix B): a lattice-sum identity against the bulk crystal,
 periodicity, the cutoff, and the site ordering."""
 
 import math
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md.fcc import FCCWall, bulk_lattice_energy
+from md.physics.fcc import FCCWall, bulk_lattice_energy
 
 
 def _inplane_sum(face, d, cutoff=3.0):

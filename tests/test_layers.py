@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from md._aliases import MOVED
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("kramers", "langevin", "md")
 
@@ -26,29 +28,20 @@ PACKAGES = ("kramers", "langevin", "md")
 LAYERS = [
     ("kramers", ("kramers",), ()),
     ("langevin", ("langevin",), ("kramers",)),
-    ("md core", ("md", "md.frame", "md.scene", "md.errors", "md.pair", "md.box", "md._kernels",
-                 "md.neighbors"), ("kramers",)),
-    ("md formats", ("md.io", "md.lammps"), ("kramers", "md core")),
-    ("md engine", ("md.engine", "md.observers", "md.checkpoint", "md.driver", "md.initial"), ("kramers", "md core", "md formats")),
+    ("md core", ("md", "md.scene", "md.core", "md._aliases"), ("kramers",)),
+    ("md formats", ("md.formats",), ("kramers", "md core")),
+    ("md engine", ("md.engine",), ("kramers", "md core", "md formats")),
     ("md analysis", ("md.analysis",), ("kramers", "langevin", "md core")),  # compute classes only
-    ("md physics", ("md.restitution", "md.fcc"), ("kramers", "md core")),
-    ("md jobs", ("md.report", "md.sweep", "md.phase_diagram", "md.bench", "md._bench_classifier"),
+    ("md physics", ("md.physics",), ("kramers", "md core")),
+    ("md jobs", ("md.jobs",),
      ("kramers", "langevin", "md core", "md formats", "md engine", "md analysis", "md physics")),
-    ("md command line", ("md.__main__", "md._cli_run", "md._cli_io", "md._cli_analysis",
-                         "md._cli_sweep", "md._cli_report"),
+    ("md command line", ("md.__main__", "md.cli"),
      ("kramers", "langevin", "md core", "md formats", "md engine", "md analysis", "md physics",
       "md jobs")),
 ]
 
 # ---- known violations: (importer, imported) -> why it is still there ------------------------------
-ALLOWED = {
-    # md.analysis.patterns is a job (it runs the Table I presets) that lives in the analysis package;
-    # md.report also takes its plate start from there. Both go when patterns moves to the jobs.
-    ("md.analysis.patterns", "md.engine"): "patterns runs MD from inside md.analysis",
-    ("md.analysis.patterns", "md.io"): "patterns writes snapshots (xyz) from inside md.analysis",
-    ("md.analysis.patterns", "md.driver"): "patterns runs MD from inside md.analysis",
-    ("md.analysis.patterns", "md.initial"): "patterns builds pre-formed starts from inside md.analysis",
-}
+ALLOWED: dict[tuple[str, str], str] = {}
 
 
 def _layer(module: str) -> str:
@@ -62,6 +55,14 @@ def _layer(module: str) -> str:
 
 
 _MAY_IMPORT = {name: set(may) | {name} for name, _, may in LAYERS}
+
+
+def _unalias(n: str) -> str:
+    """The module an old name (md.io, md.report, ...) now is (md._aliases.MOVED)."""
+    for old in sorted(MOVED, key=len, reverse=True):
+        if n == old or n.startswith(old + "."):
+            return MOVED[old] + n[len(old):]
+    return n
 
 
 def _modules() -> dict[str, Path]:
@@ -91,10 +92,12 @@ def _imports(module: str, path: Path, known: dict) -> set[str]:
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            names = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod for a in node.names]
+            mod = _unalias(mod)
+            names = [_unalias(f"{mod}.{a.name}") if _unalias(f"{mod}.{a.name}") in known else mod
+                     for a in node.names]
         else:
             continue
-        for n in names:
+        for n in map(_unalias, names):
             if n.split(".")[0] not in PACKAGES:
                 continue
             while n not in known and "." in n:  # import a.b.c where c is an attribute
@@ -137,11 +140,11 @@ def test_no_import_points_up():
 
 def test_the_walker_sees_function_local_and_relative_imports(tmp_path):
     # the walker itself: a local import in a function and a relative import are both found
-    src = "def f():\n    from md.report import x\n\nfrom . import engine\nimport kramers.common as c\n"
+    src = "def f():\n    from md.jobs.report import x\n\nfrom . import engine\nimport kramers.common as c\n"
     p = tmp_path / "mod.py"
     p.write_text(src)
-    known = {"md.report": p, "md.engine": p, "kramers.common": p, "md": p}
-    assert _imports("md.fake", p, known) == {"md.report", "md.engine", "kramers.common"}
+    known = {"md.jobs.report": p, "md.engine": p, "kramers.common": p, "md": p}
+    assert _imports("md.fake", p, known) == {"md.jobs.report", "md.engine", "kramers.common"}
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "tests").glob("test_*.py")), ids=lambda p: p.name)
@@ -149,3 +152,14 @@ def test_no_importorskip_of_the_project(path):
     # an ImportError of our own modules is a failure, never a skip
     own = re.compile(r"importorskip\(\s*['\"](kramers|langevin|md)(\.|['\"])")
     assert not own.search(path.read_text()), path.name
+
+
+@pytest.mark.parametrize("old", sorted(MOVED))
+def test_old_module_names_are_the_moved_modules(old):
+    # a user's `import md.io` (or md.report, md._kernels, ...) keeps working after the move, and
+    # gives the very module object of the new name, so patching one patches the other
+    import importlib
+
+    assert importlib.import_module(old) is importlib.import_module(MOVED[old])
+    assert (ROOT / (MOVED[old].replace(".", "/") + ".py")).exists()
+    assert not (ROOT / (old.replace(".", "/") + ".py")).exists()

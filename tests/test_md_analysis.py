@@ -11,7 +11,7 @@ from md.analysis import NotComputedError, Profiles, RotatedMoments, SlabVDF, fit
 from md.analysis._common import ratio_blocks, recentre, tanh_plate
 from md.analysis.synthetic import plate_frame
 from md.analysis.vdf import rotation_weights
-from md.frame import Frame
+from md.core.frame import Frame
 
 
 def test_recentre_applies_lees_edwards_jump():
@@ -180,8 +180,8 @@ def test_bad_inputs():
 @pytest.mark.parametrize("shape,n,label", [("plate", 0.305, "plate+gas"),
                                            ("cylinder", 0.156, "cylinder+gas")])
 def test_preformed_start_has_its_shape_and_no_overlaps(shape, n, label):
-    from md.analysis.patterns import cylinder_start, plate_start
     from md.analysis.phases import classify
+    from md.jobs.patterns import cylinder_start, plate_start
 
     start = {"plate": plate_start, "cylinder": cylinder_start}[shape]
     N = 1500

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from md.analysis.synthetic import pattern_frame, plate_frame
-from md.io import write_lammps_dump, write_xyz
+from md.formats.io import write_lammps_dump, write_xyz
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_render_snapshot(tmp_path):
 def test_table1_interface_point_small(tmp_path):
     # a short run of the interface point (Table I (d)) with the engine; the label is recorded
     # (not asserted: a short, small run need not have reached the paper's steady state)
-    from md.analysis.patterns import run_pattern
+    from md.jobs.patterns import run_pattern
 
     r = run_pattern("table1-d", N=600, time_units=5.0, frames=2, equilibration_time=2.0, out=tmp_path)
     assert r["phase"] in ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder",
@@ -85,8 +85,8 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     # a run stopped after half its segments and resumed from its checkpoint ends in the same
     # state, with the same per-frame log, as the uninterrupted run; a kill between the log and
     # the checkpoint (log one segment ahead) is repaired on resume
-    from md.analysis.patterns import run_pattern
-    from md.io import read_xyz
+    from md.formats.io import read_xyz
+    from md.jobs.patterns import run_pattern
 
     kw = dict(N=400, seed=3, equilibration_time=0.5)
     whole = run_pattern("table1-a", time_units=2.0, frames=4, out=tmp_path / "whole", **kw)
@@ -110,7 +110,7 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     assert np.array_equal(a[-1].positions[ia], b[-1].positions[ib])
     assert np.array_equal(a[-1].velocities[ia], b[-1].velocities[ib])
     from kramers.common import ParameterError
-    from md.analysis.patterns import montage_from_runs
+    from md.jobs.patterns import montage_from_runs
 
     with pytest.raises(ParameterError, match="time_units"):  # the checkpoint is already past 1 t0
         run_pattern("table1-a", time_units=1.0, frames=2, out=part, **kw)
@@ -123,7 +123,7 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
 
 def test_patterns_cli_records_a_blow_up_and_goes_on(tmp_path, monkeypatch, capsys):
     # one unstable point is recorded with its message; the other points still run
-    import md.analysis.patterns as pat
+    import md.jobs.patterns as pat
     from md.__main__ import main
     from md.engine import BlowUpError
 
@@ -144,7 +144,7 @@ def test_patterns_cli_records_a_blow_up_and_goes_on(tmp_path, monkeypatch, capsy
 
 
 def test_label_history_and_stable_since():
-    from md.analysis.patterns import label_history, stable_since
+    from md.jobs.patterns import label_history, stable_since
 
     t = [10, 20, 30, 40, 50]
     lab = ["uniform", "unclear", "plate", "plate", "plate"]

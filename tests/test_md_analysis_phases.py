@@ -17,7 +17,7 @@ from md.analysis.phases import (
     otsu_threshold,
 )
 from md.analysis.synthetic import PATTERN_SHAPES, pattern_frame
-from md.frame import Frame
+from md.core.frame import Frame
 
 
 @pytest.mark.parametrize("pattern", list(PATTERN_SHAPES))

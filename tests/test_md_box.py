@@ -1,10 +1,10 @@
-"""md.box: minimum image and wrap (with the Lees-Edwards velocity jump) against NumPy references."""
+"""md.core.box: minimum image and wrap (with the Lees-Edwards velocity jump) against NumPy references."""
 
 import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md.box import Box, wrap_offset
+from md.core.box import Box, wrap_offset
 from md.scene import MDScene
 
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md.checkpoint import MAGIC, load_checkpoint
 from md.engine import Simulation
-from md.observers import CheckpointWriter
+from md.engine.checkpoint import MAGIC, load_checkpoint
+from md.engine.observers import CheckpointWriter
 from md.scene import MDScene
 
 

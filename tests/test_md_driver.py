@@ -1,4 +1,4 @@
-"""The run driver (md/driver.py): a kill at any write and a resumed rerun end bit for bit where an
+"""The run driver (md/engine/driver.py): a kill at any write and a resumed rerun end bit for bit where an
 uninterrupted run ends, with the same records; foreign or overtaken checkpoints are refused."""
 
 import json
@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import md.driver as D
-import md.io as mio
-import md.observers as mobs
+import md.engine.driver as D
+import md.engine.observers as mobs
+import md.formats.io as mio
 from kramers.common import ParameterError
-from md.driver import PastPlanError, RunPlan, Start, run
 from md.engine import Simulation
-from md.io import read_xyz
+from md.engine.driver import PastPlanError, RunPlan, Start, run
+from md.formats.io import read_xyz
 from md.scene import MDScene
 
 SCENE = MDScene(N=200, density=0.305, equilibration_time=0.2, steps=300)
@@ -186,7 +186,7 @@ def test_foreign_or_overtaken_checkpoints_are_refused(whole, tmp_path):
 
 
 def test_given_start_and_stop_rule(tmp_path):
-    from md.initial import plate_start
+    from md.engine.initial import plate_start
 
     L = SCENE.box_length
     pos = plate_start(SCENE.N, L, 0.8, seed=2)
@@ -248,7 +248,7 @@ def test_kill_9_of_md_run_then_resume(tmp_path):
 
 def test_every_entry_point_defaults_to_the_boundary_driven_start(capsys):
     from md.__main__ import main
-    from md.sweep import SweepGrid
+    from md.jobs.sweep import SweepGrid
 
     assert RunPlan(MDScene()).scene.start == "boundary-driven" and RunPlan(MDScene()).start.kind == "random"
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.3,), dissipations=(1.0,), seeds=(0,))

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md import _kernels as K
+from md.core import _kernels as K
 from md.engine import BlowUpError, Simulation, block_average, simulate
-from md.observers import BlowUpGuard, CheckpointWriter
+from md.engine.observers import BlowUpGuard, CheckpointWriter
 from md.scene import MDScene
 
 
@@ -123,7 +123,7 @@ def test_interface_scene_from_random_start_reaches_plate_gas():
     """The paper's protocol at N = 4000 (random placement, WCA 100 t0, boundary-driven onset):
     the interface scene (Table I (d)) is classified plate+gas within 50 t0 of shear (measured at
     N = 10^4 it is from t = 10 on; with the imposed profile it stays uniform to t = 80)."""
-    from md.analysis.patterns import run_pattern
+    from md.jobs.patterns import run_pattern
 
     r = run_pattern("interface", N=4000, time_units=50.0, frames=25, equilibration_time=100.0,
                     seed=0)
@@ -185,7 +185,7 @@ def test_block_average_standard_error():
 
 
 def test_simulate_writes_files(tmp_path):
-    from md.io import read_trajectory
+    from md.formats.io import read_trajectory
 
     sc = small_scene(equilibration_time=0.2)
     s = simulate(sc, 5, steps=40, out=tmp_path, thermo_every=10, trajectory_every=20,

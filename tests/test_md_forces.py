@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from md import _kernels as K
-from md.box import Box
-from md.neighbors import NeighborList, shear_norm
+from md.core import _kernels as K
+from md.core.box import Box
+from md.core.neighbors import NeighborList, shear_norm
 
 MODES = {"periodic": 0, "lees-edwards": 1, "walls": 2}
 
@@ -268,8 +268,8 @@ def test_observation_flag_changes_only_the_observables():
 
 
 def test_pair_helpers_compiled_equal_numpy_and_the_textbook_forms():
-    # md.pair is the one place of the LJ and dashpot formulas; the kernels inline it compiled
-    from md import pair
+    # md.core.pair is the one place of the LJ and dashpot formulas; the kernels inline it compiled
+    from md.core import pair
 
     rng = np.random.default_rng(7)
     r = rng.uniform(0.8, 3.2, 200)

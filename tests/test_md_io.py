@@ -1,4 +1,4 @@
-"""md.io: extended XYZ, LAMMPS dumps, GSD; round trips, a hand-written triclinic dump, faults."""
+"""md.formats.io: extended XYZ, LAMMPS dumps, GSD; round trips, a hand-written triclinic dump, faults."""
 
 import re
 import warnings
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md import io
-from md.frame import Frame
+from md.core.frame import Frame
+from md.formats import io
 
 
 def _frame(seed=0, N=30, L=6.0, delta=1.7, gdot=0.4, step=120, ids=None):
@@ -394,8 +394,8 @@ def test_writer_killed_mid_run_leaves_complete_frames(tmp_path):
     p = tmp_path / "k.dump"
     code = (
         "import numpy as np, sys\n"
-        "from md.frame import Frame\n"
-        "from md.io import TrajectoryWriter\n"
+        "from md.core.frame import Frame\n"
+        "from md.formats.io import TrajectoryWriter\n"
         "rng = np.random.default_rng(0)\n"
         "w = TrajectoryWriter(sys.argv[1])\n"
         "k = 0\n"

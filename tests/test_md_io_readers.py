@@ -14,8 +14,8 @@ import warnings
 import numpy as np
 import pytest
 
-from md import io
 from md.engine import Simulation
+from md.formats import io
 from md.scene import MDScene
 
 STEPS = (60, 120)

@@ -1,4 +1,4 @@
-"""md.lammps: the exported deck, and our MD against LAMMPS from the same start.
+"""md.formats.lammps: the exported deck, and our MD against LAMMPS from the same start.
 
 The cross-check is a chain, each link tested to round-off or within statistical error:
 
@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md import io
-from md import lammps as ml
+from md.formats import io
+from md.formats import lammps as ml
 from md.scene import MDScene
 
 HAVE_LAMMPS = ml.lammps_available()

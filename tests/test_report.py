@@ -1,4 +1,4 @@
-"""The main job (md/report.py): helpers against exact results, and the --quick chain end to end."""
+"""The main job (md/jobs/report.py): helpers against exact results, and the --quick chain end to end."""
 
 import json
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from md.report import _central, _HistDensity, _rotated_marginal
+from md.jobs.report import _central, _HistDensity, _rotated_marginal
 
 
 class _Gauss:

@@ -1,4 +1,4 @@
-"""The main job's MD protocol (md/report.py, _stage_md and the decision whether to fit): the
+"""The main job's MD protocol (md/jobs/report.py, _stage_md and the decision whether to fit): the
 paper's start by default, frames classified as they come, the run stopped once plate+gas has
 held, the fit made on the plate+gas stretch only and refused, with its reason, otherwise."""
 
@@ -9,7 +9,7 @@ import types
 import pytest
 
 import md.analysis.phases as phases
-from md.report import SIZES, STARTS, _stage_md, report_scene
+from md.jobs.report import SIZES, STARTS, _stage_md, report_scene
 from md.scene import MDScene
 
 
@@ -70,7 +70,7 @@ def test_refuses_to_fit_without_plate_gas(monkeypatch, tmp_path):
 
 @pytest.mark.slow
 def test_report_with_no_plate_gas_writes_the_refusal(monkeypatch, tmp_path):
-    from md.report import run_report
+    from md.jobs.report import run_report
 
     _fake_classifier(monkeypatch, ["uniform"])
     sc = report_scene(MDScene.preset("interface"), "quick").replace(steps=600)

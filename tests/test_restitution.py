@@ -1,4 +1,4 @@
-"""Head-on two-body collision (md.restitution): exact limits, a first-order identity, agreement
+"""Head-on two-body collision (md.physics.restitution): exact limits, a first-order identity, agreement
 between the event-driven integration and velocity-Verlet, and the command line."""
 
 import json
@@ -7,7 +7,7 @@ import math
 import pytest
 
 from kramers.common import ParameterError
-from md.restitution import (
+from md.physics.restitution import (
     FIG1_SPEEDS,
     first_order_loss,
     restitution_coefficient,

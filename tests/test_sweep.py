@@ -1,4 +1,4 @@
-"""Tests of md.sweep (issue 9): grid parsing, deterministic result files, resumption, failures,
+"""Tests of md.jobs.sweep (issue 9): grid parsing, deterministic result files, resumption, failures,
 SIGKILL of a running sweep, the sweep command and the phase-diagram figure.
 
 The resume and fault logic runs with the cheap fake task (``--task fake``); the real engine is
@@ -19,9 +19,8 @@ import numpy as np
 import pytest
 
 from kramers.common import ParameterError
-from md.phase_diagram import MARKERS, plot_phase_diagram, points_from_dir
-from md.scene import MDScene
-from md.sweep import (
+from md.jobs.phase_diagram import MARKERS, plot_phase_diagram, points_from_dir
+from md.jobs.sweep import (
     PHASES,
     TASKS,
     SweepGrid,
@@ -33,6 +32,7 @@ from md.sweep import (
     result_path,
     run_sweep,
 )
+from md.scene import MDScene
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = MDScene(N=500, steps=10)
@@ -206,7 +206,7 @@ def test_point_phases_marks_seed_disagreement():
 
 
 def test_scheduling_overhead_table():
-    from md.sweep import scheduling_overhead
+    from md.jobs.sweep import scheduling_overhead
 
     rows = scheduling_overhead(runs=4, seconds=0.02, schedulers=("synchronous", "threads"))
     assert [r["scheduler"] for r in rows] == ["synchronous", "threads"]
@@ -233,7 +233,7 @@ def test_figure_from_results(tmp_path, fast_fake):
     assert any(p["phase"] == "varies" for p in pts)  # the fake map has seed dependence at 10^2
     png = plot_phase_diagram(pts, tmp_path / "pd.png")
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and (tmp_path / "pd.png").read_bytes() == png
-    from md.phase_diagram import _main
+    from md.jobs.phase_diagram import _main
 
     assert _main([str(tmp_path)]) == 0 and (tmp_path / "phase_diagram.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -370,7 +370,7 @@ def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
     """run_point drives md.engine at a tiny size and hands the final frame to the classifier."""
     import types
 
-    from md.frame import Frame
+    from md.core.frame import Frame
 
     seen = []
 
@@ -402,7 +402,7 @@ def test_checkpointed_run_continues_after_a_kill(tmp_path, monkeypatch):
     bit for bit where an uninterrupted run ends, with the same thermo samples."""
     import types
 
-    from md.sweep import _simulate_resumable
+    from md.jobs.sweep import _simulate_resumable
 
     monkeypatch.setitem(sys.modules, "md.analysis.phases", types.SimpleNamespace(classify=lambda f: "plate"))
     base = MDScene(N=200, steps=300, equilibration_time=0.25)
@@ -453,7 +453,7 @@ def test_blow_up_is_recorded(tmp_path):
 @pytest.mark.lammps
 def test_lammps_decks_round_trip(tmp_path, monkeypatch, cli):
     """Export decks for the runs not done, run them in LAMMPS, record them with --from-lammps."""
-    from md.lammps import import_lammps, lammps_available
+    from md.formats.lammps import import_lammps, lammps_available
 
     if not lammps_available():
         pytest.skip("the lammps wheel is not installed")
@@ -497,8 +497,8 @@ def test_real_engine_tiny_sweep(tmp_path):
     """The sweep on a real LocalCluster gives what a direct run of the engine and the classifier
     gives for the same scene and seed (the workers run 1 numba thread each, this process more)."""
     from md.analysis.phases import classify
+    from md.core.frame import Frame
     from md.engine import simulate
-    from md.frame import Frame
 
     assert TASKS["md"].__name__ == "run_point"
     base = MDScene(N=400, steps=400, equilibration_time=2.0)

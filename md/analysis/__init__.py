@@ -3,7 +3,7 @@ the tracer-model fit and the classification of the nine steady patterns.
 
 Compute classes follow freud: parameters in the constructor, ``compute(system, reset=False)``
 returns self and accumulates, results are read-only properties that raise
-:class:`NotComputedError` until computed. A system is a :class:`md.frame.Frame` (or anything
+:class:`NotComputedError` until computed. A system is a :class:`md.core.frame.Frame` (or anything
 with ``.frame()``); the VDF classes also take Langevin samples (arrays of momenta).
 """
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from kramers.common import ParameterError, check_int
-from md.frame import Frame
+from md.core.frame import Frame
 
 __all__ = ["Compute", "NotComputedError", "as_frame", "momenta_array", "ratio_blocks",
            "cluster_center", "recentre", "n_blocks_for"]
@@ -44,7 +44,7 @@ class Compute:
 
 
 def as_frame(system) -> Frame:
-    """A :class:`md.frame.Frame` from a Frame, or anything with ``.frame()`` (an engine)."""
+    """A :class:`md.core.frame.Frame` from a Frame, or anything with ``.frame()`` (an engine)."""
     if isinstance(system, Frame):
         return system
     if hasattr(system, "frame") and callable(system.frame):
@@ -52,7 +52,7 @@ def as_frame(system) -> Frame:
         if isinstance(f, Frame):
             return f
     raise ParameterError("system", type(system).__name__,
-                         "an md.frame.Frame, an object with .frame(), or (VDF classes) an array of "
+                         "an md.core.frame.Frame, an object with .frame(), or (VDF classes) an array of "
                          "momenta of shape (N, 2) or (N, 3)")
 
 

@@ -160,7 +160,7 @@ def components(mask: np.ndarray, s: float) -> list[dict]:
 
 def _components_reference(mask: np.ndarray, s: float) -> list[dict]:
     """:func:`components` in pure Python (a flood fill with a deque): the reference the compiled
-    kernel is tested against, and the baseline of md._bench_classifier."""
+    kernel is tested against, and the baseline of md.jobs._bench_classifier."""
     M = mask.shape[0]
     seen = np.full(mask.shape, False)
     pos = np.zeros(mask.shape + (3,))

@@ -13,7 +13,7 @@ import numpy as np
 
 from kramers.common import ParameterError, check_choice, check_real
 from md.analysis._common import tanh_plate
-from md.frame import Frame
+from md.core.frame import Frame
 
 __all__ = ["PATTERN_SHAPES", "min_image", "sample_frame", "pattern_frame", "plate_frame"]
 

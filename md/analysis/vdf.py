@@ -17,7 +17,7 @@ VDF_interface, moment).
   i.i.d. variance, when there are >= 4 blocks of frames); rotated moments and the model fit
   (md.analysis.fit) propagate it exactly.
 
-Both classes take frames (md.frame.Frame, or anything with ``.frame()``) or Langevin samples:
+Both classes take frames (md.core.frame.Frame, or anything with ``.frame()``) or Langevin samples:
 an array of momenta of shape (N, 2) = (p_y, p_z) or (N, 3); samples form a single slab, each
 ``compute`` call one block. ``center=False`` keeps raw moments (about u = 0) instead of
 fluctuations about the sample mean (use it to compare raw moments of a model density).

@@ -5,7 +5,7 @@ Positions live in [-L/2, L/2)^3; flow along y, gradient along z. Lees-Edwards: t
 image at z + L is displaced by delta along y and moves with +gamma-dot L along y, and delta
 advances as gamma-dot L t (wrapped). As a triclinic cell: a = (L,0,0), b = (0,L,0),
 c = (0, delta, L) (LAMMPS's yz tilt). The njit kernels behind :meth:`minimum_image` and
-:meth:`wrap` are the ones the force and integrator kernels inline (md/_kernels.py).
+:meth:`wrap` are the ones the force and integrator kernels inline (md/core/_kernels.py).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from kramers.common import ParameterError, check_choice, check_real
-from md import _kernels as K
+from md.core import _kernels as K
 
 __all__ = ["Box", "BOUNDARIES"]
 

@@ -1,6 +1,6 @@
 """Trajectory files: extended XYZ, LAMMPS text dumps and (optionally) GSD, written and read.
 
-Everything here exchanges :class:`md.frame.Frame` (paper Sec. II conventions: cubic box of side
+Everything here exchanges :class:`md.core.frame.Frame` (paper Sec. II conventions: cubic box of side
 L, positions in [-L/2, L/2)^3, flow along y, gradient along z, lab-frame velocities, Lees-Edwards
 offset ``shear_offset`` = delta = LAMMPS's yz tilt; the sheared cell is a = (L, 0, 0),
 b = (0, L, 0), c = (0, delta, L)). docs/formats.md describes every format and convention.
@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from kramers.common import ParameterError, check_choice, check_int
-from md.frame import Frame
+from md.core.frame import Frame
 
 __all__ = [
     "FORMATS",
@@ -940,7 +940,7 @@ class TrajectoryWriter:
         if self._fh is None:
             raise ParameterError("writer", str(self.path), "an open TrajectoryWriter", "closed")
         if not isinstance(frame, Frame):
-            raise ParameterError("frame", type(frame).__name__, "an md.frame.Frame")
+            raise ParameterError("frame", type(frame).__name__, "an md.core.frame.Frame")
         if self.format == "gsd":
             self._fh.append(_gsd_frame(self._hoomd, frame))
             self._fh.flush()

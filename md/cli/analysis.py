@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from kramers.common import Command, ParameterError, Timer
-from md.errors import BlowUpError
-from md.frame import Frame
-from md.io import read_trajectory
+from md.core.errors import BlowUpError
+from md.core.frame import Frame
+from md.formats.io import read_trajectory
 from md.scene import TABLE1
 
 __all__ = ["RESTITUTION", "FCC_ENERGY", "ANALYZE", "PATTERNS", "COMMANDS"]
@@ -27,7 +27,7 @@ def _add_restitution(p):
 
 
 def _run_restitution(args):
-    from md import restitution as R
+    from md.physics import restitution as R
 
     with Timer() as t:
         c = R.restitution_coefficient(args.zeta, args.speed, args.cutoff)
@@ -88,7 +88,7 @@ def _add_fcc(p):
 
 
 def _run_fcc(args):
-    from md import fcc
+    from md.physics import fcc
 
     dens = args.density or [0.8, 0.9, 1.0, 1.0915]
     faces = args.face or list(fcc.FACES)
@@ -320,7 +320,7 @@ def _add_patterns(p):
 
 
 def _run_patterns(args):
-    from md.analysis.patterns import expected_label, montage_from_runs, run_pattern
+    from md.jobs.patterns import expected_label, montage_from_runs, run_pattern
 
     presets = args.presets or [f"table1-{k}" for k in TABLE1]
     rows, failed, first_error = [], [], None

@@ -50,7 +50,7 @@ def _style(phase: str | None) -> dict:
 
 def points_from_dir(out: str | os.PathLike) -> list[dict]:
     """Per-point verdicts from every complete result file under ``out/runs``."""
-    from md.sweep import load_result, point_phases
+    from md.jobs.sweep import load_result, point_phases
 
     entries = []
     for p in sorted(Path(out).glob("runs/*/seed*.json")):
@@ -64,7 +64,7 @@ def points_from_dir(out: str | os.PathLike) -> list[dict]:
 
 def plot_phase_diagram(points: Sequence[Mapping], path: str | os.PathLike | None = None,
                        title: str = "") -> bytes:
-    """Draw the figure from ``points`` (as :func:`md.sweep.point_phases` gives) and return PNG
+    """Draw the figure from ``points`` (as :func:`md.jobs.sweep.point_phases` gives) and return PNG
     bytes; write them atomically to ``path`` when given."""
     import matplotlib
 
@@ -112,12 +112,12 @@ def plot_phase_diagram(points: Sequence[Mapping], path: str | os.PathLike | None
     return data
 
 
-def _main(argv=None) -> int:  # python -m md.phase_diagram DIR [PNG]
+def _main(argv=None) -> int:  # python -m md.jobs.phase_diagram DIR [PNG]
     import sys
 
     args = list(sys.argv[1:] if argv is None else argv)
     if not args:
-        print("usage: python -m md.phase_diagram DIR [PNG]", file=sys.stderr)
+        print("usage: python -m md.jobs.phase_diagram DIR [PNG]", file=sys.stderr)
         return 2
     png = args[1] if len(args) > 1 else str(Path(args[0]) / "phase_diagram.png")
     pts = points_from_dir(args[0])

@@ -1,4 +1,4 @@
-"""``python -m md sweep``: a resumable phase-diagram sweep on Dask (see :mod:`md.sweep`)."""
+"""``python -m md sweep``: a resumable phase-diagram sweep on Dask (see :mod:`md.jobs.sweep`)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 
 from kramers.common import Command, ParameterError, check_int, scene_from_args
+from md.jobs.sweep import TASKS, SweepGrid, check_checkpoint_every, parse_axis, run_sweep
 from md.scene import MDScene
-from md.sweep import TASKS, SweepGrid, check_checkpoint_every, parse_axis, run_sweep
 
 __all__ = ["SWEEP"]
 
@@ -62,7 +62,7 @@ def _run(args: argparse.Namespace) -> dict:
                                 else base.dissipation, hi=100.0),
         seeds=tuple(range(first, first + seeds)), base=base)
     if args.export_lammps:
-        from md.sweep import export_lammps
+        from md.jobs.sweep import export_lammps
 
         decks = export_lammps(grid, args.out)
         listing = Path(args.out).resolve() / "lammps_decks.txt"
@@ -78,7 +78,7 @@ def _run(args: argparse.Namespace) -> dict:
                     connect_timeout=args.connect_timeout,
                     task_options={"checkpoint_every": every} if every else None)
     if not args.no_figure:
-        from md.phase_diagram import plot_phase_diagram
+        from md.jobs.phase_diagram import plot_phase_diagram
 
         png = Path(args.out) / "phase_diagram.png"
         c = res["counts"]

@@ -1,6 +1,6 @@
 """The pair forces of the model (paper Sec. II A), written once.
 
-Reduced units (sigma = eps = m = 1). Plain arithmetic on floats or NumPy arrays; md._kernels
+Reduced units (sigma = eps = m = 1). Plain arithmetic on floats or NumPy arrays; md.core._kernels
 compiles the same functions as inlined numba helpers (``njit(inline="always")``), so the force
 kernels, the engine, the restitution and the FCC code all evaluate these lines:
 
@@ -13,7 +13,7 @@ Cut-offs (the LJ truncation at r_c, the dashpot's Theta) are the caller's: the k
 them branch-free, the Python code with masks.
 
 numba's on-disk cache is keyed to the file of each cached function, so an edit here does not
-invalidate the compiled force kernels: after changing this file, touch md/_kernels.py (or delete
+invalidate the compiled force kernels: after changing this file, touch md/core/_kernels.py (or delete
 md/__pycache__). The force tests compare the kernels with brute-force sums of their own formula.
 """
 

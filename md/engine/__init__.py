@@ -36,13 +36,13 @@ import numpy as np
 
 from kramers.common import ParameterError, Timer, check_int
 from kramers.common import progress as progress_bar
-from md import _kernels as K
-from md.box import Box, wrap_offset
-from md.checkpoint import load_checkpoint, save_checkpoint
-from md.errors import BlowUpError
-from md.frame import Frame
-from md.neighbors import NeighborList
-from md.pair import lj_energy
+from md.core import _kernels as K
+from md.core.box import Box, wrap_offset
+from md.core.errors import BlowUpError
+from md.core.frame import Frame
+from md.core.neighbors import NeighborList
+from md.core.pair import lj_energy
+from md.engine.checkpoint import load_checkpoint, save_checkpoint
 from md.scene import MDScene
 
 __all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
@@ -77,10 +77,10 @@ class Simulation:
 
     Construction places the particles and removes overlaps; :meth:`equilibrate` runs the WCA
     stage and switches to the sheared LJ + dashpot system; :meth:`run` advances it with
-    observers (callables taking the simulation, see md/observers.py). :meth:`frame` gives the
+    observers (callables taking the simulation, see md/engine/observers.py). :meth:`frame` gives the
     current configuration in particle-id order. :meth:`set_configuration` replaces the random
     placement by given positions (a pre-formed plate, say). Jobs run it through the run driver
-    (md/driver.py), which owns thermo, trajectory, checkpoints and resume.
+    (md/engine/driver.py), which owns thermo, trajectory, checkpoints and resume.
     """
 
     def __init__(self, scene: MDScene, seed: int = 0, *, threads: int | None = None,
@@ -532,7 +532,7 @@ class Simulation:
 
     @classmethod
     def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
-        """Restart from a checkpoint file (or the dict :func:`md.checkpoint.load_checkpoint`
+        """Restart from a checkpoint file (or the dict :func:`md.engine.checkpoint.load_checkpoint`
         returned for one)."""
         ck = path if isinstance(path, dict) else load_checkpoint(path)
         return cls(ck["scene"], ck["seed"], threads=threads, _restore=ck)
@@ -592,15 +592,15 @@ def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,
              progress=False, trajectory_format: str = "xyz", threads: int | None = None,
              resume: bool = False) -> dict:
     """Set up, equilibrate and run ``steps`` sheared steps (default ``scene.steps``) through
-    the run driver (:func:`md.driver.run`).
+    the run driver (:func:`md.engine.driver.run`).
 
     With ``out`` (a folder): thermo.csv / thermo.npz (time series), trajectory.<fmt> every
     ``trajectory_every`` steps (0: none), checkpoint.npz every ``checkpoint_every`` steps and at
     the end, final.npz and final.xyz (the last frame), summary.json; result.json is left to the
     caller (the CLI). With ``resume`` a checkpoint of the same scene and seed in ``out`` is
-    continued (md/driver.py). Returns the summary dict that ``python -m md run --json`` prints.
+    continued (md/engine/driver.py). Returns the summary dict that ``python -m md run --json`` prints.
     """
-    from md.driver import RunFiles, RunPlan, run
+    from md.engine.driver import RunFiles, RunPlan, run
 
     plan = RunPlan(scene, seed, steps=steps, out=out, resume=resume,
                    checkpoint_every=checkpoint_every, trajectory_every=trajectory_every,

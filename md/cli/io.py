@@ -1,4 +1,4 @@
-"""``python -m md export-lammps``: write a LAMMPS input deck for a scene (see :mod:`md.lammps`)."""
+"""``python -m md export-lammps``: write a LAMMPS input deck for a scene (see :mod:`md.formats.lammps`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from kramers.common import Command, ParameterError, check_int, scene_from_args
-from md.io import iter_trajectory
+from md.formats.io import iter_trajectory
 from md.scene import MDScene
 
 __all__ = ["EXPORT_LAMMPS"]
@@ -33,7 +33,7 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> dict:
-    from md.lammps import write_lammps_deck
+    from md.formats.lammps import write_lammps_deck
 
     if not args.out:
         raise ParameterError("out", None, "a folder for deck.in (--out DIR)")

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.integrate import quad, solve_ivp
 
 from kramers.common import ParameterError, check_real
-from md.pair import dashpot, lj_energy, lj_pair
+from md.core.pair import dashpot, lj_energy, lj_pair
 
 __all__ = ["Collision", "restitution_coefficient", "restitution_verlet", "lj_potential",
            "first_order_loss", "FIG1_SPEEDS"]
@@ -54,13 +54,13 @@ def lj_potential(r, cutoff: float = 3.0):
 
 
 def _lj_force(r: float) -> float:
-    """-dU/dr for r < r_c (md.pair.lj_radial_force, one call less on this hot path)."""
+    """-dU/dr for r < r_c (md.core.pair.lj_radial_force, one call less on this hot path)."""
     return lj_pair(r * r)[1] * r
 
 
 def _dashpot_force(r: float, v: float, zeta: float) -> float:
     """The dashpot force along r_hat for the relative coordinate r with radial velocity v
-    (md.pair.dashpot with v_ij . r_ij = v r): -zeta v inside sigma."""
+    (md.core.pair.dashpot with v_ij . r_ij = v r): -zeta v inside sigma."""
     return dashpot(v * r, r * r, zeta)[0] * r
 
 

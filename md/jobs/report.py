@@ -12,7 +12,7 @@ paper (Sec. II and III B) on one scene and writes a report folder:
 
 Stages: (1) MD of the scene by the paper's protocol (Sec. II B): random placement, WCA
 equilibration, boundary-driven shear onset, then the sheared run through the run driver
-(md/driver.py), a frame classified every ``frame_every`` steps as ``md patterns`` does, until
+(md/engine/driver.py), a frame classified every ``frame_every`` steps as ``md patterns`` does, until
 plate+gas has held ``hold`` t0 (or the step cap); the plate+gas frames of that stretch are
 analysed; (2) analysis: the phase of every analysed frame, profiles in the frame of the dense
 cluster, the interface and eps = sigma / lambda, slab VDFs and rotated moments in the first slab
@@ -28,7 +28,7 @@ When the run ends without a plate+gas stretch (at least MIN_FIT_FRAMES frames), 
 refused: ``fit_refused`` in summary.json says why and the report says so in a line; the
 predictions then use the paper's fitted parameters (preset ``interface-tracer``) against the
 second half of the frames. ``--start plate`` starts from a pre-formed plate plus gas instead
-(md/initial.py, WCA 0.5 t0); ``--start imposed-profile`` adds the linear profile at the switch.
+(md/engine/initial.py, WCA 0.5 t0); ``--start imposed-profile`` adds the linear profile at the switch.
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ SIZES = {
                   skin=0.6, tracers=20_000, langevin_steps=400, fem_tol=1e-4),
 }
 #: How the MD starts: "random" (the paper's protocol: random placement, WCA equilibration,
-#: boundary-driven onset; the default), "plate" (a pre-formed plate plus gas, md/initial.py, with
+#: boundary-driven onset; the default), "plate" (a pre-formed plate plus gas, md/engine/initial.py, with
 #: a WCA stage of PLATE_EQUILIBRATION t0) or "imposed-profile" (random placement, the linear
 #: profile added at the switch: scene key impose_profile).
 STARTS = ("random", "plate", "imposed-profile")
@@ -83,13 +83,13 @@ MIN_FIT_FRAMES = 4
 # ------------------------------------------------------------------------------------------
 def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar,
               start: str = "random") -> tuple[list, dict, dict]:
-    """The MD through the run driver (md/driver.py): every ``frame_every`` steps a frame is
+    """The MD through the run driver (md/engine/driver.py): every ``frame_every`` steps a frame is
     classified and kept; the run stops once plate+gas has held ``hold`` t0. Returns the frames
     to analyse, the engine summary and the protocol record (labels, when plate+gas formed, how
     long it held, and ``fit_refused`` with the reason when no plate+gas stretch can be fitted)."""
-    from md.analysis.patterns import label_history, stable_since
     from md.analysis.phases import classify
-    from md.driver import RunPlan, run
+    from md.engine.driver import RunPlan, run
+    from md.jobs.patterns import label_history, stable_since
 
     steps = scene.steps
     fe = check_int("frame_every", min(size["frame_every"], max(steps // 4, 1)), 1)

@@ -25,7 +25,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 from numba import njit, prange  # noqa: E402
 
-from md import pair as _pair  # noqa: E402
+from md.core import pair as _pair  # noqa: E402
 
 NCHUNK = 8
 
@@ -293,14 +293,14 @@ def _chunk_bounds(c, N, nchunk):
     return (c * N) // nchunk, ((c + 1) * N) // nchunk
 
 
-# ---- pair forces (md.pair, compiled and inlined into every force kernel) -------------------------
+# ---- pair forces (md.core.pair, compiled and inlined into every force kernel) -------------------------
 _lj_untruncated = njit(inline="always", cache=True)(_pair.lj_pair)
 dashpot = njit(inline="always", cache=True)(_pair.dashpot)
 
 
 @njit(inline="always", cache=True)
 def lj_pair(r2, rc2):
-    """(U, F/r) of md.pair.lj_pair truncated at r^2 = rc2: both 0 beyond (branch-free selects,
+    """(U, F/r) of md.core.pair.lj_pair truncated at r^2 = rc2: both 0 beyond (branch-free selects,
     not jumps: listed pairs are inside r_c at random, and mispredicted branches cost more than
     the arithmetic)."""
     inside = r2 < rc2

@@ -1,4 +1,4 @@
-"""``python -m md run`` (one MD run, md.driver.run) and ``python -m md bench`` (md.bench)."""
+"""``python -m md run`` (one MD run, md.engine.driver.run) and ``python -m md bench`` (md.jobs.bench)."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def _add_run(p: argparse.ArgumentParser) -> None:
                    "velocities at the switch; scene key impose_profile)")
     p.add_argument("--initial", choices=("random", "plate", "cylinder"), default="random",
                    help="placement: random (the paper's, default) or a pre-formed plate / cylinder "
-                   "plus gas (md/initial.py)")
+                   "plus gas (md/engine/initial.py)")
     p.add_argument("--threads", type=int, default=None,
                    help="numba threads (default: 1 below N = 3000, else all; results do not "
                    "depend on it)")
@@ -47,7 +47,7 @@ def _run(args: argparse.Namespace) -> dict:
     scene = scene_from_args(args, MDScene, N=args.N, steps=args.steps, dt=args.dt)
     if not args.out:
         raise ParameterError("out", None, "a folder for the run's files (--out DIR)")
-    from md.driver import RunFiles, RunPlan, run
+    from md.engine.driver import RunFiles, RunPlan, run
 
     if args.start is not None:
         scene = scene.replace(impose_profile=args.start == "imposed-profile")
@@ -99,7 +99,7 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
 
 
 def _bench(args: argparse.Namespace) -> dict:
-    from md.bench import run_bench
+    from md.jobs.bench import run_bench
 
     scene = scene_from_args(args, MDScene, N=args.N)
     sizes = [check_int("sizes", int(s), 2) for s in str(args.sizes).split(",") if s.strip()]

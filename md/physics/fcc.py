@@ -26,7 +26,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from kramers.common import ParameterError, check_choice, check_real
-from md.pair import lj_pair
+from md.core.pair import lj_pair
 
 __all__ = ["FCCWall", "SiteEnergy", "activation_table", "bulk_lattice_energy"]
 

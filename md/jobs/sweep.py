@@ -241,7 +241,7 @@ def _record(scene: MDScene, seed: int, status: str, phase: str | None, summary: 
 # --------------------------------------------------------------------------------------------
 def _final_frame(summary: Any, out_dir: Path):
     """The final configuration of a run from what ``md.engine.simulate`` gave back."""
-    from md.frame import Frame
+    from md.core.frame import Frame
 
     if isinstance(summary, Mapping):
         for k in ("frame", "final_frame"):
@@ -313,10 +313,10 @@ def _simulate_resumable(scene: MDScene, seed: int, out_dir: Path, checkpoint_eve
                         thermo_every: int = THERMO_EVERY) -> dict:
     """``md.engine.simulate`` that checkpoints every ``checkpoint_every`` sheared steps and,
     when ``out_dir`` holds a checkpoint of this scene and seed (a run killed mid-way), continues
-    from it (bit for bit, md/driver.py) with the thermo rows saved up to that step; an
+    from it (bit for bit, md/engine/driver.py) with the thermo rows saved up to that step; an
     unreadable or foreign checkpoint is replaced by a fresh run. Writes the files of
     ``simulate`` (thermo, checkpoint.npz, final.npz, summary.json)."""
-    from md.driver import RunFiles, RunPlan, run
+    from md.engine.driver import RunFiles, RunPlan, run
 
     plan = RunPlan(scene, int(seed), steps=scene.steps, out=Path(out_dir), resume=True,
                    mismatch="restart", checkpoint_every=checkpoint_every, thermo_every=thermo_every,
@@ -412,7 +412,7 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
     Reads ``out_dir/lammps/final.lammpstrj`` (written by the deck's closing ``write_dump``);
     raises if it is missing (the deck has not been run yet) or does not match the scene.
     """
-    from md.io import iter_lammps_dump
+    from md.formats.io import iter_lammps_dump
 
     dump = Path(out_dir) / Path(LAMMPS_DECK).parent / LAMMPS_FINAL
     if not dump.exists():
@@ -443,14 +443,14 @@ TASK_OPTIONS: dict[str, dict[str, Callable[[Any], Any]]] = {
 
 
 def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1000) -> list[dict]:
-    """Write a LAMMPS deck (``md.lammps.lammps_deck``: the paper's set-up and the sheared run)
+    """Write a LAMMPS deck (``md.formats.lammps.lammps_deck``: the paper's set-up and the sheared run)
     for every run of the grid not yet done in ``out``, at ``<run folder>/lammps/deck.in``.
 
     Each deck ends with ``write_dump`` of the final frame to ``final.lammpstrj`` beside it (run
     it from its folder); ``sweep --from-lammps`` then classifies those frames into the same
     result files. ``out/lammps_decks.txt`` lists the decks, one a line, for a job array.
     """
-    from md.lammps import lammps_deck
+    from md.formats.lammps import lammps_deck
 
     out = Path(out).resolve()
     rows = []
@@ -715,7 +715,7 @@ def scheduling_overhead(runs: int = 32, seconds: float = 0.2, workers: int = 2,
                         schedulers: Sequence[str] = ("synchronous", "threads", "local")) -> list[dict]:
     """Wall time of a sweep of ``runs`` fake tasks of ``seconds`` each per scheduler, side by
     side in one process, against the ideal ``runs * seconds / workers`` (1 worker if
-    synchronous). Prints nothing; see ``python -m md.sweep``."""
+    synchronous). Prints nothing; see ``python -m md.jobs.sweep``."""
     import tempfile
 
     runs = check_int("runs", runs, 2, 100000)
@@ -745,8 +745,8 @@ def scheduling_overhead(runs: int = 32, seconds: float = 0.2, workers: int = 2,
     return rows
 
 
-if __name__ == "__main__":  # python -m md.sweep: the scheduling overhead, side by side
-    from md.sweep import scheduling_overhead as _overhead  # the importable module, for workers
+if __name__ == "__main__":  # python -m md.jobs.sweep: the scheduling overhead, side by side
+    from md.jobs.sweep import scheduling_overhead as _overhead  # the importable module, for workers
 
     print(f"{'scheduler':<12} {'runs':>5} {'failed':>6} {'wall s':>8} {'ideal s':>8} {'start s':>8} "
           f"{'ms/run extra':>13}")

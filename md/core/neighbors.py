@@ -25,8 +25,8 @@ import math
 
 import numpy as np
 
-from md import _kernels as K
-from md.box import Box
+from md.core import _kernels as K
+from md.core.box import Box
 
 __all__ = ["NeighborList", "shear_norm"]
 

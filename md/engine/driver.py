@@ -56,7 +56,7 @@ from md.scene import MDScene
 __all__ = ["Start", "RunFiles", "RunPlan", "RunResult", "PastPlanError", "run", "PLACEMENTS"]
 
 #: how the particles are placed: the paper's random placement, a pre-formed plate or cylinder
-#: plus gas (md/initial.py), or a given configuration (:attr:`Start.positions`)
+#: plus gas (md/engine/initial.py), or a given configuration (:attr:`Start.positions`)
 PLACEMENTS = ("random", "plate", "cylinder", "given")
 
 
@@ -75,7 +75,7 @@ class Start:
     imposed profile, is the scene's ``impose_profile``).
 
     ``kind``: ``random`` (the paper's placement, Sec. II B), ``plate`` / ``cylinder`` (a
-    pre-formed one at density ``liquid_density`` plus gas, md/initial.py, seeded with the run's
+    pre-formed one at density ``liquid_density`` plus gas, md/engine/initial.py, seeded with the run's
     seed), or ``given`` (``positions``, optionally ``velocities``, named ``name``).
     """
 
@@ -109,7 +109,7 @@ class Start:
         if self.kind == "given":
             sim.set_configuration(self.positions, self.velocities, name=self.label)
             return
-        from md.initial import SHAPES
+        from md.engine.initial import SHAPES
 
         pos = SHAPES[self.kind](sim.N, sim.L, self.liquid_density, sim.seed)
         sim.set_configuration(pos, name=self.label)
@@ -257,8 +257,8 @@ def _refuse(plan: RunPlan, path: Path, why: str):
 def _resume(plan: RunPlan):
     """(sim, records, thermo rows, wall seconds before) from the folder's checkpoint, its
     records cut back to the checkpoint's step; None for a fresh start."""
-    from md.checkpoint import load_checkpoint
     from md.engine import Simulation
+    from md.engine.checkpoint import load_checkpoint
 
     ck = plan.checkpoint_path
     if ck is None or not ck.exists():
@@ -304,7 +304,7 @@ def _resume(plan: RunPlan):
             wall = float(rows[-1].get("wall_seconds", 0.0))
     traj = plan.trajectory_path
     if traj is not None:
-        from md.io import rewind_trajectory
+        from md.formats.io import rewind_trajectory
 
         rewind_trajectory(traj, step, "lammps-dump" if plan.trajectory_format == "dump" else "xyz")
     sim = Simulation.from_checkpoint(saved, threads=plan.threads)
@@ -326,10 +326,10 @@ def run(plan: RunPlan, progress=None) -> RunResult:
     """Run ``plan`` (module docstring): set up or resume, advance in chunks between segment and
     checkpoint steps, write records then checkpoints, and the final files."""
     from md.engine import Simulation, summarize
-    from md.observers import BlowUpGuard, Thermo
+    from md.engine.observers import BlowUpGuard, Thermo
 
     if not isinstance(plan, RunPlan):
-        raise ParameterError("plan", type(plan).__name__, "an md.driver.RunPlan")
+        raise ParameterError("plan", type(plan).__name__, "an md.engine.driver.RunPlan")
     t0 = time.perf_counter()
     out = plan.out
     if out is not None:
@@ -366,7 +366,7 @@ def run(plan: RunPlan, progress=None) -> RunResult:
     writer = None
     traj = plan.trajectory_path
     if traj is not None:
-        from md.io import TrajectoryWriter
+        from md.formats.io import TrajectoryWriter
 
         writer = TrajectoryWriter(traj, fmt="lammps-dump" if plan.trajectory_format == "dump" else "xyz",
                                   append=not fresh)
@@ -434,7 +434,7 @@ def run(plan: RunPlan, progress=None) -> RunResult:
                 box_length=np.float64(frame.box_length), shear_offset=np.float64(frame.shear_offset),
                 shear_rate=np.float64(frame.shear_rate), time=np.float64(frame.time),
                 step=np.int64(frame.step), ids=frame.ids))
-            from md.io import write_xyz
+            from md.formats.io import write_xyz
 
             files["final_xyz"] = str(write_xyz(plan.path(plan.files.final + ".xyz"), frame))
         if plan.checkpoint_path is not None:

@@ -3,7 +3,7 @@
 Side by side in one process and one run (the machine is shared, so only ratios measured
 together mean something): one start state is made by our set-up (random placement, overlap
 removal, WCA equilibration, the switch to LJ + dashpot with the imposed profile); our engine
-runs the ``steps`` sheared steps from it at each skin tried, and LAMMPS (``md.lammps.
+runs the ``steps`` sheared steps from it at each skin tried, and LAMMPS (``md.formats.lammps.
 lammps_bench``, 2 OpenMP threads, its own skins) runs the same steps from the same frame.
 With ``repeats`` > 1 the two codes alternate and medians are reported. Then the time per step
 of our engine against N (``sizes``) is measured and plotted (PNG, Agg backend).
@@ -61,7 +61,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
     lammps_error = None
     if lammps:
         try:
-            from md.lammps import lammps_available, lammps_bench
+            from md.formats.lammps import lammps_available, lammps_bench
 
             have_lammps = bool(lammps_available())
         except ImportError as e:
@@ -76,7 +76,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
                     row = lammps_bench(scene, steps=steps, threads=2, seed=seed, frame=frame)
                     row["start"] = "our start frame"
                 except ParameterError as e:
-                    # md.lammps refuses the frame (its exact-start fixed point not converging
+                    # md.formats.lammps refuses the frame (its exact-start fixed point not converging
                     # to 1e-15 at N = 10^4): the same frame without the exact start, which
                     # changes the first step only and not the speed
                     row = _lammps_plain_start(scene, frame, steps, seed)
@@ -129,8 +129,8 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
 
 
 def _lammps_plain_start(scene, frame, steps, seed, skins=(0.5, 0.8, 1.0, 1.3)) -> dict:
-    """md.lammps.lammps_bench's skin scan with ``run_lammps(..., exact_start=False)``."""
-    from md.lammps import run_lammps
+    """md.formats.lammps.lammps_bench's skin scan with ``run_lammps(..., exact_start=False)``."""
+    from md.formats.lammps import run_lammps
 
     rows = []
     for s in skins:

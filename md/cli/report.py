@@ -1,9 +1,9 @@
-"""``python -m md report``: the main job (md/report.py)."""
+"""``python -m md report``: the main job (md/jobs/report.py)."""
 
 from __future__ import annotations
 
 from kramers.common import Command, scene_from_args
-from md.report import report_scene, run_report
+from md.jobs.report import report_scene, run_report
 from md.scene import MDScene
 
 

@@ -44,8 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from kramers.common import ParameterError, atomic_write_text, check_int, check_real, toolkit_version
-from md.frame import Frame
-from md.io import _to_cell, _wrap_offset, to_cube
+from md.core.frame import Frame
+from md.formats.io import _to_cell, _wrap_offset, to_cube
 from md.scene import MDScene
 
 __all__ = [
@@ -168,7 +168,7 @@ def write_lammps_data(frame: Frame, path, triclinic: bool | None = None) -> Path
     lo, hi = -0.5 * L, 0.5 * L
     pos = _to_cell(frame.positions, L, d)
     ids = np.arange(1, frame.N + 1, dtype=np.int64)  # LAMMPS id k is the frame's row k - 1
-    out = [f"LAMMPS data file: powdershear {toolkit_version()} md.lammps, step {frame.step}, "
+    out = [f"LAMMPS data file: powdershear {toolkit_version()} md.formats.lammps, step {frame.step}, "
            f"time {frame.time!r}, shear_rate {frame.shear_rate!r}", "",
            f"{frame.N} atoms", "1 atom types", "",
            f"{lo!r} {hi!r} xlo xhi", f"{lo!r} {hi!r} ylo yhi", f"{lo!r} {hi!r} zlo zhi"]

@@ -3,7 +3,7 @@ Sec. III A, Table I, Fig. steady).
 
 :func:`run_pattern` sets up an :class:`md.scene.MDScene` preset (``table1-a`` .. ``table1-i`` or
 ``interface``) at a chosen N, run length and equilibration time, runs it with the run driver
-(:func:`md.driver.run`, which owns checkpoints, resume and the write order), keeps ``frames``
+(:func:`md.engine.driver.run`, which owns checkpoints, resume and the write order), keeps ``frames``
 equally spaced frames of the sheared run, classifies each (:func:`md.analysis.phases.classify`),
 writes a snapshot PNG of the last one and returns the labels beside the paper's label, with N,
 run length and wall time.
@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 from kramers.common import ParameterError, atomic_write_json, check_choice, check_int, check_real, to_jsonable
-from md.initial import SHAPES, cylinder_start, plate_start
+from md.engine.initial import SHAPES, cylinder_start, plate_start
 from md.scene import TABLE1, MDScene
 
 __all__ = ["run_pattern", "run_from_plate", "plate_start", "cylinder_start", "expected_label",
@@ -63,7 +63,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
                 impose_profile: bool | None = None) -> dict:
     """Run ``preset`` for ``time_units`` t0 of shear and classify (module docstring).
 
-    The run (:func:`md.driver.run`) advances in ``frames`` segments. After each one the frame
+    The run (:func:`md.engine.driver.run`) advances in ``frames`` segments. After each one the frame
     is classified (the fast single analysis; the last frame gets the five-variant confidence),
     and with ``out`` the frame is appended to ``<preset>.xyz``, the labels so far go to
     ``<preset>.partial.json`` and the state to ``<preset>.ckpt.npz`` (atomic writes, in that
@@ -77,7 +77,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     scene's start (default: the paper's boundary-driven start).
     """
     from md.analysis.phases import classify
-    from md.driver import PastPlanError, RunFiles, RunPlan, run
+    from md.engine.driver import PastPlanError, RunFiles, RunPlan, run
 
     if preset not in MDScene.PRESETS:
         raise ParameterError("preset", preset, "one of " + ", ".join(MDScene.PRESETS))
@@ -189,7 +189,7 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
     placement, so that a short run reaches the coexistence state, or shows that it does not
     survive; the WCA stage is kept short (default 0.5 t0)."""
     from md.analysis.phases import classify
-    from md.driver import RunPlan, Start, run
+    from md.engine.driver import RunPlan, Start, run
 
     scene = MDScene.preset(preset).replace(N=check_int("N", N, 2),
                                            equilibration_time=float(equilibration_time))
@@ -222,7 +222,7 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
            "history": label_history([f.time for f in frames_kept], [r.label for r in results])}
     if out is not None:
         from md.analysis.render import snapshot
-        from md.io import write_xyz
+        from md.formats.io import write_xyz
 
         outdir = Path(out)
         outdir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,1 @@
+"""Side physics of the MD model: two-body restitution, the FCC trap energy."""
