@@ -1,1 +1,1 @@
-"""Md's core: the box, frames, the pair laws, the compiled kernels and the neighbour lists."""
+"""md's core: the box, frames, the pair laws, the compiled kernels and the neighbour lists."""

@@ -1,1 +1,1 @@
-"""Md's file formats: trajectories (xyz, LAMMPS dump, GSD), LAMMPS decks and runs."""
+"""md's file formats: trajectories (xyz, LAMMPS dump, GSD), LAMMPS decks and runs."""
