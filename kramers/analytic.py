@@ -25,7 +25,7 @@ paper's misprints are listed in docs/errata.md; this module follows the verified
 
 The expansion is truncated: the density is negative in the tails where |a| q^3 or |g| q^2 is
 of order one (:meth:`PerturbativeSolution.negative_region`). For g != 0 without viscous drag
-the full model has no steady state (DESIGN.md); the expansion describes the quasi-steady bulk.
+the full model has no steady state (docs/fem.md); the expansion describes the quasi-steady bulk.
 """
 
 from __future__ import annotations

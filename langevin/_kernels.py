@@ -566,7 +566,7 @@ def run_spatial(py, pz, y, z, rng, chunk_start, h, shear, mass, f_dense, f_gas, 
 
 @njit(cache=True, parallel=True)
 def naive_em_baseline(qy, qz, h, g, n_steps):
-    """The DESIGN.md baseline for the benchmark: Euler-Maruyama with numba's np.random normals
+    """The naive baseline of the benchmark: Euler-Maruyama with numba's np.random normals
     (per-thread global state, not reproducible across thread counts). Returns the mean of q^2
     over all steps."""
     n = qy.shape[0]

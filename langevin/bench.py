@@ -8,7 +8,7 @@ control-variate estimator; the error after t seconds is then |bias| + 2 SE(t), S
 s1 / sqrt(t). The table lists the time to reach a relative error of 1e-3 (1e-3 of the truth,
 i.e. 6e-3 in <q^2>), and one verification run of the best configuration checks that claim
 directly. Speed: tracer-steps/s of each kernel on 1 and 2 threads, the ziggurat against the
-Box-Muller normals and the naive numba Euler-Maruyama with np.random of DESIGN.md (the
+Box-Muller normals and the naive numba Euler-Maruyama with np.random (the
 baseline), in the same run. The machine is shared: only ratios within one run mean much.
 """
 

@@ -1,7 +1,7 @@
 """Tracer ensembles of the paper's stochastic model (Sec. III B, Eqs. EOM1-EOM2): one entry
 point, :func:`integrate`, returning an :class:`EnsembleResult`.
 
-Momentum-only model (dimensionless, kramers.scene; DESIGN.md "Units and symbols")::
+Momentum-only model (dimensionless, kramers.scene; docs/units.md)::
 
     dq = (-q/|q| - nu q - g q_z e_y) dtau + sqrt(2) dW
 
@@ -212,7 +212,7 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
         notes.append(w)
     steady = bool(nu > 0 or g == 0)
     if not steady:
-        notes.append("nu = 0 and g != 0: the model has no steady state (DESIGN.md 'Shear without "
+        notes.append("nu = 0 and g != 0: the model has no steady state (docs/langevin.md 'Shear without "
                      "viscous drag'); averages are at best quasi-steady and stationary is false")
     if p.a != 0:
         notes.append(f"gradient term a = {p.a:g} ignored: it needs positions "

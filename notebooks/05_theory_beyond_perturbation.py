@@ -25,7 +25,7 @@
 #
 # Two regimes: nu = 1 (a steady state exists for every g; FEM and Langevin must agree within
 # their errors, and the identity <|q|> + nu <q^2> + g <q_y q_z> = 2 holds), and nu = 0, the
-# paper's model, where for g > 0 there is no steady state (DESIGN.md, "Shear without viscous
+# paper's model, where for g > 0 there is no steady state (docs/langevin.md, "Shear without viscous
 # drag"): the FEM density depends on the disk radius R and says so (`steady = False`), the
 # Langevin ensemble drifts, and the perturbation theory describes only a quasi-steady bulk at
 # small g. We show where it fails: the relative error of <q_y q_z> against g, and the region
@@ -299,7 +299,7 @@ print(f"relative error of <q^2> grows like g^{slope:.2f} over g in [{gs[0]:g}, {
 
 # %%
 study = {}
-G_RUNAWAY = 1.0  # the whole distribution runs away here (DESIGN.md); larger g only costs more dofs
+G_RUNAWAY = 1.0  # the whole distribution runs away here (docs/langevin.md); larger g only costs more dofs
 for g in (G_NU0[0], G_RUNAWAY):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

@@ -52,7 +52,7 @@ def test_fem_cross_check_with_drag_and_shear():
 def test_fem_cross_check_small_g_without_drag():
     """nu = 0, g = 0.05: no true steady state; the FEM solves on a disk whose truncated mass is
     ~1e-6 and the ensemble averages a window of tau = 200 after a burn-in of 20, during which
-    the escaping tail carries a negligible mass (DESIGN.md: at g = 0.1 the bulk and the 99.9%
+    the escaping tail carries a negligible mass (docs/langevin.md: at g = 0.1 the bulk and the 99.9%
     quantile stay put up to tau = 640)."""
     g = 0.05
     sol = fem.solve(g=g, nu=0.0, tol=1e-6)

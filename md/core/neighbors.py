@@ -1,4 +1,4 @@
-"""Cell and half Verlet lists that know the Lees-Edwards shift (paper Sec. II; DESIGN.md).
+"""Cell and half Verlet lists that know the Lees-Edwards shift (paper Sec. II; docs/md.md).
 
 Cells are built in the fractional coordinates of the sheared cell (a = (L,0,0), b = (0,L,0),
 c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and the 27-cell stencil needs
