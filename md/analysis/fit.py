@@ -37,6 +37,7 @@ the goodness of fit chi^2/dof against the measured histograms with their errors.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -44,7 +45,8 @@ from scipy.optimize import least_squares
 
 from kramers.common import ParameterError, check_choice, check_real
 
-__all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "predicted_vdfs"]
+__all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "fit_model", "vdf_data", "vdf_chi2",
+           "predicted_vdfs"]
 
 _NPHI = 64
 _PHI = 2 * np.pi * np.arange(_NPHI) / _NPHI
@@ -110,6 +112,11 @@ class TracerFit:
     eps: float | None = None
     eps_err: float | None = None
     extra: dict = field(default_factory=dict)
+    nu: float = 0.0
+    nu_err: float | None = None
+    model: str = "first-order"
+    kind: str = "moments"
+    forward: object = field(default=None, repr=False, compare=False)
 
     @property
     def friction_force(self) -> float:
@@ -140,8 +147,23 @@ class TracerFit:
         return self.epsA / self.kappa**4
 
     def model_moments(self, n: int) -> np.ndarray:
+        if self.forward is not None:
+            labels = [(n, k) for k in range(n + 1)]
+            return self.forward.moments(labels, self.kappa, self.g, self.epsA, self.psi, self.psi_grad,
+                                        self.nu, self.centered)
         return model_cartesian_moments(n, self.kappa, self.D, self.epsA, self.psi, self.shear_rate,
                                        self.psi_grad, self.centered)
+
+    def marginals(self, edges) -> tuple[np.ndarray, np.ndarray]:
+        """Bin averages of P(u_y), P(u_z) (m = 1) over ``edges`` from this fit's own forward
+        model (fluctuations about the model's mean when ``centered``)."""
+        from md.analysis.models import FirstOrderModel
+
+        fw = self.forward if self.forward is not None else FirstOrderModel()
+        if self.psi_grad is not None and fw.name == "fem":
+            return fw.marginals(edges, self.kappa, self.g, self.epsA, self.psi, self.nu, self.centered,
+                                psi_grad=self.psi_grad)
+        return fw.marginals(edges, self.kappa, self.g, self.epsA, self.psi, self.nu, self.centered)
 
     def rotated(self, n: int, theta, axis: str = "y") -> np.ndarray:
         from md.analysis.vdf import rotation_weights
@@ -155,7 +177,12 @@ class TracerFit:
         return PerturbativeSolution(g=self.g, a=self.a, psi=self.psi, kappa=self.kappa)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        fw, self.forward = self.forward, None
+        try:
+            d = asdict(self)
+        finally:
+            self.forward = fw
+        d.pop("forward", None)
         d["covariance"] = np.asarray(self.covariance).tolist()
         d.update(friction_force=self.friction_force, A=self.A, A_err=self.A_err, g=self.g, a=self.a)
         return d
@@ -341,3 +368,173 @@ def chi2_of(fit: TracerFit, moments) -> tuple[float, int]:
     r = np.asarray(vec) - np.array([parts[n][k] for n, k in labels])
     chi2 = float(r @ np.linalg.solve(np.asarray(cov), r))
     return chi2 / len(r), len(r)
+
+
+# ------------------------------------------------------------------------------------------
+# fits with any forward model (md.analysis.models)
+# ------------------------------------------------------------------------------------------
+def _moment_data(moments, orders, centered):
+    if isinstance(moments, tuple):
+        vec, cov, labels = moments
+        centered = True if centered is None else centered
+    else:
+        vec, cov, labels = moments.tensor()
+        centered = moments.center if centered is None else centered
+    vec, cov = np.asarray(vec, float), np.asarray(cov, float)
+    orders = sorted({n for n, _ in labels}) if orders is None else list(orders)
+    sel = [i for i, (n, _) in enumerate(labels) if n in orders]
+    return vec[sel], cov[np.ix_(sel, sel)], [labels[i] for i in sel], bool(centered)
+
+
+def vdf_data(vdf, slab: int = 0, min_counts: int = 5) -> dict:
+    """The measured marginals of one slab of a SlabVDF (or RotatedMoments): bin edges, P(u_y),
+    P(u_z) with standard errors, counts, and the mask of bins with >= ``min_counts`` counts and a
+    finite positive error (the bins that enter chi^2)."""
+    pdf, err = vdf.pdf()
+    counts = vdf.bin_counts
+    out = {"edges": np.asarray(vdf.bin_edges, float), "samples": int(vdf.slab_counts[slab]),
+           "frames": int(vdf.frames), "blocks": int(vdf._blocks())}
+    for i, ax in ((1, "y"), (2, "z")):
+        p, e, c = pdf[slab, i], err[slab, i], counts[slab, i]
+        out[ax] = {"pdf": p, "stderr": e, "counts": c,
+                   "used": (c >= min_counts) & np.isfinite(e) & (e > 0) & np.isfinite(p)}
+    return out
+
+
+def vdf_chi2(data: dict, py, pz) -> dict:
+    """chi^2 per used bin of predicted bin averages (py, pz) against :func:`vdf_data`."""
+    out = {}
+    for ax, pred in (("y", py), ("z", pz)):
+        d = data[ax]
+        u = d["used"]
+        r = (d["pdf"][u] - np.asarray(pred)[u]) / d["stderr"][u]
+        out[ax] = float(np.sum(r**2) / max(u.sum(), 1))
+        out[f"{ax}_bins"] = int(u.sum())
+    return out
+
+
+def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments",
+              eps: float | None = None, eps_err: float | None = None, centered: bool | None = None,
+              shared_psi: bool = True, fit_nu: bool = False, nu: float = 0.0, orders=None,
+              weights: str = "diagonal", slab: int = 0, start: TracerFit | None = None,
+              min_counts: int = 5) -> TracerFit:
+    """Fit the tracer parameters with a forward model of md.analysis.models.
+
+    ``model``: 'first-order' (kramers.analytic), 'fem' (kramers.fem, the full equation) or a
+    model object (reuse one FEMModel across fits: its matrices are assembled once). ``kind``:
+    'moments' (the Cartesian moment tensor of a RotatedMoments, or (vec, cov, labels); weights
+    and sandwich errors as :func:`fit_tracer`) or 'vdf' (P(u_y) and P(u_z) of slab ``slab`` of a
+    SlabVDF jointly, bins with >= ``min_counts`` counts, errors (J^T J)^-1 with the histogram
+    errors, bins treated as independent). ``fit_nu``: the viscous drag nu = gamma_v/(D kappa^2)
+    is a free parameter (FEM only); else it is held at ``nu``. The fit starts from ``start`` or
+    from the first-order moment fit. Parameters: (kappa, g >= 0, eps A, psi[, psi_grad][, nu >= 0]).
+    ``extra`` records the seconds, the solves of the FEM and the number of model evaluations.
+    """
+    from md.analysis.models import make_model
+
+    t0 = time.perf_counter()
+    gd = check_real("shear_rate", shear_rate)
+    kind = check_choice("kind", kind, ("moments", "vdf"))
+    fw = make_model(model)
+    nu = check_real("nu", nu, 0.0)
+    if (fit_nu or nu > 0) and not fw.supports_nu:
+        raise ParameterError("fit_nu", fit_nu, "False (and nu = 0) with the first-order model",
+                             "the paper's expansion has no viscous drag; use model='fem'")
+    if kind == "vdf" and not shared_psi and fw.name != "fem":
+        raise ParameterError("shared_psi", shared_psi, "True for a VDF fit with the first-order model")
+    solves0 = getattr(getattr(fw, "solver", None), "solves", 0)
+    evals0 = fw.evaluations
+    if kind == "moments":
+        vec, cov, labels, centered = _moment_data(data, orders, centered)
+        if start is None:
+            start = fit_tracer((vec, cov, labels), gd, centered=centered, shared_psi=shared_psi,
+                               weights=weights)
+        weights = check_choice("weights", weights, ("diagonal", "full"))
+        sig = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        Lc = np.diag(sig)
+        if weights == "full":
+            try:
+                Lc = np.linalg.cholesky(cov)
+            except np.linalg.LinAlgError:
+                weights = "diagonal"
+        Linv = np.linalg.inv(Lc)
+    else:
+        vd = vdf_data(data, slab, min_counts)
+        centered = bool(getattr(data, "center", True)) if centered is None else bool(centered)
+        if start is None:
+            mt = data.cartesian_moments((2, 3, 4), slab) if hasattr(data, "cartesian_moments") else None
+            if mt is None:
+                raise ParameterError("start", None, "a TracerFit to start the VDF fit from")
+            start = fit_tracer(mt, gd, centered=centered)
+        yu, zu = vd["y"]["used"], vd["z"]["used"]
+        meas = np.concatenate([vd["y"]["pdf"][yu], vd["z"]["pdf"][zu]])
+        errs = np.concatenate([vd["y"]["stderr"][yu], vd["z"]["stderr"][zu]])
+    names = ["kappa", "g", "epsA", "psi"] + ([] if shared_psi else ["psi_grad"]) + (["nu"] if fit_nu else [])
+    g0 = max(start.g, 1e-3)
+    p0 = [start.kappa, g0, start.epsA, start.psi]
+    if not shared_psi:
+        p0.append(start.psi_grad if start.psi_grad is not None else start.psi)
+    if fit_nu:
+        p0.append(max(start.nu, 0.05))
+    lo = [1e-3, 0.0, -np.inf, -4 * np.pi] + ([] if shared_psi else [-4 * np.pi]) + ([0.0] if fit_nu else [])
+    hi = [1e3, 50.0, np.inf, 4 * np.pi] + ([] if shared_psi else [4 * np.pi]) + ([50.0] if fit_nu else [])
+
+    def unpack(p):
+        d = dict(zip(names, p, strict=True))
+        return (d["kappa"], d["g"], d["epsA"], d["psi"], d.get("psi_grad"), d.get("nu", nu))
+
+    def resid(p):
+        k, g, eA, psi, pg, n_ = unpack(p)
+        if kind == "moments":
+            return Linv @ (vec - fw.moments(labels, k, g, eA, psi, pg, n_, centered))
+        if fw.name == "fem":
+            py, pz = fw.marginals(vd["edges"], k, g, eA, psi, n_, centered, psi_grad=pg)
+        else:
+            py, pz = fw.marginals(vd["edges"], k, g, eA, psi, n_, centered)
+        return (meas - np.concatenate([py[yu], pz[zu]])) / errs
+
+    r = least_squares(resid, np.clip(p0, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-6,
+                      max_nfev=200 * len(p0))
+    J = r.jac
+    bread = np.linalg.pinv(J.T @ J)
+    if kind == "moments" and weights == "diagonal":
+        Cw = cov / np.outer(sig, sig)
+        pcov = bread @ (J.T @ Cw @ J) @ bread
+    else:
+        pcov = bread
+    perr = np.sqrt(np.maximum(np.diag(pcov), 0.0))
+    res_final = resid(r.x)
+    npts = len(res_final)
+    dof = max(npts - len(r.x), 1)
+    if kind == "moments":
+        k, g, eA, psi, pg, n_ = unpack(r.x)
+        dv = vec - fw.moments(labels, k, g, eA, psi, pg, n_, centered)
+        try:
+            chi2 = float(dv @ np.linalg.solve(cov, dv)) / dof
+        except np.linalg.LinAlgError:
+            chi2 = float(np.sum(res_final**2)) / dof
+    else:
+        chi2 = float(np.sum(res_final**2)) / dof
+    k, g, eA, psi, pg, n_ = unpack(r.x)
+    ix = {n: i for i, n in enumerate(names)}
+    if g > 0 and gd != 0:
+        D = gd / (g * k**2)
+        grad = np.zeros(len(r.x))
+        grad[0], grad[1] = -2 * D / k, -D / g
+        D_err = float(math.sqrt(max(grad @ pcov @ grad, 0.0)))
+    else:
+        D, D_err = math.inf, math.nan
+    wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    fit = TracerFit(float(k), float(D), float(eA), float(wrap(psi)), float(perr[0]), D_err,
+                    float(perr[2]), float(perr[3]), None if pg is None else float(wrap(pg)),
+                    None if pg is None else float(perr[ix["psi_grad"]]), gd, chi2, dof, bool(centered),
+                    pcov, tuple(sorted({n for n, _ in labels})) if kind == "moments" else (),
+                    eps, eps_err, nu=float(n_), nu_err=float(perr[ix["nu"]]) if fit_nu else None,
+                    model=fw.name, kind=kind, forward=fw)
+    solves = getattr(getattr(fw, "solver", None), "solves", 0) - solves0
+    fit.extra.update(g=float(g), g_err=float(perr[1]), at_bound=bool(g == 0.0), parameters=tuple(names),
+                     seconds=time.perf_counter() - t0, solves=int(solves),
+                     evaluations=int(fw.evaluations - evals0), nfev=int(r.nfev), points=int(npts),
+                     weights=weights if kind == "moments" else "histogram errors", fit_nu=bool(fit_nu),
+                     nu_at_bound=bool(fit_nu and n_ == 0.0))
+    return fit

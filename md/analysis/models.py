@@ -1,0 +1,373 @@
+"""Forward models of the tracer fits and the observables they share (paper Sec. III B, App. D-F).
+
+A forward model maps the tracer parameters (kappa, g, eps A, psi, optionally psi_grad and the
+viscous drag nu; m = 1) to what the MD measures in a slab: the Cartesian moment tensor
+M_ab = <u_y^a u_z^b> (central or raw) and the bin averages of the marginals P(u_y), P(u_z).
+:func:`md.analysis.fit.fit_model` fits any of them.
+
+* :class:`FirstOrderModel` -- the paper's first-order solution (kramers.analytic): moments in
+  closed form, centred to first order, marginals with Bessel functions. No drag.
+* :class:`FEMModel` -- the full equation (kramers.fem.AffineSolver): nonlinear in g, with the
+  gradient source of amplitude a = eps A / kappa^4 along the node angle psi_grad and the drag nu.
+  The operator is affine in (g, nu) and the source linear in a, so the matrices are assembled once
+  and each new (g, nu) costs one LU; the moments are exact quadratures of the finite-element
+  density, central moments exact (not linearised), and the marginals are line integrals of
+  ``exp(-|q|) u`` with u interpolated by cubic splines from a grid.
+
+Shared helpers (tested in tests/test_report.py and tests/test_md_analysis_models.py):
+:func:`central_moment`, :class:`HistogramDensity`, :func:`rotated_marginal`,
+:func:`rotate_tensor`, :func:`central_tensor`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from kramers.common import ParameterError, check_real
+
+__all__ = ["FirstOrderModel", "FEMModel", "central_moment", "HistogramDensity", "rotated_marginal",
+           "raw_tensor", "rotate_tensor", "central_tensor", "bin_average", "MODELS", "make_model"]
+
+NMAX = 4
+
+
+# ------------------------------------------------------------------------------------------
+# moment tensors
+# ------------------------------------------------------------------------------------------
+def central_moment(raw: dict, n: int) -> np.ndarray:
+    """Central moment of order n of one variable from its raw moments raw[0..n] (arrays)."""
+    mu = raw[1]
+    return sum(math.comb(n, j) * raw[n - j] * (-mu) ** j for j in range(n + 1))
+
+
+def raw_tensor(x: np.ndarray, w: np.ndarray, nmax: int = NMAX) -> np.ndarray:
+    """T[k, l] = sum_i w_i x0_i^k x1_i^l for k + l <= nmax (zero elsewhere)."""
+    T = np.zeros((nmax + 1, nmax + 1))
+    py = [np.ones_like(x[0])]
+    pz = [np.ones_like(x[1])]
+    for _ in range(nmax):
+        py.append(py[-1] * x[0])
+        pz.append(pz[-1] * x[1])
+    for k in range(nmax + 1):
+        wk = w * py[k]
+        for l in range(nmax + 1 - k):
+            T[k, l] = float(np.einsum("i,i->", wk, pz[l]))  # (1D BLAS dot is slow when threads compete)
+    return T
+
+
+def rotate_tensor(T: np.ndarray, psi: float) -> np.ndarray:
+    """Moments of the density rotated counterclockwise by psi, f_psi(q) = f(R(-psi) q): the
+    moments of (c y - s z, s y + c z) under f."""
+    nmax = T.shape[0] - 1
+    c, s = math.cos(psi), math.sin(psi)
+    out = np.zeros_like(T)
+    for a in range(nmax + 1):
+        for b in range(nmax + 1 - a):
+            acc = 0.0
+            for i in range(a + 1):
+                ci = math.comb(a, i) * c**i * (-s) ** (a - i)
+                for j in range(b + 1):
+                    acc += ci * math.comb(b, j) * s**j * c ** (b - j) * T[i + j, a - i + b - j]
+            out[a, b] = acc
+    return out
+
+
+def central_tensor(T: np.ndarray) -> np.ndarray:
+    """Central moments <(y - mu_y)^a (z - mu_z)^b> of a (unit-mass) raw tensor."""
+    nmax = T.shape[0] - 1
+    my, mz = T[1, 0] / T[0, 0], T[0, 1] / T[0, 0]
+    out = np.zeros_like(T)
+    for a in range(nmax + 1):
+        for b in range(nmax + 1 - a):
+            acc = 0.0
+            for i in range(a + 1):
+                for j in range(b + 1):
+                    acc += (math.comb(a, i) * math.comb(b, j) * (-my) ** (a - i) * (-mz) ** (b - j)
+                            * T[i, j])
+            out[a, b] = acc / T[0, 0]
+    return out
+
+
+def _vector(T: np.ndarray, labels, kappa: float) -> np.ndarray:
+    return np.array([T[n - k, k] / kappa**n for n, k in labels])
+
+
+def bin_average(fn, edges: np.ndarray) -> np.ndarray:
+    """Simpson's rule on each bin: (1/du) int_bin fn(u) du, fn vectorised."""
+    edges = np.asarray(edges, float)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    v = fn(np.concatenate([edges, mid]))
+    ve, vm = v[: len(edges)], v[len(edges):]
+    return (ve[:-1] + 4 * vm + ve[1:]) / 6.0
+
+
+class HistogramDensity:
+    """A 2D histogram as a density with ``evaluate(qy, qz)`` (nearest bin, zero outside).
+
+    ``h`` has ``bin_edges`` (edges_y, edges_z) and ``density`` (per unit area)."""
+
+    def __init__(self, h):
+        self.ey, self.ez = (np.asarray(e, float) for e in h.bin_edges)
+        self.d = np.asarray(h.density, float)
+
+    def evaluate(self, qy, qz):
+        qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
+        iy = np.searchsorted(self.ey, qy, side="right") - 1
+        iz = np.searchsorted(self.ez, qz, side="right") - 1
+        ok = (iy >= 0) & (iy < len(self.ey) - 1) & (iz >= 0) & (iz < len(self.ez) - 1)
+        out = np.zeros(qy.shape)
+        out[ok] = self.d[iy[ok], iz[ok]]
+        return out
+
+
+def rotated_marginal(sol, axis: str, x, psi: float, extent: float) -> np.ndarray:
+    """P(q_axis = x) of ``sol`` (anything with ``evaluate(qy, qz)``) rotated counterclockwise by
+    psi, for a density supported within |q| <= extent (the cusp-aware rule of
+    kramers.observables.marginal)."""
+    from kramers.observables import MarginalQuadrature, marginal, rotated_density
+
+    return marginal(rotated_density(sol.evaluate, psi), axis, np.asarray(x, float),
+                    MarginalQuadrature(qmax=extent))
+
+
+# ------------------------------------------------------------------------------------------
+# forward models
+# ------------------------------------------------------------------------------------------
+class FirstOrderModel:
+    """The paper's first-order solution (kramers.analytic) as a forward model. No drag."""
+
+    name = "first-order"
+    supports_nu = False
+
+    def __init__(self):
+        self.evaluations = 0
+
+    def moments(self, labels, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True):
+        from md.analysis.fit import _moments_q
+
+        self.evaluations += 1
+        ords = sorted({n for n, _ in labels})
+        parts = {n: _moments_q(n, g, epsA / kappa**4, psi, psi_grad, centered) / kappa**n
+                 for n in ords}
+        return np.array([parts[n][k] for n, k in labels])
+
+    def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0):
+        """(<u_y>, <u_z>) of the model (first order)."""
+        from md.analysis.fit import _moments_q
+
+        m1 = _moments_q(1, g, epsA / kappa**4, psi, psi_grad, False) / kappa
+        return float(m1[0]), float(m1[1])
+
+    def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True):
+        """Bin averages of P(u_y), P(u_z) (m = 1) over ``edges`` (fluctuations about the model's
+        mean when ``centered``)."""
+        from kramers.analytic import PerturbativeSolution
+
+        self.evaluations += 1
+        sol = PerturbativeSolution(g=g, a=epsA / kappa**4, psi=_wrap(psi), kappa=kappa)
+        my, mz = self.mean(kappa, g, epsA, psi) if centered else (0.0, 0.0)
+        py = bin_average(lambda u: kappa * sol.closed_form_marginal("y", kappa * (u + my)), edges)
+        pz = bin_average(lambda u: kappa * sol.closed_form_marginal("z", kappa * (u + mz)), edges)
+        return py, pz
+
+    def describe(self) -> dict:
+        return {"model": self.name, "evaluations": self.evaluations}
+
+
+def _wrap(x):
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+class FEMModel:
+    """The full equation on a fixed disk |q| <= radius (kramers.fem.AffineSolver).
+
+    Defaults (P3, h_max = 1.5, h_min = 0.01, grading 0.4, R = 20: 7.4k dofs) reproduce the adaptive
+    :func:`kramers.fem.solve` at g <= 0.3 to 1e-5 relative in <q^2> and 2e-4 in <q_y^4>, far below
+    the sampling errors of the MD moments. At nu = 0 and g > 0 the answer depends on R (no
+    steady state). Solves are cached; a request within 1e-5 of the last solved (g, nu) is
+    answered by the exact first-order expansion in (g, nu) (the derivatives come from the same
+    LU), so a finite-difference Jacobian costs no extra solve.
+    """
+
+    name = "fem"
+    supports_nu = True
+
+    def __init__(self, radius: float = 20.0, order: int = 3, h_max: float = 1.5, h_min: float = 0.01,
+                 grading: float = 0.4, grid_step: float = 0.1):
+        from kramers.fem import AffineSolver
+
+        self.solver = AffineSolver(radius=radius, order=order, h_max=h_max, h_min=h_min,
+                                   grading=grading)
+        self.radius = self.solver.radius
+        self.grid_step = check_real("grid_step", grid_step, 1e-3, 1.0)
+        self._base = None  # (g, nu, fields, tensors, derivative tensors)
+        self._P = None
+        self.evaluations = 0
+
+    # ---- fields -------------------------------------------------------------------------
+    def _at(self, g, nu):
+        """Coefficient fields (u_h, w_z, w_y) at (g, nu): exact, or the linear expansion about
+        the last solved point when (g, nu) is within 1e-5 of it."""
+        b = self._base
+        if b is not None:
+            dg, dn = g - b["g"], nu - b["nu"]
+            if abs(dg) <= 1e-5 * (1 + abs(b["g"])) and abs(dn) <= 1e-5 * (1 + abs(b["nu"])):
+                return b, dg, dn
+        s = self.solver.solve(g, nu, derivatives=True)
+        keys = ("u_h", "w_z", "w_y")
+        S = self.solver
+        T = {k: raw_tensor(S.qp, S.weights(s[k])) for k in keys}
+        Tg = {k: raw_tensor(S.qp, S.weights(s["d_g"][k])) for k in keys}
+        Tn = {k: raw_tensor(S.qp, S.weights(s["d_nu"][k])) for k in keys}
+        self._base = {"g": g, "nu": nu, "fields": s, "T": T, "Tg": Tg, "Tn": Tn, "grid": None}
+        return self._base, 0.0, 0.0
+
+    def _amplitudes(self, kappa, epsA, psi, psi_grad):
+        a = epsA / kappa**4
+        d = 0.0 if psi_grad is None else psi_grad - psi
+        return a * math.cos(d), -a * math.sin(d)
+
+    def tensor(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True) -> np.ndarray:
+        """Moment tensor in q-units of the density rotated by psi (central when ``centered``)."""
+        b, dg, dn = self._at(float(g), float(nu))
+        az, ay = self._amplitudes(kappa, epsA, psi, psi_grad)
+        T = np.zeros((NMAX + 1, NMAX + 1))
+        for k, c in (("u_h", 1.0), ("w_z", az), ("w_y", ay)):
+            T += c * (b["T"][k] + dg * b["Tg"][k] + dn * b["Tn"][k])
+        T = rotate_tensor(T, psi)
+        return central_tensor(T) if centered else T / T[0, 0]
+
+    def moments(self, labels, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True):
+        self.evaluations += 1
+        return _vector(self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered), labels, kappa)
+
+    def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0):
+        T = self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered=False)
+        return float(T[1, 0] / kappa), float(T[0, 1] / kappa)
+
+    # ---- marginals ----------------------------------------------------------------------
+    def _interp_matrix(self):
+        """Sparse matrix from coefficients to u on the grid (built once)."""
+        if self._P is None:
+            import scipy.sparse as sp
+            from matplotlib.tri import Triangulation
+
+            S = self.solver
+            R, h = self.radius, self.grid_step
+            n = int(round(2 * R / h)) + 1
+            ax = np.linspace(-R, R, n)
+            qy, qz = np.meshgrid(ax, ax, indexing="ij")
+            pts = np.vstack([qy.ravel(), qz.ravel()])
+            m = S.mesh
+            finder = Triangulation(m.p[0], m.p[1], m.t.T).get_trifinder()
+            el = np.asarray(finder(pts[0], pts[1]))
+            ok = np.flatnonzero(el >= 0)
+            e = el[ok]
+            t = m.t[:, e]
+            p0, p1, p2 = m.p[:, t[0]], m.p[:, t[1]], m.p[:, t[2]]
+            a00, a10 = p1[0] - p0[0], p1[1] - p0[1]
+            a01, a11 = p2[0] - p0[0], p2[1] - p0[1]
+            det = a00 * a11 - a01 * a10
+            dx, dy = pts[0, ok] - p0[0], pts[1, ok] - p0[1]
+            X = np.vstack([(a11 * dx - a01 * dy) / det, (-a10 * dx + a00 * dy) / det])
+            dofs = S.basis.element_dofs[:, e]
+            rows, cols, vals = [], [], []
+            for i in range(dofs.shape[0]):
+                rows.append(ok)
+                cols.append(dofs[i])
+                vals.append(S.basis.elem.lbasis(X, i)[0])
+            self._P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                    shape=(pts.shape[1], S.basis.N))
+            self._grid_n = n
+        return self._P
+
+    def _grid(self, b):
+        if b["grid"] is None:
+            P = self._interp_matrix()
+            n = self._grid_n
+            f = b["fields"]
+            keys = ("u_h", "w_z", "w_y")
+            b["grid"] = {
+                "u": {k: (P @ f[k]).reshape(n, n) for k in keys},
+                "g": {k: (P @ f["d_g"][k]).reshape(n, n) for k in keys},
+                "nu": {k: (P @ f["d_nu"][k]).reshape(n, n) for k in keys},
+            }
+        return b["grid"]
+
+    def marginal_q(self, axis, x, g, a_z, a_y, psi, nu=0.0, panels=12, points=8):
+        """P(q_axis = x) of the density rotated by psi (q-units)."""
+        from scipy.ndimage import map_coordinates
+
+        from kramers.observables import gauss_legendre_panels
+
+        b, dg, dn = self._at(float(g), float(nu))
+        gr = self._grid(b)
+        U = np.zeros((self._grid_n, self._grid_n))
+        for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
+            U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
+        xs = np.asarray(x, float).ravel()
+        R = self.radius
+        ax = np.abs(xs)
+        c = np.where(ax > 1e-3, ax, 1e-3)
+        tmax = np.sqrt(np.maximum(R**2 - ax**2, 0.0))
+        smax = np.arcsinh(tmax / c)
+        uu, wu = gauss_legendre_panels(0.0, 1.0, panels, points)
+        s = smax[:, None] * uu[None, :]
+        t = c[:, None] * np.sinh(s)
+        jac = smax[:, None] * wu[None, :] * c[:, None] * np.cosh(s)
+        t = np.concatenate([t, -t], axis=1)
+        jac = np.concatenate([jac, jac], axis=1)
+        xx = np.broadcast_to(xs[:, None], t.shape)
+        cp, sp_ = math.cos(psi), math.sin(psi)
+        qy, qz = (xx, t) if axis == "y" else (t, xx)
+        # the rotated density at q is f(R(-psi) q)
+        y0, z0 = cp * qy + sp_ * qz, -sp_ * qy + cp * qz
+        h = self.grid_step
+        coords = np.vstack([((y0 + R) / h).ravel(), ((z0 + R) / h).ravel()])
+        u = map_coordinates(U, coords, order=3, mode="constant", cval=0.0).reshape(t.shape)
+        r = np.sqrt(qy**2 + qz**2)
+        inside = r <= R
+        f = np.where(inside, np.exp(-r) * u, 0.0)
+        return (f * jac).sum(axis=1).reshape(np.shape(x))
+
+    def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True, psi_grad=None):
+        self.evaluations += 1
+        az, ay = self._amplitudes(kappa, epsA, psi, psi_grad)
+        my, mz = self.mean(kappa, g, epsA, psi, psi_grad, nu) if centered else (0.0, 0.0)
+        out = []
+        for axis, mu in (("y", my), ("z", mz)):
+            out.append(bin_average(lambda u, axis=axis, mu=mu: kappa * self.marginal_q(
+                axis, kappa * (u + mu), g, az, ay, psi, nu), edges))
+        return tuple(out)
+
+    def solution(self, g, nu=0.0, a=0.0):
+        return self.solver.solution(g, nu, a)
+
+    def describe(self) -> dict:
+        S = self.solver
+        return {"model": self.name, "radius": self.radius, "order": S.order, "dofs": S.dofs,
+                "setup_seconds": S.setup_seconds, "solves": S.solves, "solve_seconds": S.solve_seconds,
+                "evaluations": self.evaluations}
+
+
+MODELS = ("first-order", "fem")
+
+
+def make_model(name: str, **kw):
+    """A forward model by name ('first-order' or 'fem'), or the object itself."""
+    if not isinstance(name, str):
+        return name
+    if name == "first-order":
+        return FirstOrderModel()
+    if name == "fem":
+        return FEMModel(**kw)
+    raise ParameterError("model", name, "first-order, fem, or a forward-model object")
+
+
+def timed(fn, *a, **kw):
+    t0 = time.perf_counter()
+    r = fn(*a, **kw)
+    return r, time.perf_counter() - t0
