@@ -938,4 +938,8 @@ class AffineSolver:
         return FEMSolution(g=g, nu=nu, a=a, radius=self.radius, order=self.order,
                            formulation="factored", mesh=self.mesh, basis=self.basis, coeffs=u, M=None,
                            dofs=self.basis.N, model=_model_name(g, nu, a),
-                           steady=not (nu == 0 and g != 0))
+                           steady=not (nu == 0 and g != 0),
+                           steady_reason=("nu > 0: well posed" if nu > 0 else
+                                          "g = 0: normalizable" if g == 0 else
+                                          "nu = 0 and g != 0: no steady state; truncated at "
+                                          f"R = {self.radius:g}"))

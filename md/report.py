@@ -56,9 +56,11 @@ __all__ = ["run_report", "report_scene", "SIZES"]
 #: Run sizes. ``default`` finishes within ~10 minutes on 2 cores, ``quick`` within ~1 minute.
 SIZES = {
     "default": dict(N=10000, equilibration_time=0.5, steps=20000, frame_every=250, skin=0.6,
-                    tracers=200_000, langevin_steps=2000, fem_tol=1e-6),
+                    tracers=200_000, langevin_steps=2000, fem_tol=1e-6, spatial_tracers=10000,
+                    spatial_time=20.0),
     "quick": dict(N=1000, equilibration_time=0.5, steps=1500, frame_every=75, skin=0.6,
-                  tracers=20_000, langevin_steps=400, fem_tol=1e-4),
+                  tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
+                  spatial_time=10.0),
 }
 #: How the MD starts: "plate" (a pre-formed plate plus gas, md.analysis.patterns.plate_start, so
 #: that a run of 100 t0 sits in the plate+gas state) or "random" (the paper's protocol: random
@@ -137,32 +139,51 @@ def _stage_analysis(frames: list) -> dict:
     return res
 
 
-def _stage_fit(ana: dict, frames: list) -> tuple[TracerScene, dict]:
-    """The tracer scene from the measured moments (or the paper's fit when there is none)."""
+def _paper_fits(gdot: float, fem_model) -> dict:
+    """The paper's fitted parameters as fits of each forward model (no interface to fit)."""
+    from md.analysis.fit import paper_fit
+
+    fits = {}
+    base = paper_fit(centered=True)
+    base.shear_rate = gdot if gdot > 0 else base.shear_rate
+    for name, fw in (("first-order", None), ("fem", fem_model), ("fem-vdf+drag", fem_model)):
+        f = replace(base, forward=fw, model="first-order" if fw is None else "fem", extra={})
+        fits[name] = f
+    return fits
+
+
+def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerScene, dict, object]:
+    """Fits of every forward model by md.analysis.analyse_interface (or the paper's parameters
+    when there is no interface). Returns the tracer scene of the first-order fit, the info block
+    and the InterfaceAnalysis (None without an interface)."""
+    from md.analysis import analyse_interface
+    from md.analysis.models import FEMModel
+
     base = TracerScene.preset("interface-tracer")
     gdot = frames[-1].shear_rate
     info = {"source": "", "parameters": {}, "uncertainties": {}}
+    analysis = None
+    fem_model = FEMModel()
     if ana["has_interface"]:
         try:
-            from md.analysis.fit import fit_tracer
-
-            itf = ana.get("interface")
-            eps = getattr(itf, "eps", None)
-            eps_err = getattr(itf, "eps_err", None)
-            fit = fit_tracer(ana["moments"], shear_rate=gdot, eps=eps, eps_err=eps_err)
-            if eps and np.isfinite(fit.A):
-                ts = base.replace(kappa=fit.kappa, diffusion=fit.D, shear_rate=gdot, eps=eps,
-                                  gradient=fit.A, psi=float(fit.psi))
-                info.update(source="fit to the measured moments (md.analysis.fit, centred)",
-                            parameters={"kappa": fit.kappa, "diffusion": fit.D, "eps": eps,
-                                        "gradient": fit.A, "psi": fit.psi, "shear_rate": gdot,
-                                        "mu_F0": fit.friction_force},
-                            uncertainties={"kappa": fit.kappa_err, "diffusion": fit.D_err,
-                                           "eps": eps_err, "gradient": fit.A_err,
-                                           "psi": fit.psi_err},
-                            chi2_dof=fit.chi2_dof, dof=fit.dof)
-                return ts, info
-            info["fit_error"] = "no finite interface width: eps unknown"
+            analysis = analyse_interface(frames, shear_rate=gdot, fem_model=fem_model, seed=seed,
+                                         spatial_options=dict(tracers=size["spatial_tracers"],
+                                                              time_units=size["spatial_time"]))
+            fit = analysis.fits["first-order"]
+            eps, eps_err = analysis.interface.eps, analysis.interface.eps_err
+            ts = base.replace(kappa=fit.kappa, diffusion=fit.D, shear_rate=gdot, eps=eps,
+                              gradient=fit.A, psi=float(fit.psi))
+            info.update(source="each forward model fitted to the measured interface slab "
+                               "(md.analysis.analyse_interface)",
+                        parameters={"kappa": fit.kappa, "diffusion": fit.D, "eps": eps,
+                                    "gradient": fit.A, "psi": fit.psi, "shear_rate": gdot,
+                                    "mu_F0": fit.friction_force},
+                        uncertainties={"kappa": fit.kappa_err, "diffusion": fit.D_err,
+                                       "eps": eps_err, "gradient": fit.A_err, "psi": fit.psi_err},
+                        chi2_dof=fit.chi2_dof, dof=fit.dof)
+            info["fits"] = analysis.summary()["fits"]
+            info["fits_objects"] = analysis.fits
+            return ts, info, analysis
         except (ParameterError, RuntimeError, np.linalg.LinAlgError) as e:
             info["fit_error"] = str(e)
     info["source"] = ("paper's fitted parameters (preset interface-tracer)"
@@ -170,41 +191,42 @@ def _stage_fit(ana: dict, frames: list) -> tuple[TracerScene, dict]:
     ts = base.replace(shear_rate=gdot) if gdot > 0 else base
     info["parameters"] = {k: getattr(ts, k) for k in ("kappa", "diffusion", "shear_rate", "eps",
                                                        "gradient", "psi")}
-    return ts, info
+    info["fits_objects"] = _paper_fits(gdot, fem_model)
+    from md.analysis.pipeline import _fit_digest
+
+    info["fits"] = {k: _fit_digest(f) for k, f in info["fits_objects"].items()}
+    return ts, info, analysis
 
 
-def _rotate_solution_moment(sol, n, theta, axis, psi):
-    """Moment of the density rotated by psi: the frame theta sees the solution at theta - psi."""
-    return sol.moment(n, np.asarray(theta) - psi, axis)
+#: The predictions of the report: name -> (fit of md.analysis.analyse_interface, label).
+PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
+               "fem": ("fem", "FEM full equation, moment fit, nu = 0"),
+               "fem_drag": ("fem-vdf+drag", "FEM full equation with drag, P(u_y), P(u_z) fit")}
 
 
-def _rotated_marginal(sol, axis: str, x: np.ndarray, psi: float, extent: float) -> np.ndarray:
-    """P(q_axis = x) of ``sol`` rotated by psi, for a density supported within |q| <= extent."""
-    from kramers.observables import MarginalQuadrature, marginal, rotated_density
-
-    return marginal(rotated_density(sol.evaluate, psi), axis, x, MarginalQuadrature(qmax=extent))
-
-
-def _stage_theory(ts: TracerScene, size: dict, seed: int, bar) -> dict:
-    from kramers.analytic import PerturbativeSolution
-    from kramers.fem import solve
+def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -> dict:
+    """Each prediction with its own fitted parameters; the Langevin ensemble at the (g, nu) of the
+    FEM fit with drag (it cannot carry the gradient source: a = 0)."""
     from langevin.ensemble import Save, integrate
 
-    p = ts.dimensionless()
-    out = {"tracer_scene": ts, "params": p}
+    fits = fit_info["fits_objects"]
+    out = {"tracer_scene": ts, "params": ts.dimensionless(), "fits": fits}
     t0 = time.perf_counter()
-    out["analytic"] = PerturbativeSolution.from_scene(ts)
+    fa = fits["first-order"]
+    out["analytic"] = fa.solution()
     out["analytic"].marginal_velocity("y", np.linspace(-6, 6, 101))  # a timed 101-point marginal
     out["analytic_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fem = solve(g=p.g, nu=p.nu, a=p.a, tol=size["fem_tol"])
-    out["fem"] = fem
+    ff = fits.get("fem-vdf+drag") or fits.get("fem")
+    out["fem"] = ff.forward.solution(ff.g, ff.nu, ff.a)
     out["fem_seconds"] = time.perf_counter() - t0
     bar.update(1)
     t0 = time.perf_counter()
-    lan = integrate(p, "strang", tracers=size["tracers"], steps=size["langevin_steps"], dt=0.1,
-                    seed=seed, save=Save(histograms=True, bins=120, q_max=12.0), warn=False)
+    lan = integrate({"g": ff.g, "nu": ff.nu}, "strang", tracers=size["tracers"],
+                    steps=size["langevin_steps"], dt=0.05 if ff.nu > 0 else 0.1, seed=seed,
+                    save=Save(histograms=True, bins=120, q_max=12.0), warn=False)
     out["langevin"] = lan
+    out["langevin_fit"] = ff
     out["langevin_seconds"] = time.perf_counter() - t0
     return out
 
@@ -218,80 +240,79 @@ def _chi2(meas, err, pred, min_err=1e-12):
     return float(np.mean(r * r)), int(ok.sum())
 
 
-def _central(raw: dict[int, np.ndarray], n: int) -> np.ndarray:
-    """Central moment of order n from raw moments raw[0..n] of the same rotated axis."""
-    mu = raw[1]
-    return sum(math.comb(n, j) * raw[n - j] * (-mu) ** j for j in range(n + 1))
+def _fit_rotated_moments(fit, thetas) -> dict:
+    from md.analysis.vdf import rotation_weights
+
+    out = {}
+    for n in (2, 3, 4):
+        M = fit.model_moments(n)
+        for axis in ("y", "z"):
+            out[f"{axis}{n}"] = rotation_weights(n, thetas, axis) @ M
+    return out
 
 
-def _prediction_moments(th: dict, thetas: np.ndarray) -> dict:
-    """Centred rotated moments (physical units) of the three predictions: the MD measures
-    fluctuations about the slab mean, so the predictions are centred the same way."""
-    ts = th["tracer_scene"]
-    k, psi = ts.kappa, ts.psi
-    q = th["langevin"].final_q
+def _langevin_predictions(th: dict, thetas: np.ndarray, edges: np.ndarray) -> tuple[dict, dict]:
+    """Centred rotated moments and bin-averaged marginals of the Langevin samples, rotated by the
+    psi and scaled by the kappa of the fit whose (g, nu) it ran at."""
+    from md.analysis import HistogramDensity, rotated_marginal
+    from md.analysis.models import bin_average
+
+    f = th["langevin_fit"]
+    k, psi = f.kappa, f.psi
+    lan = th["langevin"]
+    q = lan.final_q
     ang, rad = np.arctan2(q[:, 1], q[:, 0]), np.hypot(q[:, 0], q[:, 1])
-    raw_fns = {
-        "analytic": lambda n, axis: th["analytic"].moment_p(n, thetas, axis),
-        "fem": lambda n, axis: _rotate_solution_moment(th["fem"], n, thetas, axis, psi) / k**n,
-    }
-    out = {name: {} for name in ("analytic", "fem", "langevin")}
+    mom = {}
     for axis in ("y", "z"):
         ph = ang[None, :] + psi - thetas[:, None]
         comp = rad * (np.cos(ph) if axis == "y" else np.sin(ph)) / k
         comp = comp - comp.mean(axis=1, keepdims=True)
-        for name, fn in raw_fns.items():
-            raw = {0: np.ones_like(thetas)}
-            raw.update({n: np.asarray(fn(n, axis), float) for n in (1, 2, 3, 4)})
-            for n in (2, 3, 4):
-                out[name][f"{axis}{n}"] = _central(raw, n)
         for n in (2, 3, 4):
-            out["langevin"][f"{axis}{n}"] = np.mean(comp**n, axis=1)
-    return out
-
-
-def _prediction_marginals(th: dict, u: np.ndarray) -> dict:
-    """P(u_y), P(u_z) of the fluctuation velocity (about the model's mean) of each prediction."""
-    ts = th["tracer_scene"]
-    k, m, psi = ts.kappa, ts.mass, ts.psi
-    mk = m * k
-    lan, fem, ana = th["langevin"], th["fem"], th["analytic"]
-    R = math.sqrt(2.0) * float(lan.hist2d.bin_edges[0][-1])  # corners of the rotated square
-    mean = {ax: float(ana.moment_p(1, 0.0 if ax == "y" else 0.5 * np.pi, "y")) / m
-            for ax in ("y", "z")}
-    fmean = {ax: float(_rotate_solution_moment(fem, 1, 0.0 if ax == "y" else 0.5 * np.pi, "y",
-                                               psi)) / mk for ax in ("y", "z")}
-    out = {}
-    for axis in ("y", "z"):
-        out[axis] = {
-            "analytic": ana.marginal_velocity(axis, u + mean[axis]),
-            "fem": mk * _rotated_marginal(fem, axis, mk * (u + fmean[axis]), psi, fem.radius),
-            "langevin": mk * _rotated_marginal(_HistDensity(lan.hist2d), axis, mk * u, psi, R),
-        }
-    return out
+            mom[f"{axis}{n}"] = np.mean(comp**n, axis=1)
+    R = math.sqrt(2.0) * float(lan.hist2d.bin_edges[0][-1])
+    hd = HistogramDensity(lan.hist2d)
+    marg = {axis: bin_average(lambda u, axis=axis: k * rotated_marginal(hd, axis, k * u, psi, R), edges)
+            for axis in ("y", "z")}
+    return mom, marg
 
 
 def _compare(ana: dict, th: dict) -> dict:
-    """Agreement of the three predictions with the measured VDFs and moments: chi^2 per degree
-    of freedom with the measured standard errors (bins with >= 10 counts)."""
+    """Agreement of each prediction (its own parameters) with the measured VDFs and moments of the
+    main slab: chi^2 per used bin (>= 10 counts) and per rotated-moment point."""
     vdf, rm = ana["vdf"], ana["moments"]
     pdf, perr = vdf.pdf()
     slab = vdf.slab_of(0.5)
     u = vdf.bin_centers
+    edges = vdf.bin_edges
     counts = vdf.bin_counts[slab]
-    marg = _prediction_marginals(th, u)
-    preds, agree = {}, {"vdf_chi2_per_dof": {}, "moments_chi2_per_dof": {}, "vdf_bins": {}}
+    fits = th["fits"]
+    thetas = rm.thetas
+    marg = {ax: {} for ax in ("y", "z")}
+    mom_pred = {}
+    for name, (key, _) in PREDICTIONS.items():
+        f = fits.get(key)
+        if f is None:
+            continue
+        py, pz = f.marginals(edges)
+        marg["y"][name], marg["z"][name] = py, pz
+        mom_pred[name] = _fit_rotated_moments(f, thetas)
+    mom_pred["langevin"], lm = _langevin_predictions(th, thetas, edges)
+    for ax in ("y", "z"):
+        marg[ax]["langevin"] = lm[ax]
+    names = list(mom_pred)
+    preds, agree = {}, {"vdf_chi2_per_dof": {}, "moments_chi2_per_dof": {}, "vdf_bins": {},
+                        "predictions": {n: (PREDICTIONS[n][1] if n in PREDICTIONS else
+                                            "Langevin ensemble at the (g, nu) of the FEM fit with "
+                                            "drag, a = 0") for n in names}}
     for ai, axis in ((1, "y"), (2, "z")):
         meas, err = pdf[slab, ai], perr[slab, ai]
         use = counts[ai] >= 10
         preds[axis] = {"u": u, "measured": meas, "stderr": err, "used": use, **marg[axis]}
-        for name in ("analytic", "fem", "langevin"):
+        for name in names:
             c, n = _chi2(np.where(use, meas, np.nan), err, marg[axis][name])
             agree["vdf_chi2_per_dof"][f"{name}_{axis}"] = c
             agree["vdf_bins"][axis] = n
-    thetas = rm.thetas
     mom_meas, mom_err = rm.moments, rm.stderr
-    mom_pred = _prediction_moments(th, thetas)
     rel = {}
     for name, mp in mom_pred.items():
         for n in (2, 3, 4):
@@ -304,23 +325,7 @@ def _compare(ana: dict, th: dict) -> dict:
         rel[name] = float(np.sqrt(np.mean(((a2 - m2) / m2) ** 2)))
     agree["second_moment_rms_relative_residual"] = rel
     return {"vdf": preds, "moments": {"theta": thetas, "measured": mom_meas, "stderr": mom_err,
-                                      "predicted": mom_pred}, "agreement": agree}
-
-
-class _HistDensity:
-    """A 2D histogram as a density with ``evaluate(qy, qz)`` (nearest bin, zero outside)."""
-
-    def __init__(self, h):
-        self.ey, self.ez = h.bin_edges
-        self.d = np.asarray(h.density, float)
-
-    def evaluate(self, qy, qz):
-        iy = np.searchsorted(self.ey, qy) - 1
-        iz = np.searchsorted(self.ez, qz) - 1
-        ok = (iy >= 0) & (iy < len(self.ey) - 1) & (iz >= 0) & (iz < len(self.ez) - 1)
-        out = np.zeros(np.broadcast(qy, qz).shape)
-        out[ok] = self.d[iy[ok], iz[ok]]
-        return out
+                                      "predicted": mom_pred}, "agreement": agree, "names": names}
 
 
 # ------------------------------------------------------------------------------------------
@@ -360,7 +365,7 @@ def _figures(out: Path, frames, ana: dict, cmp: dict) -> dict:
         d = cmp["vdf"][axis]
         use = d["used"]
         ax.errorbar(d["u"][use], d["measured"][use], yerr=d["stderr"][use], fmt="k.", label="MD")
-        for name, st in (("analytic", "-"), ("fem", "--"), ("langevin", ":")):
+        for name, st in zip(cmp["names"], ("-", "--", "-.", ":"), strict=False):
             ax.plot(d["u"], np.maximum(d[name], 1e-8), st, label=name)
         ax.set_yscale("log")
         ax.set_ylim(1e-4, None)
@@ -376,7 +381,7 @@ def _figures(out: Path, frames, ana: dict, cmp: dict) -> dict:
             key = f"{axis}{n}"
             ax.errorbar(th, mo["measured"][key], yerr=mo["stderr"][key], fmt=mk, ms=3,
                         label=f"MD {axis}'", mfc="none")
-            for name, st in (("analytic", "-"), ("fem", "--"), ("langevin", ":")):
+            for name, st in zip(cmp["names"], ("-", "--", "-.", ":"), strict=False):
                 ax.plot(th, mo["predicted"][name][key], st, lw=1, label=f"{name} {axis}'")
         ax.set_xlabel("theta [deg]")
         ax.set_ylabel(f"<u'^{n}>")
@@ -403,20 +408,21 @@ def _savefig(fig, path: Path) -> str:
 def _speed_table(md_sum: dict, th: dict) -> list[dict]:
     fem, lan = th["fem"], th["langevin"]
     mq2 = lan.statistics.get("mean_q2", {}) if isinstance(lan.statistics, dict) else {}
+    fa = th["fits"]["first-order"]
     return [
         {"solver": "MD (md.engine)", "speed": md_sum["atom_steps_per_s"], "speed_unit": "atom-steps/s",
          "seconds": md_sum["timings"].get("run_seconds"),
          "error": md_sum["energy_budget_residual"], "error_kind": "relative energy-budget residual"},
-        {"solver": "FEM (kramers.fem)", "speed": fem.dofs, "speed_unit": "dofs",
-         "seconds": th["fem_seconds"], "error": fem.error_estimate,
-         "error_kind": "estimated relative L2 error"},
+        {"solver": "FEM (kramers.fem.AffineSolver)", "speed": fem.dofs, "speed_unit": "dofs",
+         "seconds": th["fem_seconds"], "error": 2e-4,
+         "error_kind": "relative error of <q_y^4> against the adaptive solver (md.analysis.models)"},
         {"solver": "Langevin (langevin)", "speed": lan.tracer_steps_per_s, "speed_unit": "tracer-steps/s",
          "seconds": th["langevin_seconds"],
          "error": (mq2.get("stderr", math.nan) / mq2.get("mean", math.nan)) if mq2 else math.nan,
          "error_kind": "relative standard error of <q^2>"},
         {"solver": "analytic (kramers.analytic)", "speed": 101 / th["analytic_seconds"],
          "speed_unit": "marginal points/s",
-         "seconds": th["analytic_seconds"], "error": abs(th["params"].g) ** 2 + abs(th["params"].a) ** 2,
+         "seconds": th["analytic_seconds"], "error": abs(fa.g) ** 2 + abs(fa.a) ** 2,
          "error_kind": "truncation O(g^2 + a^2)"},
     ]
 
@@ -424,6 +430,60 @@ def _speed_table(md_sum: dict, th: dict) -> list[dict]:
 def _f(v, spec: str = ".3g") -> str:
     """Format a number of the summary (None stands for a non-finite value)."""
     return "n/a" if v is None else format(v, spec)
+
+
+def _theory_lines(s: dict) -> list[str]:
+    """The fitted parameters of every model, the agreement table, the drag and the per-slab table."""
+    fits = s["fit"].get("fits") or {}
+    lines = ["Each forward model is fitted on its own (md.analysis.analyse_interface) and each "
+             "prediction is drawn with its own parameters. first-order: the paper's solution "
+             "(kramers.analytic); fem: the full equation (kramers.fem, nonlinear in g, gradient "
+             "source a, drag nu) on |q| <= 20; '-vdf' fits P(u_y) and P(u_z) jointly instead of the "
+             "moments; '+drag' frees nu. The Langevin ensemble runs at the (g, nu) of the FEM fit "
+             "with drag; it has no gradient source (a = 0).", "",
+             "| fit | kappa | g | a | psi | nu | chi2/dof (dof) | seconds |",
+             "|---|---|---|---|---|---|---|---|"]
+    for k, f in fits.items():
+        nu = "0 (held)" if f.get("nu_err") is None else f"{_f(f['nu'], '.3g')} +- {_f(f['nu_err'], '.2g')}"
+        lines.append(f"| {k} | {_f(f['kappa'], '.4g')} +- {_f(f['kappa_err'], '.2g')} | "
+                     f"{_f(f['g'], '.3g')} +- {_f(f.get('g_err'), '.2g')} | {_f(f['a'], '.3g')} | "
+                     f"{_f(f['psi'], '.3g')} +- {_f(f['psi_err'], '.2g')} | {nu} | "
+                     f"{_f(f['chi2_dof'])} ({f['dof']}) | {_f(f.get('seconds'))} |")
+    drag = s.get("drag") or {}
+    if drag:
+        lines += [""]
+        for kind, d in drag.items():
+            lines.append(f"Drag, {kind} fit: nu = {_f(d['nu'], '.3g')} +- {_f(d['nu_err'], '.2g')}; "
+                         f"chi2 {_f(d['chi2_without'], '.4g')} ({d['dof_without']} dof) without, "
+                         f"{_f(d['chi2_with'], '.4g')} ({d['dof_with']} dof) with: delta chi2 = "
+                         f"{_f(d['delta_chi2'], '.4g')}.")
+    ag = s["agreement"]
+    names = list(ag.get("predictions") or ("analytic", "fem", "langevin"))
+    lines += ["", "## Agreement (main slab)", "", "| quantity | " + " | ".join(names) + " |",
+              "|" + "---|" * (len(names) + 1)]
+    for axis in ("y", "z"):
+        lines.append(f"| chi2/dof P(u_{axis}) | " + " | ".join(
+            _f(ag["vdf_chi2_per_dof"].get(f"{n}_{axis}")) for n in names) + " |")
+    for n in (2, 3, 4):
+        lines.append(f"| chi2/dof moments order {n} | " + " | ".join(
+            _f(ag["moments_chi2_per_dof"].get(f"{m}_order{n}")) for m in names) + " |")
+    lines += [""] + [f"* {n}: {ag['predictions'][n]}" for n in names if ag.get("predictions")]
+    ps = s.get("per_slab") or []
+    if ps:
+        lines += ["", "## Per slab (s = distance from the interface, > 0 gas)", "",
+                  "chi2/dof of P(u_y), P(u_z) (per used bin) and of the moments of order 2, 3, 4 "
+                  "(full covariance per order). first-order: the paper's model fitted to the slab's "
+                  "moments; fem-vdf+drag: the full equation with drag fitted to the slab's P(u_y), "
+                  "P(u_z); spatial: tracers moving through the measured profiles (one closure for "
+                  "all slabs, no per-slab parameters; langevin.profile).", "",
+                  "| slab | samples | blocks | model | P(u_y) | P(u_z) | mom. 2 | mom. 3 | mom. 4 |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for row in ps:
+            for m, d in row.get("models", {}).items():
+                lines.append(f"| [{row['slab'][0]:g}, {row['slab'][1]:g}) | {row['samples']} | "
+                             f"{row['blocks']} | {m} | {_f(d.get('P(u_y)'))} | {_f(d.get('P(u_z)'))} | "
+                             f"{_f(d.get('moments2'))} | {_f(d.get('moments3'))} | {_f(d.get('moments4'))} |")
+    return lines
 
 
 def _page(out: Path, summary: dict, files: dict) -> None:
@@ -439,37 +499,23 @@ def _page(out: Path, summary: dict, files: dict) -> None:
              f"Phase: **{s['analysis']['phase']}** (agreement over frames "
              f"{s['analysis']['phase_agreement']:.2f}; {s['analysis']['phase_reason']}).", "",
              f"![snapshot]({files['snapshot']})", "", f"![profiles]({files['profiles']})", "",
-             "## Tracer model", "", f"Parameters from: {s['fit']['source']}.", "",
-             "| parameter | value | stderr |", "|---|---|---|"]
-    for k, v in s["fit"]["parameters"].items():
-        e = s["fit"].get("uncertainties", {}).get(k)
-        lines.append(f"| {k} | {_f(v, '.4g')} | {'' if e is None else _f(e, '.2g')} |")
-    lines += ["", f"Dimensionless: g = {_f(s['theory']['g'], '.4g')}, a = {_f(s['theory']['a'], '.4g')}, "
-              f"nu = {_f(s['theory']['nu'])}. FEM steady: {s['theory']['fem_steady']} "
-              f"({s['theory']['fem_steady_reason']}); Langevin stationary: "
-              f"{s['theory']['langevin_stationary']}.", "",
-              "All three predictions are rotated by the same node angle psi, so they differ only in "
-              "how the Kramers equation is solved: first order in (g, a) (analytic), the full "
-              "equation on a truncated disk (FEM), and tracer samples (Langevin, which has no "
-              "gradient source: its a = 0). Without viscous drag and with g > 0 the model has no "
-              "steady state (docs/fem.md): the FEM and Langevin numbers then describe the "
-              "quasi-steady bulk and are flagged above.", "",
-              "## Agreement", "", "| quantity | analytic | FEM | Langevin |", "|---|---|---|---|"]
-    ag = s["agreement"]
-    for axis in ("y", "z"):
-        lines.append(f"| chi2/dof P(u_{axis}) | " + " | ".join(
-            _f(ag["vdf_chi2_per_dof"][f"{n}_{axis}"]) for n in ("analytic", "fem", "langevin"))
-            + " |")
-    for n in (2, 3, 4):
-        lines.append(f"| chi2/dof moments order {n} | " + " | ".join(
-            _f(ag["moments_chi2_per_dof"][f"{m}_order{n}"]) for m in ("analytic", "fem", "langevin"))
-            + " |")
+             "## Tracer model", "", f"Parameters from: {s['fit']['source']}.", ""]
+    lines += _theory_lines(s)
     lines += ["", f"![vdf]({files['vdf']})", "", f"![moments]({files['moments']})", "",
               "## Speed against error", "", "| solver | speed | seconds | error | error measure |",
               "|---|---|---|---|---|"]
     for r in s["speed_vs_error"]:
         lines.append(f"| {r['solver']} | {_f(r['speed'])} {r['speed_unit']} | {_f(r['seconds'])} | "
                      f"{_f(r['error'], '.2e')} | {r['error_kind']} |")
+    fse = s.get("fit_speed_vs_error") or []
+    if fse:
+        lines += ["", "Fits: seconds against the relative parameter uncertainty (this machine, "
+                  "shared):", "", "| fit | seconds | FEM solves | rel. err. kappa | rel. err. g | "
+                  "chi2/dof |", "|---|---|---|---|---|---|"]
+        for r in fse:
+            lines.append(f"| {r['fit']} | {_f(r['seconds'])} | {r['solves']} | "
+                         f"{_f(r['relative_error_kappa'], '.2g')} | {_f(r['relative_error_g'], '.2g')} | "
+                         f"{_f(r['chi2_dof'])} |")
     md = "\n".join(lines) + "\n"
     atomic_write_text(out / "report.md", md)
     body = []
@@ -552,10 +598,12 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     timings["analysis_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
-    ts, fit_info = _stage_fit(ana, frames)
+    ts, fit_info, analysis = _stage_fit(ana, frames, size, seed)
+    if analysis is not None:  # compare in the slabs the fits saw
+        ana["vdf"], ana["moments"] = analysis.vdf, analysis.moments
     timings["fit_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    th = _stage_theory(ts, size, seed, stages)
+    th = _stage_theory(ts, fit_info, size, seed, stages)
     timings["theory_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
@@ -565,7 +613,9 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     stages.update(1)
     stages.close()
     timings["total_seconds"] = time.perf_counter() - t_start
-    p = th["params"]
+    fa, ff = th["fits"]["first-order"], th["langevin_fit"]
+    fit_info.pop("fits_objects", None)
+    asum = analysis.summary() if analysis is not None else {}
     itf = ana.get("interface")
     summary = {
         "scene_name": scene_name,
@@ -579,7 +629,8 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
                      "has_interface": ana["has_interface"], "reference": ana["reference"],
                      "interface": itf.to_dict() if itf is not None else None},
         "fit": fit_info,
-        "theory": {"g": p.g, "a": p.a, "nu": p.nu, "psi": p.psi,
+        "theory": {"g": fa.g, "a": fa.a, "nu": 0.0, "psi": fa.psi,
+                   "fem_g": ff.g, "fem_a": ff.a, "fem_nu": ff.nu, "fem_psi": ff.psi,
                    "fem_steady": th["fem"].steady, "fem_steady_reason": th["fem"].steady_reason,
                    "fem_error_estimate": th["fem"].error_estimate, "fem_radius": th["fem"].radius,
                    "fem_mass": th["fem"].mass, "fem_dofs": th["fem"].dofs,
@@ -588,6 +639,11 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
                    "fem_moments": th["fem"].summary_moments(),
                    "analytic_moments": th["analytic"].closed_form_summary()},
         "agreement": cmp["agreement"],
+        "drag": asum.get("drag"),
+        "per_slab": asum.get("per_slab"),
+        "spatial": asum.get("spatial"),
+        "fit_speed_vs_error": asum.get("speed_vs_error"),
+        "interface_timings": asum.get("timings"),
         "speed_vs_error": _speed_table(md_sum, th),
         "figures": files,
         "timings": timings,

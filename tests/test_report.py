@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from md.report import _central, _HistDensity, _rotated_marginal
+from md.analysis import HistogramDensity, central_moment, rotated_marginal
 
 
 class _Gauss:
@@ -25,21 +25,21 @@ def test_central_moments_match_samples():
     x = rng.gamma(2.0, 1.5, size=200_000)
     raw = {n: np.array([np.mean(x**n)]) for n in range(5)}
     for n in (2, 3, 4):
-        assert _central(raw, n)[0] == pytest.approx(np.mean((x - x.mean()) ** n), rel=1e-9)
+        assert central_moment(raw, n)[0] == pytest.approx(np.mean((x - x.mean()) ** n), rel=1e-9)
 
 
 def test_rotated_marginal_of_gaussian_is_exact():
     g = _Gauss(1.0, 4.0)
     x = np.linspace(-3, 3, 13)
     # no rotation: the y marginal is N(0, 1); a quarter turn swaps the variances
-    p0 = _rotated_marginal(g, "y", x, 0.0, 30.0)
+    p0 = rotated_marginal(g, "y", x, 0.0, 30.0)
     assert np.allclose(p0, np.exp(-x**2 / 2) / math.sqrt(2 * np.pi), rtol=1e-10, atol=1e-14)
-    p90 = _rotated_marginal(g, "y", x, math.pi / 2, 30.0)
+    p90 = rotated_marginal(g, "y", x, math.pi / 2, 30.0)
     assert np.allclose(p90, np.exp(-x**2 / 8) / math.sqrt(8 * np.pi), rtol=1e-10, atol=1e-14)
     # at psi the marginal along y has variance cos^2 psi * 1 + sin^2 psi * 4
     psi = 0.7
     v = math.cos(psi) ** 2 + 4 * math.sin(psi) ** 2
-    p = _rotated_marginal(g, "y", x, psi, 30.0)
+    p = rotated_marginal(g, "y", x, psi, 30.0)
     assert np.allclose(p, np.exp(-x**2 / (2 * v)) / math.sqrt(2 * np.pi * v), rtol=1e-9)
 
 
@@ -48,7 +48,7 @@ def test_hist_density_reproduces_bins():
         bin_edges = (np.linspace(-2, 2, 5), np.linspace(-2, 2, 5))
         density = np.arange(16.0).reshape(4, 4)
 
-    d = _HistDensity(H())
+    d = HistogramDensity(H())
     assert d.evaluate(np.array([-1.5, 1.5, 3.0]), np.array([-1.5, 0.5, 0.0])).tolist() == [0.0, 14.0, 0.0]
 
 
@@ -72,7 +72,7 @@ def test_report_quick_end_to_end(cli, tmp_path):
     summ = json.loads((out / "summary.json").read_text())
     assert res["agreement"] == summ["agreement"]
     ag = summ["agreement"]
-    for name in ("analytic", "fem", "langevin"):
+    for name in ("analytic", "fem", "fem_drag", "langevin"):
         for axis in ("y", "z"):
             assert math.isfinite(ag["vdf_chi2_per_dof"][f"{name}_{axis}"])
         for n in (2, 3, 4):

@@ -9,8 +9,11 @@ with ``.frame()``); the VDF classes also take Langevin samples (arrays of moment
 
 from md.analysis._common import NotComputedError
 from md.analysis.interface import InterfaceFit, fit_interface
+from md.analysis.models import HistogramDensity, central_moment, rotated_marginal
+from md.analysis.pipeline import InterfaceAnalysis, analyse_interface
 from md.analysis.profiles import Profiles, reference_coordinates
 from md.analysis.vdf import RotatedMoments, SlabVDF, rotation_weights
 
 __all__ = ["NotComputedError", "Profiles", "reference_coordinates", "SlabVDF", "RotatedMoments",
-           "rotation_weights", "InterfaceFit", "fit_interface"]
+           "rotation_weights", "InterfaceFit", "fit_interface", "analyse_interface", "InterfaceAnalysis",
+           "central_moment", "HistogramDensity", "rotated_marginal"]

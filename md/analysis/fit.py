@@ -493,8 +493,12 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
             py, pz = fw.marginals(vd["edges"], k, g, eA, psi, n_, centered)
         return (meas - np.concatenate([py[yu], pz[zu]])) / errs
 
+    # VDF fits: chi^2 to 1e-6 relative is plenty, and every evaluation integrates 2 x 121 chords
+    # (and at most 40 steps: in the dense plate the VDF is nearly Gaussian and the fit walks along
+    # the degenerate direction kappa -> 0, nu kappa^2 fixed; extra['converged'] says so)
+    tol = 1e-8 if kind == "moments" else 1e-6
     r = least_squares(resid, np.clip(p0, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-6,
-                      max_nfev=200 * len(p0))
+                      max_nfev=200 * len(p0) if kind == "moments" else 40, ftol=tol, xtol=tol)
     J = r.jac
     bread = np.linalg.pinv(J.T @ J)
     if kind == "moments" and weights == "diagonal":
@@ -536,5 +540,5 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
                      seconds=time.perf_counter() - t0, solves=int(solves),
                      evaluations=int(fw.evaluations - evals0), nfev=int(r.nfev), points=int(npts),
                      weights=weights if kind == "moments" else "histogram errors", fit_nu=bool(fit_nu),
-                     nu_at_bound=bool(fit_nu and n_ == 0.0))
+                     nu_at_bound=bool(fit_nu and n_ == 0.0), converged=bool(r.status > 0))
     return fit

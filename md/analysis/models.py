@@ -196,13 +196,15 @@ class FEMModel:
     supports_nu = True
 
     def __init__(self, radius: float = 20.0, order: int = 3, h_max: float = 1.5, h_min: float = 0.01,
-                 grading: float = 0.4, grid_step: float = 0.1):
+                 grading: float = 0.4, grid_step: float = 0.1, grid_extent: float = 16.0):
         from kramers.fem import AffineSolver
 
         self.solver = AffineSolver(radius=radius, order=order, h_max=h_max, h_min=h_min,
                                    grading=grading)
         self.radius = self.solver.radius
         self.grid_step = check_real("grid_step", grid_step, 1e-3, 1.0)
+        # the marginals integrate |q| <= grid_extent (beyond, f < exp(-16) of its peak)
+        self.grid_extent = min(check_real("grid_extent", grid_extent, 1.0), self.radius)
         self._base = None  # (g, nu, fields, tensors, derivative tensors)
         self._P = None
         self.evaluations = 0
@@ -256,7 +258,7 @@ class FEMModel:
             from matplotlib.tri import Triangulation
 
             S = self.solver
-            R, h = self.radius, self.grid_step
+            R, h = self.grid_extent, self.grid_step
             n = int(round(2 * R / h)) + 1
             ax = np.linspace(-R, R, n)
             qy, qz = np.meshgrid(ax, ax, indexing="ij")
@@ -285,36 +287,47 @@ class FEMModel:
         return self._P
 
     def _grid(self, b):
+        """Cubic-spline coefficients of the nine fields on the grid (the spline filter is
+        linear, so the combination for any (a_z, a_y) and (g, nu) near the base is a sum)."""
         if b["grid"] is None:
+            from scipy.ndimage import spline_filter
+
             P = self._interp_matrix()
             n = self._grid_n
             f = b["fields"]
             keys = ("u_h", "w_z", "w_y")
+
+            def sf(v):
+                return spline_filter((P @ v).reshape(n, n), order=3, mode="nearest")
+
             b["grid"] = {
-                "u": {k: (P @ f[k]).reshape(n, n) for k in keys},
-                "g": {k: (P @ f["d_g"][k]).reshape(n, n) for k in keys},
-                "nu": {k: (P @ f["d_nu"][k]).reshape(n, n) for k in keys},
+                "u": {k: sf(f[k]) for k in keys},
+                "g": {k: sf(f["d_g"][k]) for k in keys},
+                "nu": {k: sf(f["d_nu"][k]) for k in keys},
             }
         return b["grid"]
 
-    def marginal_q(self, axis, x, g, a_z, a_y, psi, nu=0.0, panels=12, points=8):
+    def marginal_q(self, axis, x, g, a_z, a_y, psi, nu=0.0, panels=8, points=6):
         """P(q_axis = x) of the density rotated by psi (q-units)."""
         from scipy.ndimage import map_coordinates
 
         from kramers.observables import gauss_legendre_panels
 
+        key = (panels, points)
+        if getattr(self, "_gl", (None,))[0] != key:
+            self._gl = (key, gauss_legendre_panels(0.0, 1.0, panels, points))
+        uu, wu = self._gl[1]
         b, dg, dn = self._at(float(g), float(nu))
         gr = self._grid(b)
         U = np.zeros((self._grid_n, self._grid_n))
         for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
             U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
         xs = np.asarray(x, float).ravel()
-        R = self.radius
+        R = self.grid_extent
         ax = np.abs(xs)
         c = np.where(ax > 1e-3, ax, 1e-3)
         tmax = np.sqrt(np.maximum(R**2 - ax**2, 0.0))
         smax = np.arcsinh(tmax / c)
-        uu, wu = gauss_legendre_panels(0.0, 1.0, panels, points)
         s = smax[:, None] * uu[None, :]
         t = c[:, None] * np.sinh(s)
         jac = smax[:, None] * wu[None, :] * c[:, None] * np.cosh(s)
@@ -327,7 +340,7 @@ class FEMModel:
         y0, z0 = cp * qy + sp_ * qz, -sp_ * qy + cp * qz
         h = self.grid_step
         coords = np.vstack([((y0 + R) / h).ravel(), ((z0 + R) / h).ravel()])
-        u = map_coordinates(U, coords, order=3, mode="constant", cval=0.0).reshape(t.shape)
+        u = map_coordinates(U, coords, order=3, mode="nearest", prefilter=False).reshape(t.shape)
         r = np.sqrt(qy**2 + qz**2)
         inside = r <= R
         f = np.where(inside, np.exp(-r) * u, 0.0)
