@@ -133,6 +133,10 @@ def _add_analyze(p):
     p.add_argument("--raw-moments", action="store_true",
                    help="fit raw moments (as the paper) instead of central ones")
     p.add_argument("--fit", action="store_true", help="fit even if the last frame is not plate+gas")
+    p.add_argument("--models", nargs="+", choices=("first-order", "fem"), default=None,
+                   help="forward models fitted (default: md.analysis.pipeline.DEFAULTS, both)")
+    p.add_argument("--no-slabs", action="store_true",
+                   help="skip the per-slab table and the spatial model (main slab only)")
     p.add_argument("--weights", choices=("diagonal", "full"), default="diagonal",
                    help="least-squares weights of the moment fit (default diagonal, sandwich errors)")
     p.add_argument("--orders", type=int, nargs="+", default=[2, 3, 4],
@@ -173,8 +177,7 @@ def _frames(args):
 
 
 def _run_analyze(args):
-    from md.analysis import Profiles, RotatedMoments, SlabVDF
-    from md.analysis.fit import fit_tracer, predicted_vdfs
+    from md.analysis.fit import predicted_vdfs
     from md.analysis.phases import classify
 
     if not 0.0 <= args.skip < 1.0:
@@ -211,60 +214,57 @@ def _run_analyze(args):
         res["timings"] = timings
         return res
     use = frames[int(args.skip * len(frames)):] or frames[-1:]
+    from md.analysis import analyse_interface
+
+    opts = dict(slab=tuple(args.slab), eps_definition=args.eps_definition,
+                centered=not args.raw_moments, weights=args.weights,
+                shared_psi=not args.separate_psi)
+    if args.orders:
+        opts["orders"] = tuple(args.orders)
+    if args.models:
+        opts["models"] = tuple(args.models)
+    if args.no_slabs:
+        opts.update(per_slab=False, spatial=False)
     with Timer() as t_an:
-        prof = Profiles(bin_width=0.5)
-        rm = RotatedMoments(slab=tuple(args.slab), center=not args.raw_moments)
-        for f in use:
-            prof.compute(f)
-            rm.compute(f)
         try:
-            itf = prof.interface(args.eps_definition)
+            an = analyse_interface(use, **opts)
         except ParameterError as e:
             res.update(interface=None, fit=None, note=f"interface fit failed: {e}", timings=timings)
             return res
+        prof, rm, itf = an.profiles, an.moments, an.interface
         zc = float(prof.cluster_centers[-1])
         L = frames[-1].box_length
         pos = [((zc + s * itf.half_thickness + 0.5 * L) % L) - 0.5 * L for s in (-1, 1)]
         res["interface"] = {"positions_last_frame": pos, "cluster_center_last_frame": zc,
                             **itf.to_dict()}
         res["eps"], res["eps_err"] = itf.eps, itf.eps_err
-        try:
-            gd_loc, gd_loc_err = prof.local_shear_rate((itf.half_thickness + 1.0, 0.5 * L - 1.0))
-        except ParameterError:
-            gd_loc, gd_loc_err = float("nan"), float("nan")
-        res["local_shear_rate_gas"] = {"value": gd_loc, "stderr": gd_loc_err}
+        res["local_shear_rate_gas"] = {"value": an.local_shear_rate[0], "stderr": an.local_shear_rate[1]}
         res["slab"] = {"range": list(args.slab), "samples": rm.count}
-        try:
-            fit = fit_tracer(rm, frames[-1].shear_rate, eps=itf.eps, eps_err=itf.eps_err,
-                             orders=args.orders, weights=args.weights,
-                             shared_psi=not args.separate_psi)
-            d = fit.to_dict()
-            d.pop("covariance")
-            res["fit"] = {k: d[k] for k in ("kappa", "kappa_err", "D", "D_err", "epsA", "epsA_err",
-                                            "psi", "psi_err", "A", "A_err", "friction_force",
-                                            "chi2_dof", "dof", "centered", "shear_rate", "g", "a")}
-            res["fit"].update(g_err=fit.extra["g_err"], D_unbounded=fit.extra["at_bound"],
-                              psi_grad=fit.psi_grad, psi_grad_err=fit.psi_grad_err,
-                              weights=fit.extra["weights"], orders=list(fit.orders))
-            vdf = SlabVDF(width=args.slab[1] - args.slab[0], reference="interface",
-                          center=not args.raw_moments, origin=args.slab[0])
-            for f in use:
-                vdf.compute(f)
-            i = vdf.slab_of(0.5 * (args.slab[0] + args.slab[1]))
-            pred = predicted_vdfs(fit, vdf, slab=i, fem=args.fem)
-            res["vdf_chi2_dof"] = pred.get("chi2_dof")
-            from md.analysis.fit import PAPER, chi2_of, paper_fit
+        fit = an.fits["first-order"]
+        d = fit.to_dict()
+        d.pop("covariance")
+        res["fit"] = {k: d[k] for k in ("kappa", "kappa_err", "D", "D_err", "epsA", "epsA_err",
+                                        "psi", "psi_err", "A", "A_err", "friction_force",
+                                        "chi2_dof", "dof", "centered", "shear_rate", "g", "a")}
+        res["fit"].update(g_err=fit.extra["g_err"], D_unbounded=fit.extra["at_bound"],
+                          psi_grad=fit.psi_grad, psi_grad_err=fit.psi_grad_err,
+                          weights=fit.extra["weights"], orders=list(fit.orders))
+        summ = an.summary()
+        res["fits"] = summ["fits"]
+        res["drag"] = summ["drag"]
+        res["per_slab"] = summ["per_slab"]
+        res["fit_speed_vs_error"] = summ["speed_vs_error"]
+        pred = predicted_vdfs(fit, an.vdf, slab=an.main_slab, fem=args.fem)
+        res["vdf_chi2_dof"] = pred.get("chi2_dof")
+        from md.analysis.fit import PAPER, chi2_of, paper_fit
 
-            pf = paper_fit(centered=not args.raw_moments)
-            res["paper"] = {**PAPER, "epsA": pf.epsA, "moments_chi2_dof": chi2_of(pf, rm)[0]}
-            if args.plot:
-                from md.analysis.render import plot_interface
+        pf = paper_fit(centered=not args.raw_moments)
+        res["paper"] = {**PAPER, "epsA": pf.epsA, "moments_chi2_dof": chi2_of(pf, rm)[0]}
+        if args.plot:
+            from md.analysis.render import plot_interface
 
-                plot_interface(args.plot, prof, rm, fit, pred, paper=pf)
-                res["plot"] = args.plot
-        except ParameterError as e:
-            res["fit"] = None
-            res["note"] = f"tracer fit failed: {e}"
+            plot_interface(args.plot, prof, rm, fit, pred, paper=pf)
+            res["plot"] = args.plot
     timings["analysis_seconds"] = t_an.seconds
     res["timings"] = timings
     return res

@@ -18,9 +18,10 @@
 #   interface (`md.analysis.SlabVDF`, reference "interface": s > 0 is the gas side);
 # * **Fig. moment**: <u_y'^n>(theta), <u_z'^n>(theta), n = 2, 3, 4 in the first slab on the gas
 #   side (`md.analysis.RotatedMoments`);
-# * the tracer-model fit (kappa, D, eps A, psi; eps from the interface width) beside the paper's
-#   kappa = 1.3, D = 5.2, eps = 0.20, A = 0.088, psi = 2 pi/9 (`md.analysis.fit.fit_tracer`;
-#   the paper's "mu ~ 1.3" is kappa, docs/errata.md row 3);
+# * the tracer-model fits of every forward model (first order, FEM with and without drag, on the
+#   moments and on P(u_y), P(u_z); `md.analysis.analyse_interface`) beside the paper's
+#   kappa = 1.3, D = 5.2, eps = 0.20, A = 0.088, psi = 2 pi/9 (the paper's "mu ~ 1.3" is kappa,
+#   docs/errata.md row 3);
 # * **Fig. prob**: the measured P(u_y), P(u_z) against the fitted model (analytic and FEM,
 #   `md.analysis.fit.predicted_vdfs`), with chi^2 per bin.
 #
@@ -41,7 +42,7 @@ import numpy as np
 
 from kramers.analytic import PerturbativeSolution
 from kramers.common import ParameterError, Timer
-from md.analysis import Profiles, RotatedMoments, SlabVDF
+from md.analysis import Profiles, RotatedMoments, SlabVDF, analyse_interface
 from md.analysis.fit import fit_tracer, predicted_vdfs
 from md.analysis.patterns import plate_start
 from md.analysis.phases import classify
@@ -218,8 +219,22 @@ inv = mom["y2"] + mom["z2"]
 nb.check(float(np.ptp(inv)) < 1e-9 * float(np.mean(inv)), "<u_y'^2> + <u_z'^2> independent of theta",
          spread=float(np.ptp(inv)))
 fit = None
+an = None
 try:
-    fit = fit_tracer(rm, shear_rate=GDOT, eps=eps, eps_err=eps_err)
+    # the one interface analysis of the toolkit (the report and `md analyze` call it too); the
+    # small run fits the main slab only
+    with Timer() as t_an:
+        an = analyse_interface(frames, shear_rate=GDOT, per_slab=not SMALL, spatial=not SMALL)
+    fit = an.fits["first-order"]
+    print(f"analyse_interface: {t_an.seconds:.1f} s")
+    for name, f in an.fits.items():
+        print(f"  {name:16s} kappa {f.kappa:.3f} g {f.g:.3f} a {f.a:.4f} psi {f.psi:.3f} nu {f.nu:.3f} "
+              f"chi2/dof {f.chi2_dof:.2f} ({f.dof}) {f.extra.get('seconds', 0):.1f} s")
+    for kind, d in an.drag.items():
+        print(f"  drag ({kind}): nu = {d['nu']:.3g} +- {d['nu_err']:.2g}, delta chi2 = {d['delta_chi2']:.3g}")
+    for row in an.per_slab:
+        print("  slab", row["slab"], row["samples"], {m: (round(v["P(u_y)"], 2), round(v["P(u_z)"], 2))
+                                                   for m, v in row["models"].items()})
 except (ParameterError, np.linalg.LinAlgError, RuntimeError) as e:
     print(f"fit failed: {e}")
 paper_fit = None
@@ -304,5 +319,6 @@ nb.record(run=RUN, N=scene.N, steps=steps, frames=len(frames), md_seconds=t_md.s
           energy_budget_relative_residual=budget.get("relative_residual"), phase_last_frame=phase.label,
           interface=None if itf is None else {"eps": eps, "eps_err": eps_err, "lambda": itf.lam},
           fit=None if fit is None else fit.to_dict(), paper=PAPER,
+          interface_analysis=None if an is None else an.summary(),
           vdf_chi2=None if pred is None else pred.get("chi2_dof"), synthetic_fit=synth)
 nb.write_summary("04_interface")

@@ -20,7 +20,8 @@ def plate_files(tmp_path_factory):
 
 def test_analyze_xyz_and_dump_agree(cli, plate_files, tmp_path):
     xyz, dump, frames = plate_files
-    r = cli("md", "analyze", str(xyz), "--json", "--snapshot", str(tmp_path / "s.png"))
+    r = cli("md", "analyze", str(xyz), "--json", "--snapshot", str(tmp_path / "s.png"),
+            "--models", "first-order", "--no-slabs")
     assert r.returncode == 0, r.stderr
     a = json.loads(r.stdout)
     assert a["phase"] == "plate+gas" and a["frames"] == 4
@@ -32,7 +33,8 @@ def test_analyze_xyz_and_dump_agree(cli, plate_files, tmp_path):
     assert a["eps"] > 0 and a["eps_err"] > 0
     for k in ("kappa", "kappa_err", "D", "epsA", "psi", "A", "chi2_dof"):
         assert k in a["fit"]
-    r = cli("md", "analyze", str(dump), "--shear-rate", "0.5", "--json")
+    r = cli("md", "analyze", str(dump), "--shear-rate", "0.5", "--json", "--models", "first-order",
+            "--no-slabs")
     assert r.returncode == 0, r.stderr
     b = json.loads(r.stdout)
     assert b["phase"] == a["phase"] and abs(b["eps"] - a["eps"]) < 1e-6

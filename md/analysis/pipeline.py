@@ -32,7 +32,7 @@ __all__ = ["analyse_interface", "InterfaceAnalysis", "DEFAULTS"]
 #: The one set of defaults.
 DEFAULTS = dict(slab=(0.0, 1.0), slabs=(-3, 3), eps_definition="slope", centered=True,
                 orders=(2, 3, 4), weights="diagonal", shared_psi=True, bins=60, vrange=(-6.0, 6.0),
-                profile_bin=0.5, per_slab=True, spatial=True,
+                profile_bin=0.5, per_slab=True, spatial=True, models=("first-order", "fem"),
                 spatial_options=dict(relaxation=2.0, drag_share=1.0, tracers=10000, time_units=20.0,
                                      burn_time=5.0))
 
@@ -116,7 +116,7 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
                       progress=None, **options) -> InterfaceAnalysis:
     """Analyse the interface of plate+gas frames (module docstring); ``options`` override
     :data:`DEFAULTS` (slab, slabs, eps_definition, centered, orders, weights, shared_psi, bins,
-    vrange, profile_bin, per_slab, spatial, spatial_options). ``fem_model``: a
+    vrange, profile_bin, per_slab, spatial, spatial_options, models). ``fem_model``: a
     :class:`md.analysis.models.FEMModel` to reuse (assembled once). Raises ParameterError when
     there is no interface to fit."""
     from md.analysis import Profiles, RotatedMoments, SlabVDF
@@ -161,10 +161,13 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     fits["first-order"] = fit_model(rm, gd, "first-order", orders=orders, weights=opt["weights"],
                                     shared_psi=opt["shared_psi"], **common)
     fits["first-order"].extra["seconds"] = time.perf_counter() - t0
-    fm = fem_model if fem_model is not None else FEMModel()
-    timings["fem_setup_seconds"] = fm.solver.setup_seconds if fem_model is None else 0.0
+    use_fem = "fem" in opt["models"]
+    fm = None
+    if use_fem:
+        fm = fem_model if fem_model is not None else FEMModel()
+        timings["fem_setup_seconds"] = fm.solver.setup_seconds if fem_model is None else 0.0
     start = fits["first-order"]
-    for name, kw in (("fem", dict(fit_nu=False)), ("fem+drag", dict(fit_nu=True))):
+    for name, kw in (("fem", dict(fit_nu=False)), ("fem+drag", dict(fit_nu=True))) if use_fem else ():
         try:
             fits[name] = fit_model(rm, gd, fm, orders=orders, weights=opt["weights"],
                                    shared_psi=opt["shared_psi"], start=start, **kw, **common)
@@ -173,10 +176,11 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     try:
         fits["first-order-vdf"] = fit_model(vdf, gd, "first-order", kind="vdf", slab=main,
                                             start=start, **common)
-        fits["fem-vdf+drag"] = fit_model(vdf, gd, fm, kind="vdf", slab=main, fit_nu=True,
-                                         start=fits.get("fem", start), **common)
-        fits["fem-vdf"] = fit_model(vdf, gd, fm, kind="vdf", slab=main, fit_nu=False,
-                                    start=fits.get("fem", start), **common)
+        if use_fem:
+            fits["fem-vdf+drag"] = fit_model(vdf, gd, fm, kind="vdf", slab=main, fit_nu=True,
+                                             start=fits.get("fem", start), **common)
+            fits["fem-vdf"] = fit_model(vdf, gd, fm, kind="vdf", slab=main, fit_nu=False,
+                                        start=fits.get("fem", start), **common)
     except (ParameterError, np.linalg.LinAlgError, ValueError) as e:
         res.errors["vdf"] = str(e)
     timings["fit_seconds"] = time.perf_counter() - t0
@@ -232,8 +236,9 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
                 f1 = fit_tracer((md["moments"], md["covariance"], md["labels"]), gd,
                                 centered=opt["centered"])
                 row["models"]["first-order"] = _fit_row(f1, vdf, j, orders)
-                ff = fit_model(vdf, gd, fm, kind="vdf", slab=j, fit_nu=True, start=f1)
-                row["models"]["fem-vdf+drag"] = _fit_row(ff, vdf, j, orders)
+                if use_fem:
+                    ff = fit_model(vdf, gd, fm, kind="vdf", slab=j, fit_nu=True, start=f1)
+                    row["models"]["fem-vdf+drag"] = _fit_row(ff, vdf, j, orders)
             except (ParameterError, np.linalg.LinAlgError, ValueError) as e:
                 row["note"] = str(e)
             if spatial is not None and spatial["slabs"][i].get("samples", 0) > 0:
