@@ -499,7 +499,15 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
     tol = 1e-8 if kind == "moments" else 1e-6
     r = least_squares(resid, np.clip(p0, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-6,
                       max_nfev=200 * len(p0) if kind == "moments" else 40, ftol=tol, xtol=tol)
-    J = r.jac
+    # our own forward-difference Jacobian at the solution (scipy's is modified at active bounds:
+    # its column of a parameter at nu = 0 came back zero); one-sided into the allowed region
+    f0 = resid(r.x)
+    J = np.empty((len(f0), len(r.x)))
+    for i in range(len(r.x)):
+        h = 1e-6 * max(1.0, abs(r.x[i]))
+        x1 = r.x.copy()
+        x1[i] = x1[i] + h if x1[i] + h <= hi[i] else x1[i] - h
+        J[:, i] = (resid(x1) - f0) / (x1[i] - r.x[i])
     bread = np.linalg.pinv(J.T @ J)
     if kind == "moments" and weights == "diagonal":
         Cw = cov / np.outer(sig, sig)
