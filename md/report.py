@@ -11,15 +11,16 @@ paper (Sec. II and III B) on one scene and writes a report folder:
 * ``md/`` -- the MD run: thermo.csv, trajectory.xyz (OVITO), checkpoint.npz, summary.json.
 
 Stages: (1) MD of the scene (equilibration, then the sheared run; frames of the second half are
-analysed); (2) analysis: the phase of every analysed frame, profiles in the frame of the dense
-cluster, the interface and eps = sigma / lambda, slab VDFs and rotated moments in the first slab
-(width sigma) on the gas side of the interface; (3) the tracer-model fit to the moments (kappa,
-D, A, psi with uncertainties; eps from the interface width); (4) predictions of the fitted model by
-the perturbative solution (kramers.analytic), the finite-element solution (kramers.fem) and a
-Langevin ensemble (langevin), all rotated by the same node angle psi so that they differ only by
-how the Kramers equation is solved; (5) agreement numbers: chi^2 per degree of freedom of each
-prediction against the measured marginals and moments (measured standard errors), and the solver
-diagnostics (FEM steady flag and error estimate, Langevin stationarity).
+analysed); (2) analysis: the phase of every analysed frame and, with an interface,
+:func:`md.analysis.analyse_interface` (profiles, eps, slab VDFs and rotated moments, and the fits
+of every forward model: first order, FEM of the full equation with and without the drag nu, on
+the moments and on P(u_y), P(u_z); the per-slab table with the spatially resolved model); (3)
+predictions, each drawn with its own fitted parameters: the first-order solution
+(kramers.analytic), the FEM with drag (kramers.fem) and a Langevin ensemble at the FEM's (g, nu)
+(langevin; no gradient source, a = 0); (4) agreement numbers: chi^2 per degree of freedom of
+each prediction against the measured marginals and moments (measured standard errors), the drag
+test (delta chi^2 when nu is freed), the per-slab table and seconds per fit against the
+parameter uncertainty (``fit_speed_vs_error`` in summary.json).
 
 The MD starts from a pre-formed plate plus gas by default (``--start plate``): from the paper's
 random placement (``--start random``) the plate needs several hundred t0 to form (docs/phases.md),
