@@ -54,14 +54,15 @@ from md.scene import MDScene
 
 __all__ = ["run_report", "report_scene", "SIZES"]
 
-#: Run sizes. ``default`` finishes within ~10 minutes on 2 cores, ``quick`` within ~1 minute.
+#: Run sizes. ``default`` finishes within ~10 minutes on 2 cores, ``quick`` within ~1-2 minutes
+#: (quick skips the per-slab FEM fits: about 25 s per slab on a loaded machine).
 SIZES = {
     "default": dict(N=10000, equilibration_time=0.5, steps=20000, frame_every=250, skin=0.6,
                     tracers=200_000, langevin_steps=2000, fem_tol=1e-6, spatial_tracers=10000,
-                    spatial_time=20.0),
+                    spatial_time=20.0, per_slab_models=("first-order", "fem-vdf+drag", "spatial")),
     "quick": dict(N=1000, equilibration_time=0.5, steps=1500, frame_every=75, skin=0.6,
                   tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
-                  spatial_time=10.0),
+                  spatial_time=10.0, per_slab_models=("first-order", "spatial")),
 }
 #: How the MD starts: "plate" (a pre-formed plate plus gas, md.analysis.patterns.plate_start, so
 #: that a run of 100 t0 sits in the plate+gas state) or "random" (the paper's protocol: random
@@ -169,7 +170,8 @@ def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerSc
         try:
             analysis = analyse_interface(frames, shear_rate=gdot, fem_model=fem_model, seed=seed,
                                          spatial_options=dict(tracers=size["spatial_tracers"],
-                                                              time_units=size["spatial_time"]))
+                                                              time_units=size["spatial_time"]),
+                                         per_slab_models=tuple(size["per_slab_models"]))
             fit = analysis.fits["first-order"]
             eps, eps_err = analysis.interface.eps, analysis.interface.eps_err
             ts = base.replace(kappa=fit.kappa, diffusion=fit.D, shear_rate=gdot, eps=eps,

@@ -33,6 +33,7 @@ __all__ = ["analyse_interface", "InterfaceAnalysis", "DEFAULTS"]
 DEFAULTS = dict(slab=(0.0, 1.0), slabs=(-3, 3), eps_definition="slope", centered=True,
                 orders=(2, 3, 4), weights="diagonal", shared_psi=True, bins=60, vrange=(-6.0, 6.0),
                 profile_bin=0.5, per_slab=True, spatial=True, models=("first-order", "fem"),
+                per_slab_models=("first-order", "fem-vdf+drag", "spatial"),
                 spatial_options=dict(relaxation=2.0, drag_share=1.0, tracers=10000, time_units=20.0,
                                      burn_time=5.0))
 
@@ -116,7 +117,8 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
                       progress=None, **options) -> InterfaceAnalysis:
     """Analyse the interface of plate+gas frames (module docstring); ``options`` override
     :data:`DEFAULTS` (slab, slabs, eps_definition, centered, orders, weights, shared_psi, bins,
-    vrange, profile_bin, per_slab, spatial, spatial_options, models). ``fem_model``: a
+    vrange, profile_bin, per_slab, spatial, spatial_options, models, per_slab_models).
+    ``fem_model``: a
     :class:`md.analysis.models.FEMModel` to reuse (assembled once). Raises ParameterError when
     there is no interface to fit."""
     from md.analysis import Profiles, RotatedMoments, SlabVDF
@@ -207,7 +209,7 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     s0, s1 = opt["slabs"]
     slabs = [vdf.slab_of(lo + (k + 0.5) * width) for k in range(int(s0), int(s1))]
     spatial = None
-    if opt["spatial"]:
+    if opt["spatial"] and "spatial" in opt["per_slab_models"]:
         t0 = time.perf_counter()
         try:
             from md.analysis.spatial import spatial_prediction
@@ -236,7 +238,7 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
                 f1 = fit_tracer((md["moments"], md["covariance"], md["labels"]), gd,
                                 centered=opt["centered"])
                 row["models"]["first-order"] = _fit_row(f1, vdf, j, orders)
-                if use_fem:
+                if use_fem and "fem-vdf+drag" in opt["per_slab_models"]:
                     ff = fit_model(vdf, gd, fm, kind="vdf", slab=j, fit_nu=True, start=f1)
                     row["models"]["fem-vdf+drag"] = _fit_row(ff, vdf, j, orders)
             except (ParameterError, np.linalg.LinAlgError, ValueError) as e:
