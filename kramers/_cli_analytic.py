@@ -1,6 +1,7 @@
 """``python -m kramers analytic``: the perturbative solution's moments, marginals and negative region.
 
-Dimensionless by default (``--g``, ``--a``, ``--psi``); with ``--scene``/``--set`` the inputs are
+Dimensionless by default (``--g``, ``--a``, ``--psi``; without them the default scene ``free``,
+g = a = psi = 0); with ``--scene``/``--set`` the inputs are
 physical (TracerScene, reduced by docs/units.md) and ``--g``/``--a`` override the reduced values;
 the output then also carries the moments in p-units and the marginals per unit velocity.
 """
@@ -12,7 +13,15 @@ import math
 import numpy as np
 
 from kramers.analytic import UNITS, PerturbativeSolution
-from kramers.common import Command, ParameterError, Timer, check_int, check_real, scene_from_args
+from kramers.common import (
+    Command,
+    ParameterError,
+    Timer,
+    check_finite_result,
+    check_int,
+    check_real,
+    scene_from_args,
+)
 from kramers.scene import TracerScene
 
 ORDERS = (2, 3, 4)
@@ -33,7 +42,7 @@ def _add(p):
 def _run(args) -> dict:
     physical = args.scene is not None or bool(args.set)
     nth = check_int("theta-points", args.theta_points, 2, 100000)
-    xmax = check_real("marginal-max", args.marginal_max, 0.0, lo_open=True)
+    xmax = check_real("marginal-max", args.marginal_max, 0.0, 1e4, lo_open=True)
     nx = check_int("marginal-points", args.marginal_points, 2, 1000000)
     rays = check_int("rays", args.rays, 1, 100000)
     scene = None
@@ -51,6 +60,7 @@ def _run(args) -> dict:
                 v = getattr(args, name)
                 if v is not None and not math.isfinite(v):
                     raise ParameterError(name, v, "a finite number")
+            # the default scene 'free' is g = a = psi = 0 (kappa = mass = 1)
             sol = PerturbativeSolution(g=args.g or 0.0, a=args.a or 0.0, psi=args.psi or 0.0)
     theta = np.linspace(0.0, np.pi, nth)
     x = np.linspace(-xmax, xmax, nx)
@@ -81,6 +91,9 @@ def _run(args) -> dict:
                             "q_neg_min": neg.q_neg_min, "negative_mass": neg_mass,
                             "note": "q_neg: radius where f first turns negative along phi (null: never)"},
     }
+    check_finite_result("the moments or marginals", [result["moments"], result["summary_moments"],
+                        marg["y"], marg["z"]], "g", sol.g,
+                        f"inputs for which the perturbative solution is finite (a = {sol.a:g})")
     if physical:
         k, m = sol.kappa, sol.mass
         result["physical"] = {
@@ -118,4 +131,4 @@ def _text(res: dict) -> str:
 
 COMMAND = Command("analytic", "the paper's perturbative solution (App. D-F): rotated moments "
                   "(closed form and quadrature), marginals, negative region", _add, _run, _text,
-                  scene_class=TracerScene)
+                  scene_class=TracerScene, default_scene="free")

@@ -78,6 +78,9 @@ def _run_bench(args):
         from pathlib import Path
 
         png = str(Path(args.out) / "fem_bench.png") if args.out else "fem_bench.png"
+    from kramers.common import check_output_file
+
+    check_output_file("png", png)
     return bench.run(png=png, quick=args.quick)
 
 
@@ -86,4 +89,4 @@ def _text_bench(r):
 
 
 BENCH = Command("bench", "speed against error of the finite-element methods, with the naive "
-                "baseline in the same run", _add_bench, _run_bench, _text_bench)
+                "baseline in the same run", _add_bench, _run_bench, _text_bench, out_files=("png",))

@@ -155,11 +155,13 @@ class PerturbativeSolution(DensityObservables):
     units = UNITS
 
     def __post_init__(self):
-        object.__setattr__(self, "g", check_real("g", self.g))
-        object.__setattr__(self, "a", check_real("a", self.a))
+        from kramers.scene import A_MAX, G_MAX
+
+        object.__setattr__(self, "g", check_real("g", self.g, -G_MAX, G_MAX))
+        object.__setattr__(self, "a", check_real("a", self.a, -A_MAX, A_MAX))
         object.__setattr__(self, "psi", check_real("psi", self.psi, -2 * math.pi, 2 * math.pi))
-        object.__setattr__(self, "kappa", check_real("kappa", self.kappa, 0.0, lo_open=True))
-        object.__setattr__(self, "mass", check_real("mass", self.mass, 0.0, lo_open=True))
+        object.__setattr__(self, "kappa", check_real("kappa", self.kappa, 1e-6, 1e6))
+        object.__setattr__(self, "mass", check_real("mass", self.mass, 1e-6, 1e6))
 
     # ---- construction ---------------------------------------------------------------------
     @classmethod

@@ -37,6 +37,12 @@ __all__ = [
     "check_real",
     "check_int",
     "check_choice",
+    "check_seed",
+    "check_output_dir",
+    "check_output_file",
+    "check_finite_result",
+    "NumericalError",
+    "SEED_MAX",
     "param",
     "Scene",
     "atomic_write_text",
@@ -67,14 +73,18 @@ class ParameterError(ValueError):
         super().__init__(msg)
 
 
+def _num(v) -> str:
+    return str(v) if isinstance(v, int) else f"{v:g}"
+
+
 def _range_text(lo, hi, lo_open, hi_open) -> str:
     if lo is None and hi is None:
         return "any finite number"
     if hi is None:
-        return f"{'>' if lo_open else '>='} {lo:g}"
+        return f"{'>' if lo_open else '>='} {_num(lo)}"
     if lo is None:
-        return f"{'<' if hi_open else '<='} {hi:g}"
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        return f"{'<' if hi_open else '<='} {_num(hi)}"
+    return f"{'(' if lo_open else '['}{_num(lo)}, {_num(hi)}{')' if hi_open else ']'}"
 
 
 def check_real(name: str, value: Any, lo: float | None = None, hi: float | None = None,
@@ -108,6 +118,120 @@ def check_int(name: str, value: Any, lo: int | None = None, hi: int | None = Non
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         raise ParameterError(name, value, valid)
     return v
+
+
+#: Seeds of every command: [0, 2^32 - 1] (what every random generator here and in LAMMPS can
+#: take without folding the value).
+SEED_MAX = 2**32 - 1
+
+
+def check_seed(name: str, value: Any) -> int:
+    """A random seed: an integer in [0, SEED_MAX]."""
+    return check_int(name, value, 0, SEED_MAX)
+
+
+class NumericalError(ParameterError):
+    """A result came out non-finite (overflow, a diverging solve): the inputs named are outside
+    what the numerics can represent. Exit status 2, like any bad input."""
+
+
+def check_finite_result(what: str, values: Any, name: str, value: Any, valid: str) -> None:
+    """Raise :class:`NumericalError` blaming parameter ``name`` unless every number in ``values``
+    (a number, an array, or nested dicts/lists of them) is finite; ``what`` names the result."""
+    import numpy as np
+
+    def bad(v) -> bool:
+        if isinstance(v, Mapping):
+            return any(bad(x) for x in v.values())
+        if isinstance(v, (list, tuple)):
+            return any(bad(x) for x in v)
+        if isinstance(v, np.ndarray):
+            return v.dtype.kind in "fc" and not bool(np.all(np.isfinite(v)))
+        if isinstance(v, (bool, np.bool_)) or v is None or isinstance(v, str):
+            return False
+        if isinstance(v, (int, float, np.integer, np.floating)):
+            return not math.isfinite(float(v))
+        return False
+
+    if bad(values):
+        raise NumericalError(name, value, valid, f"{what} is not finite")
+
+
+def _first_existing(p: Path) -> Path:
+    q = p
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def _probe_writable(d: Path, name: str, value: Any, valid: str) -> None:
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".write-test.", dir=d)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise ParameterError(name, str(value), valid, f"cannot write in {d}: "
+                             f"{e.strerror or e}") from None
+
+
+#: folders made by check_output_dir/check_output_file in this process, newest last; the command
+#: line removes those still empty when the command fails
+_CREATED_DIRS: list[Path] = []
+
+
+def _make_dir(d: Path, name: str, value: Any, valid: str) -> None:
+    base = _first_existing(d)
+    if not base.is_dir():
+        raise ParameterError(name, str(value), valid, f"{base} is a file, not a folder")
+    missing = []
+    q = d
+    while q != base:
+        missing.append(q)
+        q = q.parent
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ParameterError(name, str(value), valid, f"cannot create {d}: "
+                             f"{e.strerror or e}") from None
+    _CREATED_DIRS.extend(reversed(missing))
+    _probe_writable(d, name, value, valid)
+
+
+def check_output_dir(name: str, path: str | os.PathLike) -> Path:
+    """Make sure ``path`` is (or can be made) a writable folder; create it. Raise otherwise."""
+    valid = "a writable folder (existing, or one that can be created)"
+    if isinstance(path, str) and not path.strip():
+        raise ParameterError(name, path, valid, "empty path")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ParameterError(name, str(path), valid, "an existing file, not a folder")
+    _make_dir(p, name, path, valid)
+    return p
+
+
+def check_output_file(name: str, path: str | os.PathLike) -> Path:
+    """Make sure a file can be written at ``path`` (its folder is created). Raise otherwise."""
+    valid = "a file path in a writable folder"
+    if isinstance(path, str) and not path.strip():
+        raise ParameterError(name, path, valid, "empty path")
+    p = Path(path)
+    if p.is_dir():
+        raise ParameterError(name, str(path), valid, "an existing folder, not a file")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ParameterError(name, str(path), valid, "an existing file that cannot be written")
+    _make_dir(p.parent if str(p.parent) else Path("."), name, path, valid)
+    return p
+
+
+def _remove_created_dirs() -> None:
+    """Remove the folders the output checks made that are still empty (a refused command
+    leaves nothing behind)."""
+    while _CREATED_DIRS:
+        d = _CREATED_DIRS.pop()
+        try:
+            d.rmdir()
+        except OSError:
+            pass
 
 
 def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
@@ -216,8 +340,18 @@ class Scene:
         except FileNotFoundError:
             raise ParameterError("scene", str(path), "a preset name or an existing TOML file: "
                                  + ", ".join(cls.PRESETS)) from None
+        except IsADirectoryError:
+            raise ParameterError("scene", str(path), "a preset name or a TOML file",
+                                 "a folder, not a file") from None
+        except OSError as e:
+            raise ParameterError("scene", str(path), "a readable TOML file",
+                                 f"cannot read it: {e.strerror or e}") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-            raise ParameterError("scene", str(path), "a TOML file", f"not valid TOML: {e}") from None
+            detail = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ParameterError("scene", str(path), "a TOML file", f"not valid TOML: {detail}") from None
+        if not data:  # an empty file is almost always a mistake, not "all defaults"
+            raise ParameterError("scene", str(path), "a TOML file with at least one key (write "
+                                 f"kind = \"{cls.KIND}\" for all defaults)", "the file is empty")
         return cls.from_dict(data, source=str(path))
 
     @classmethod
@@ -468,6 +602,9 @@ class Command:
     text: Callable[[dict], str] | None = None
     scene_class: type | None = None  # adds --scene and --set when given
     saves: bool = True  # adds --out
+    default_scene: str | None = None  # the preset used without --scene (None: the first)
+    out_files: tuple[str, ...] = ()  # argument names of output files, checked before run
+    out_dirs: tuple[str, ...] = ()  # argument names of output folders (besides --out)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -475,17 +612,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def add_scene_arguments(p: argparse.ArgumentParser, scene_class: type) -> None:
+def add_scene_arguments(p: argparse.ArgumentParser, scene_class: type,
+                        default: str | None = None) -> None:
     names = ", ".join(scene_class.PRESETS) or "none"
+    default = default or next(iter(scene_class.PRESETS), None)
+    p.set_defaults(_default_scene=default)
     p.add_argument("--scene", metavar="FILE|PRESET", default=None,
-                   help=f"a TOML file or a preset ({names}); default: the first preset")
+                   help=f"a TOML file or a preset ({names}); default: {default}")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                    help="override a scene field (repeatable); see the 'presets' command")
 
 
 def scene_from_args(args: argparse.Namespace, scene_class: type, **direct) -> Any:
     """The scene from ``--scene`` and ``--set``, then the command's own flags (not None)."""
-    scene = scene_class.load(getattr(args, "scene", None))
+    spec = getattr(args, "scene", None)
+    scene = scene_class.load(spec if spec is not None else getattr(args, "_default_scene", None))
     if getattr(args, "set", None):
         scene = scene.with_overrides(args.set)
     direct = {k: v for k, v in direct.items() if v is not None}
@@ -517,7 +658,7 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
     for c in commands:
         sp = sub.add_parser(c.name, help=c.help, description=c.help)
         if c.scene_class is not None:
-            add_scene_arguments(sp, c.scene_class)
+            add_scene_arguments(sp, c.scene_class, c.default_scene)
         if c.saves:
             sp.add_argument("--out", metavar="DIR", default=None,
                             help="folder for result.json and other files (written atomically)")
@@ -532,21 +673,34 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
     cmd = by_name[args.command]
     _QUIET = bool(args.json)
     t0 = time.perf_counter()
+    _CREATED_DIRS.clear()
     try:
         if args.json:  # keep stdout clean: anything printed by libraries goes to stderr
             real_stdout, sys.stdout = sys.stdout, sys.stderr
         try:
+            check_outputs(args, cmd)  # before any work: a bad path must not cost a run
             result = dict(cmd.run(args))
         finally:
             if args.json:
                 sys.stdout = real_stdout
     except ParameterError as e:
+        _remove_created_dirs()
         print(f"{prog} {cmd.name}: error: {e}", file=sys.stderr)
         return 2
+    except (OverflowError, ZeroDivisionError, FloatingPointError, MemoryError) as e:
+        # a safety net, not a contract: inputs should be refused before they overflow
+        _remove_created_dirs()
+        print(f"{prog} {cmd.name}: numerical failure: {type(e).__name__}: "
+              f"{str(e).splitlines()[0] if str(e) else ''} (exit 3: please report the command)",
+              file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print(f"{prog} {cmd.name}: interrupted; files already written are complete",
               file=sys.stderr)
         return 130
+    _CREATED_DIRS.clear()
+    status = int(result.pop("exit_status", 0) or 0)
+    failure = result.pop("failure", None)
     timings = dict(result.pop("timings", {}) or {})
     timings.setdefault("total_seconds", time.perf_counter() - t0)
     meta = result_metadata(result.pop("scene", None), result.pop("seed", None), timings,
@@ -561,7 +715,24 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
     else:
         shown = {k: v for k, v in result.items() if k != "meta"}
         print(cmd.text(result) if cmd.text else _text(to_jsonable(shown)))
-    return 0
+    if status:
+        print(f"{prog} {cmd.name}: error: {failure or 'failed'}", file=sys.stderr)
+    return status
+
+
+def check_outputs(args: argparse.Namespace, cmd: Command) -> None:
+    """Check ``--out`` and the command's other output paths; create the folders."""
+    out = getattr(args, "out", None)
+    if cmd.saves and out is not None:
+        check_output_dir("out", out)
+    for name in cmd.out_dirs:
+        v = getattr(args, name, None)
+        if v is not None:
+            check_output_dir(name.replace("_", "-"), v)
+    for name in cmd.out_files:
+        v = getattr(args, name, None)
+        if v is not None:
+            check_output_file(name.replace("_", "-"), v)
 
 
 def presets_command(*scene_classes: type) -> Command:
@@ -609,4 +780,5 @@ def scene_command(scene_class: type) -> Command:
         return {"toml": s.to_toml(), "scene": s}
 
     return Command("scene", "resolve a scene (preset or TOML plus overrides) and print it as TOML",
-                   add, run, text=lambda r: r["toml"], scene_class=scene_class, saves=False)
+                   add, run, text=lambda r: r["toml"], scene_class=scene_class, saves=False,
+                   out_files=("write",))

@@ -56,7 +56,7 @@ from skfem import (
 )
 
 from kramers import forms
-from kramers.common import ParameterError, check_choice, check_int, check_real
+from kramers.common import ParameterError, check_choice, check_finite_result, check_int, check_real
 
 __all__ = [
     "FEMSolution",
@@ -483,8 +483,8 @@ def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear
     try:
         sols = _sparse_solve(As, B)
     except RuntimeError as e:  # exactly singular
-        raise ParameterError("mesh", f"{N} dofs", "a mesh that resolves the problem",
-                             f"singular system: {e}") from None
+        raise ParameterError("g", g, f"a shear that the finite-element mesh resolves at nu = {nu:g} "
+                             "(raise nu or lower |g|)", f"singular system with {N} dofs: {e}") from None
     uh = np.empty(N)
     uh[keep] = sols[:, 0] * d
     uh[i0] = 1.0
@@ -616,11 +616,13 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     the estimate is below tol (up to ``max_dofs``).
     """
     t_start = time.perf_counter()
+    from kramers.scene import A_MAX, NU_MAX
+
     g = check_real("g", g)
-    nu = check_real("nu", nu, 0.0)
-    a = check_real("a", a)
-    shear_source = check_real("shear_source", shear_source)
-    tol = check_real("tol", tol, 0.0, 0.1, lo_open=True)
+    nu = check_real("nu", nu, 0.0, NU_MAX)
+    a = check_real("a", a, -A_MAX, A_MAX)
+    shear_source = check_real("shear_source", shear_source, -A_MAX, A_MAX)
+    tol = check_real("tol", tol, 1e-13, 0.1)
     order = check_int("order", order, 1, 4)
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
     mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
@@ -651,13 +653,23 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
             R = Rx * math.sqrt(lam_max)
         else:
             R = choose_radius(g, nu, tol / 10)
+        if R > 2000.0:  # the range of an explicit radius: beyond it no mesh resolves q = 0 too
+            raise ParameterError("nu", nu, f"a drag whose Gaussian tail fits a radius <= 2000 at "
+                                 f"g = {g:g} (raise nu or lower |g|)",
+                                 f"the tail needs R = {R:.3g}; Ornstein-Uhlenbeck variance "
+                                 f"{lam_max if domain == 'ellipse' else R * R:.3g}")
     else:
         R = check_real("radius", radius, 1.0, 2000.0)
         if domain == "ellipse":
             Rx = R / math.sqrt(lam_max)
+    explicit_h = h_max is not None
     if h_max is None:
         h_max = _default_h(g, nu, order, tol)
-    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    h_max = check_real("h_max", h_max, h_min, R, lo_open=True)
+    if explicit_h and (R / h_max) ** 2 * order**2 * math.pi > 10 * max_dofs:  # ~ uniform-mesh dofs
+        raise ParameterError("h_max", h_max, f">= {R * order * math.sqrt(math.pi / (10 * max_dofs)):.3g}"
+                             f" at radius {R:.3g} and order {order}",
+                             f"about {(R / h_max) ** 2 * order**2 * math.pi:.2g} dofs; max_dofs = {max_dofs}")
     if h_max > R / 2 and domain == "disk":
         raise ParameterError("h_max", h_max, f"<= radius/2 = {R / 2:g}",
                              "mesh too coarse to mean anything")
@@ -777,6 +789,9 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
         sol.converged = False
         sol.message = "; ".join(msgs)
         warnings.warn("kramers.fem.solve: " + sol.message, RuntimeWarning, stacklevel=2)
+    check_finite_result("the mass or the moments", [sol.mass, sol.summary_moments(), fmin, fmax],
+                        "g" if a == 0 else "a", g if a == 0 else a,
+                        f"inputs with a finite solution (g = {g:g}, nu = {nu:g}, a = {a:g})")
     return sol
 
 

@@ -22,19 +22,39 @@ from dataclasses import dataclass
 
 from kramers.common import ParameterError, Scene, check_real, param
 
-__all__ = ["TracerScene", "TracerParams", "kappa_from_temperature", "temperature_from_kappa"]
+__all__ = ["TracerScene", "TracerParams", "kappa_from_temperature", "temperature_from_kappa",
+           "G_MAX", "A_MAX", "NU_MAX"]
+
+#: Ranges of the dimensionless parameters: far beyond every physical case (the paper's
+#: interface point has g ~ 0.3, a ~ 0.006), and small enough that powers of them stay finite.
+G_MAX = 1e4
+A_MAX = 1e4
+NU_MAX = 1e4
 
 
 def kappa_from_temperature(temperature: float, mass: float = 1.0) -> float:
     """kappa = sqrt(3 / (m T)): the fluctuation-dissipation relation D = mu F0 sqrt(m T/(d+1))
     of the paper with d = 2, i.e. T = <p_y^2>/m = <p_z^2>/m of exp(-kappa |p|)."""
     t = check_real("temperature", temperature, 0.0, lo_open=True)
-    m = check_real("mass", mass, 0.0, lo_open=True)
-    return math.sqrt(3.0 / (m * t))
+    m = check_real("mass", mass, 1e-6, 1e6)
+    k = math.sqrt(3.0 / (m * t)) if m * t > 0 else math.inf
+    if not 1e-6 <= k <= 1e6:  # the range of TracerScene.kappa
+        raise ParameterError("temperature", temperature, f"[{3e-12 / m:.3g}, {3e12 / m:.3g}] at "
+                             f"mass {m:g}", "kappa = sqrt(3/(m T)) must be in [1e-6, 1e6]")
+    return k
 
 
 def temperature_from_kappa(kappa: float, mass: float = 1.0) -> float:
     return 3.0 / (mass * kappa**2)
+
+
+def _number(name, v):
+    if isinstance(v, str):
+        try:
+            return float(v)
+        except ValueError:
+            raise ParameterError(name, v, "a number", "wrong type") from None
+    return v
 
 
 @dataclass(frozen=True)
@@ -53,9 +73,9 @@ class TracerParams:
     time_unit: float = 1.0
 
     def __post_init__(self):
-        check_real("g", self.g)
-        check_real("a", self.a)
-        check_real("nu", self.nu, 0.0)
+        check_real("g", self.g, -G_MAX, G_MAX)
+        check_real("a", self.a, -A_MAX, A_MAX)
+        check_real("nu", self.nu, 0.0, NU_MAX)
         check_real("psi", self.psi, -2 * math.pi, 2 * math.pi)
         check_real("momentum_unit", self.momentum_unit, 0.0, lo_open=True)
         check_real("time_unit", self.time_unit, 0.0, lo_open=True)
@@ -94,15 +114,31 @@ class TracerScene(Scene):
         "free": ("no shear, no gradient: f = kappa^2 exp(-kappa p) / (2 pi) exactly", {}),
     }
 
-    kappa: float = param(1.0, lo=0.0, lo_open=True, doc="mu F0 / D", unit="1/momentum")
-    diffusion: float = param(1.0, lo=0.0, lo_open=True, doc="momentum diffusion D",
+    kappa: float = param(1.0, lo=1e-6, hi=1e6, doc="mu F0 / D", unit="1/momentum")
+    diffusion: float = param(1.0, lo=1e-6, hi=1e6, doc="momentum diffusion D",
                              unit="momentum^2/time")
-    shear_rate: float = param(0.0, doc="gamma-dot (negative: mirror image)", unit="1/time")
-    eps: float = param(0.0, lo=0.0, doc="interface steepness sigma/lambda")
-    gradient: float = param(0.0, doc="gradient coefficient A of Eq. (def_A)", unit="kappa^4")
+    shear_rate: float = param(0.0, lo=-1e6, hi=1e6, doc="gamma-dot (negative: mirror image)",
+                              unit="1/time")
+    eps: float = param(0.0, lo=0.0, hi=1e3, doc="interface steepness sigma/lambda")
+    gradient: float = param(0.0, lo=-1e6, hi=1e6, doc="gradient coefficient A of Eq. (def_A)",
+                            unit="kappa^4")
     psi: float = param(0.0, lo=-2 * math.pi, hi=2 * math.pi, doc="node angle psi", unit="rad")
-    mass: float = param(1.0, lo=0.0, lo_open=True, doc="tracer mass m", unit="mass")
-    viscous_drag: float = param(0.0, lo=0.0, doc="gamma_v, not in the paper", unit="1/time")
+    mass: float = param(1.0, lo=1e-6, hi=1e6, doc="tracer mass m", unit="mass")
+    viscous_drag: float = param(0.0, lo=0.0, hi=1e6, doc="gamma_v, not in the paper", unit="1/time")
+
+    def _check(self):
+        # the dimensionless numbers must be in their ranges too; blame the physical field
+        k2d = self.diffusion * self.kappa**2
+        k4 = self.kappa**4 / self.eps if self.eps > 0 else math.inf
+        for name, unit, lim, field_, by in (
+                ("g", k2d, G_MAX, "shear_rate", "diffusion kappa^2"),
+                ("a", k4, A_MAX, "gradient", "kappa^4 / eps"),
+                ("nu", k2d, NU_MAX, "viscous_drag", "diffusion kappa^2")):
+            value = getattr(self, field_)
+            if not abs(value) <= lim * unit:
+                raise ParameterError(field_, value, f"|{field_}| <= {lim:g} {by} = "
+                                     f"{lim * unit:.4g} at this scene",
+                                     f"the dimensionless |{name}| <= {lim:g}, docs/units.md")
 
     @classmethod
     def _translate(cls, d):
@@ -110,19 +146,16 @@ class TracerScene(Scene):
         if "temperature" in d:
             if "kappa" in d:
                 raise ParameterError("temperature", d["temperature"], "either kappa or temperature")
-            t = d.pop("temperature")
-            t = float(t) if isinstance(t, str) else t
-            m = d.get("mass", 1.0)
-            d["kappa"] = kappa_from_temperature(t, float(m) if isinstance(m, str) else m)
+            t = _number("temperature", d.pop("temperature"))
+            d["kappa"] = kappa_from_temperature(t, _number("mass", d.get("mass", 1.0)))
         if "friction_force" in d:
             if "kappa" in d:
                 raise ParameterError("friction_force", d["friction_force"],
                                      "either kappa or friction_force")
-            f = d.pop("friction_force")
-            f = check_real("friction_force", float(f) if isinstance(f, str) else f, 0.0,
-                           lo_open=True)
-            dd = d.get("diffusion", 1.0)
-            d["kappa"] = f / (float(dd) if isinstance(dd, str) else dd)
+            f = check_real("friction_force", _number("friction_force", d.pop("friction_force")),
+                           0.0, 1e12, lo_open=True)
+            dd = check_real("diffusion", _number("diffusion", d.get("diffusion", 1.0)), 1e-6, 1e6)
+            d["kappa"] = f / dd
         return d
 
     @property

@@ -6,18 +6,19 @@ import argparse
 import sys
 import warnings
 
-from kramers.common import Command, atomic_savez, check_real, scene_from_args
-from kramers.scene import TracerParams, TracerScene
+from kramers.common import Command, atomic_savez, check_finite_result, check_real, scene_from_args
+from kramers.scene import G_MAX, NU_MAX, TracerParams, TracerScene
 
 __all__ = ["RUN_COMMAND", "SPATIAL_COMMAND"]
 
 
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--g", type=float, default=None,
-                   help="dimensionless shear g = gamma-dot/(D kappa^2) (default: the scene's, or 0)")
+                   help="dimensionless shear g = gamma-dot/(D kappa^2) (default: the scene's; the default "
+                        "scene 'free' has g = 0)")
     p.add_argument("--nu", type=float, default=None,
                    help="dimensionless viscous drag nu = gamma_v/(D kappa^2) (default: the "
-                        "scene's, or 0)")
+                        "scene's, 0 in 'free')")
     p.add_argument("--dt", type=float, default=0.1, help="step dtau (dimensionless), default 0.1")
     p.add_argument("--tracers", type=int, default=10000, help="number of tracers (default 1e4)")
     p.add_argument("--steps", type=int, default=1000,
@@ -37,17 +38,13 @@ def _add(p: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> dict:
     from langevin.ensemble import Save, integrate
 
-    scene = None
-    if args.scene is None and not args.set:
-        params = TracerParams(g=0.0, nu=0.0)
-    else:
-        scene = scene_from_args(args, TracerScene)
-        params = scene.dimensionless()
+    scene = scene_from_args(args, TracerScene)  # default: the preset 'free' (g = nu = a = 0)
+    params = scene.dimensionless()
     changes = {}
     if args.g is not None:
-        changes["g"] = check_real("g", args.g)
+        changes["g"] = check_real("g", args.g, -G_MAX, G_MAX)
     if args.nu is not None:
-        changes["nu"] = check_real("nu", args.nu, 0.0)
+        changes["nu"] = check_real("nu", args.nu, 0.0, NU_MAX)
     if changes:
         d = {k: getattr(params, k) for k in ("g", "a", "nu", "psi", "momentum_unit", "time_unit")}
         d.update(changes)
@@ -58,9 +55,11 @@ def _run(args: argparse.Namespace) -> dict:
         res = integrate(params, args.scheme, tracers=args.tracers, steps=args.steps, dt=args.dt,
                         seed=args.seed, burn_in=args.burn_in, init=args.init,
                         save=Save(bins=args.bins, q_max=args.q_max), warn=False)
+    out = res.summary()
+    check_finite_result("moments", out["moments"], "dt", args.dt,
+                        f"a smaller step for scheme {args.scheme} at g = {params.g:g}, nu = {params.nu:g}")
     for w in res.warnings:
         print(f"langevin run: warning: {w}", file=sys.stderr)
-    out = res.summary()
     out["params"] = {"g": params.g, "nu": params.nu, "a": params.a}
     if getattr(args, "out", None):
         from pathlib import Path
@@ -68,8 +67,7 @@ def _run(args: argparse.Namespace) -> dict:
         path = atomic_savez(Path(args.out) / "histograms.npz", **res.histogram_arrays())
         out["histogram_file"] = str(path)
     out["seed"] = args.seed
-    if scene is not None:
-        out["scene"] = scene
+    out["scene"] = scene
     out["timings"] = {"kernel_seconds": res.seconds}
     return out
 
@@ -93,7 +91,7 @@ def _text(res: dict) -> str:
 
 
 RUN_COMMAND = Command("run", "integrate a tracer ensemble and print moments with standard errors",
-                      _add, _run, _text, scene_class=TracerScene)
+                      _add, _run, _text, scene_class=TracerScene, default_scene="free")
 
 
 def _add_spatial(p: argparse.ArgumentParser) -> None:
@@ -113,6 +111,7 @@ def _run_spatial(args: argparse.Namespace) -> dict:
     for w in res.warnings:
         print(f"langevin spatial: warning: {w}", file=sys.stderr)
     out = res.summary()
+    check_finite_result("moments", out.get("moments", {}), "dt", args.dt, "a smaller step")
     out["z_bin_centers"] = res.z_bin_centers
     out["z_bin_counts"] = res.z_bin_counts
     out.update(seed=args.seed, scene=scene, timings={"kernel_seconds": res.seconds})

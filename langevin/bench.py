@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import Command, atomic_write_bytes
+from kramers.common import Command, atomic_write_bytes, check_output_file, check_seed
 
 __all__ = ["run_bench", "BENCH_COMMAND"]
 
@@ -209,6 +209,8 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> dict:
     png = args.png or str(Path(args.out or ".") / "langevin_bench.png")
+    check_output_file("png", png)
+    check_seed("seed", args.seed)
     res = run_bench(quick=args.quick, png=png, seed=args.seed)
     res["seed"] = args.seed
     res["timings"] = {"bench_seconds": res["seconds"]}
@@ -216,4 +218,4 @@ def _run(args: argparse.Namespace) -> dict:
 
 
 BENCH_COMMAND = Command("bench", "speed against error of the schemes (table and PNG)", _add, _run,
-                        _text)
+                        _text, out_files=("png",))

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_int, check_real
+from kramers.common import ParameterError, check_choice, check_int, check_real, check_seed
 from kramers.scene import TracerParams, TracerScene
 from langevin import _kernels
 from langevin._kernels import seed_streams
@@ -76,7 +76,7 @@ class Save:
         if self.batches % 2:
             raise ParameterError("batches", self.batches, "an even integer >= 2")
         if self.q_max is not None:
-            check_real("q_max", self.q_max, 0.0, lo_open=True)
+            check_real("q_max", self.q_max, 0.0, 1e4, lo_open=True)
 
 
 @dataclass
@@ -152,14 +152,18 @@ def model_params(scene_or_params: Any) -> TracerParams:
                          "a TracerScene, TracerParams, a dict of g/nu, or a SpatialTracerScene")
 
 
-def large_step_warning(dt: float) -> str | None:
-    """The friction kick dtau against the noise kick sqrt(2 dtau) (ratio sqrt(dtau/2))."""
-    ratio = math.sqrt(dt / 2.0)
+def large_step_warning(dt: float, nu: float = 0.0) -> str | None:
+    """The friction kick dtau against the noise kick of one step: sqrt(2 dtau), or with drag
+    the Ornstein-Uhlenbeck spread sqrt((1 - exp(-2 nu dtau)) / nu) (ratio sqrt(dtau/2) at nu = 0)."""
+    noise = math.sqrt(-math.expm1(-2.0 * nu * dt) / nu) if nu > 0 else math.sqrt(2.0 * dt)
+    ratio = dt / noise
     if ratio > 0.5:
+        limit = 0.5 if nu * 0.5 < 1 else 0.5 / math.sqrt(nu)  # ratio 0.5 (approximately)
         return (f"dt = {dt:g} is large for the Coulomb friction: the friction kick dtau = {dt:g} "
-                f"exceeds half the noise kick sqrt(2 dtau) = {math.sqrt(2 * dt):.3g} (ratio "
-                f"{ratio:.2f} > 0.5, i.e. dtau > 0.5); the jump of the drift at q = 0 is resolved "
-                "poorly and the bias grows quickly (docs/langevin.md); use dtau <= 0.5")
+                f"exceeds half the noise kick {noise:.3g} (ratio {ratio:.2f} > 0.5"
+                + (f" at nu = {nu:g}" if nu > 0 else ", i.e. dtau > 0.5") + "); the jump of the drift "
+                "at q = 0 is resolved poorly and the bias grows quickly (docs/langevin.md); use "
+                f"dtau <= {limit:.2g}")
     return None
 
 
@@ -175,6 +179,29 @@ def _n_batches(steps: int, wanted: int) -> int:
 def _chunk_bounds(n: int, chunks: int) -> np.ndarray:
     c = min(chunks, n)
     return np.round(np.linspace(0, n, c + 1)).astype(np.int64)
+
+
+#: Ranges of the ensemble's sizes: beyond them the memory (tracers) or the time (steps) needed
+#: is out of reach, and the arithmetic of step counts leaves int64.
+TRACERS_MAX = 10**7
+STEPS_MAX = 10**9
+TRACER_STEPS_MAX = 10**13  # about a day at 1.6e8 tracer-steps/s
+DT_MAX = 100.0
+
+
+def default_burn_in(dt: float) -> int:
+    """ceil(20 / dt) steps (20 time units), refused when that is more than STEPS_MAX."""
+    burn = math.ceil(20.0 / dt)
+    if burn > STEPS_MAX:
+        raise ParameterError("dt", dt, f">= {20.0 / STEPS_MAX:g} (or give burn_in)",
+                             f"the default burn-in ceil(20/dt) = {burn:.3g} steps")
+    return burn
+
+
+def check_work(tracers: int, steps: int) -> None:
+    if tracers * steps > TRACER_STEPS_MAX:
+        raise ParameterError("steps", steps, f"tracers x (burn_in + steps) <= {TRACER_STEPS_MAX:.0e}",
+                             f"{tracers} x {steps} = {tracers * steps:.3g} tracer-steps")
 
 
 def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: int = 10000,
@@ -198,16 +225,17 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     sch = get_scheme(scheme)
     p = model_params(scene_or_params)
     g, nu = p.g, p.nu
-    dt = check_real("dt", dt, 0.0, lo_open=True)
-    n = check_int("tracers", tracers, 1)
-    steps = check_int("steps", steps, 2)
-    seed = check_int("seed", seed, 0, 2**63 - 1)
+    dt = check_real("dt", dt, 0.0, DT_MAX, lo_open=True)
+    n = check_int("tracers", tracers, 1, TRACERS_MAX)
+    steps = check_int("steps", steps, 2, STEPS_MAX)
+    seed = check_seed("seed", seed)
     chunks = check_int("chunks", chunks, 1, 65536)
-    burn = math.ceil(20.0 / dt) if burn_in is None else check_int("burn_in", burn_in, 0)
+    burn = default_burn_in(dt) if burn_in is None else check_int("burn_in", burn_in, 0, STEPS_MAX)
+    check_work(n, burn + steps)
     save = save or Save()
     init = check_choice("init", init, ["exponential", "zero"])
     notes = []
-    w = large_step_warning(dt)
+    w = large_step_warning(dt, nu)
     if w:
         notes.append(w)
     steady = bool(nu > 0 or g == 0)

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import ParameterError, Scene, check_int, check_real, param
+from kramers.common import ParameterError, Scene, check_int, check_real, check_seed, param
 from langevin import _kernels
 from langevin._kernels import seed_streams
 from langevin.schemes import linear_flow
@@ -129,11 +129,14 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
     friction there is > 0, else from a Maxwellian of the dense-side temperature."""
     if not isinstance(scene, SpatialTracerScene):
         raise ParameterError("scene", type(scene).__name__, "a SpatialTracerScene")
-    dt = check_real("dt", dt, 0.0, lo_open=True)
-    n = check_int("tracers", tracers, 1)
-    steps = check_int("steps", steps, 1)
-    seed = check_int("seed", seed, 0, 2**63 - 1)
-    burn = 0 if burn_in is None else check_int("burn_in", burn_in, 0)
+    from langevin.ensemble import STEPS_MAX, TRACERS_MAX, check_work
+
+    dt = check_real("dt", dt, 0.0, 1e3, lo_open=True)
+    n = check_int("tracers", tracers, 1, TRACERS_MAX)
+    steps = check_int("steps", steps, 1, STEPS_MAX)
+    seed = check_seed("seed", seed)
+    burn = 0 if burn_in is None else check_int("burn_in", burn_in, 0, STEPS_MAX)
+    check_work(n, burn + steps)
     notes = []
     for f, d, side in ((scene.friction_force, scene.diffusion, "dense"),
                        (scene.friction_force_gas, scene.diffusion_gas, "gas")):

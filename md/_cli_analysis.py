@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kramers.common import Command, ParameterError, Timer
+from kramers.common import Command, ParameterError, Timer, check_int, check_real, check_seed
 
 __all__ = ["RESTITUTION", "FCC_ENERGY", "ANALYZE", "PATTERNS", "COMMANDS"]
 
@@ -68,7 +68,8 @@ def _plot_fig1(fig1, path):
 
 
 RESTITUTION = Command("restitution", "restitution coefficient e of a head-on two-body LJ + dashpot "
-                      "collision (paper Fig. 1)", _add_restitution, _run_restitution)
+                      "collision (paper Fig. 1)", _add_restitution, _run_restitution,
+                      out_files=("plot",))
 
 # --------------------------------------------------------------------------------------------
 # fcc-energy
@@ -118,6 +119,8 @@ def _add_analyze(p):
                    help="extended XYZ (.xyz), LAMMPS text dump (.dump/.lammpstrj), GSD, or an "
                         "engine final.npz")
     p.add_argument("--format", default=None, help="file format if the suffix does not say it")
+    p.add_argument("--drop-truncated", action="store_true",
+                   help="skip an incomplete last frame (a run still writing) instead of refusing")
     p.add_argument("--shear-rate", type=float, default=None,
                    help="gamma-dot* (LAMMPS dumps do not store it; XYZ comments do)")
     p.add_argument("--classify-every", type=int, default=1, metavar="K",
@@ -149,21 +152,35 @@ def _frames(args):
 
     path = Path(args.trajectory)
     if path.suffix == ".npz":
+        import zipfile
+        import zlib
+
         from md.frame import Frame
 
         try:
-            d = np.load(path)
-            fr = Frame(d["positions"], d["velocities"], float(d["box_length"]),
-                       float(d["shear_offset"]), float(d["shear_rate"]), float(d["time"]),
-                       int(d["step"]))
+            with np.load(path, allow_pickle=False) as d:
+                fr = Frame(d["positions"], d["velocities"], float(d["box_length"]),
+                           float(d["shear_offset"]), float(d["shear_rate"]), float(d["time"]),
+                           int(d["step"]))
         except FileNotFoundError:
             raise ParameterError("trajectory", str(path), "an existing file") from None
-        except (KeyError, ValueError, OSError) as e:
+        except IsADirectoryError:
+            raise ParameterError("trajectory", str(path), "an engine final.npz",
+                                 "a folder, not a file") from None
+        except ParameterError as e:
             raise ParameterError("trajectory", str(path), "an engine final.npz", str(e)) from None
+        except KeyError as e:
+            raise ParameterError("trajectory", str(path), "an engine final.npz",
+                                 f"no array {e}: a foreign npz") from None
+        except (ValueError, OSError, EOFError, TypeError, zipfile.BadZipFile, zlib.error) as e:
+            why = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ParameterError("trajectory", str(path), "an engine final.npz",
+                                 f"unreadable: {why}") from None
         return [fr]
     from md.io import read_trajectory
 
-    frames = read_trajectory(path, args.format, shear_rate=args.shear_rate)
+    frames = read_trajectory(path, args.format, shear_rate=args.shear_rate,
+                             drop_truncated=args.drop_truncated)
     if not frames:
         raise ParameterError("trajectory", str(path), "a file with at least one frame")
     if args.shear_rate is not None:
@@ -179,8 +196,17 @@ def _run_analyze(args):
 
     if not 0.0 <= args.skip < 1.0:
         raise ParameterError("skip", args.skip, "[0, 1)")
+    for v in args.slab:
+        check_real("slab", v, -1e4, 1e4)
     if not args.slab[1] > args.slab[0]:
         raise ParameterError("slab", list(args.slab), "LO < HI")
+    if args.shear_rate is not None:
+        check_real("shear-rate", args.shear_rate, -10.0, 10.0)  # MDScene's range (and mirror)
+    if not args.orders or any(o not in (2, 3, 4) for o in args.orders) \
+            or len(set(args.orders)) != len(args.orders):
+        raise ParameterError("orders", list(args.orders), "distinct moment orders out of 2 3 4")
+    check_int("classify-every", args.classify_every, 1, 10**9)
+    check_real("skip", args.skip, 0.0, 1.0, hi_open=True)
     with Timer() as t_read:
         frames = _frames(args)
     timings = {"read_seconds": t_read.seconds}
@@ -291,7 +317,7 @@ def _text_analyze(res):
 
 ANALYZE = Command("analyze", "classify the last frame of a trajectory (Fig. steady) and, with a "
                   "plate+gas interface, measure profiles, eps and fit the tracer model",
-                  _add_analyze, _run_analyze, _text_analyze)
+                  _add_analyze, _run_analyze, _text_analyze, out_files=("snapshot", "plot"))
 
 # --------------------------------------------------------------------------------------------
 # patterns: run Table I points and classify
@@ -325,6 +351,21 @@ def _run_patterns(args):
     from md.scene import TABLE1
 
     presets = args.presets or [f"table1-{k}" for k in TABLE1]
+    from md.scene import MDScene
+
+    for p in presets:  # every input is checked before the first point runs
+        MDScene.preset(p)
+    check_int("N", args.N, 2, 10**7)
+    check_real("time", args.time, 0.0, 1e6, lo_open=True)
+    check_real("equilibration", args.equilibration, 0.0, 1e6)
+    check_int("frames", args.frames, 1, 10000)
+    check_seed("seed", args.seed)
+    if args.dt is not None:
+        check_real("dt", args.dt, 0.0, 0.02, lo_open=True)
+    if args.skin is not None:
+        check_real("skin", args.skin, 0.0, 2.0, lo_open=True)
+    if args.hold is not None:
+        check_real("hold", args.hold, 0.0, 1e6, lo_open=True)
     rows, failed, first_error = [], [], None
     for p in presets:
         try:
@@ -360,7 +401,8 @@ def _text_patterns(res):
 
 
 PATTERNS = Command("patterns", "run Table I state points with the engine and classify the frames "
-                   "(snapshots as PNG)", _add_patterns, _run_patterns, _text_patterns)
+                   "(snapshots as PNG)", _add_patterns, _run_patterns, _text_patterns,
+                   out_dirs=("dir",))
 
 COMMANDS = [RESTITUTION, FCC_ENERGY, ANALYZE, PATTERNS]
 

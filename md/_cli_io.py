@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from kramers.common import Command, ParameterError, check_int, scene_from_args
+from kramers.common import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 from md.scene import MDScene
 
 __all__ = ["EXPORT_LAMMPS"]
@@ -37,7 +37,10 @@ def _run(args: argparse.Namespace) -> dict:
     if not args.out:
         raise ParameterError("out", None, "a folder for deck.in (--out DIR)")
     scene = scene_from_args(args, MDScene, N=args.N, steps=args.steps)
-    seed = check_int("seed", args.seed, lo=0)
+    seed = check_seed("seed", args.seed)
+    check_int("thermo-every", args.thermo_every, 1, 10**9)
+    check_int("dump-every", args.dump_every, 0, 10**9)
+    check_real("skin", args.skin, 0.0, 5.0, lo_open=True)
     frame = None
     source = "deck (create_atoms random + WCA equilibration in LAMMPS)"
     if args.from_file is not None:

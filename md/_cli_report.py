@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from kramers.common import Command, scene_from_args
+from kramers.common import Command, check_output_dir, check_seed, scene_from_args
 from md.report import report_scene, run_report
 from md.scene import MDScene
 
@@ -27,6 +27,8 @@ def _run(args):
     scene = scene.with_overrides({k: v for k, v in (("N", args.N), ("steps", args.steps))
                                   if v is not None})
     out = args.out or "report"
+    check_output_dir("out", out)
+    check_seed("seed", args.seed)
     summary = run_report(scene, seed=args.seed, out=out, quick=args.quick,
                          scene_name=args.scene or "interface",
                          show_progress=None if not args.json else False, start=args.start)

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
-from kramers.common import Command, ParameterError, check_int, scene_from_args
+from kramers.common import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 from md.scene import MDScene
 
 __all__ = ["RUN", "BENCH"]
@@ -36,12 +37,18 @@ def _run(args: argparse.Namespace) -> dict:
         raise ParameterError("out", None, "a folder for the run's files (--out DIR)")
     from md.engine import simulate
 
-    seed = check_int("seed", args.seed, 0)
+    seed = check_seed("seed", args.seed)
+    for name in ("thermo_every", "trajectory_every", "checkpoint_every"):
+        check_int(name.replace("_", "-"), getattr(args, name), 1 if name == "thermo_every" else 0,
+                  10**9)
     fmt = {"xyz": "xyz", "dump": "dump"}[args.trajectory_format]
-    return simulate(scene, seed, steps=scene.steps, out=args.out,
-                    trajectory_every=args.trajectory_every, thermo_every=args.thermo_every,
-                    checkpoint_every=args.checkpoint_every, progress=None,
-                    trajectory_format=fmt, threads=args.threads)
+    res = simulate(scene, seed, steps=scene.steps, out=args.out,
+                   trajectory_every=args.trajectory_every, thermo_every=args.thermo_every,
+                   checkpoint_every=args.checkpoint_every, progress=None,
+                   trajectory_format=fmt, threads=args.threads)
+    for w in res.get("warnings", []):
+        print(f"md run: warning: {w}", file=sys.stderr)
+    return res
 
 
 def _text_run(r: dict) -> str:
@@ -52,6 +59,7 @@ def _text_run(r: dict) -> str:
            f"energy_budget_residual {r['energy_budget_residual']:.3g}"]
     for k in ("temperature", "potential_energy_per_particle", "shear_stress"):
         out.append(f"{k:<30} {r[k]['mean']:.6g} +- {r[k]['sem']:.2g}")
+    out += [f"warning: {w}" for w in r.get("warnings", [])]
     out.append(f"final frame: {r.get('final_frame_path')}")
     out.append(f"checkpoint:  {r.get('checkpoint_path')}")
     return "\n".join(out)
@@ -81,13 +89,27 @@ def _bench(args: argparse.Namespace) -> dict:
     from md.bench import run_bench
 
     scene = scene_from_args(args, MDScene, N=args.N)
-    sizes = [check_int("sizes", int(s), 2) for s in str(args.sizes).split(",") if s.strip()]
-    skins = [float(s) for s in str(args.skins).split(",") if s.strip()]
+    sizes = [check_int("sizes", _number("sizes", s, int), 2, 10**7)
+             for s in str(args.sizes).split(",") if s.strip()]
+    skins = [check_real("skins", _number("skins", s, float), 0.0, 2.0, lo_open=True)
+             for s in str(args.skins).split(",") if s.strip()]
+    check_real("equilibration-time", args.equilibration_time, 0.0, 1e6)
+    check_seed("seed", args.seed)
+    check_int("steps", args.steps, 1, 10**9)
+    check_int("size-steps", args.size_steps, 1, 10**9)
     return run_bench(scene, steps=check_int("steps", args.steps, 1), sizes=sizes,
                      size_steps=check_int("size-steps", args.size_steps, 1),
                      equilibration_time=args.equilibration_time, skins=skins,
                      lammps=not args.no_lammps, seed=args.seed, out=args.out,
                      repeats=check_int("repeats", args.repeats, 1, 100))
+
+
+def _number(name, text, kind):
+    try:
+        return kind(text.strip())
+    except ValueError:
+        what = "integers" if kind is int else "numbers"
+        raise ParameterError(name, text, f"comma-separated {what}") from None
 
 
 BENCH = Command("bench", "our MD against LAMMPS on the interface scene, and time per step "

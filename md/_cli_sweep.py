@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from kramers.common import Command, ParameterError, check_int, scene_from_args
+from kramers.common import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 from md.scene import MDScene
 from md.sweep import TASKS, SweepGrid, check_checkpoint_every, parse_axis, run_sweep
 
@@ -52,7 +53,10 @@ def _run(args: argparse.Namespace) -> dict:
         raise ParameterError("out", None, "a folder for the sweep's results (--out DIR)")
     base = scene_from_args(args, MDScene, N=args.N, steps=args.steps)
     seeds = check_int("seeds", args.seeds, 1, 10**6)
-    first = check_int("first-seed", args.first_seed, 0)
+    first = check_seed("first-seed", args.first_seed)
+    check_seed("first-seed + seeds - 1", first + seeds - 1)
+    check_int("workers", args.workers, 1, 1024)
+    check_real("connect-timeout", args.connect_timeout, 0.0, 86400.0, lo_open=True)
     grid = SweepGrid(
         densities=parse_axis("density", args.density if args.density is not None else base.density,
                              log_range=False, lo=0.0, hi=1.2, lo_open=True),
@@ -61,6 +65,9 @@ def _run(args: argparse.Namespace) -> dict:
         dissipations=parse_axis("dissipation", args.dissipation if args.dissipation is not None
                                 else base.dissipation, hi=100.0),
         seeds=tuple(range(first, first + seeds)), base=base)
+    total = len(grid.densities) * len(grid.shear_rates) * len(grid.dissipations) * seeds
+    if total > 10**6:
+        raise ParameterError("seeds", seeds, "a grid of at most 10^6 runs", f"{total} runs")
     if args.export_lammps:
         from md.sweep import export_lammps
 
@@ -88,6 +95,15 @@ def _run(args: argparse.Namespace) -> dict:
     res["scene"] = base
     res["seeds"] = list(grid.seeds)
     res["task"] = task
+    for e in res["runs"]:
+        for w in e.get("warnings", []):
+            print(f"md sweep: warning: {e['path']}: {w}", file=sys.stderr)
+    c = res["counts"]
+    if c["failed"]:  # the records and the figure are written; the exit status says it failed
+        first = next(e for e in res["runs"] if e["status"] == "failed")
+        res["exit_status"] = 2
+        res["failure"] = (f"{c['failed']} of {c['total']} runs failed (first: {first['path']}: "
+                          f"{first['message']})")
     return res
 
 

@@ -637,6 +637,9 @@ def summarize(sim: Simulation, thermo) -> dict:
         "timings": dict(sim.timings),
         "samples": len(rows),
     }
+    from md.observers import step_warnings
+
+    res["warnings"] = [w["message"] for w in step_warnings(sim.scene, bud)]
     for key in ("temperature", "potential_energy_per_particle", "shear_stress"):
         m, e = block_average([r[key] for r in rows])
         res[key] = {"mean": m, "sem": e}

@@ -26,6 +26,7 @@ Readers stream (one frame in memory at a time). A malformed or truncated file ra
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -63,6 +64,10 @@ _SUFFIX = {".xyz": "xyz", ".extxyz": "xyz", ".dump": "lammps-dump", ".lammpstrj"
            ".gsd": "gsd"}
 
 
+#: what a truncation error suggests (the CLI flag; in Python: drop_truncated)
+_DROP_HINT = "an incomplete last frame, e.g. of a run still writing; md analyze --drop-truncated skips it"
+
+
 class TruncatedFrameWarning(UserWarning):
     """An incomplete final frame was dropped (``drop_truncated=True``)."""
 
@@ -81,6 +86,29 @@ def guess_format(path: str | os.PathLike, fmt: str | None = None) -> str:
 def _bad(path, lineno: int | None, valid: str, detail: str = "") -> ParameterError:
     where = f"{path}:{lineno}" if lineno is not None else str(path)
     return ParameterError("file", where, valid, detail)
+
+
+def _reader_errors(valid: str):
+    """Decorate a frame reader (a generator taking the path first): a folder, an unreadable
+    file, binary or non-UTF-8 bytes become one ParameterError naming the file."""
+
+    def deco(fn):
+        @functools.wraps(fn)
+        def wrapper(path, *args, **kwargs):
+            try:
+                yield from fn(path, *args, **kwargs)
+            except ParameterError:
+                raise
+            except IsADirectoryError:
+                raise _bad(path, None, valid, "a folder, not a file") from None
+            except UnicodeDecodeError as e:
+                raise _bad(path, None, valid, f"binary or not UTF-8 text (byte {e.start})") from None
+            except (OSError, EOFError) as e:
+                raise _bad(path, None, valid, f"cannot read it: {e}") from None
+
+        return wrapper
+
+    return deco
 
 
 # --------------------------------------------------------------------------------------------
@@ -253,6 +281,7 @@ def _parse_xyz_comment(text: str, path, lineno) -> dict:
     return kv
 
 
+@_reader_errors("an extended XYZ file")
 def iter_xyz(path: str | os.PathLike, drop_truncated: bool = False,
              shear_rate: float | None = None) -> Iterator[Frame]:
     """Stream the frames of an extended-XYZ file as Frames (cube convention, lab velocities).
@@ -282,7 +311,7 @@ def iter_xyz(path: str | os.PathLike, drop_truncated: bool = False,
                                   TruncatedFrameWarning, stacklevel=2)
                     return
                 raise _bad(path, start, "a complete frame", "file ends inside the frame: "
-                           "truncated (pass drop_truncated=True to drop an incomplete last frame)")
+                           f"truncated ({_DROP_HINT})")
             try:
                 n = int(first.split()[0])
                 if n < 0 or len(first.split()) != 1:
@@ -299,8 +328,7 @@ def iter_xyz(path: str | os.PathLike, drop_truncated: bool = False,
                     return
                 raise _bad(path, rd.lineno if rd.lineno >= start else start,
                            f"a complete frame of {n} atoms (from line {start})",
-                           "file ends inside the frame: truncated (pass drop_truncated=True to "
-                           "drop an incomplete last frame)")
+                           f"file ends inside the frame: truncated ({_DROP_HINT})")
             kv = _parse_xyz_comment(header, path, start + 1)
             yield _xyz_frame(kv, lines, n, path, start, shear_rate)
 
@@ -428,6 +456,7 @@ def write_lammps_dump(path, frames: Frame | Iterable[Frame], append: bool = Fals
 _NEEDED = ("id", "x", "y", "z")
 
 
+@_reader_errors("a LAMMPS text dump")
 def iter_lammps_dump(path, shear_rate: float = 0.0, drop_truncated: bool = False,
                      dt: float | None = None) -> Iterator[Frame]:
     """Stream a LAMMPS text dump (``dump custom``/``atom``) as Frames, sorted by atom id.
@@ -461,8 +490,7 @@ def iter_lammps_dump(path, shear_rate: float = 0.0, drop_truncated: bool = False
                                   TruncatedFrameWarning, stacklevel=2)
                     return
                 raise _bad(path, t.lineno, f"a complete dump frame (from line {start})",
-                           f"file ends inside the frame: truncated ({t.what}; pass "
-                           "drop_truncated=True to drop an incomplete last frame)") from None
+                           f"file ends inside the frame: truncated ({t.what}; {_DROP_HINT})") from None
             yield frame
 
 
@@ -652,6 +680,7 @@ def write_gsd(path, frames: Frame | Iterable[Frame], append: bool = False) -> Pa
     return Path(path)
 
 
+@_reader_errors("a GSD file")
 def iter_gsd(path) -> Iterator[Frame]:
     """Stream a GSD file written by :func:`write_gsd` (or by HOOMD with a yz-tilted cube)."""
     hoomd = _gsd_module()

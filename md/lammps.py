@@ -43,7 +43,14 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, atomic_write_text, check_int, check_real, toolkit_version
+from kramers.common import (
+    ParameterError,
+    atomic_write_text,
+    check_int,
+    check_real,
+    check_seed,
+    toolkit_version,
+)
 from md.frame import Frame
 from md.io import _to_cell, _wrap_offset, to_cube
 from md.scene import MDScene
@@ -208,19 +215,19 @@ def lammps_deck(scene: MDScene, seed: int = 0, data_file: str | None = None,
     if scene.boundary != "lees-edwards":
         raise ParameterError("boundary", scene.boundary, "lees-edwards",
                              "the LAMMPS export covers the Lees-Edwards boundary only")
-    seed = check_int("seed", seed, lo=0)
-    steps = scene.steps if steps is None else check_int("steps", steps, lo=0)
-    thermo_every = check_int("thermo_every", thermo_every, lo=1)
-    dump_every = check_int("dump_every", dump_every, lo=0)
-    skin = scene.skin if skin is None else check_real("skin", skin, lo=0.0, lo_open=True)
-    lseed = 1 + (seed % 900_000_000)  # LAMMPS seeds are positive 32-bit integers
+    seed = check_seed("seed", seed)
+    steps = scene.steps if steps is None else check_int("steps", steps, lo=0, hi=10**9)
+    thermo_every = check_int("thermo_every", thermo_every, lo=1, hi=10**9)
+    dump_every = check_int("dump_every", dump_every, lo=0, hi=10**9)
+    skin = scene.skin if skin is None else check_real("skin", skin, lo=0.0, hi=5.0, lo_open=True)
+    lseed = 1 + (seed % 899_999_997)  # LAMMPS seeds lseed..lseed+3 must be in [1, 9e8]
     L = scene.box_length
     gdot, zeta, dt = scene.shear_rate, scene.dissipation, scene.dt
     sheared = gdot != 0.0
     lines = [
         f"# LAMMPS deck written by powdershear {toolkit_version()} (python -m md export-lammps)",
         f"# scene: n* = {scene.density!r}, gamma-dot* = {gdot!r}, zeta* = {zeta!r}, N = {scene.N},"
-        f" L = {L!r}, dt = {dt!r}, seed = {seed}",
+        f" L = {L!r}, dt = {dt!r}, seed = {seed} (LAMMPS seeds {lseed}..{lseed + 3})",
         "# run:   lmp -in deck.in        (cluster: mpirun -np 64 lmp -in deck.in)",
         "# OpenMP: lmp -sf omp -pk omp 2 -in deck.in",
         "units           lj",

@@ -24,7 +24,14 @@ import numpy as np
 
 from kramers.common import atomic_savez, atomic_write_text, check_int
 
-__all__ = ["Thermo", "TrajectoryObserver", "CheckpointWriter", "BlowUpGuard"]
+__all__ = ["Thermo", "TrajectoryObserver", "CheckpointWriter", "BlowUpGuard", "step_warnings",
+           "RESIDUAL_WARN", "DASHPOT_WARN"]
+
+#: Thresholds of :func:`step_warnings`, chosen from measured runs (docs/md.md, "Is the step fine
+#: enough?"): N = 1000, 2000 sheared steps of the interface scene at several zeta* and dt.
+RESIDUAL_WARN = 0.03  # relative energy-budget residual; 0.006 at the paper's zeta* and dt
+DASHPOT_WARN = 0.1  # zeta* dt / m; the residual grows past it (0.06 at 0.15-0.2, 0.94 at 0.5)
+_RESIDUAL_TARGET = 0.01  # what the recommended step aims at (the residual goes as about dt^2)
 
 
 class Thermo:
@@ -130,3 +137,33 @@ class BlowUpGuard:
         if K > bound:
             raise BlowUpError(sim.dt, sim.step, f"energy runaway: kinetic energy per particle "
                               f"{K:.3g} > {bound:.3g}", sim.last_checkpoint)
+
+
+def step_warnings(scene, budget: dict, mass: float = 1.0) -> list[dict]:
+    """Warnings that the time step is too coarse for the run's energy budget or its dashpot.
+
+    ``budget`` is :meth:`md.engine.Simulation.energy_budget` (``relative_residual``: |Delta E -
+    W + Q - C| / (|W| + |Q|)). Two tests: the relative residual above :data:`RESIDUAL_WARN`, and
+    the dashpot step zeta* dt / m above :data:`DASHPOT_WARN` (m/zeta is the relaxation time of a
+    pair's relative velocity). Each warning carries the step it recommends: dt sqrt(0.01 /
+    residual) (the residual goes as about dt^2) and 0.1 m / zeta*.
+    """
+    dt, zeta = float(scene.dt), float(scene.dissipation)
+    out = []
+    res = budget.get("relative_residual", float("nan"))
+    recs = []
+    if isinstance(res, (int, float)) and math.isfinite(res) and res > RESIDUAL_WARN:
+        recs.append(("energy_budget_residual", res, RESIDUAL_WARN,
+                     dt * math.sqrt(_RESIDUAL_TARGET / res)))
+    dash = zeta * dt / mass
+    if dash > DASHPOT_WARN:
+        recs.append(("dashpot_step", dash, DASHPOT_WARN, DASHPOT_WARN * mass / zeta))
+    if recs:
+        rec = float(f"{min(r[3] for r in recs):.2g}")
+        for what, value, limit, _ in recs:
+            text = {"energy_budget_residual": f"energy-budget residual {value:.3g} > {limit:g}",
+                    "dashpot_step": f"dashpot step zeta* dt / m = {value:.3g} > {limit:g}"}[what]
+            out.append({"what": what, "value": value, "threshold": limit, "recommended_dt": rec,
+                        "message": f"{text}: the step dt = {dt:g} is too coarse for zeta* = "
+                                   f"{zeta:g}; use dt <= {rec:g} (docs/md.md)"})
+    return out

@@ -42,6 +42,7 @@ import math
 import os
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -332,15 +333,20 @@ def _simulate_resumable(scene: MDScene, seed: int, out_dir: Path, checkpoint_eve
     from md.observers import BlowUpGuard, Thermo
 
     ck = out_dir / "checkpoint.npz"
-    sim, resumed_from = None, None
+    sim, resumed_from, notes = None, None, []
     if ck.exists():
         try:
             sim = Simulation.from_checkpoint(ck)
-        except Exception:  # noqa: BLE001 -- unreadable or foreign: start afresh
+        except Exception as e:  # noqa: BLE001 -- unreadable or foreign: start afresh, say so
             sim = None
+            notes.append(f"checkpoint {ck} not used ({e}); the run started afresh")
         if sim is not None and (sim.seed != seed or sim.scene.replace(steps=scene.steps) != scene
                                 or sim.step > scene.steps):
             sim = None
+            notes.append(f"checkpoint {ck} is of another scene, seed or length; the run started "
+                         "afresh")
+    for n in notes:
+        warnings.warn(n, RuntimeWarning, stacklevel=2)
     thermo = Thermo(thermo_every, path=out_dir)
     if sim is not None:
         try:
@@ -363,6 +369,7 @@ def _simulate_resumable(scene: MDScene, seed: int, out_dir: Path, checkpoint_eve
                  shear_rate=np.float64(fr.shear_rate), time=np.float64(fr.time),
                  step=np.int64(fr.step), ids=fr.ids)
     summary = summarize(sim, thermo)
+    summary["warnings"] = notes + list(summary.get("warnings", []))
     summary["resumed_from_step"] = resumed_from
     summary["checkpoint_path"] = str(ck)
     summary["final_frame_path"] = str(out_dir / "final.npz")
@@ -721,6 +728,9 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
                         elif not rec.pop("written_by_worker", False) or not Path(job[3]).exists():
                             atomic_write_json(job[3], rec)
                         e.update(status=rec["status"], phase=rec["phase"], message=rec["message"])
+                        summ = rec.get("summary")
+                        if isinstance(summ, Mapping) and summ.get("warnings"):
+                            e["warnings"] = list(summ["warnings"])
                         bar.update(1)
                     bar.close()
                 finally:
