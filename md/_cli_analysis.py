@@ -87,6 +87,7 @@ def _add_fcc(p):
 def _run_fcc(args):
     from md import fcc
 
+    check_real("target", args.target, 0.0, 1000.0, lo_open=True)
     dens = args.density or [0.8, 0.9, 1.0, 1.0915]
     faces = args.face or list(fcc.FACES)
     with Timer() as t:
