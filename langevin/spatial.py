@@ -51,22 +51,22 @@ class SpatialTracerScene(Scene):
                          diffusion_gas=5.2, interface_width=0.0, shear_rate=0.0)),
     }
 
-    friction_force: float = param(6.76, lo=0.0, doc="mu F0 on the dense side z < z0",
+    friction_force: float = param(6.76, lo=0.0, hi=1e6, doc="mu F0 on the dense side z < z0",
                                   unit="force")
-    friction_force_gas: float = param(0.0, lo=0.0, doc="mu F0 on the gas side z >= z0",
+    friction_force_gas: float = param(0.0, lo=0.0, hi=1e6, doc="mu F0 on the gas side z >= z0",
                                       unit="force")
-    diffusion: float = param(5.2, lo=0.0, lo_open=True, doc="D on the dense side",
+    diffusion: float = param(5.2, lo=1e-6, hi=1e6, doc="D on the dense side",
                              unit="momentum^2/time")
-    diffusion_gas: float = param(5.2, lo=0.0, lo_open=True, doc="D far on the gas side",
+    diffusion_gas: float = param(5.2, lo=1e-6, hi=1e6, doc="D far on the gas side",
                                  unit="momentum^2/time")
-    interface_z: float = param(0.0, doc="interface position z0", unit="sigma")
-    interface_width: float = param(1.0, lo=0.0, doc="width of the tanh profile of D(z); 0: step",
+    interface_z: float = param(0.0, lo=-1e6, hi=1e6, doc="interface position z0", unit="sigma")
+    interface_width: float = param(1.0, lo=0.0, hi=1e6, doc="width of the tanh profile of D(z); 0: step",
                                    unit="sigma")
-    shear_rate: float = param(0.0, doc="gamma-dot", unit="1/time")
-    viscous_drag: float = param(0.0, lo=0.0, doc="gamma_v on the dense side", unit="1/time")
-    drag_gas: float = param(0.0, lo=0.0, doc="gamma_v on the gas side", unit="1/time")
-    mass: float = param(1.0, lo=0.0, lo_open=True, doc="tracer mass m", unit="mass")
-    z_start: float = param(0.0, doc="initial z of every tracer", unit="sigma")
+    shear_rate: float = param(0.0, lo=-1e6, hi=1e6, doc="gamma-dot", unit="1/time")
+    viscous_drag: float = param(0.0, lo=0.0, hi=1e6, doc="gamma_v on the dense side", unit="1/time")
+    drag_gas: float = param(0.0, lo=0.0, hi=1e6, doc="gamma_v on the gas side", unit="1/time")
+    mass: float = param(1.0, lo=1e-6, hi=1e6, doc="tracer mass m", unit="mass")
+    z_start: float = param(0.0, lo=-1e6, hi=1e6, doc="initial z of every tracer", unit="sigma")
 
     @property
     def uniform(self) -> bool:

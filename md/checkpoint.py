@@ -68,6 +68,8 @@ def save_checkpoint(sim, path) -> Path:
 def load_checkpoint(path) -> dict:
     """Read and verify a checkpoint; returns {scene, seed, step, arrays, scalars, rng, path}."""
     p = Path(path)
+    if p.is_dir():
+        raise ParameterError("checkpoint", str(path), _VALID, "a folder, not a file")
     if not p.is_file():
         raise ParameterError("checkpoint", str(path), _VALID, "no such file")
     try:

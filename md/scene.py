@@ -56,7 +56,7 @@ class MDScene(Scene):
     skin: float = param(0.3, lo=0.0, hi=2.0, lo_open=True, doc="Verlet skin", unit="sigma")
     equilibration_time: float = param(100.0, lo=0.0, hi=1e6, doc="WCA equilibration at T_init",
                                       unit="t0")
-    init_temperature: float = param(1.0, lo=0.0, hi=10.0, lo_open=True,
+    init_temperature: float = param(1.0, lo=0.0, hi=100.0, lo_open=True,
                                     doc="temperature of the WCA stage (the paper: 1)")
     steps: int = param(20000, lo=0, hi=10**9, doc="sheared steps after equilibration")
     impose_profile: bool = param(False, doc="add the linear profile gamma-dot z e_y at the switch "

@@ -271,7 +271,8 @@ def test_a_dead_worker_is_recorded_as_failed(tmp_path, cli):
            "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",  # no retries of the dying task
            "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}  # one task in flight per worker
     r = cli("md", *sweep_args(tmp_path, "--scheduler", "local", "--workers", "2", "--json"), env=env)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 2, r.stderr  # failed runs: exit 2, after the records and the JSON
+    assert "4 of 8 runs failed" in r.stderr.strip().splitlines()[-1]
     d = json.loads(r.stdout)
     assert d["counts"] == {"done": 4, "failed": 4, "skipped": 0, "total": 8}
     for e in d["runs"]:
