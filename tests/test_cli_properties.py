@@ -329,7 +329,7 @@ def test_documented_default_scene_is_the_default():
     for pkg, argv, key in [("langevin", ["run", "--tracers=64", "--steps=16", "--burn-in=4"], "params"),
                            ("kramers", ["analytic", "--theta-points=5", "--rays=4"], "parameters")]:
         rc, out, err, _ = call(pkg, [*argv, "--help"])
-        assert "default: free" in out.replace("\n", " ").replace("  ", " ") or "default: free" in " ".join(out.split())
+        assert "default: free" in " ".join(out.split())  # what --help says
         results = []
         for extra in ([], ["--set=mass=1"], ["--scene=free"]):
             rc, out, err, _ = call(pkg, [*argv, *extra, "--json"])
