@@ -56,7 +56,7 @@ from skfem import (
 )
 
 from kramers import forms
-from kramers.common import ParameterError, check_choice, check_int, check_real
+from kramers.common import ParameterError, check_choice, check_finite_result, check_int, check_real
 
 __all__ = [
     "FEMSolution",
@@ -469,7 +469,11 @@ def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear
     t0 = time.perf_counter()
     basis, K, m, rhs = _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear)
     t1 = time.perf_counter()
-    u, lam = _solve_unit_mass(basis, K, m, rhs)
+    try:
+        u, lam = _solve_unit_mass(basis, K, m, rhs)
+    except RuntimeError as e:  # exactly singular: the shear is what the mesh does not resolve
+        raise ParameterError("g", g, f"a shear that the finite-element mesh resolves at nu = {nu:g} "
+                             "(raise nu or lower |g|)", f"singular system with {basis.N} dofs: {e}") from None
     return basis, u, lam, {"assemble": t1 - t0, "solve": time.perf_counter() - t1}
 
 
@@ -516,11 +520,7 @@ def _solve_unit_mass(basis, K, m, rhs):
     As = (Dm @ Kr @ Dm).tocsc()
     rhs_h = -col0 * d
     B = np.column_stack([rhs_h, rhs[keep] * d]) if np.any(rhs) else rhs_h[:, None]
-    try:
-        sols = _sparse_solve(As, B)
-    except RuntimeError as e:  # exactly singular
-        raise ParameterError("mesh", f"{N} dofs", "a mesh that resolves the problem",
-                             f"singular system: {e}") from None
+    sols = _sparse_solve(As, B)  # RuntimeError when exactly singular (the caller names g)
     uh = np.empty(N)
     uh[keep] = sols[:, 0] * d
     uh[i0] = 1.0
@@ -716,10 +716,12 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
     g = check_real("g", g)
     if abs(g) > 200:
         raise ParameterError("g", g, "|g| <= 200")
-    nu = check_real("nu", nu, 0.0)
-    a = check_real("a", a)
-    shear_source = check_real("shear_source", shear_source)
-    tol = check_real("tol", tol, 0.0, 0.1, lo_open=True)
+    from kramers.scene import A_MAX, NU_MAX
+
+    nu = check_real("nu", nu, 0.0, NU_MAX)
+    a = check_real("a", a, -A_MAX, A_MAX)
+    shear_source = check_real("shear_source", shear_source, -A_MAX, A_MAX)
+    tol = check_real("tol", tol, 1e-13, 0.1)
     order = check_int("order", order, 1, 4)
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
     mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
@@ -732,11 +734,16 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
         intorder = max(2 * order, 6) + (4 if hard else 0)
     intorder = check_int("intorder", intorder, 1, 40)
     R, Rx, L = _choose_radius(domain, radius, g, nu, tol, moment_order)
+    explicit_h = h_max is not None
     scale0 = 1.0 if h_max is not None else _first_scale(order, tol)
     if g == 0 and a == 0 and shear_source == 0 and formulation == "factored" and h_max is None:
         scale0 = max(scale0, 1.0)  # u = const is in every space: only quadrature errs
     h_max = _default_h(g, nu, order, tol) if h_max is None else h_max
     h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    if explicit_h and (R / h_max) ** 2 * order**2 * math.pi > 10 * max_dofs:  # ~ uniform-mesh dofs
+        raise ParameterError("h_max", h_max, f">= {R * order * math.sqrt(math.pi / (10 * max_dofs)):.3g}"
+                             f" at radius {R:.3g} and order {order}",
+                             f"about {(R / h_max) ** 2 * order**2 * math.pi:.2g} dofs; max_dofs = {max_dofs}")
     if h_max > R / 2 and domain == "disk":
         raise ParameterError("h_max", h_max, f"<= radius/2 = {R / 2:g}",
                              "mesh too coarse to mean anything")
@@ -771,17 +778,29 @@ def _choose_radius(domain, radius, g, nu, tol, moment_order):
     share = _TRUNCATION_SHARE * tol
     if domain == "disk":
         if radius is None:
-            return choose_radius(g, nu, share, moment_order=moment_order), math.nan, None
+            return _radius_in_range(choose_radius(g, nu, share, moment_order=moment_order), g, nu,
+                                    None), math.nan, None
         return check_real("radius", radius, 1.0, 2000.0), math.nan, None
     Sig = ou_covariance(g, nu)
     lam_max = float(np.linalg.eigvalsh(Sig).max())
     if radius is None:  # standard 2D normal in x = L^-1 q
         Rx = _ellipse_radius(share, moment_order)
-        R = Rx * math.sqrt(lam_max)
+        R = _radius_in_range(Rx * math.sqrt(lam_max), g, nu, lam_max)
     else:
         R = check_real("radius", radius, 1.0, 2000.0)
         Rx = R / math.sqrt(lam_max)
     return R, Rx, np.linalg.cholesky(Sig)
+
+
+def _radius_in_range(R: float, g: float, nu: float, variance: float | None) -> float:
+    """The automatic radius, refused beyond the range of an explicit one (no mesh resolves
+    q = 0 and a tail that long together): the drag is what makes the tail that long."""
+    if R > 2000.0:
+        raise ParameterError("nu", nu, f"a drag whose Gaussian tail fits a radius <= 2000 at "
+                             f"g = {g:g} (raise nu or lower |g|)",
+                             f"the tail needs R = {R:.3g}; Ornstein-Uhlenbeck variance "
+                             f"{variance if variance is not None else R * R:.3g}")
+    return R
 
 
 def _choose_weight(formulation: str, weight: str, g: float, nu: float) -> np.ndarray | None:
@@ -950,6 +969,9 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
     if msgs:
         sol.converged = False
         sol.message = "; ".join(msgs)
+    check_finite_result("the mass or the moments", [sol.mass, sol.summary_moments(), fmin, fmax],
+                        "g" if st.a == 0 else "a", st.g if st.a == 0 else st.a,
+                        f"inputs with a finite solution (g = {st.g:g}, nu = {st.nu:g}, a = {st.a:g})")
 
 
 def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> tuple[float, float]:

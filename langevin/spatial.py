@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import ParameterError, Scene, check_int, check_real, param
+from kramers.common import ParameterError, Scene, check_int, check_real, check_seed, param
 from langevin import _kernels
 from langevin._kernels import seed_streams
 from langevin.schemes import linear_flow
@@ -51,22 +51,22 @@ class SpatialTracerScene(Scene):
                          diffusion_gas=5.2, interface_width=0.0, shear_rate=0.0)),
     }
 
-    friction_force: float = param(6.76, lo=0.0, doc="mu F0 on the dense side z < z0",
+    friction_force: float = param(6.76, lo=0.0, hi=1e6, doc="mu F0 on the dense side z < z0",
                                   unit="force")
-    friction_force_gas: float = param(0.0, lo=0.0, doc="mu F0 on the gas side z >= z0",
+    friction_force_gas: float = param(0.0, lo=0.0, hi=1e6, doc="mu F0 on the gas side z >= z0",
                                       unit="force")
-    diffusion: float = param(5.2, lo=0.0, lo_open=True, doc="D on the dense side",
+    diffusion: float = param(5.2, lo=1e-6, hi=1e6, doc="D on the dense side",
                              unit="momentum^2/time")
-    diffusion_gas: float = param(5.2, lo=0.0, lo_open=True, doc="D far on the gas side",
+    diffusion_gas: float = param(5.2, lo=1e-6, hi=1e6, doc="D far on the gas side",
                                  unit="momentum^2/time")
-    interface_z: float = param(0.0, doc="interface position z0", unit="sigma")
-    interface_width: float = param(1.0, lo=0.0, doc="width of the tanh profile of D(z); 0: step",
+    interface_z: float = param(0.0, lo=-1e6, hi=1e6, doc="interface position z0", unit="sigma")
+    interface_width: float = param(1.0, lo=0.0, hi=1e6, doc="width of the tanh profile of D(z); 0: step",
                                    unit="sigma")
-    shear_rate: float = param(0.0, doc="gamma-dot", unit="1/time")
-    viscous_drag: float = param(0.0, lo=0.0, doc="gamma_v on the dense side", unit="1/time")
-    drag_gas: float = param(0.0, lo=0.0, doc="gamma_v on the gas side", unit="1/time")
-    mass: float = param(1.0, lo=0.0, lo_open=True, doc="tracer mass m", unit="mass")
-    z_start: float = param(0.0, doc="initial z of every tracer", unit="sigma")
+    shear_rate: float = param(0.0, lo=-1e6, hi=1e6, doc="gamma-dot", unit="1/time")
+    viscous_drag: float = param(0.0, lo=0.0, hi=1e6, doc="gamma_v on the dense side", unit="1/time")
+    drag_gas: float = param(0.0, lo=0.0, hi=1e6, doc="gamma_v on the gas side", unit="1/time")
+    mass: float = param(1.0, lo=1e-6, hi=1e6, doc="tracer mass m", unit="mass")
+    z_start: float = param(0.0, lo=-1e6, hi=1e6, doc="initial z of every tracer", unit="sigma")
 
     @property
     def uniform(self) -> bool:
@@ -129,11 +129,14 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
     friction there is > 0, else from a Maxwellian of the dense-side temperature."""
     if not isinstance(scene, SpatialTracerScene):
         raise ParameterError("scene", type(scene).__name__, "a SpatialTracerScene")
-    dt = check_real("dt", dt, 0.0, lo_open=True)
-    n = check_int("tracers", tracers, 1)
-    steps = check_int("steps", steps, 1)
-    seed = check_int("seed", seed, 0, 2**63 - 1)
-    burn = 0 if burn_in is None else check_int("burn_in", burn_in, 0)
+    from langevin.ensemble import STEPS_MAX, TRACERS_MAX, check_work
+
+    dt = check_real("dt", dt, 0.0, 1e3, lo_open=True)
+    n = check_int("tracers", tracers, 1, TRACERS_MAX)
+    steps = check_int("steps", steps, 1, STEPS_MAX)
+    seed = check_seed("seed", seed)
+    burn = 0 if burn_in is None else check_int("burn_in", burn_in, 0, STEPS_MAX)
+    check_work(n, burn + steps)
     notes = []
     for f, d, side in ((scene.friction_force, scene.diffusion, "dense"),
                        (scene.friction_force_gas, scene.diffusion_gas, "gas")):

@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -247,14 +248,17 @@ def _columns(records: list[dict]) -> dict[str, list]:
     return {k: [r.get(k) for r in records] for k in keys}
 
 
-def _refuse(plan: RunPlan, path: Path, why: str):
-    if plan.mismatch == "restart":
+def _refuse(plan: RunPlan, path: Path, why: str, notes: list):
+    if plan.mismatch == "restart":  # start afresh, but say so (summary "warnings", a RuntimeWarning)
+        note = f"checkpoint {path} not used ({why}); the run started afresh"
+        notes.append(note)
+        warnings.warn(note, RuntimeWarning, stacklevel=3)
         return None
     raise ParameterError("checkpoint", str(path), "a checkpoint of this run's scene, seed and start "
                          "(or start over without resuming)", why)
 
 
-def _resume(plan: RunPlan):
+def _resume(plan: RunPlan, notes: list):
     """(sim, records, thermo rows, wall seconds before) from the folder's checkpoint, its
     records cut back to the checkpoint's step; None for a fresh start."""
     from md.engine import Simulation
@@ -266,17 +270,19 @@ def _resume(plan: RunPlan):
     try:
         saved = load_checkpoint(ck)
     except ParameterError as e:
-        return _refuse(plan, ck, f"unreadable: {e}")
+        return _refuse(plan, ck, f"unreadable: {e}", notes)
     initial = saved["header"].get("initial", "random")
     if saved["seed"] != plan.seed:
-        return _refuse(plan, ck, f"it holds seed {saved['seed']}, the plan {plan.seed}")
+        return _refuse(plan, ck, f"it holds seed {saved['seed']}, the plan {plan.seed}", notes)
     if saved["scene"].replace(steps=0) != plan.scene.replace(steps=0):
         diff = [k for k, v in saved["scene"].to_dict().items()
                 if k != "steps" and plan.scene.to_dict().get(k) != v]
         return _refuse(plan, ck, "it holds another scene (" + ", ".join(
-            f"{k} {saved['scene'].to_dict()[k]!r} != {plan.scene.to_dict()[k]!r}" for k in diff) + ")")
+            f"{k} {saved['scene'].to_dict()[k]!r} != {plan.scene.to_dict()[k]!r}" for k in diff) + ")",
+            notes)
     if initial != plan.start.label:
-        return _refuse(plan, ck, f"it started from {initial!r}, the plan from {plan.start.label!r}")
+        return _refuse(plan, ck, f"it started from {initial!r}, the plan from {plan.start.label!r}",
+                       notes)
     step = saved["step"]
     if step > plan.steps:
         raise PastPlanError(plan.steps, step, str(ck))
@@ -287,7 +293,7 @@ def _resume(plan: RunPlan):
             log = json.loads(lp.read_text())
             cols = log["log"]
         except (OSError, ValueError, KeyError, TypeError):
-            return _refuse(plan, ck, f"its segment log {lp} is missing or unreadable")
+            return _refuse(plan, ck, f"its segment log {lp} is missing or unreadable", notes)
         n = sum(1 for st in cols.get("step", []) if st <= step)
         records = [{k: v[i] for k, v in cols.items()} for i in range(n)]
         wall = float(log.get("wall_seconds", 0.0))
@@ -298,7 +304,8 @@ def _resume(plan: RunPlan):
                 cols = {k: d[k] for k in d.files}
             keep = np.flatnonzero(cols["step"] <= step)
         except (OSError, KeyError, ValueError):
-            return _refuse(plan, ck, f"its thermo series {tp / 'thermo.npz'} is missing or unreadable")
+            return _refuse(plan, ck, f"its thermo series {tp / 'thermo.npz'} is missing or unreadable",
+                           notes)
         rows = [{k: v[i].item() for k, v in cols.items()} for i in keep]
         if lp is None and rows:
             wall = float(rows[-1].get("wall_seconds", 0.0))
@@ -334,7 +341,8 @@ def run(plan: RunPlan, progress=None) -> RunResult:
     out = plan.out
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    state = _resume(plan) if (plan.resume and out is not None) else None
+    notes: list[str] = []  # checkpoints not used (mismatch="restart"), reported in the summary
+    state = _resume(plan, notes) if (plan.resume and out is not None) else None
     resumed_from = None
     if state is None:
         if out is not None:  # a fresh run: no stale checkpoint or log can be mistaken for ours
@@ -446,6 +454,7 @@ def run(plan: RunPlan, progress=None) -> RunResult:
         if plan.log_path is not None:
             files["segment_log"] = str(plan.log_path)
     summary["files"] = files
+    summary["warnings"] = notes + list(summary.get("warnings", []))
     summary["resumed_from_step"] = resumed_from
     summary["stopped_early"] = sim.step < steps
     summary["target_steps"] = steps

@@ -676,6 +676,9 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
                         elif not rec.pop("written_by_worker", False) or not Path(job[3]).exists():
                             atomic_write_json(job[3], rec)
                         e.update(status=rec["status"], phase=rec["phase"], message=rec["message"])
+                        summ = rec.get("summary")
+                        if isinstance(summ, Mapping) and summ.get("warnings"):
+                            e["warnings"] = list(summ["warnings"])
                         bar.update(1)
                     bar.close()
                 finally:
