@@ -98,7 +98,7 @@ def test_fem_refuses_a_tail_no_mesh_resolves():
 
 
 def test_step_warnings_rule():
-    from md.observers import step_warnings
+    from md.engine.observers import step_warnings
 
     paper = MDScene.preset("interface")
     assert step_warnings(paper, {"relative_residual": 0.0063}) == []
@@ -128,7 +128,7 @@ def test_sweep_with_failed_runs_exits_2_after_writing(tmp_path, monkeypatch):
 
 
 def test_unusable_checkpoint_is_reported(tmp_path):
-    from md.sweep import _simulate_resumable
+    from md.jobs.sweep import _simulate_resumable
 
     scene = MDScene(N=100, steps=5, equilibration_time=0.05)
     (tmp_path / "checkpoint.npz").write_bytes(os.urandom(500))

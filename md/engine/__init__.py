@@ -627,7 +627,7 @@ def summarize(sim: Simulation, thermo) -> dict:
         "timings": dict(sim.timings),
         "samples": len(rows),
     }
-    from md.observers import step_warnings
+    from md.engine.observers import step_warnings
 
     res["warnings"] = [w["message"] for w in step_warnings(sim.scene, bud)]
     for key in ("temperature", "potential_energy_per_particle", "shear_stress"):
