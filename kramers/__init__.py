@@ -5,9 +5,7 @@ Sec. III B and Appendices D-F. Dimensionless form (docs/units.md): q = kappa p,
 tau = D kappa^2 t, g = gamma-dot / (D kappa^2), a = eps A / kappa^4, nu = gamma_v / (D kappa^2).
 """
 
-__version__ = "0.1.0"
-
-from kramers.common import ParameterError  # noqa: E402
 from kramers.scene import TracerParams, TracerScene  # noqa: E402
+from powdershear import ParameterError, __version__
 
 __all__ = ["__version__", "ParameterError", "TracerScene", "TracerParams"]

@@ -5,8 +5,8 @@ import sys
 from kramers._cli_analytic import COMMAND as _analytic_command
 from kramers._cli_fem import BENCH as _fem_bench
 from kramers._cli_fem import SOLVE as _fem_solve
-from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
+from powdershear import cli_main, presets_command, scene_command
 
 COMMANDS = [presets_command(TracerScene), scene_command(TracerScene)]
 COMMANDS.append(_analytic_command)

@@ -13,7 +13,8 @@ import math
 import numpy as np
 
 from kramers.analytic import UNITS, PerturbativeSolution
-from kramers.common import (
+from kramers.scene import TracerScene
+from powdershear import (
     Command,
     ParameterError,
     Timer,
@@ -22,7 +23,6 @@ from kramers.common import (
     check_real,
     scene_from_args,
 )
-from kramers.scene import TracerScene
 
 ORDERS = (2, 3, 4)
 

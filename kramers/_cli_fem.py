@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 
-from kramers.common import Command
+from powdershear import Command
 
 
 def _add_solve(p):
@@ -82,7 +82,7 @@ def _run_bench(args):
         from pathlib import Path
 
         png = str(Path(args.out) / "fem_bench.png") if args.out else "fem_bench.png"
-    from kramers.common import check_output_file
+    from powdershear import check_output_file
 
     check_output_file("png", png)
     return bench.run(png=png, quick=args.quick)

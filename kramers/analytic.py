@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_int, check_real
 from kramers.observables import (
     DensityObservables,
     MarginalQuadrature,
@@ -44,6 +43,7 @@ from kramers.observables import (
     moment_key,
 )
 from kramers.scene import TracerParams, TracerScene
+from powdershear import ParameterError, check_choice, check_int, check_real
 
 __all__ = [
     "f00",

@@ -22,7 +22,7 @@ import time
 import warnings
 
 from kramers import fem
-from kramers.common import atomic_write_bytes
+from powdershear import atomic_write_bytes
 
 __all__ = ["run", "METHODS", "CASES", "TOLS"]
 

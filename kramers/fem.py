@@ -56,7 +56,7 @@ from skfem import (
 )
 
 from kramers import forms
-from kramers.common import ParameterError, check_choice, check_finite_result, check_int, check_real
+from powdershear import ParameterError, check_choice, check_finite_result, check_int, check_real
 
 __all__ = [
     "FEMSolution",

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_int, check_real
+from powdershear import ParameterError, check_choice, check_int, check_real
 
 __all__ = [
     "PolarQuadrature",

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from kramers.common import ParameterError, Scene, check_real, param
+from powdershear import ParameterError, Scene, check_real, param
 
 __all__ = ["TracerScene", "TracerParams", "kappa_from_temperature", "temperature_from_kappa",
            "G_MAX", "A_MAX", "NU_MAX"]

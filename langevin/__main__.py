@@ -2,11 +2,11 @@
 
 import sys
 
-from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
 from langevin._cli import RUN_COMMAND, SPATIAL_COMMAND
 from langevin.bench import BENCH_COMMAND
 from langevin.spatial import SpatialTracerScene
+from powdershear import cli_main, presets_command, scene_command
 
 COMMANDS = [presets_command(TracerScene, SpatialTracerScene), scene_command(TracerScene)]
 COMMANDS.append(RUN_COMMAND)

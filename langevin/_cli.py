@@ -6,8 +6,8 @@ import argparse
 import sys
 import warnings
 
-from kramers.common import Command, atomic_savez, check_finite_result, check_real, scene_from_args
 from kramers.scene import G_MAX, NU_MAX, TracerParams, TracerScene
+from powdershear import Command, atomic_savez, check_finite_result, check_real, scene_from_args
 
 __all__ = ["RUN_COMMAND", "SPATIAL_COMMAND"]
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import Command, atomic_write_bytes, check_output_file, check_seed
+from powdershear import Command, atomic_write_bytes, check_output_file, check_seed
 
 __all__ = ["run_bench", "BENCH_COMMAND"]
 

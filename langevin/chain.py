@@ -21,8 +21,8 @@ import numpy as np
 from scipy import sparse
 from scipy.special import i0e
 
-from kramers.common import check_int, check_real
 from langevin.schemes import get_scheme
+from powdershear import check_int, check_real
 
 __all__ = ["stationary_chain_moments"]
 

@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_int, check_real, check_seed
 from kramers.scene import TracerParams, TracerScene
 from langevin import _kernels
 from langevin._kernels import seed_streams
@@ -42,6 +41,7 @@ from langevin.estimators import (
     tail_evidence,
 )
 from langevin.schemes import Scheme, get_scheme, linear_flow
+from powdershear import ParameterError, check_choice, check_int, check_real, check_seed
 
 __all__ = ["Save", "EnsembleResult", "integrate", "model_params", "large_step_warning",
            "DEFAULT_CHUNKS"]

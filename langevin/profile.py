@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kramers.common import ParameterError, check_int, check_real
+from powdershear import ParameterError, check_int, check_real
 
 __all__ = ["ProfileTables", "closure_tables", "run_tracers"]
 

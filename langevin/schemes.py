@@ -21,7 +21,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from kramers.common import ParameterError, check_real
+from powdershear import ParameterError, check_real
 
 __all__ = ["Scheme", "EulerMaruyama", "ExactSplitting", "LieSplitting", "SCHEMES", "get_scheme",
            "linear_flow"]

@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import ParameterError, Scene, check_int, check_real, check_seed, param
 from langevin import _kernels
 from langevin._kernels import seed_streams
 from langevin.schemes import linear_flow
+from powdershear import ParameterError, Scene, check_int, check_real, check_seed, param
 
 __all__ = ["SpatialTracerScene", "SpatialResult", "integrate_spatial"]
 

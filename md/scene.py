@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from kramers.common import ParameterError, Scene, param
+from powdershear import ParameterError, Scene, param
 
 __all__ = ["MDScene", "TABLE1"]
 

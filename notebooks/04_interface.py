@@ -41,7 +41,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from kramers.analytic import PerturbativeSolution
-from kramers.common import ParameterError, Timer
 from md.analysis import Profiles, RotatedMoments, SlabVDF, analyse_interface
 from md.analysis.fit import fit_tracer, predicted_vdfs
 from md.analysis.phases import classify
@@ -49,6 +48,7 @@ from md.analysis.synthetic import sample_tracer
 from md.engine import Simulation
 from md.engine.initial import plate_start
 from md.scene import MDScene
+from powdershear import ParameterError, Timer
 
 SMALL = nb.SMALL
 PAPER = {"kappa": 1.3, "D": 5.2, "eps": 0.20, "A": 0.088, "psi": 2 * math.pi / 9}

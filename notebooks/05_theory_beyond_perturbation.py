@@ -46,9 +46,9 @@ import numpy as np
 
 from kramers import fem
 from kramers.analytic import PerturbativeSolution
-from kramers.common import Timer
 from kramers.scene import TracerParams
 from langevin.ensemble import integrate
+from powdershear import Timer
 
 SMALL = nb.SMALL
 Z = 5.0  # agreement within 5 standard errors

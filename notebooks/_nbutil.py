@@ -3,7 +3,7 @@
 * ``SMALL``: True unless ``POWDERSHEAR_FULL=1`` (small, quick runs by default; the tests run
   the notebooks small, docs/notebooks.md gives the full-size commands).
 * ``OUT``: the folder for figures and result files, ``POWDERSHEAR_NB_OUT`` or notebooks/out/.
-* :func:`savefig` writes a matplotlib figure as PNG atomically (kramers.common.atomic_write_bytes).
+* :func:`savefig` writes a matplotlib figure as PNG atomically (powdershear.atomic_write_bytes).
   In Jupyter (``IN_KERNEL``) the figure stays open and appears inline below the cell (the
   inline backend shows it; under any other backend the saved PNG is displayed); run as a script
   the figures are drawn off-screen (Agg) and closed once saved. :func:`show_png` displays a PNG
@@ -44,7 +44,7 @@ IN_KERNEL = in_kernel()
 if not IN_KERNEL:  # a script: figures go to files only
     matplotlib.use("Agg")
 
-from kramers.common import atomic_write_bytes, atomic_write_json, to_jsonable  # noqa: E402
+from powdershear import atomic_write_bytes, atomic_write_json, to_jsonable  # noqa: E402
 
 SMALL = os.environ.get("POWDERSHEAR_FULL", "0") != "1"
 OUT = Path(os.environ.get("POWDERSHEAR_NB_OUT", str(ROOT / "notebooks" / "out"))).resolve()

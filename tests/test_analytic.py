@@ -13,9 +13,9 @@ import sympy as sp
 from scipy import integrate, special
 
 from kramers.analytic import PerturbativeSolution, f00, f1_01, f2_10, radial_moment
-from kramers.common import ParameterError
 from kramers.observables import PolarQuadrature, gauss_legendre_panels, polar_moment, summary_moments
 from kramers.scene import TracerScene, kappa_from_temperature
+from powdershear import ParameterError
 
 Q = sp.symbols("q", positive=True)
 PHI = sp.symbols("phi", real=True)

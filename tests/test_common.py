@@ -6,15 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from kramers.common import (
+from kramers.scene import TracerScene, kappa_from_temperature
+from md.scene import TABLE1, MDScene
+from powdershear import (
     ParameterError,
     atomic_write_json,
     atomic_write_text,
     check_int,
     check_real,
 )
-from kramers.scene import TracerScene, kappa_from_temperature
-from md.scene import TABLE1, MDScene
 
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -1.0, "1.0", None, True])

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.physics.fcc import FCCWall, bulk_lattice_energy
+from powdershear import ParameterError
 
 
 def _inplane_sum(face, d, cutoff=3.0):

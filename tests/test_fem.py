@@ -14,7 +14,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from scipy.special import k1
 
 from kramers import analytic, fem, forms
-from kramers.common import ParameterError
+from powdershear import ParameterError
 
 
 def _rel_l2(sol, fn):

@@ -10,11 +10,11 @@ from scipy import stats
 from scipy.integrate import simpson
 from scipy.linalg import expm
 
-from kramers.common import ParameterError
 from langevin import _kernels
 from langevin.ensemble import Save, integrate
 from langevin.estimators import batch_statistics, drift_evidence
 from langevin.schemes import EulerMaruyama, ExactSplitting, LieSplitting, get_scheme, linear_flow
+from powdershear import ParameterError
 
 MASK = (1 << 64) - 1
 

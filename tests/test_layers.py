@@ -20,24 +20,26 @@ import pytest
 from md._aliases import MOVED
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("kramers", "langevin", "md")
+PACKAGES = ("powdershear", "kramers", "langevin", "md")
 
 # ---- the layer map: layer, its module prefixes, the other layers it may import --------------------
 # A module belongs to the layer of its longest matching prefix (a prefix matches the module itself
 # and its submodules), so the bare "md" prefix catches every md module not named elsewhere.
 LAYERS = [
-    ("kramers", ("kramers",), ()),
-    ("langevin", ("langevin",), ("kramers",)),
-    ("md core", ("md", "md.scene", "md.core", "md._aliases"), ("kramers",)),
-    ("md formats", ("md.formats",), ("kramers", "md core")),
-    ("md engine", ("md.engine",), ("kramers", "md core", "md formats")),
-    ("md analysis", ("md.analysis",), ("kramers", "langevin", "md core")),  # compute classes only
-    ("md physics", ("md.physics",), ("kramers", "md core")),
+    ("infrastructure", ("powdershear",), ()),
+    ("kramers", ("kramers",), ("infrastructure",)),
+    ("langevin", ("langevin",), ("infrastructure", "kramers")),
+    ("md core", ("md", "md.scene", "md.core", "md._aliases"), ("infrastructure", "kramers")),
+    ("md formats", ("md.formats",), ("infrastructure", "kramers", "md core")),
+    ("md engine", ("md.engine",), ("infrastructure", "kramers", "md core", "md formats")),
+    ("md analysis", ("md.analysis",), ("infrastructure", "kramers", "langevin", "md core")),  # compute classes only
+    ("md physics", ("md.physics",), ("infrastructure", "kramers", "md core")),
     ("md jobs", ("md.jobs",),
-     ("kramers", "langevin", "md core", "md formats", "md engine", "md analysis", "md physics")),
+     ("infrastructure", "kramers", "langevin", "md core", "md formats", "md engine", "md analysis",
+      "md physics")),
     ("md command line", ("md.__main__", "md.cli"),
-     ("kramers", "langevin", "md core", "md formats", "md engine", "md analysis", "md physics",
-      "md jobs")),
+     ("infrastructure", "kramers", "langevin", "md core", "md formats", "md engine", "md analysis",
+      "md physics", "md jobs")),
 ]
 
 # ---- known violations: (importer, imported) -> why it is still there ------------------------------
@@ -119,7 +121,7 @@ def _violations() -> set[tuple[str, str]]:
 
 def test_the_layer_map_covers_every_module():
     mods = _modules()
-    assert "md.engine" in mods and "kramers.common" in mods and "langevin._kernels" in mods
+    assert "md.engine" in mods and "powdershear" in mods and "langevin._kernels" in mods
     for m in mods:
         _layer(m)  # raises for a module outside the map
     # every prefix of the map names a real module or package (no rotten entries)
@@ -140,11 +142,11 @@ def test_no_import_points_up():
 
 def test_the_walker_sees_function_local_and_relative_imports(tmp_path):
     # the walker itself: a local import in a function and a relative import are both found
-    src = "def f():\n    from md.jobs.report import x\n\nfrom . import engine\nimport kramers.common as c\n"
+    src = "def f():\n    from md.jobs.report import x\n\nfrom . import engine\nimport powdershear as c\n"
     p = tmp_path / "mod.py"
     p.write_text(src)
-    known = {"md.jobs.report": p, "md.engine": p, "kramers.common": p, "md": p}
-    assert _imports("md.fake", p, known) == {"md.jobs.report", "md.engine", "kramers.common"}
+    known = {"md.jobs.report": p, "md.engine": p, "powdershear": p, "md": p}
+    assert _imports("md.fake", p, known) == {"md.jobs.report", "md.engine", "powdershear"}
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "tests").glob("test_*.py")), ids=lambda p: p.name)

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.analysis import NotComputedError, Profiles, RotatedMoments, SlabVDF, fit_interface
 from md.analysis._common import ratio_blocks, recentre, tanh_plate
 from md.analysis.synthetic import plate_frame
 from md.analysis.vdf import rotation_weights
 from md.core.frame import Frame
+from powdershear import ParameterError
 
 
 def test_recentre_applies_lees_edwards_jump():

@@ -111,8 +111,8 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     ia, ib = np.argsort(a[-1].ids), np.argsort(b[-1].ids)
     assert np.array_equal(a[-1].positions[ia], b[-1].positions[ib])
     assert np.array_equal(a[-1].velocities[ia], b[-1].velocities[ib])
-    from kramers.common import ParameterError
     from md.jobs.patterns import montage_from_runs
+    from powdershear import ParameterError
 
     with pytest.raises(ParameterError, match="time_units"):  # the checkpoint is already past 1 t0
         run_pattern("table1-a", time_units=1.0, frames=2, out=part, **kw)

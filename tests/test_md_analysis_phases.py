@@ -6,7 +6,6 @@ import zlib
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.analysis import NotComputedError, phases
 from md.analysis.phases import (
     PHASES,
@@ -18,6 +17,7 @@ from md.analysis.phases import (
 )
 from md.analysis.synthetic import PATTERN_SHAPES, pattern_frame
 from md.core.frame import Frame
+from powdershear import ParameterError
 
 
 @pytest.mark.parametrize("pattern", list(PATTERN_SHAPES))

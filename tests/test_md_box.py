@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.core.box import Box, wrap_offset
 from md.scene import MDScene
+from powdershear import ParameterError
 
 
 def ref_minimum_image(dr, L, delta, boundary):

@@ -7,11 +7,11 @@ import zipfile
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.engine import Simulation
 from md.engine.checkpoint import MAGIC, load_checkpoint
 from md.engine.observers import CheckpointWriter
 from md.scene import MDScene
+from powdershear import ParameterError
 
 
 @pytest.fixture(scope="module")

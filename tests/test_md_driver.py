@@ -15,11 +15,11 @@ import pytest
 import md.engine.driver as D
 import md.engine.observers as mobs
 import md.formats.io as mio
-from kramers.common import ParameterError
 from md.engine import Simulation
 from md.engine.driver import PastPlanError, RunPlan, Start, run
 from md.formats.io import read_xyz
 from md.scene import MDScene
+from powdershear import ParameterError
 
 SCENE = MDScene(N=200, density=0.305, equilibration_time=0.2, steps=300)
 

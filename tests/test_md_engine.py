@@ -8,11 +8,11 @@ import numba
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.core import _kernels as K
 from md.engine import BlowUpError, Simulation, block_average, simulate
 from md.engine.observers import BlowUpGuard, CheckpointWriter
 from md.scene import MDScene
+from powdershear import ParameterError
 
 
 def small_scene(**kw):

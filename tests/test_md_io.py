@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.core.frame import Frame
 from md.formats import io
+from powdershear import ParameterError
 
 
 def _frame(seed=0, N=30, L=6.0, delta=1.7, gdot=0.4, step=120, ids=None):

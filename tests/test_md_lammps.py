@@ -26,10 +26,10 @@ import math
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.formats import io
 from md.formats import lammps as ml
 from md.scene import MDScene
+from powdershear import ParameterError
 
 HAVE_LAMMPS = ml.lammps_available()
 needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason="the optional lammps wheel is missing")

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.special import k1
 
-from kramers.common import ParameterError
 from kramers.observables import (
     DensityObservables,
     MarginalQuadrature,
@@ -16,6 +15,7 @@ from kramers.observables import (
     rotated_moments,
     summary_moments,
 )
+from powdershear import ParameterError
 
 
 def expo_polar(q, phi):

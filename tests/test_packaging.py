@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 import kramers
+import powdershear
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
@@ -35,19 +36,19 @@ def test_citation_names_the_paper_and_the_toolkit():
     paper = cff["preferred-citation"]
     assert paper["title"] == "Simulation of cohesive fine powders under a plane shear"
     assert [a["family-names"] for a in paper["authors"]] == ["Takada", "Saitoh", "Hayakawa"]
-    assert "version" not in cff  # one version source: kramers.__version__
+    assert "version" not in cff  # one version source: powdershear.__version__
 
 
 def test_one_version_source():
     proj = PYPROJECT["project"]
     assert "version" not in proj and "version" in proj["dynamic"]
-    assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "kramers.__version__"}
+    assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "powdershear.__version__"}
     assert re.fullmatch(r"\d+\.\d+\.\d+", kramers.__version__)
     import langevin
     import md
-    from kramers.common import result_metadata
+    from powdershear import result_metadata
 
-    assert langevin.__version__ == md.__version__ == kramers.__version__
+    assert langevin.__version__ == md.__version__ == kramers.__version__ == powdershear.__version__
     assert result_metadata(None, 0, {})["toolkit_version"] == kramers.__version__
 
 

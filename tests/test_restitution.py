@@ -6,13 +6,13 @@ import math
 
 import pytest
 
-from kramers.common import ParameterError
 from md.physics.restitution import (
     FIG1_SPEEDS,
     first_order_loss,
     restitution_coefficient,
     restitution_verlet,
 )
+from powdershear import ParameterError
 
 
 def test_elastic_without_dashpot():

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 import md.__main__ as md_main
-from kramers.common import (
+from md.scene import MDScene
+from powdershear import (
     SEED_MAX,
     NumericalError,
     ParameterError,
@@ -23,7 +24,6 @@ from kramers.common import (
     check_output_file,
     check_seed,
 )
-from md.scene import MDScene
 
 
 def call(main, argv):

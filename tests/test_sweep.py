@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kramers.common import ParameterError
 from md.jobs.phase_diagram import MARKERS, plot_phase_diagram, points_from_dir
 from md.jobs.sweep import (
     PHASES,
@@ -33,6 +32,7 @@ from md.jobs.sweep import (
     run_sweep,
 )
 from md.scene import MDScene
+from powdershear import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = MDScene(N=500, steps=10)

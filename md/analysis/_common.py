@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from kramers.common import ParameterError, check_int
 from md.core.frame import Frame
+from powdershear import ParameterError, check_int
 
 __all__ = ["Compute", "NotComputedError", "as_frame", "momenta_array", "ratio_blocks",
            "cluster_center", "recentre", "n_blocks_for"]

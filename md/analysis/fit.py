@@ -43,8 +43,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from kramers.common import ParameterError, check_choice, check_real
 from md.analysis.vdf import rotation_weights
+from powdershear import ParameterError, check_choice, check_real
 
 __all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "fit_model", "vdf_data", "vdf_chi2",
            "predicted_vdfs"]

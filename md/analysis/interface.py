@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import curve_fit
 
-from kramers.common import ParameterError, check_choice
 from md.analysis._common import tanh_plate
+from powdershear import ParameterError, check_choice
 
 __all__ = ["InterfaceFit", "fit_interface", "quick_half_thickness", "DEFINITIONS"]
 

@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from kramers.common import ParameterError, check_real
+from powdershear import ParameterError, check_real
 
 __all__ = ["FirstOrderModel", "FEMModel", "central_moment", "HistogramDensity", "rotated_marginal",
            "raw_tensor", "rotate_tensor", "central_tensor", "bin_average", "MODELS", "make_model"]

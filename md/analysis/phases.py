@@ -37,9 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kramers.common import ParameterError, check_real
 from md.analysis._common import Compute, as_frame
 from md.analysis._kernels import _DIRS, cell_counts, label_components
+from powdershear import ParameterError, check_real
 
 __all__ = ["PHASES", "PhaseResult", "PhaseClassifier", "classify", "density_grid", "components",
            "otsu_threshold"]

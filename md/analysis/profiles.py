@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice
 from md.analysis._common import (
     Compute,
     as_frame,
@@ -30,6 +29,7 @@ from md.analysis._common import (
     recentre,
 )
 from md.analysis.interface import InterfaceFit, fit_interface, quick_half_thickness
+from powdershear import ParameterError, check_choice
 
 __all__ = ["Profiles", "reference_coordinates", "REFERENCES"]
 

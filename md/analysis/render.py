@@ -8,9 +8,9 @@ import io
 
 import numpy as np
 
-from kramers.common import ParameterError, atomic_write_bytes
 from md.analysis._common import as_frame
 from md.analysis.phases import density_grid, otsu_threshold
+from powdershear import ParameterError, atomic_write_bytes
 
 __all__ = ["snapshot", "plot_interface"]
 

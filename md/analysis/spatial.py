@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from kramers.common import ParameterError
 from md.analysis.profiles import reference_coordinates
+from powdershear import ParameterError
 
 __all__ = ["interface_profiles", "sample_slab_statistics", "spatial_prediction", "slab_chi2",
            "md_slab_statistics"]

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_real
 from md.analysis._common import tanh_plate
 from md.core.frame import Frame
+from powdershear import ParameterError, check_choice, check_real
 
 __all__ = ["PATTERN_SHAPES", "min_image", "sample_frame", "pattern_frame", "plate_frame"]
 

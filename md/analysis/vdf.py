@@ -29,7 +29,6 @@ import math
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_int
 from md.analysis._common import (
     Compute,
     check_width,
@@ -38,6 +37,7 @@ from md.analysis._common import (
     ratio_blocks,
 )
 from md.analysis.profiles import REFERENCES, reference_coordinates
+from powdershear import ParameterError, check_choice, check_int
 
 __all__ = ["SlabVDF", "RotatedMoments", "rotation_weights", "moment_key"]
 

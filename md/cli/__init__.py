@@ -2,7 +2,6 @@
 
 import sys
 
-from kramers.common import cli_main, presets_command, scene_command
 from kramers.scene import TracerScene
 from md.cli.analysis import COMMANDS as ANALYSIS_COMMANDS
 from md.cli.io import EXPORT_LAMMPS
@@ -10,6 +9,7 @@ from md.cli.report import REPORT
 from md.cli.run import BENCH, RUN
 from md.cli.sweep import SWEEP
 from md.scene import MDScene
+from powdershear import cli_main, presets_command, scene_command
 
 COMMANDS = [presets_command(MDScene, TracerScene), scene_command(MDScene)]
 COMMANDS.append(REPORT)

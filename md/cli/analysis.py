@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from kramers.common import Command, ParameterError, Timer, check_int, check_real, check_seed
 from md.core.errors import BlowUpError
 from md.core.frame import Frame
 from md.formats.io import read_trajectory
 from md.scene import TABLE1
+from powdershear import Command, ParameterError, Timer, check_int, check_real, check_seed
 
 __all__ = ["RESTITUTION", "FCC_ENERGY", "ANALYZE", "PATTERNS", "COMMANDS"]
 
@@ -56,7 +56,7 @@ def _plot_fig1(fig1, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kramers.common import atomic_write_bytes
+    from powdershear import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(4.5, 3.4))
     for c, ls in zip(fig1["curves"], ("-", "--"), strict=False):

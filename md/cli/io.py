@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from kramers.common import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 from md.formats.io import iter_trajectory
 from md.scene import MDScene
+from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 
 __all__ = ["EXPORT_LAMMPS"]
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from kramers.common import Command, check_output_dir, check_seed, scene_from_args
 from md.jobs.report import report_scene, run_report
 from md.scene import MDScene
+from powdershear import Command, check_output_dir, check_seed, scene_from_args
 
 
 def _add(p):

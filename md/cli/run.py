@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from kramers.common import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 from md.scene import MDScene
+from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 
 __all__ = ["RUN", "BENCH"]
 

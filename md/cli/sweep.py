@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from kramers.common import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 from md.jobs.sweep import TASKS, SweepGrid, check_checkpoint_every, parse_axis, run_sweep
 from md.scene import MDScene
+from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 
 __all__ = ["SWEEP"]
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_real
 from md.core import _kernels as K
+from powdershear import ParameterError, check_choice, check_real
 
 __all__ = ["Box", "BOUNDARIES"]
 

@@ -3,7 +3,7 @@ engine and the observers both import it and not each other)."""
 
 from __future__ import annotations
 
-from kramers.common import ParameterError
+from powdershear import ParameterError
 
 __all__ = ["BlowUpError"]
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kramers.common import ParameterError
+from powdershear import ParameterError
 
 __all__ = ["Frame"]
 

@@ -34,8 +34,6 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, Timer, check_int
-from kramers.common import progress as progress_bar
 from md.core import _kernels as K
 from md.core.box import Box, wrap_offset
 from md.core.errors import BlowUpError
@@ -44,6 +42,8 @@ from md.core.neighbors import NeighborList
 from md.core.pair import lj_energy
 from md.engine.checkpoint import load_checkpoint, save_checkpoint
 from md.scene import MDScene
+from powdershear import ParameterError, Timer, check_int
+from powdershear import progress as progress_bar
 
 __all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
 

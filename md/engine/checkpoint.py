@@ -12,7 +12,7 @@ opening a file never runs code from it) with the float64/int64 arrays of the sta
 * ``checksum``: SHA-256 over the names, dtypes, shapes and bytes of every array in sorted order
   and over the JSON of the scalars.
 
-A truncated, foreign or corrupted file raises :class:`kramers.common.ParameterError` naming the
+A truncated, foreign or corrupted file raises :class:`powdershear.ParameterError` naming the
 file. The arrays are stored in the engine's current (cell-sorted) order with the forces of the
 last step; the engine rebuilds its neighbour list when it saves and when it loads, so both runs
 sum forces in the same order afterwards (md/engine/__init__.py).
@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, atomic_savez, toolkit_version
 from md.scene import MDScene
+from powdershear import ParameterError, atomic_savez, toolkit_version
 
 __all__ = ["save_checkpoint", "load_checkpoint", "MAGIC", "FORMAT_VERSION"]
 

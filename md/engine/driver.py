@@ -13,7 +13,7 @@ Resume rules (``resume=True`` and a checkpoint in ``out``):
   step first (records written after it, by a run killed between its records and its checkpoint,
   are dropped and written again);
 * a checkpoint of another scene, seed or start, an unreadable one, or one whose records are
-  missing is refused with a one-line :class:`~kramers.common.ParameterError`
+  missing is refused with a one-line :class:`~powdershear.ParameterError`
   (``mismatch="restart"``: ignored, and the run starts afresh);
 * a checkpoint already past the plan's ``steps`` is always refused (:class:`PastPlanError`);
 * a plan longer than the checkpoint extends the run.
@@ -42,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import (
+from md.scene import MDScene
+from powdershear import (
     ParameterError,
     atomic_savez,
     atomic_write_json,
@@ -51,8 +52,7 @@ from kramers.common import (
     check_real,
     to_jsonable,
 )
-from kramers.common import progress as progress_bar
-from md.scene import MDScene
+from powdershear import progress as progress_bar
 
 __all__ = ["Start", "RunFiles", "RunPlan", "RunResult", "PastPlanError", "run", "PLACEMENTS"]
 

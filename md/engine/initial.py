@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from kramers.common import ParameterError
+from powdershear import ParameterError
 
 __all__ = ["plate_start", "cylinder_start", "SHAPES"]
 

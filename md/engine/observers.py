@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import atomic_savez, atomic_write_text, check_int
 from md.core.errors import BlowUpError
 from md.formats.io import TrajectoryWriter
+from powdershear import atomic_savez, atomic_write_text, check_int
 
 __all__ = ["Thermo", "TrajectoryObserver", "CheckpointWriter", "BlowUpGuard", "step_warnings",
            "RESIDUAL_WARN", "DASHPOT_WARN"]

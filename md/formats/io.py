@@ -24,7 +24,7 @@ b = (0, L, 0), c = (0, delta, L)). docs/formats.md describes every format and co
   (``drop_truncated=True``); appending to a file with a torn tail first cuts the tail off.
 
 Readers stream (one frame in memory at a time). A malformed or truncated file raises
-:class:`kramers.common.ParameterError` naming the file and the line number.
+:class:`powdershear.ParameterError` naming the file and the line number.
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, check_choice, check_int
 from md.core.frame import Frame
+from powdershear import ParameterError, check_choice, check_int
 
 __all__ = [
     "FORMATS",

@@ -43,7 +43,10 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import (
+from md.core.frame import Frame
+from md.formats.io import _to_cell, _wrap_offset, to_cube
+from md.scene import MDScene
+from powdershear import (
     ParameterError,
     atomic_write_text,
     check_int,
@@ -51,9 +54,6 @@ from kramers.common import (
     check_seed,
     toolkit_version,
 )
-from md.core.frame import Frame
-from md.formats.io import _to_cell, _wrap_offset, to_cube
-from md.scene import MDScene
 
 __all__ = [
     "THERMO_COLUMNS",

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, atomic_write_json
 from md.engine import Simulation
 from md.scene import MDScene
+from powdershear import ParameterError, atomic_write_json
 
 __all__ = ["run_bench", "time_ours"]
 
@@ -175,7 +175,7 @@ def _plot(res: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kramers.common import atomic_write_bytes
+    from powdershear import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     n = np.array([c["N"] for c in res["size_curve"]])

@@ -14,9 +14,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from kramers.common import ParameterError, atomic_write_json, check_choice, check_int, check_real, to_jsonable
 from md.engine.initial import SHAPES, cylinder_start, plate_start
 from md.scene import TABLE1, MDScene
+from powdershear import ParameterError, atomic_write_json, check_choice, check_int, check_real, to_jsonable
 
 __all__ = ["run_pattern", "run_from_plate", "plate_start", "cylinder_start", "expected_label",
            "stable_since", "label_history", "montage_from_runs"]

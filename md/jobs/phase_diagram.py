@@ -15,7 +15,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from kramers.common import atomic_write_bytes
+from powdershear import atomic_write_bytes
 
 __all__ = ["MARKERS", "VARIES", "plot_phase_diagram", "points_from_dir"]
 

@@ -42,7 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import (
+from kramers.scene import TracerScene
+from md.scene import MDScene
+from powdershear import (
     ParameterError,
     atomic_write_json,
     atomic_write_text,
@@ -52,8 +54,6 @@ from kramers.common import (
     result_metadata,
     to_jsonable,
 )
-from kramers.scene import TracerScene
-from md.scene import MDScene
 
 __all__ = ["run_report", "report_scene", "SIZES"]
 
@@ -435,7 +435,7 @@ def _figures(out: Path, frames, ana: dict, cmp: dict) -> dict:
 def _savefig(fig, path: Path) -> str:
     import io
 
-    from kramers.common import atomic_write_bytes
+    from powdershear import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.tight_layout()

@@ -10,7 +10,7 @@ Persistence and resumption
 --------------------------
 Every run (point, seed) has a deterministic result file
 ``DIR/runs/<point>-<scene hash>/seed<k>.json`` (see :func:`result_path`), written atomically
-(:func:`kramers.common.atomic_write_json`) by the worker as soon as the run ends, with the
+(:func:`powdershear.atomic_write_json`) by the worker as soon as the run ends, with the
 scene, the seed, the status (``done`` or ``failed``), the phase, the engine's summary, the
 message of a failure, the toolkit version and the timings. A result therefore either exists
 complete or not at all; a SIGKILL at any moment loses at most the runs in flight. Running the
@@ -49,7 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from kramers.common import (
+from md.scene import MDScene
+from powdershear import (
     ParameterError,
     Timer,
     atomic_write_json,
@@ -60,7 +61,6 @@ from kramers.common import (
     to_jsonable,
     toolkit_version,
 )
-from md.scene import MDScene
 
 __all__ = [
     "PHASES",

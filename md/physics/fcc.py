@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from kramers.common import ParameterError, check_choice, check_real
 from md.core.pair import lj_pair
+from powdershear import ParameterError, check_choice, check_real
 
 __all__ = ["FCCWall", "SiteEnergy", "activation_table", "bulk_lattice_energy"]
 

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import quad, solve_ivp
 
-from kramers.common import ParameterError, check_real
 from md.core.pair import dashpot, lj_energy, lj_pair
+from powdershear import ParameterError, check_real
 
 __all__ = ["Collision", "restitution_coefficient", "restitution_verlet", "lj_potential",
            "first_order_loss", "FIG1_SPEEDS"]
