@@ -115,14 +115,7 @@ def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: f
             h *= math.exp(min(50.0, tail * max(0.0, psi(r) - psi(r0))))
         return min(h, R / 3)
 
-    radii = [0.0, min(h_min, R / 4)]
-    while True:
-        r = radii[-1]
-        step = spacing(r)
-        if r + step >= R - 0.3 * step:
-            break
-        radii.append(r + step)
-    radii.append(R)
+    radii = _ring_radii(R, min(h_min, R / 4), spacing)
     pts = [np.zeros((2, 1))]
     for k, r in enumerate(radii[1:], start=1):
         h = spacing(r)
@@ -139,6 +132,19 @@ def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: f
     for _ in range(refine):
         m = _refine_circle(m, R)
     return m
+
+
+def _ring_radii(R: float, r1: float, spacing) -> list[float]:
+    """0, r1, r1 + h(r1), ... with the last ring moved to R (dropped if closer than 0.3 h)."""
+    radii = [0.0, r1]
+    while True:
+        r = radii[-1]
+        step = spacing(r)
+        if r + step >= R - 0.3 * step:
+            break
+        radii.append(r + step)
+    radii.append(R)
+    return radii
 
 
 def _areas(p, t):
