@@ -217,7 +217,7 @@ def _table(rows, summary) -> str:
             sp = t["speedup_vs_baseline_best"]
             out.append(f"   solve(tol={t['tol']:.0e}): {t['seconds']:.3f} s, {t['dofs']} dofs, true error "
                        f"{t['error']:.2e}, estimate {t['estimate']:.2e}, moments {t['moment_error']:.1e}"
-                       + (f"; {sp:.0f}x less time than the baseline's best" if math.isfinite(sp) else ""))
+                       + (f"; {sp:.2g}x the speed of the baseline's best" if math.isfinite(sp) else ""))
         f8 = s["fastest_to_1e-8"]
         out.append("   rel. L2 error <= 1e-8: " + (f"{f8['method']} in {f8['seconds']:.3f} s "
                                                     f"({f8['dofs']} dofs)" if f8 else
