@@ -14,6 +14,10 @@ with the weak forms of :mod:`kramers.forms`. Methods (docs/fem.md has the measur
 * ``formulation="plain"``: f itself, with the discontinuous drift q/|q| (the naive baseline).
 * meshes: ``mesh="graded"`` rings of vertices around a vertex at q = 0, spacing growing
   geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk.
+* error estimate: a second solve with all spacings 1.5 times larger; the difference, scaled by
+  the expected error ratio (N_coarse/N_fine)^k, estimates the error of the finer solution
+  (Richardson; calibrated against exact and fine reference solutions in tests/test_fem.py,
+  docs/fem.md). The adaptive loop refines to the scale the estimate predicts.
 * unit mass: the columns of K sum to zero (conservation), so one equation is redundant; the
   row and column of the dof at q = 0 are dropped, the homogeneous problem is solved with
   u(0) = 1 (and a source problem with u(0) = 0 from the same LU factors) and the result is

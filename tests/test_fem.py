@@ -262,10 +262,9 @@ def test_error_estimate_against_a_fine_reference(g, nu, tols):
     solve on a larger domain (its own accuracy checked against a second fine solve)."""
     ell = abs(g) >= 6 * nu
     R = None if ell else fem.choose_radius(g, nu, 1e-12, moment_order=2)
-    h = 0.08 if ell else 0.25
-    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h, grading=0.1, adapt=False,
+    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=0.25, grading=0.1, adapt=False,
                     estimate=False)
-    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=1.4 * h, grading=0.14, adapt=False,
+    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=0.35, grading=0.14, adapt=False,
                      estimate=False)
     ref_acc = _rel_l2(ref2, ref)
     for tol in tols:
