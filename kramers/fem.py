@@ -14,6 +14,10 @@ with the weak forms of :mod:`kramers.forms`. Methods (docs/fem.md has the measur
 * ``formulation="plain"``: f itself, with the discontinuous drift q/|q| (the naive baseline).
 * meshes: ``mesh="graded"`` rings of vertices around a vertex at q = 0, spacing growing
   geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk.
+* error estimate: a second solve with all spacings 1.5 times larger; the difference, scaled by
+  the expected error ratio (N_coarse/N_fine)^k, estimates the error of the finer solution
+  (Richardson; calibrated against exact and fine reference solutions in tests/test_fem.py,
+  docs/fem.md). The adaptive loop refines to the scale the estimate predicts.
 * unit mass: the columns of K sum to zero (conservation), so one equation is redundant; the
   row and column of the dof at q = 0 are dropped, the homogeneous problem is solved with
   u(0) = 1 (and a source problem with u(0) = 0 from the same LU factors) and the result is
@@ -116,14 +120,7 @@ def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: f
             h *= math.exp(min(50.0, tail * max(0.0, psi(r) - psi(r0))))
         return min(h, R / 3)
 
-    radii = [0.0, min(h_min, R / 4)]
-    while True:
-        r = radii[-1]
-        step = spacing(r)
-        if r + step >= R - 0.3 * step:
-            break
-        radii.append(r + step)
-    radii.append(R)
+    radii = _ring_radii(R, min(h_min, R / 4), spacing)
     pts = [np.zeros((2, 1))]
     for k, r in enumerate(radii[1:], start=1):
         h = spacing(r)
@@ -140,6 +137,19 @@ def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: f
     for _ in range(refine):
         m = _refine_circle(m, R)
     return m
+
+
+def _ring_radii(R: float, r1: float, spacing) -> list[float]:
+    """0, r1, r1 + h(r1), ... with the last ring moved to R (dropped if closer than 0.3 h)."""
+    radii = [0.0, r1]
+    while True:
+        r = radii[-1]
+        step = spacing(r)
+        if r + step >= R - 0.3 * step:
+            break
+        radii.append(r + step)
+    radii.append(R)
+    return radii
 
 
 def _areas(p, t):
