@@ -1,6 +1,7 @@
 """``python -m md analyze`` on our trajectories and LAMMPS dumps, bad files, snapshots, and the
 Table I driver (slow)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -171,3 +172,29 @@ def test_minority_center_finds_the_droplet_and_the_hole(pattern, tmp_path):
     assert np.all(np.abs(d) < 2 * 1.6), d
     png = montage([f, f], ["a", "b"], tmp_path / "m.png")
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_hold_stops_on_a_held_label_but_never_on_unclear(monkeypatch):
+    """``hold``: the run stops after the first segment at which a label has held ``hold`` t0;
+    ``unclear`` is no steady pattern and never stops it (scripted labels, tiny MD)."""
+    import md.analysis.phases as phases
+    from md.jobs.patterns import run_pattern
+
+    real = phases.classify
+    for script, stop_at in ((["unclear", "plate", "plate", "plate", "plate", "plate"], 4),
+                            (["plate", "unclear", "unclear", "unclear", "unclear", "unclear"], None)):
+        calls = iter(script)
+
+        def fake(frame, variants=True, _calls=calls):
+            r = real(frame, variants=variants)
+            if variants:  # the final, five-variant call keeps the label of the last segment
+                return r
+            return dataclasses.replace(r, label=next(_calls))
+
+        monkeypatch.setattr(phases, "classify", fake)
+        kw = dict(N=300, seed=1, equilibration_time=0.1, dt=0.004)
+        r = run_pattern("table1-a", time_units=6 * 0.04, frames=6, hold=2 * 0.04 - 1e-12, **kw)
+        if stop_at is None:
+            assert not r["stopped_early"] and len(r["labels"]) == 6
+        else:  # plate from segment 2 (t = 0.08) has held 0.08 at segment 4 (t = 0.16)
+            assert r["stopped_early"] and len(r["labels"]) == stop_at

@@ -72,8 +72,8 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     frames written after it, and goes on; a larger ``time_units`` extends a finished run the
     same way; a checkpoint of another scene or seed is replaced by a fresh run.
 
-    With ``hold`` the run stops early, at the end of the first segment after which the label has
-    held for ``hold`` t0 (``stopped_early`` in the result); ``impose_profile`` overrides the
+    With ``hold`` the run stops early, at the end of the first segment after which a label other
+    than ``unclear`` has held for ``hold`` t0 (``stopped_early`` in the result); ``impose_profile`` overrides the
     scene's start (default: the paper's boundary-driven start).
     """
     from md.analysis.phases import classify
@@ -103,8 +103,8 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
                 "gas_density": r.details.get("gas_density")}
 
     def held(records):
-        if hold is None or not records:
-            return False
+        if hold is None or not records or records[-1]["label"] == "unclear":
+            return False  # an unclear label is no steady pattern: it never stops the run
         times, labels = [r["time"] for r in records], [r["label"] for r in records]
         return times[-1] - stable_since(times, labels) >= hold - 1e-9
 
