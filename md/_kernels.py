@@ -265,6 +265,62 @@ def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
     return cnt.max() if N > 0 else 0
 
 
+@njit(cache=True)
+def flow_profile(pos, vel, L, gamma, mode, nb, w):
+    """Streaming profile for the rebuild rule (md/neighbors.py): ``w[k]`` = mean of the
+    non-affine velocity v_y - gamma-dot z over the particles in z bin k of ``nb`` (width L/nb),
+    0 in empty bins. Serial (deterministic). Returns the largest slope |du/dz| of the
+    piecewise-linear reference u(z) = gamma-dot z + w(z) interpolated between bin centres:
+    periodic in w for Lees-Edwards (the segment from the last centre to the first one + L
+    included), flat w beyond the end centres with walls."""
+    sums = np.zeros(nb)
+    counts = np.zeros(nb)
+    for i in range(pos.shape[0]):
+        z = pos[i, 2]
+        k = min(max(int((z / L + 0.5) * nb), 0), nb - 1)
+        sums[k] += vel[i, 1] - gamma * z
+        counts[k] += 1.0
+    for k in range(nb):
+        w[k] = sums[k] / counts[k] if counts[k] > 0 else 0.0
+    h = L / nb
+    g = abs(gamma)
+    nseg = nb if mode != MODE_WALLS else nb - 1
+    for k in range(nseg):
+        k1 = k + 1 if k + 1 < nb else 0
+        s = abs(gamma + (w[k1] - w[k]) / h)
+        if s > g:
+            g = s
+    return g
+
+
+@njit(cache=True)
+def reference_velocity(pos, L, gamma, mode, w, uref):
+    """uref[i] = u(z_i) = gamma-dot z_i + w(z_i), w linearly interpolated between the bin
+    centres of :func:`flow_profile` (periodic for Lees-Edwards, flat beyond the end centres
+    with walls)."""
+    nb = w.shape[0]
+    for i in range(pos.shape[0]):
+        z = pos[i, 2]
+        q = (z / L + 0.5) * nb - 0.5
+        k0 = int(math.floor(q))
+        f = q - k0
+        if mode == MODE_WALLS:
+            if k0 < 0:
+                k0 = 0
+                f = 0.0
+            elif k0 >= nb - 1:
+                k0 = nb - 1
+                f = 0.0
+            k1 = min(k0 + 1, nb - 1)
+        else:
+            if k0 < 0:
+                k0 += nb
+            elif k0 >= nb:
+                k0 -= nb
+            k1 = k0 + 1 if k0 + 1 < nb else 0
+        uref[i] = gamma * z + ((1.0 - f) * w[k0] + f * w[k1])
+
+
 @njit(cache=True, parallel=True)
 def build_all_pairs(pos, L, delta, mode, rl2, nl, cnt):
     """Half Verlet list by the O(N^2) loop (small boxes with fewer than 3 cells a side)."""
@@ -616,14 +672,16 @@ def _reduce(fbuf, N, force):
 # integrator (velocity Verlet with a predicted velocity for the dashpot)
 # --------------------------------------------------------------------------------------------
 @njit(cache=True, parallel=True)
-def kick_drift(pos, vel, force, vpred, xref, tb, dt, L, delta_new, gamma, mode, predict, dacc):
+def kick_drift(pos, vel, force, vpred, xref, uref, tb, dt, L, delta_new, gamma, mode, predict,
+               dacc):
     """First half of a step: v += dt/2 F; x += dt v; wrap (with the velocity jumps at the
     boundary); the predicted velocity vpred = v + dt/2 F used by the dashpot force.
 
     Per chunk (``dacc``): kinetic energy of the velocity jumps evaluated with the half-step
     velocity, the largest non-affine displacement of the step (|dt (v - gamma-dot z e_y)|) and
-    the two largest non-affine displacements since the list build at time tb ago:
-    |r - r_ref - gamma-dot z_ref tb e_y| in the minimum image (``xref``: positions at build).
+    the two largest displacements since the list build at time tb ago relative to the
+    reference flow of the build: |r - r_ref - u_ref tb e_y| in the minimum image (``xref``:
+    positions at build, ``uref``: the reference velocity of each particle, md/neighbors.py).
     Mass m = 1.
     """
     N = pos.shape[0]
@@ -676,7 +734,7 @@ def kick_drift(pos, vel, force, vpred, xref, tb, dt, L, delta_new, gamma, mode, 
                 vpred[i, 0] = vx + hdt * force[i, 0]
                 vpred[i, 1] = vy2 + hdt * force[i, 1]
                 vpred[i, 2] = vz2 + hdt * force[i, 2]
-            dx, dy, dz, _ = minimum_image(x - xref[i, 0], y - xref[i, 1] - gamma * xref[i, 2] * tb,
+            dx, dy, dz, _ = minimum_image(x - xref[i, 0], y - xref[i, 1] - uref[i] * tb,
                                           z - xref[i, 2], L, delta_new, mode)
             b = math.sqrt(dx * dx + dy * dy + dz * dz)
             if not b <= 1e300:  # NaN or infinite position: reported as a NaN step

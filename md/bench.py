@@ -1,12 +1,22 @@
-"""``python -m md bench``: our MD against LAMMPS on the interface scene, and time per step vs N.
+"""``python -m md bench``: our MD against LAMMPS on the interface scene in two states, and time
+per step vs N.
 
 Side by side in one process and one run (the machine is shared, so only ratios measured
-together mean something): one start state is made by our set-up (random placement, overlap
-removal, WCA equilibration, the switch to LJ + dashpot with the imposed profile); our engine
-runs the ``steps`` sheared steps from it at each skin tried, and LAMMPS (``md.lammps.
-lammps_bench``, 2 OpenMP threads, its own skins) runs the same steps from the same frame.
-With ``repeats`` > 1 the two codes alternate and medians are reported. Then the time per step
-of our engine against N (``sizes``) is measured and plotted (PNG, Agg backend).
+together mean something), in each of two states of the interface scene (Table I (d)):
+
+* ``onset``: our set-up (random placement, overlap removal, WCA equilibration, the switch to LJ +
+  dashpot with the paper's boundary-driven start) and the ``steps`` sheared steps after it;
+* ``plate+gas``: the same start run for ``plate_time`` (150 t0 by default) until the plate+gas
+  pattern has formed, then ``steps`` timed steps. The formed state is cached as a checkpoint in
+  the output folder (``plate-gas-N<N>-seed<seed>-t<time>.npz``) so that repeats do not redo it.
+
+In each state our engine runs at each skin tried with each rebuild rule (``rules``: the affine
+baseline and the streaming-profile rule, md/neighbors.py), and LAMMPS (``md.lammps.
+lammps_bench``, 2 OpenMP threads, its own skins) runs the same steps from the same frame
+(positions and velocities through its data file). Every engine is reported at its fastest skin,
+with its list builds per step beside the speed. With ``repeats`` > 1 the codes alternate and
+medians are reported. Then the time per step of our engine against N (``sizes``, the onset
+state) is measured and plotted (PNG, Agg backend).
 """
 
 from __future__ import annotations
@@ -18,11 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
-from kramers.common import ParameterError, atomic_write_json
+from kramers.common import ParameterError, atomic_write_json, check_choice
 from md.engine import Simulation
+from md.neighbors import REBUILD_RULES
 from md.scene import MDScene
 
-__all__ = ["run_bench", "time_ours"]
+__all__ = ["run_bench", "time_ours", "plate_gas_state", "STATES"]
+
+#: the bench's states: right after the shear onset, and the plate+gas pattern formed from a
+#: random start
+STATES = ("onset", "plate+gas")
 
 
 def _start(scene: MDScene, seed: int, equilibration_time: float) -> Simulation:
@@ -31,11 +46,46 @@ def _start(scene: MDScene, seed: int, equilibration_time: float) -> Simulation:
     return sim
 
 
-def time_ours(start: Simulation, steps: int, skin: float | None = None) -> dict:
-    """Run ``steps`` sheared steps from a copy of ``start`` (optionally with another skin)."""
+def plate_gas_state(scene: MDScene, seed: int, equilibration_time: float, time_units: float,
+                    cache_dir=None, progress=False) -> Simulation:
+    """The bench's plate+gas state: :func:`_start`, then ``time_units`` t0 of shear (the
+    boundary-driven start forms plate+gas at the interface point by t ~ 10 at N = 10^4). With
+    ``cache_dir`` the state is saved there as a checkpoint and reused when the same scene, seed
+    and time are asked for again (the skin and the rebuild rule do not matter)."""
+    sc = dataclasses.replace(scene, equilibration_time=equilibration_time)
+    steps = int(round(time_units / sc.dt))
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"plate-gas-N{sc.N}-seed{seed}-t{time_units:g}.npz"
+        if path.exists():
+            try:
+                sim = Simulation.from_checkpoint(path)
+            except ParameterError:
+                sim = None
+            same = lambda a: dataclasses.replace(a, skin=sc.skin, rebuild_rule=sc.rebuild_rule,
+                                                 steps=sc.steps)
+            if sim is not None and same(sim.scene) == same(sc) and sim.seed == seed \
+                    and sim.step == steps:
+                return sim
+    sim = _start(sc, seed, equilibration_time)
+    sim.run(steps, progress=progress)
+    if path is not None:
+        sim.save_checkpoint(path)
+    return sim
+
+
+def time_ours(start: Simulation, steps: int, skin: float | None = None,
+              rule: str | None = None) -> dict:
+    """Run ``steps`` sheared steps from a copy of ``start`` (optionally with another skin or
+    rebuild rule; the state is unchanged, only the list is built anew)."""
     sim = copy.deepcopy(start)
+    changes = {}
     if skin is not None and skin != sim.scene.skin:
-        sim.scene = dataclasses.replace(sim.scene, skin=float(skin))
+        changes["skin"] = float(skin)
+    if rule is not None and rule != sim.scene.rebuild_rule:
+        changes["rebuild_rule"] = check_choice("rule", rule, REBUILD_RULES)
+    if changes:
+        sim.scene = dataclasses.replace(sim.scene, **changes)
         sim._configure("shear")  # a new list of radius r_c + skin; the state is unchanged
     sim.rebuilds = 0
     t0 = time.perf_counter()
@@ -43,88 +93,133 @@ def time_ours(start: Simulation, steps: int, skin: float | None = None) -> dict:
     sim.run(steps)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
-    return {"code": "ours", "skin": sim.scene.skin, "N": sim.N, "steps": steps,
-            "seconds": wall, "cpu_seconds": cpu, "atom_steps_per_s": sim.N * steps / wall,
+    return {"code": "ours", "rule": sim.scene.rebuild_rule, "skin": sim.scene.skin, "N": sim.N,
+            "steps": steps, "seconds": wall, "cpu_seconds": cpu,
+            "atom_steps_per_s": sim.N * steps / wall,
             "neighbor_builds": sim.rebuilds, "steps_per_build": steps / max(sim.rebuilds, 1),
+            "builds_per_step": sim.rebuilds / steps, "pairs": sim.nlist.pairs,
             "threads": sim.threads,
             "energy_budget_residual": sim.energy_budget()["relative_residual"]}
 
 
+def _lammps_row(scene, frame, steps, seed, skins):
+    from md.lammps import lammps_bench
+
+    try:
+        row = lammps_bench(scene, steps=steps, threads=2, seed=seed, frame=frame, skin=skins)
+        row["start"] = "our start frame"
+    except ParameterError as e:
+        # md.lammps refuses the frame (its exact-start fixed point not converging to 1e-15 at
+        # N = 10^4): the same frame without the exact start, which changes the first step only
+        # and not the speed
+        row = _lammps_plain_start(scene, frame, steps, seed, skins)
+        row["start"] = f"our start frame, exact_start=False ({e})"
+    row["builds_per_step"] = row["neighbor_builds"] / steps
+    return row
+
+
+def _best(rows: list[dict]) -> dict:
+    """The fastest skin by median over repeats, with the medians of its speed and builds."""
+    by_skin = {}
+    for r in rows:
+        by_skin.setdefault(r["skin"], []).append(r)
+    med = {s: float(np.median([r["atom_steps_per_s"] for r in rs])) for s, rs in by_skin.items()}
+    best = max(med, key=med.get)
+    rs = by_skin[best]
+    return dict(rs[0], atom_steps_per_s=med[best], repeats=len(rs),
+                builds_per_step=float(np.median([r["builds_per_step"] for r in rs])),
+                steps_per_build=float(np.median([r["steps_per_build"] for r in rs])),
+                by_skin=[dict(skin=s, atom_steps_per_s=v,
+                              builds_per_step=float(np.median([r["builds_per_step"]
+                                                               for r in by_skin[s]])))
+                         for s, v in med.items()])
+
+
 def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000, 100000),
-              size_steps: int = 200, equilibration_time: float = 5.0, skins=(0.4, 0.5, 0.7),
-              lammps: bool = True, seed: int = 0, out=None, repeats: int = 1) -> dict:
-    """The benchmark; returns the result dict (with a text ``table``) and writes bench.png."""
+              size_steps: int = 200, equilibration_time: float = 5.0, skins=(0.5, 0.7, 1.0),
+              lammps: bool = True, seed: int = 0, out=None, repeats: int = 1,
+              rules=("affine", "profile"), states=STATES, plate_time: float = 150.0,
+              lammps_skins=(0.5, 0.8, 1.0, 1.3), progress=False) -> dict:
+    """The benchmark; returns the result dict (with a text ``table``) and writes bench.png and
+    bench.json (and the cached plate+gas checkpoint) into ``out``."""
     t_all = time.perf_counter()
-    start = _start(scene, seed, equilibration_time)
-    frame = start.frame()
+    rules = [check_choice("rule", r, REBUILD_RULES) for r in rules]
+    states = [check_choice("state", s, STATES) for s in states]
+    if not rules or not states:
+        raise ParameterError("rules", rules, "at least one rule and one state")
     have_lammps = False
     lammps_error = None
     if lammps:
         try:
-            from md.lammps import lammps_available, lammps_bench
+            from md.lammps import lammps_available
 
             have_lammps = bool(lammps_available())
         except ImportError as e:
             lammps_error = str(e)
-    ours_rows, lammps_rows = [], []
-    for _ in range(max(1, repeats)):
-        # our skins, then LAMMPS, alternating per repeat
-        ours_rows.append([time_ours(start, steps, s) for s in skins])
-        if have_lammps:
-            try:
-                try:
-                    row = lammps_bench(scene, steps=steps, threads=2, seed=seed, frame=frame)
-                    row["start"] = "our start frame"
-                except ParameterError as e:
-                    # md.lammps refuses the frame (its exact-start fixed point not converging
-                    # to 1e-15 at N = 10^4): the same frame without the exact start, which
-                    # changes the first step only and not the speed
-                    row = _lammps_plain_start(scene, frame, steps, seed)
-                    row["start"] = f"our start frame, exact_start=False ({e})"
-                lammps_rows.append(row)
-            except Exception as e:  # LAMMPS failing must not hide our numbers
-                lammps_error = f"{type(e).__name__}: {e}"
-                have_lammps = False
-    # best skin of ours by median over repeats
-    by_skin = {}
-    for rep in ours_rows:
-        for r in rep:
-            by_skin.setdefault(r["skin"], []).append(r)
-    med = {s: float(np.median([r["atom_steps_per_s"] for r in rs])) for s, rs in by_skin.items()}
-    best_skin = max(med, key=med.get)
-    ours_best = dict(by_skin[best_skin][0], atom_steps_per_s=med[best_skin],
-                     repeats=len(by_skin[best_skin]))
     res = {"scene": scene, "seed": seed, "N": scene.N, "steps": steps,
-           "equilibration_time": equilibration_time, "ours": ours_best,
-           "ours_by_skin": [dict(skin=s, atom_steps_per_s=v,
-                                 steps_per_build=by_skin[s][0]["steps_per_build"])
-                            for s, v in med.items()]}
-    if lammps_rows:
-        lm = float(np.median([r["atom_steps_per_s"] for r in lammps_rows]))
-        res["lammps"] = dict(lammps_rows[0], atom_steps_per_s=lm, repeats=len(lammps_rows))
-        res["ratio"] = ours_best["atom_steps_per_s"] / lm
-    else:
-        res["lammps"] = None
-        res["ratio"] = None
+           "equilibration_time": equilibration_time, "plate_time": plate_time,
+           "rules": rules, "states": {}}
+    timings = {}
+    for state in states:
+        t_state = time.perf_counter()
+        if state == "onset":
+            start = _start(scene, seed, equilibration_time)
+        else:
+            start = plate_gas_state(scene, seed, equilibration_time, plate_time, out,
+                                    progress=progress)
+        timings[f"{state}_start_seconds"] = time.perf_counter() - t_state
+        frame = start.frame()
+        ours = {r: [] for r in rules}
+        lrows = []
+        for _ in range(max(1, repeats)):
+            for rule in rules:  # our rules and skins, then LAMMPS, alternating per repeat
+                ours[rule] += [time_ours(start, steps, s, rule) for s in skins]
+            if have_lammps:
+                try:
+                    lrows.append(_lammps_row(scene, frame, steps, seed, lammps_skins))
+                except Exception as e:  # LAMMPS failing must not hide our numbers
+                    lammps_error = f"{type(e).__name__}: {e}"
+                    have_lammps = False
+        st = {"time": start.time, "ours": {r: _best(rows) for r, rows in ours.items()}}
+        if lrows:
+            lm = dict(lrows[0], atom_steps_per_s=float(np.median([r["atom_steps_per_s"]
+                                                                  for r in lrows])),
+                      repeats=len(lrows))
+            st["lammps"] = lm
+            st["ratio"] = {r: b["atom_steps_per_s"] / lm["atom_steps_per_s"]
+                           for r, b in st["ours"].items()}
+        else:
+            st["lammps"] = None
+            st["ratio"] = None
+        res["states"][state] = st
+    first = res["states"][states[0]]
+    main_rule = rules[-1]
+    res["ours"] = first["ours"][main_rule]  # the first state, the last rule (the default one)
+    res["lammps"] = first["lammps"]
+    res["ratio"] = first["ratio"][main_rule] if first["ratio"] else None
+    if not first["lammps"]:
         res["lammps_note"] = (lammps_error if lammps_error else
                               "lammps skipped (--no-lammps)" if not lammps else
                               "lammps not installed (pip install lammps mpich)")
-    # time per step against N
+    # time per step against N (onset state, the last rule at its best skin of the first state)
     curve = []
+    best_skin = res["ours"]["skin"]
     for n in sizes:
-        sc = dataclasses.replace(scene, N=int(n), skin=best_skin)
-        st = _start(sc, seed, min(equilibration_time, 1.0))
-        r = time_ours(st, size_steps)
+        sc = dataclasses.replace(scene, N=int(n), skin=best_skin, rebuild_rule=main_rule)
+        stn = _start(sc, seed, min(equilibration_time, 1.0))
+        r = time_ours(stn, size_steps)
         curve.append({"N": int(n), "seconds_per_step": r["seconds"] / size_steps,
                       "atom_steps_per_s": r["atom_steps_per_s"], "threads": r["threads"],
-                      "steps_per_build": r["steps_per_build"]})
+                      "steps_per_build": r["steps_per_build"],
+                      "builds_per_step": r["builds_per_step"]})
     res["size_curve"] = curve
     res["table"] = _table(res)
+    timings["bench_seconds"] = time.perf_counter() - t_all
+    res["timings"] = timings
     if out is not None:
         outdir = Path(out)
         res["plot"] = str(_plot(res, outdir / "bench.png"))
         atomic_write_json(outdir / "bench.json", {k: v for k, v in res.items() if k != "table"})
-    res["timings"] = {"bench_seconds": time.perf_counter() - t_all}
     return res
 
 
@@ -145,25 +240,39 @@ def _lammps_plain_start(scene, frame, steps, seed, skins=(0.5, 0.8, 1.0, 1.3)) -
 
 
 def _table(res: dict) -> str:
-    o = res["ours"]
-    lines = [f"interface scene, N = {res['N']}, {res['steps']} steps after shear onset, "
-             f"dt = {res['scene'].dt:g}",
-             f"{'code':<8} {'skin':>5} {'atom-steps/s':>14} {'steps/build':>12}",
-             f"{'ours':<8} {o['skin']:>5.2f} {o['atom_steps_per_s']:>14.4g} "
-             f"{o['steps_per_build']:>12.3g}   ({o['threads']} threads)"]
-    lm = res.get("lammps")
-    if lm:
-        lines.append(f"{'lammps':<8} {lm['skin']:>5.2f} {lm['atom_steps_per_s']:>14.4g} "
-                     f"{lm['steps_per_build']:>12.3g}   (2 OpenMP threads)")
-        lines.append(f"ratio ours / lammps = {res['ratio']:.3g}   (LAMMPS from "
-                     f"{lm.get('start', '?').split(' (')[0]})")
-    else:
+    sc = res["scene"]
+    lines = [f"interface scene, N = {res['N']}, {res['steps']} timed steps, dt = {sc.dt:g}; "
+             "each engine at its fastest skin"]
+    head = (f"{'state':<10} {'code':<15} {'skin':>5} {'atom-steps/s':>13} {'builds/step':>12} "
+            f"{'ratio':>6}")
+    lines.append(head)
+    for name, st in res["states"].items():
+        lm = st["lammps"]
+        for rule, o in st["ours"].items():
+            ratio = f"{st['ratio'][rule]:>6.3g}" if st["ratio"] else f"{'-':>6}"
+            lines.append(f"{name:<10} {'ours/' + rule:<15} {o['skin']:>5.2f} "
+                         f"{o['atom_steps_per_s']:>13.4g} {o['builds_per_step']:>12.3g} {ratio}")
+        if lm:
+            lines.append(f"{name:<10} {'lammps':<15} {lm['skin']:>5.2f} "
+                         f"{lm['atom_steps_per_s']:>13.4g} {lm['builds_per_step']:>12.3g} "
+                         f"{'1':>6}   (2 OpenMP threads, from {lm.get('start', '?').split(' (')[0]})")
+        for rule, o in st["ours"].items():
+            lines.append(f"{'':<10} ours/{rule} by skin: " + ", ".join(
+                f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['builds_per_step']:.2g}/step)"
+                for r in o["by_skin"]))
+        if lm and lm.get("rows"):
+            lines.append(f"{'':<10} lammps by skin: " + ", ".join(
+                f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['steps_per_build']:.2g} steps/build"
+                + (f", {r['dangerous_builds']} dangerous" if r.get("dangerous_builds") else "")
+                + ")" for r in lm["rows"]))
+    if not res.get("lammps"):
         lines.append(f"lammps: {res.get('lammps_note')}")
-    lines.append("our skins: " + ", ".join(f"{r['skin']:g}: {r['atom_steps_per_s']:.3g}"
-                                          for r in res["ours_by_skin"]))
-    lines.append(f"{'N':>8} {'s/step':>10} {'atom-steps/s':>14}")
+    lines.append(f"time per step against N (onset, rule {res['rules'][-1]}, skin "
+                 f"{res['ours']['skin']:g}):")
+    lines.append(f"{'N':>8} {'s/step':>10} {'atom-steps/s':>14} {'builds/step':>12}")
     for c in res["size_curve"]:
-        lines.append(f"{c['N']:>8} {c['seconds_per_step']:>10.3g} {c['atom_steps_per_s']:>14.4g}")
+        lines.append(f"{c['N']:>8} {c['seconds_per_step']:>10.3g} {c['atom_steps_per_s']:>14.4g} "
+                     f"{c['builds_per_step']:>12.3g}")
     return "\n".join(lines)
 
 

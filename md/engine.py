@@ -208,7 +208,8 @@ class Simulation:
             self.eshift = 0.0
             self.use_dashpot = self.dashpot
             self.g = self.gamma
-        self.nlist = NeighborList(self.N, self.rc, sc.skin, density=max(sc.density, 0.9))
+        self.nlist = NeighborList(self.N, self.rc, sc.skin, density=max(sc.density, 0.9),
+                                  rule=sc.rebuild_rule)
         self._rebuild(self.time)
 
     def _rebuild(self, t):
@@ -217,6 +218,7 @@ class Simulation:
             for name in ("vel", "force", "vpred", "ids"):
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
         self.xref = self.pos.copy()
+        self.nlist.set_reference(self.pos, self.vel, self.box)  # the rebuild rule's flow
         self.tbuild = t
         self.rebuilds += 1
 
@@ -263,8 +265,8 @@ class Simulation:
         """One velocity-Verlet step to time t_new; returns (kinetic energy of the jumps,
         summed force accumulators)."""
         b = self.box
-        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, t_new - self.tbuild,
-                     self.dt, b.L, offset_new, self.g, b.mode, self.use_dashpot, self.dacc)
+        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, self.nlist.uref,
+                     t_new - self.tbuild, self.dt, b.L, offset_new, self.g, b.mode, self.use_dashpot, self.dacc)
         if offset_new != b.offset:
             self.box = Box(b.L, b.shear_rate, offset_new, b.boundary, b.interaction_range)
         d = self.dacc
@@ -277,7 +279,7 @@ class Simulation:
                               self.last_checkpoint)
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
         if self.always_rebuild or self.nlist.needs_rebuild(b12[-1], b12[-2],
-                                                           self.g * (t_new - self.tbuild)):
+                                                           t_new - self.tbuild):
             self._rebuild(t_new)
         a = self._compute_forces(self.vpred, full)
         K.kick(self.vel, self.force, self.dt)
@@ -319,15 +321,15 @@ class Simulation:
     def _advance_wca(self, tloc):
         # the WCA stage has its own clock: tbuild is measured in it
         b = self.box
-        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, tloc - self.tbuild,
-                     self.dt, b.L, 0.0, 0.0, b.mode, False, self.dacc)
+        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, self.nlist.uref,
+                     tloc - self.tbuild, self.dt, b.L, 0.0, 0.0, b.mode, False, self.dacc)
         d = self.dacc
         dstep = float(d[:, K.D_STEP].max())
         if not (dstep <= 0.5 * self.scene.skin):
             raise BlowUpError(self.dt, 0, f"a particle moved {dstep:.3g} sigma in one step of the "
                               "WCA equilibration")
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
-        if self.nlist.needs_rebuild(b12[-1], b12[-2], 0.0):
+        if self.nlist.needs_rebuild(b12[-1], b12[-2], tloc - self.tbuild):
             self._rebuild(tloc)
         self._compute_forces(self.vel, False)
         K.kick(self.vel, self.force, self.dt)

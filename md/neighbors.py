@@ -1,4 +1,4 @@
-"""Cell and half Verlet lists that know the Lees-Edwards shift (paper Sec. II; DESIGN.md).
+"""Cell and half Verlet lists that know the Lees-Edwards shift (paper Sec. II).
 
 Cells are built in the fractional coordinates of the sheared cell (a = (L,0,0), b = (0,L,0),
 c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and the 27-cell stencil needs
@@ -7,16 +7,25 @@ planes of constant s_y is L^2 / (n_y sqrt(L^2 + delta^2)). With fewer than 3 cel
 periodic direction the list is built by the O(N^2) loop instead. A build sorts the particles by
 cell (locality); the caller applies the permutation to its arrays.
 
-Rebuild rule, measured relative to the affine flow: with d_i the non-affine displacement since
-the build, d_i = r_i(t) - r_i(t_b) - gamma-dot z_i(t_b) (t - t_b) e_y (minimum image), a pair
-separation evolves as s(t) = A s(t_b) + (d_i - d_j) with the shear A = 1 + eps e_y e_z^T,
-eps = gamma-dot (t - t_b). A pair inside r_c at t was inside r_c + skin at t_b as long as
+Rebuild rule. At each build a reference flow u(z) e_y is fixed and every particle gets the
+reference velocity u_i = u(z_i(t_b)); d_i = r_i(t) - r_i(t_b) - u_i (t - t_b) e_y (minimum
+image) is its displacement relative to that flow. ``rule="affine"`` takes u(z) = gamma-dot z;
+``rule="profile"`` (the default) takes the streaming profile measured at the build: the mean
+v_y in z bins, linearly interpolated between bin centres, u(z + L) = u(z) + gamma-dot L (the
+Lees-Edwards image moves with +gamma-dot L). With G the largest slope |du/dz| of u (the largest
+local shear rate of the reference), a pair separation evolves as
+s(t) = A s(t_b) + (d_i - d_j), A = 1 + eps e_y e_z^T, where eps = g (t - t_b) and g, the slope
+of the chord of u over the pair's z-extent (mean value theorem, |g| <= G), so a pair inside r_c at
+t was inside r_c + skin at t_b as long as
 
-    ||A^-1|| (r_c + d_1 + d_2) <= r_c + skin,   ||A^-1|| = eps/2 + sqrt(1 + eps^2/4),
+    ||A^-1|| (r_c + d_1 + d_2) <= r_c + skin,   ||A^-1|| <= G (t - t_b)/2 + sqrt(1 + (G (t - t_b))^2/4),
 
-with d_1, d_2 the two largest |d_i|. This is exact (no pair is ever missed), and for small
-strain it reads d_1 + d_2 + eps r_c / 2 <= skin: a lab-frame rule would instead rebuild whenever
-gamma-dot z t reached the skin, i.e. every few steps at high shear.
+with d_1, d_2 the two largest |d_i|. This is exact (no pair is ever missed) for any Lipschitz
+u, whatever its accuracy; the profile only decides how long the list lasts. With the affine
+reference G = |gamma-dot|; once a rigid plate has formed (flat v_y(z)) the plate's particles
+drift from gamma-dot z e_y by gamma-dot times their distance from the plate's centre, and the
+affine rule fires every few steps, while the profile follows the plate. Derivation in
+docs/md.md.
 """
 
 from __future__ import annotations
@@ -25,10 +34,19 @@ import math
 
 import numpy as np
 
+from kramers.common import check_choice, check_real
 from md import _kernels as K
 from md.box import Box
 
-__all__ = ["NeighborList", "shear_norm"]
+__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "PROFILE_BIN_WIDTH"]
+
+#: reference flows of the rebuild rule: the affine flow gamma-dot z e_y, or the streaming
+#: profile measured at each build
+REBUILD_RULES = ("profile", "affine")
+#: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
+PROFILE_BIN_WIDTH = 2.0
+#: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
+_SLACK = 1e-9
 
 
 def shear_norm(strain: float) -> float:
@@ -45,7 +63,12 @@ class NeighborList:
     """
 
     def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0,
-                 reach: int = 1):
+                 reach: int = 1, rule: str = "profile", bin_width: float = PROFILE_BIN_WIDTH):
+        self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
+        self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
+        self.uref = np.zeros(N)
+        self.rate = 0.0  # largest slope G of the reference flow
+        self.profile = np.zeros(1)
         self.cutoff = float(cutoff)
         self.skin = float(skin)
         self.radius = self.cutoff + self.skin
@@ -108,9 +131,38 @@ class NeighborList:
     def pairs(self) -> int:
         return int(self.cnt.sum())
 
-    def needs_rebuild(self, d1: float, d2: float, strain: float) -> bool:
-        """True if a pair now inside the cutoff may have been outside the list at the build."""
-        return shear_norm(strain) * (self.cutoff + d1 + d2) > self.radius
+    def set_reference(self, pos: np.ndarray, vel: np.ndarray, box: Box) -> np.ndarray:
+        """Fix the reference flow of the rebuild rule at a build (``pos``, ``vel`` in the order
+        of the list): sets ``uref`` (the reference v_y of each particle), ``rate`` (the largest
+        slope G of the reference) and ``profile`` (the binned non-affine part w(z) of u, zero
+        for the affine rule). Without shear (plain periodic box) u = 0."""
+        N = len(pos)
+        if len(self.uref) != N:
+            self.uref = np.zeros(N)
+        g = box.shear_rate if box.boundary != "periodic" else 0.0
+        if g == 0.0:
+            self.uref[:] = 0.0
+            self.rate = 0.0
+            self.profile = np.zeros(1)
+        elif self.rule == "affine":
+            np.multiply(g, pos[:, 2], out=self.uref)
+            self.rate = abs(g)
+            self.profile = np.zeros(1)
+        else:
+            nb = max(1, int(round(box.L / self.bin_width)))
+            w = np.zeros(nb)
+            self.rate = float(K.flow_profile(pos, vel, box.L, g, box.mode, nb, w))
+            K.reference_velocity(pos, box.L, g, box.mode, w, self.uref)
+            self.profile = w
+        return self.uref
+
+    def needs_rebuild(self, d1: float, d2: float, elapsed: float) -> bool:
+        """True if a pair now inside the cutoff may have been outside the list at the build:
+        ``d1``, ``d2`` the two largest displacements relative to the reference flow,
+        ``elapsed`` the time since the build (the reference's largest slope times it bounds the
+        strain between any two particles)."""
+        strain = self.rate * elapsed
+        return shear_norm(strain) * (self.cutoff + d1 + d2) > self.radius * (1.0 - _SLACK)
 
     def pair_array(self) -> np.ndarray:
         """All listed pairs as an (M, 2) array (for tests)."""

@@ -183,6 +183,7 @@ def test_kick_drift_matches_numpy(boundary):
     vel[:5, 2] = 1.0
     F = rng.normal(size=(N, 3)) * 5
     xref = pos + rng.normal(size=(N, 3)) * 0.05
+    uref = g * xref[:, 2] + rng.normal(size=N) * 0.3  # a reference flow other than the affine one
     tb, delta_new = 0.07, 1.3
     mode = MODES[boundary]
     box = Box(L, g, delta_new, boundary)
@@ -206,12 +207,12 @@ def test_kick_drift_matches_numpy(boundary):
     jumpK = 0.5 * np.sum(v_new**2 - vh**2)
     vp = v_new + 0.5 * dt * F
     disp = r_new - xref
-    disp[:, 1] -= g * xref[:, 2] * tb
+    disp[:, 1] -= uref * tb
     disp, _ = box.minimum_image(disp)
     b = np.sort(np.linalg.norm(disp, axis=1))
     # kernel
     p, v, vpred, dacc = pos.copy(), vel.copy(), np.zeros((N, 3)), np.zeros((K.NCHUNK, K.NDRIFT))
-    K.kick_drift(p, v, F, vpred, xref, tb, dt, L, delta_new, g, mode, True, dacc)
+    K.kick_drift(p, v, F, vpred, xref, uref, tb, dt, L, delta_new, g, mode, True, dacc)
     np.testing.assert_allclose(p, r_new, atol=1e-13)
     np.testing.assert_allclose(v, v_new, atol=1e-13)
     np.testing.assert_allclose(vpred, vp, atol=1e-13)
