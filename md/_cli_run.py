@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from kramers.common import Command, ParameterError, check_int, scene_from_args
+from kramers.common import Command, ParameterError, check_int, check_real, scene_from_args
 from md.scene import MDScene
 
 __all__ = ["RUN", "BENCH"]
@@ -70,7 +70,16 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--equilibration-time", type=float, default=5.0,
                    help="WCA time of the bench start state (the speed after onset hardly "
                    "depends on it; the paper's 100 t0 via --set)")
-    p.add_argument("--skins", default="0.4,0.5,0.7", help="our skins to try (fastest reported)")
+    p.add_argument("--skins", default="0.5,0.7,1.0", help="our skins to try (fastest reported)")
+    p.add_argument("--lammps-skins", default="0.5,0.8,1.0,1.3",
+                   help="LAMMPS's skins to try (fastest safe one reported)")
+    p.add_argument("--states", default="onset,plate+gas",
+                   help="states timed: onset (the steps after the switch) and plate+gas (formed "
+                   "from the random start in --plate-time, cached in --out)")
+    p.add_argument("--plate-time", type=float, default=150.0,
+                   help="shear time that forms the plate+gas state [t0]")
+    p.add_argument("--rules", default="affine,profile",
+                   help="rebuild rules timed (the last one for the N curve)")
     p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
     p.add_argument("--repeats", type=int, default=1,
                    help="alternate ours and LAMMPS this many times; medians reported")
@@ -87,7 +96,14 @@ def _bench(args: argparse.Namespace) -> dict:
                      size_steps=check_int("size-steps", args.size_steps, 1),
                      equilibration_time=args.equilibration_time, skins=skins,
                      lammps=not args.no_lammps, seed=args.seed, out=args.out,
-                     repeats=check_int("repeats", args.repeats, 1, 100))
+                     repeats=check_int("repeats", args.repeats, 1, 100),
+                     rules=_names(args.rules), states=_names(args.states),
+                     plate_time=check_real("plate-time", args.plate_time, 0.0, lo_open=True),
+                     lammps_skins=[float(s) for s in str(args.lammps_skins).split(",") if s.strip()])
+
+
+def _names(text: str) -> list[str]:
+    return [s.strip() for s in str(text).split(",") if s.strip()]
 
 
 BENCH = Command("bench", "our MD against LAMMPS on the interface scene, and time per step "

@@ -45,8 +45,8 @@ NACC = 16
 # slots of the per-chunk drift accumulators
 D_JUMP = 0  # kinetic-energy change of velocity jumps (LE crossings or wall reflections)
 D_STEP = 1  # largest non-affine displacement in this step
-D_BUILD1 = 2  # largest non-affine displacement since the last list build
-D_BUILD2 = 3  # second largest
+D_BUILD1 = 2  # largest excess nrm |d_i| - sk_i of a displacement since the build (kick_drift)
+D_BUILD2 = 3  # second largest excess
 D_CROSS = 4  # number of boundary crossings / reflections
 NDRIFT = 5
 
@@ -215,9 +215,10 @@ def cell_sort(pos, L, delta, mode, nc):
 
 
 @njit(cache=True, parallel=True)
-def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
+def build_cells(pos, L, delta, mode, nc, m, cell_start, rc, sk, nl, cnt):
     """Half Verlet list from cells of already cell-sorted particles: for each i, the j > i
-    within the list radius (sqrt(rl2)), searched in the (2m + 1)^3 cells around i's cell (cells
+    within the pair's list radius rc + sk[i] + sk[j] (``sk``: per-particle half skins),
+    searched in the (2m + 1)^3 cells around i's cell (cells
     at least rl / m wide, at least 2m + 1 of them along each periodic direction). Rows longer
     than nl.shape[1] are counted, not written; returns the longest row (the caller regrows and
     rebuilds on overflow)."""
@@ -228,6 +229,7 @@ def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
     zper = mode != MODE_WALLS
     for i in prange(N):
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        ri = rc + sk[i]
         sx = xi / L + 0.5
         sz = zi / L + 0.5
         sy = yi / L - tilt * zi / L + 0.5
@@ -260,7 +262,8 @@ def build_cells(pos, L, delta, mode, nc, m, cell_start, rl2, nl, cnt):
                                                       zi - pos[j, 2], L, delta, mode)
                         # branch-free append: store always, advance when inside
                         nl[i, min(k, cap - 1)] = j
-                        k += 1 if dx * dx + dy * dy + dz * dz < rl2 else 0
+                        rl = ri + sk[j]
+                        k += 1 if dx * dx + dy * dy + dz * dz < rl * rl else 0
         cnt[i] = k
     return cnt.max() if N > 0 else 0
 
@@ -322,7 +325,7 @@ def reference_velocity(pos, L, gamma, mode, w, uref):
 
 
 @njit(cache=True, parallel=True)
-def build_all_pairs(pos, L, delta, mode, rl2, nl, cnt):
+def build_all_pairs(pos, L, delta, mode, rc, sk, nl, cnt):
     """Half Verlet list by the O(N^2) loop (small boxes with fewer than 3 cells a side)."""
     N = pos.shape[0]
     cap = nl.shape[1]
@@ -331,7 +334,8 @@ def build_all_pairs(pos, L, delta, mode, rl2, nl, cnt):
         for j in range(i + 1, N):
             dx, dy, dz, _ = minimum_image_inbox(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
                                           pos[i, 2] - pos[j, 2], L, delta, mode)
-            if dx * dx + dy * dy + dz * dz < rl2:
+            rl = rc + sk[i] + sk[j]
+            if dx * dx + dy * dy + dz * dz < rl * rl:
                 if k < cap:
                     nl[i, k] = j
                 k += 1
@@ -672,8 +676,8 @@ def _reduce(fbuf, N, force):
 # integrator (velocity Verlet with a predicted velocity for the dashpot)
 # --------------------------------------------------------------------------------------------
 @njit(cache=True, parallel=True)
-def kick_drift(pos, vel, force, vpred, xref, uref, tb, dt, L, delta_new, gamma, mode, predict,
-               dacc):
+def kick_drift(pos, vel, force, vpred, xref, uref, sk, nrm, tb, dt, L, delta_new, gamma, mode,
+               predict, dacc):
     """First half of a step: v += dt/2 F; x += dt v; wrap (with the velocity jumps at the
     boundary); the predicted velocity vpred = v + dt/2 F used by the dashpot force.
 
@@ -681,7 +685,10 @@ def kick_drift(pos, vel, force, vpred, xref, uref, tb, dt, L, delta_new, gamma, 
     velocity, the largest non-affine displacement of the step (|dt (v - gamma-dot z e_y)|) and
     the two largest displacements since the list build at time tb ago relative to the
     reference flow of the build: |r - r_ref - u_ref tb e_y| in the minimum image (``xref``:
-    positions at build, ``uref``: the reference velocity of each particle, md/neighbors.py).
+    positions at build, ``uref``: the reference velocity of each particle, md/neighbors.py),
+    reported as the two largest excesses e_i = nrm |d_i| - sk[i] over the particle's half skin
+    (``nrm``: the bound on ||A^-1|| of the strain since the build; e_i = |d_i| with nrm = 1 and
+    sk = 0).
     Mass m = 1.
     """
     N = pos.shape[0]
@@ -692,8 +699,8 @@ def kick_drift(pos, vel, force, vpred, xref, uref, tb, dt, L, delta_new, gamma, 
         lo, hi = _chunk_bounds(c, N, nchunk)
         jump = 0.0
         dstep = 0.0
-        b1 = 0.0
-        b2 = 0.0
+        b1 = -1e300
+        b2 = -1e300
         ncross = 0
         for i in range(lo, hi):
             vx = vel[i, 0] + hdt * force[i, 0]
@@ -739,6 +746,7 @@ def kick_drift(pos, vel, force, vpred, xref, uref, tb, dt, L, delta_new, gamma, 
             b = math.sqrt(dx * dx + dy * dy + dz * dz)
             if not b <= 1e300:  # NaN or infinite position: reported as a NaN step
                 dstep = math.nan
+            b = nrm * b - sk[i]
             if not b <= b1:
                 b2 = b1
                 b1 = b

@@ -213,12 +213,12 @@ class Simulation:
         self._rebuild(self.time)
 
     def _rebuild(self, t):
+        self.nlist.set_reference(self.pos, self.vel, self.box)  # the rebuild rule's flow, skins
         perm = self.nlist.build(self.pos, self.box)
         if perm is not None:
             for name in ("vel", "force", "vpred", "ids"):
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
         self.xref = self.pos.copy()
-        self.nlist.set_reference(self.pos, self.vel, self.box)  # the rebuild rule's flow
         self.tbuild = t
         self.rebuilds += 1
 
@@ -265,8 +265,11 @@ class Simulation:
         """One velocity-Verlet step to time t_new; returns (kinetic energy of the jumps,
         summed force accumulators)."""
         b = self.box
-        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, self.nlist.uref,
-                     t_new - self.tbuild, self.dt, b.L, offset_new, self.g, b.mode, self.use_dashpot, self.dacc)
+        nl = self.nlist
+        nrm = nl.strain_norm(t_new - self.tbuild)
+        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, nl.uref, nl.sk, nrm,
+                     t_new - self.tbuild, self.dt, b.L, offset_new, self.g, b.mode,
+                     self.use_dashpot, self.dacc)
         if offset_new != b.offset:
             self.box = Box(b.L, b.shear_rate, offset_new, b.boundary, b.interaction_range)
         d = self.dacc
@@ -278,8 +281,7 @@ class Simulation:
                               if math.isfinite(dstep) else "NaN in positions or velocities",
                               self.last_checkpoint)
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
-        if self.always_rebuild or self.nlist.needs_rebuild(b12[-1], b12[-2],
-                                                           t_new - self.tbuild):
+        if self.always_rebuild or nl.needs_rebuild(b12[-1], b12[-2], nrm):
             self._rebuild(t_new)
         a = self._compute_forces(self.vpred, full)
         K.kick(self.vel, self.force, self.dt)
@@ -321,7 +323,9 @@ class Simulation:
     def _advance_wca(self, tloc):
         # the WCA stage has its own clock: tbuild is measured in it
         b = self.box
-        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, self.nlist.uref,
+        nl = self.nlist
+        nrm = nl.strain_norm(tloc - self.tbuild)
+        K.kick_drift(self.pos, self.vel, self.force, self.vpred, self.xref, nl.uref, nl.sk, nrm,
                      tloc - self.tbuild, self.dt, b.L, 0.0, 0.0, b.mode, False, self.dacc)
         d = self.dacc
         dstep = float(d[:, K.D_STEP].max())
@@ -329,7 +333,7 @@ class Simulation:
             raise BlowUpError(self.dt, 0, f"a particle moved {dstep:.3g} sigma in one step of the "
                               "WCA equilibration")
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
-        if self.nlist.needs_rebuild(b12[-1], b12[-2], tloc - self.tbuild):
+        if nl.needs_rebuild(b12[-1], b12[-2], nrm):
             self._rebuild(tloc)
         self._compute_forces(self.vel, False)
         K.kick(self.vel, self.force, self.dt)

@@ -42,11 +42,15 @@ __all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "PROFILE_BIN_WIDTH"]
 
 #: reference flows of the rebuild rule: the affine flow gamma-dot z e_y, or the streaming
 #: profile measured at each build
-REBUILD_RULES = ("profile", "affine")
+REBUILD_RULES = ("adaptive", "profile", "affine")
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
 PROFILE_BIN_WIDTH = 2.0
 #: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
 _SLACK = 1e-9
+#: rule "adaptive": half skins sk_i = (skin / 2) clip(c_i / c_q, 1, ADAPTIVE_MAX) with c_i the
+#: particle's speed relative to the reference flow at the build and c_q its ADAPTIVE_QUANTILE
+ADAPTIVE_MAX = 3.0
+ADAPTIVE_QUANTILE = 0.75
 
 
 def shear_norm(strain: float) -> float:
@@ -67,11 +71,12 @@ class NeighborList:
         self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
         self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
         self.uref = np.zeros(N)
+        self.sk = np.full(N, 0.5 * float(skin))  # per-particle half skins
         self.rate = 0.0  # largest slope G of the reference flow
         self.profile = np.zeros(1)
         self.cutoff = float(cutoff)
         self.skin = float(skin)
-        self.radius = self.cutoff + self.skin
+        self.radius = self.cutoff + self.skin  # the largest pair radius of the list
         self.reach = int(reach)  # cells of width >= radius / reach, (2 reach + 1)^3 searched
         est = density * 4.0 / 3.0 * math.pi * self.radius**3
         self.capacity = int(max(16, 1.5 * est + 16))
@@ -99,16 +104,22 @@ class NeighborList:
         return None
 
     def build(self, pos: np.ndarray, box: Box) -> np.ndarray | None:
-        """Build the list for ``pos``, which is sorted by cell in place. Returns the permutation
-        that the caller must apply to every other per-particle array (None if the O(N^2)
-        method was used and nothing moved)."""
+        """Build the list for ``pos``, which is sorted by cell in place: pairs within
+        cutoff + sk_i + sk_j (the half skins of :meth:`set_reference`, skin / 2 each by
+        default). Returns the permutation that the caller must apply to every other
+        per-particle array (None if the O(N^2) method was used and nothing moved); ``uref`` and
+        ``sk`` are permuted here."""
+        if len(self.sk) != len(pos):
+            self.sk = np.full(len(pos), 0.5 * self.skin)
+        sk = self.sk
+        self.radius = self.cutoff + 2.0 * float(sk.max())
         st = self._stencil(box)
-        rl2 = self.radius**2
+        rc = self.cutoff
         perm = None
         if st is None:
             self.method = "all-pairs"
             self.ncells = (1, 1, 1)
-            build = lambda: K.build_all_pairs(pos, box.L, box.offset, box.mode, rl2, self.nl,
+            build = lambda: K.build_all_pairs(pos, box.L, box.offset, box.mode, rc, sk, self.nl,
                                               self.cnt)
         else:
             nc, m = st
@@ -116,7 +127,10 @@ class NeighborList:
             self.ncells = tuple(int(n) for n in nc)
             perm, start = K.cell_sort(pos, box.L, box.offset, box.mode, nc)
             pos[:] = pos[perm]
-            build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rl2,
+            sk = self.sk = np.ascontiguousarray(sk[perm])
+            if len(self.uref) == len(pos):
+                self.uref = np.ascontiguousarray(self.uref[perm])
+            build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rc, sk,
                                           self.nl, self.cnt)
         longest = build()
         if longest > self.capacity:
@@ -132,13 +146,16 @@ class NeighborList:
         return int(self.cnt.sum())
 
     def set_reference(self, pos: np.ndarray, vel: np.ndarray, box: Box) -> np.ndarray:
-        """Fix the reference flow of the rebuild rule at a build (``pos``, ``vel`` in the order
-        of the list): sets ``uref`` (the reference v_y of each particle), ``rate`` (the largest
-        slope G of the reference) and ``profile`` (the binned non-affine part w(z) of u, zero
-        for the affine rule). Without shear (plain periodic box) u = 0."""
+        """Fix the reference flow of the rebuild rule for the next build (call it just before
+        :meth:`build`, which permutes what it sets): ``uref`` (the reference v_y of each
+        particle), ``rate`` (the largest slope G of the reference), ``profile`` (the binned
+        non-affine part w(z) of u, zero for the affine rule) and the half skins ``sk``
+        (skin / 2, or by speed for the adaptive rule). Without shear (plain periodic box)
+        u = 0."""
         N = len(pos)
         if len(self.uref) != N:
             self.uref = np.zeros(N)
+        self.sk = np.full(N, 0.5 * self.skin)
         g = box.shear_rate if box.boundary != "periodic" else 0.0
         if g == 0.0:
             self.uref[:] = 0.0
@@ -154,15 +171,30 @@ class NeighborList:
             self.rate = float(K.flow_profile(pos, vel, box.L, g, box.mode, nb, w))
             K.reference_velocity(pos, box.L, g, box.mode, w, self.uref)
             self.profile = w
+        if self.rule == "adaptive" and N > 1:
+            c = vel.copy()
+            c[:, 1] -= self.uref
+            c = np.sqrt(np.einsum("ij,ij->i", c, c))
+            k = min(int(ADAPTIVE_QUANTILE * N), N - 1)
+            cq = float(np.partition(c, k)[k])
+            # the largest pair radius must stay within the minimum-image limit L / 2
+            smax = min(ADAPTIVE_MAX * 0.5 * self.skin, 0.25 * box.L - 0.5 * self.cutoff)
+            if cq > 0 and smax > 0.5 * self.skin:
+                self.sk = np.clip(0.5 * self.skin * c / cq, 0.5 * self.skin, smax)
         return self.uref
 
-    def needs_rebuild(self, d1: float, d2: float, elapsed: float) -> bool:
+    def strain_norm(self, elapsed: float) -> float:
+        """Bound on ||A^-1|| of the reference strain between any two particles after
+        ``elapsed`` time since the build (the reference's largest slope times it)."""
+        return shear_norm(self.rate * elapsed)
+
+    def needs_rebuild(self, e1: float, e2: float, nrm: float) -> bool:
         """True if a pair now inside the cutoff may have been outside the list at the build:
-        ``d1``, ``d2`` the two largest displacements relative to the reference flow,
-        ``elapsed`` the time since the build (the reference's largest slope times it bounds the
-        strain between any two particles)."""
-        strain = self.rate * elapsed
-        return shear_norm(strain) * (self.cutoff + d1 + d2) > self.radius * (1.0 - _SLACK)
+        ``e1``, ``e2`` the two largest excesses nrm |d_i| - sk_i (d_i the displacement relative
+        to the reference flow, ``nrm`` = :meth:`strain_norm`). No pair is missed while
+        nrm (r_c + |d_i| + |d_j|) <= r_c + sk_i + sk_j for all i != j, i.e.
+        e1 + e2 <= -(nrm - 1) r_c."""
+        return e1 + e2 > -(nrm - 1.0) * self.cutoff - _SLACK * (self.cutoff + self.skin)
 
     def pair_array(self) -> np.ndarray:
         """All listed pairs as an (M, 2) array (for tests)."""

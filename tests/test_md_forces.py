@@ -163,6 +163,30 @@ def test_neighbor_list_has_every_pair(boundary, reach):
     assert len(nl.pair_array()) == len(got)  # each pair once
 
 
+@pytest.mark.parametrize("boundary", ["lees-edwards", "walls"])
+@pytest.mark.parametrize("L", [9.0, 4.5])  # cells and the O(N^2) loop
+def test_neighbor_list_per_particle_skins(boundary, L):
+    """Pairs within rc + sk_i + sk_j, sk the per-particle half skins (carried through the sort)."""
+    rng = np.random.default_rng(8)
+    N, rc, skin = (400, 1.6, 0.4) if L > 6 else (50, 1.2, 0.3)
+    pos = random_config(N, L, rng, dmin=0.7)
+    box = Box(L, 0.5, 1.7, boundary, rc + 1.5 * skin)
+    nl = NeighborList(N, rc, skin, density=0.05)
+    nl.sk = rng.uniform(0.5, 1.5, N) * 0.5 * skin
+    sk0 = nl.sk.copy()
+    p = pos.copy()
+    perm = nl.build(p, box)
+    assert nl.method == ("cells" if L > 6 else "all-pairs")
+    if perm is not None:
+        np.testing.assert_array_equal(nl.sk, sk0[perm])
+    got = {tuple(sorted(q)) for q in nl.pair_array()}
+    d, _ = box.minimum_image(p[:, None, :] - p[None, :, :])
+    r = np.linalg.norm(d, axis=-1)
+    i, j = np.nonzero(np.triu(r < rc + nl.sk[:, None] + nl.sk[None, :], 1))
+    assert got == set(zip(i.tolist(), j.tolist(), strict=True))
+    assert len(got) < np.count_nonzero(np.triu(r < rc + skin * 0.75 * 2, 1))
+
+
 def test_shear_norm_bounds_the_affine_strain():
     rng = np.random.default_rng(3)
     for eps in (0.0, 0.01, 0.3, 2.0):
@@ -184,6 +208,8 @@ def test_kick_drift_matches_numpy(boundary):
     F = rng.normal(size=(N, 3)) * 5
     xref = pos + rng.normal(size=(N, 3)) * 0.05
     uref = g * xref[:, 2] + rng.normal(size=N) * 0.3  # a reference flow other than the affine one
+    sk = rng.uniform(0.1, 0.4, N)  # per-particle half skins
+    nrm = 1.07  # bound on the strain's ||A^-1||
     tb, delta_new = 0.07, 1.3
     mode = MODES[boundary]
     box = Box(L, g, delta_new, boundary)
@@ -209,10 +235,10 @@ def test_kick_drift_matches_numpy(boundary):
     disp = r_new - xref
     disp[:, 1] -= uref * tb
     disp, _ = box.minimum_image(disp)
-    b = np.sort(np.linalg.norm(disp, axis=1))
+    b = np.sort(nrm * np.linalg.norm(disp, axis=1) - sk)  # the excesses over the half skins
     # kernel
     p, v, vpred, dacc = pos.copy(), vel.copy(), np.zeros((N, 3)), np.zeros((K.NCHUNK, K.NDRIFT))
-    K.kick_drift(p, v, F, vpred, xref, uref, tb, dt, L, delta_new, g, mode, True, dacc)
+    K.kick_drift(p, v, F, vpred, xref, uref, sk, nrm, tb, dt, L, delta_new, g, mode, True, dacc)
     np.testing.assert_allclose(p, r_new, atol=1e-13)
     np.testing.assert_allclose(v, v_new, atol=1e-13)
     np.testing.assert_allclose(vpred, vp, atol=1e-13)
