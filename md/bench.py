@@ -292,16 +292,20 @@ def _plot(res: dict, path: Path) -> Path:
     ax.loglog(n, t, "o-", label="ours")
     if len(n):
         ax.loglog(n, t[0] * n / n[0], ":", color="gray", label="O(N)")
-    lm = res.get("lammps")
-    if lm:
-        ax.loglog([res["N"]], [res["N"] / lm["atom_steps_per_s"]], "s", color="C3",
-                  label="LAMMPS, 2 OpenMP threads")
-        ax.loglog([res["N"]], [res["N"] / res["ours"]["atom_steps_per_s"]], "*", color="C0",
-                  ms=10, label=f"ours, side by side (ratio {res['ratio']:.2g})")
+    marks = {"onset": ("*", "s"), "plate+gas": ("P", "D")}
+    for name, st in res.get("states", {}).items():
+        mo, ml = marks.get(name, ("o", "x"))
+        for k, (rule, o) in enumerate(st["ours"].items()):
+            ax.loglog([res["N"]], [res["N"] / o["atom_steps_per_s"]], mo, color=f"C{k}", ms=8,
+                      alpha=0.8, label=f"{name}: ours/{rule}"
+                      + (f" (ratio {st['ratio'][rule]:.2g})" if st["ratio"] else ""))
+        if st["lammps"]:
+            ax.loglog([res["N"]], [res["N"] / st["lammps"]["atom_steps_per_s"]], ml, color="C3",
+                      label=f"{name}: LAMMPS, 2 OpenMP threads")
     ax.set_xlabel("N")
     ax.set_ylabel("wall seconds per step")
     ax.set_title("interface scene (n* = 0.305)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=6)
     buf = io.BytesIO()
     fig.tight_layout()
     fig.savefig(buf, format="png", dpi=120)

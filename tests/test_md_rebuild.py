@@ -1,6 +1,6 @@
-"""The Verlet-list rebuild rule (md/neighbors.py): the streaming-profile reference against NumPy,
-its Lipschitz bound, and the list against brute force at every step of runs in the clustered
-states (plate+gas, cylinder+gas, droplet+gas), where a missed pair would show."""
+"""The Verlet-list rebuild rules (md/neighbors.py): the streaming-profile reference against NumPy,
+its Lipschitz bound, the adaptive skins, and the list against brute force at every step of runs
+in the clustered states (plate+gas, cylinder+gas, droplet+gas), where a missed pair would show."""
 
 import numpy as np
 import pytest
@@ -73,6 +73,15 @@ def test_affine_rule_and_zero_shear():
         nl = NeighborList(N, 2.0, 0.4, rule=rule)
         nl.set_reference(pos, vel, Box(L, 0.0, 0.0, "periodic", 2.4))
         assert nl.rate == 0.0 and not nl.uref.any()
+    # adaptive: half skins from skin/2 up to 3 skin/2, growing with the speed relative to u
+    nl = NeighborList(N, 2.0, 0.4, rule="adaptive")
+    nl.set_reference(pos, vel, Box(L, 0.6, 1.0, "lees-edwards", 2.4))
+    c = np.linalg.norm(vel - np.outer(nl.uref, [0, 1, 0]), axis=1)
+    assert nl.sk.min() == 0.2 and 0.3 < nl.sk.max() <= 0.6
+    o = np.argsort(c)
+    assert np.all(np.diff(nl.sk[o]) >= 0)
+    cq = np.sort(c)[int(0.75 * N)]  # the speed of rank 0.75 N
+    np.testing.assert_allclose(nl.sk, np.clip(0.2 * c / cq, 0.2, 0.6), rtol=1e-12)
     with pytest.raises(Exception, match="rebuild_rule"):
         NeighborList(N, 2.0, 0.4, rule="lab")
 
@@ -100,7 +109,7 @@ STATES = {  # preset, start: plate+gas (Table I (d)), cylinder+gas (c), droplet+
 }
 
 
-def _clustered(state, N, rule="profile", skin=0.3, seed=0):
+def _clustered(state, N, rule="adaptive", skin=0.3, seed=0):
     preset, start = STATES[state]
     sc = MDScene.preset(preset).replace(N=N, equilibration_time=0.1, skin=skin, rebuild_rule=rule)
     sim = Simulation(sc, seed, threads=1)
@@ -174,14 +183,14 @@ def test_brute_force_check_sees_a_stale_list():
     the list has: displacements counted 0.5 sigma short): the comparison detects missed pairs."""
     sim = _clustered("plate", 500)
     honest = sim.nlist.needs_rebuild
-    sim.nlist.needs_rebuild = lambda d1, d2, t: honest(max(d1 - 0.5, 0), max(d2 - 0.5, 0), t)
+    sim.nlist.needs_rebuild = lambda e1, e2, nrm: honest(e1 - 0.5, e2 - 0.5, nrm)
     missed, _ = _missed(sim, 150)
     assert missed > 0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("state", list(STATES))
-@pytest.mark.parametrize("rule", ["profile", "affine"])
+@pytest.mark.parametrize("rule", ["adaptive", "profile", "affine"])
 def test_list_holds_every_pair_long_runs(state, rule):
     sim = _clustered(state, 1000, rule, skin=0.3, seed=2)
     missed, builds = _missed(sim, 3000)
