@@ -78,7 +78,7 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
                    "from the random start in --plate-time, cached in --out)")
     p.add_argument("--plate-time", type=float, default=150.0,
                    help="shear time that forms the plate+gas state [t0]")
-    p.add_argument("--rules", default="affine,profile",
+    p.add_argument("--rules", default="affine,profile,adaptive",
                    help="rebuild rules timed (the last one for the N curve)")
     p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
     p.add_argument("--repeats", type=int, default=1,

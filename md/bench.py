@@ -11,7 +11,7 @@ together mean something), in each of two states of the interface scene (Table I 
   the output folder (``plate-gas-N<N>-seed<seed>-t<time>.npz``) so that repeats do not redo it.
 
 In each state our engine runs at each skin tried with each rebuild rule (``rules``: the affine
-baseline and the streaming-profile rule, md/neighbors.py), and LAMMPS (``md.lammps.
+baseline, the streaming-profile rule and the adaptive skins, md/neighbors.py), and LAMMPS (``md.lammps.
 lammps_bench``, 2 OpenMP threads, its own skins) runs the same steps from the same frame
 (positions and velocities through its data file). Every engine is reported at its fastest skin,
 with its list builds per step beside the speed. With ``repeats`` > 1 the codes alternate and
@@ -138,7 +138,7 @@ def _best(rows: list[dict]) -> dict:
 def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000, 100000),
               size_steps: int = 200, equilibration_time: float = 5.0, skins=(0.5, 0.7, 1.0),
               lammps: bool = True, seed: int = 0, out=None, repeats: int = 1,
-              rules=("affine", "profile"), states=STATES, plate_time: float = 150.0,
+              rules=("affine", "profile", "adaptive"), states=STATES, plate_time: float = 150.0,
               lammps_skins=(0.5, 0.8, 1.0, 1.3), progress=False) -> dict:
     """The benchmark; returns the result dict (with a text ``table``) and writes bench.png and
     bench.json (and the cached plate+gas checkpoint) into ``out``."""
@@ -201,11 +201,15 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
         res["lammps_note"] = (lammps_error if lammps_error else
                               "lammps skipped (--no-lammps)" if not lammps else
                               "lammps not installed (pip install lammps mpich)")
-    # time per step against N (onset state, the last rule at its best skin of the first state)
+    # time per step against N (onset state, the last rule at its best skin of the first state),
+    # from the imposed-profile start: with the boundary-driven start the boundary layer at
+    # N = 10^5 (gamma-dot L = 44) flings particles faster than half the skin per step, which
+    # the engine's blow-up guard stops
     curve = []
     best_skin = res["ours"]["skin"]
     for n in sizes:
-        sc = dataclasses.replace(scene, N=int(n), skin=best_skin, rebuild_rule=main_rule)
+        sc = dataclasses.replace(scene, N=int(n), skin=best_skin, rebuild_rule=main_rule,
+                                 impose_profile=True)
         stn = _start(sc, seed, min(equilibration_time, 1.0))
         r = time_ours(stn, size_steps)
         curve.append({"N": int(n), "seconds_per_step": r["seconds"] / size_steps,
@@ -267,8 +271,8 @@ def _table(res: dict) -> str:
                 + ")" for r in lm["rows"]))
     if not res.get("lammps"):
         lines.append(f"lammps: {res.get('lammps_note')}")
-    lines.append(f"time per step against N (onset, rule {res['rules'][-1]}, skin "
-                 f"{res['ours']['skin']:g}):")
+    lines.append(f"time per step against N (onset of the imposed-profile start, rule "
+                 f"{res['rules'][-1]}, skin {res['ours']['skin']:g}):")
     lines.append(f"{'N':>8} {'s/step':>10} {'atom-steps/s':>14} {'builds/step':>12}")
     for c in res["size_curve"]:
         lines.append(f"{c['N']:>8} {c['seconds_per_step']:>10.3g} {c['atom_steps_per_s']:>14.4g} "
