@@ -59,6 +59,10 @@ class MDScene(Scene):
     init_temperature: float = param(1.0, lo=0.0, hi=100.0, lo_open=True,
                                     doc="temperature of the WCA stage (the paper: 1)")
     steps: int = param(20000, lo=0, hi=10**9, doc="sheared steps after equilibration")
+    rebuild_rule: str = param("adaptive", choices=("adaptive", "profile", "affine"),
+                              doc="Verlet-list rebuild test: displacements against the streaming "
+                              "profile measured at each build with skins by speed (adaptive) or "
+                              "one skin (profile), or against the affine flow gamma-dot z")
     impose_profile: bool = param(False, doc="add the linear profile gamma-dot z e_y at the switch "
                                  "(false: the paper's start, shear enters through the boundary only)")
 

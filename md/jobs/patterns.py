@@ -73,8 +73,8 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     same way; a checkpoint of another scene or seed is replaced by a fresh run.
 
     With ``hold`` the run stops early, at the end of the first segment after which a label other
-    than ``unclear`` has held for ``hold`` t0 (``stopped_early`` in the result); ``impose_profile`` overrides the
-    scene's start (default: the paper's boundary-driven start).
+    than ``unclear`` has held for ``hold`` t0 (``stopped_early`` in the result);
+    ``impose_profile`` overrides the scene's start (default: the paper's boundary-driven start).
     """
     from md.analysis.phases import classify
     from md.engine.driver import PastPlanError, RunFiles, RunPlan, run
