@@ -9,8 +9,9 @@ cell (locality); the caller applies the permutation to its arrays.
 
 Rebuild rule. At each build a reference flow u(z) e_y is fixed and every particle gets the
 reference velocity u_i = u(z_i(t_b)); d_i = r_i(t) - r_i(t_b) - u_i (t - t_b) e_y (minimum
-image) is its displacement relative to that flow. ``rule="affine"`` takes u(z) = gamma-dot z;
-``rule="profile"`` (the default) takes the streaming profile measured at the build: the mean
+image) is its displacement relative to that flow. ``rule="affine"`` (the default, fastest
+measured) takes u(z) = gamma-dot z;
+``rule="profile"`` takes the streaming profile measured at the build: the mean
 v_y in z bins, linearly interpolated between bin centres, u(z + L) = u(z) + gamma-dot L (the
 Lees-Edwards image moves with +gamma-dot L). With G the largest slope |du/dz| of u (the largest
 local shear rate of the reference), a pair separation evolves as
@@ -42,7 +43,7 @@ __all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "PROFILE_BIN_WIDTH"]
 
 #: reference flows of the rebuild rule: the affine flow gamma-dot z e_y, or the streaming
 #: profile measured at each build
-REBUILD_RULES = ("adaptive", "profile", "affine")
+REBUILD_RULES = ("affine", "profile", "adaptive")
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
 PROFILE_BIN_WIDTH = 2.0
 #: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
@@ -67,7 +68,7 @@ class NeighborList:
     """
 
     def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0,
-                 reach: int = 1, rule: str = "profile", bin_width: float = PROFILE_BIN_WIDTH):
+                 reach: int = 1, rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH):
         self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
         self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
         self.uref = np.zeros(N)

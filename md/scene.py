@@ -57,10 +57,11 @@ class MDScene(Scene):
     equilibration_time: float = param(100.0, lo=0.0, doc="WCA equilibration at T_init", unit="t0")
     init_temperature: float = param(1.0, lo=0.0, lo_open=True, doc="temperature of the WCA stage")
     steps: int = param(20000, lo=0, doc="sheared steps after equilibration")
-    rebuild_rule: str = param("adaptive", choices=("adaptive", "profile", "affine"),
-                              doc="Verlet-list rebuild test: displacements against the streaming "
-                              "profile measured at each build with skins by speed (adaptive) or "
-                              "one skin (profile), or against the affine flow gamma-dot z")
+    rebuild_rule: str = param("affine", choices=("affine", "profile", "adaptive"),
+                              doc="Verlet-list rebuild test: displacements against the affine flow "
+                              "gamma-dot z (fastest measured), or against the streaming profile "
+                              "measured at each build with one skin (profile) or skins by speed "
+                              "(adaptive); all exact")
     impose_profile: bool = param(False, doc="add the linear profile gamma-dot z e_y at the switch "
                                  "(false: the paper's start, shear enters through the boundary only)")
 

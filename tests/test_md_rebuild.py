@@ -195,3 +195,19 @@ def test_list_holds_every_pair_long_runs(state, rule):
     sim = _clustered(state, 1000, rule, skin=0.3, seed=2)
     missed, builds = _missed(sim, 3000)
     assert missed == 0 and builds < 3000 / 2
+
+
+@pytest.mark.parametrize("rule", ["profile", "adaptive"])
+def test_new_rules_bit_identical_for_any_thread_count(rule):
+    import numba
+
+    nmax = numba.config.NUMBA_NUM_THREADS
+    frames = []
+    for threads in (1, nmax):
+        sim = _clustered("plate", 500, rule)
+        sim.threads = threads
+        sim.run(60)
+        frames.append(sim.frame())
+    assert sim.nlist.method == "cells" and sim.rebuilds > 2
+    np.testing.assert_array_equal(frames[0].positions, frames[1].positions)
+    np.testing.assert_array_equal(frames[0].velocities, frames[1].velocities)
