@@ -108,7 +108,9 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plate-time", type=float, default=150.0,
                    help="shear time that forms the plate+gas state [t0]")
     p.add_argument("--rules", default="affine,profile,adaptive",
-                   help="rebuild rules timed (the last one for the N curve)")
+                   help="rebuild rules timed (the scene's rule, affine by default, for the N curve)")
+    p.add_argument("--classifier-sizes", default="10000,100000",
+                   help="N of the phase-classifier timing, compiled vs flood fill ('' skips it)")
     p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
     p.add_argument("--repeats", type=int, default=1,
                    help="alternate ours and LAMMPS this many times; medians reported")
@@ -134,7 +136,10 @@ def _bench(args: argparse.Namespace) -> dict:
                      repeats=check_int("repeats", args.repeats, 1, 100),
                      rules=_names(args.rules), states=_names(args.states),
                      plate_time=check_real("plate-time", args.plate_time, 0.0, lo_open=True),
-                     lammps_skins=[float(s) for s in str(args.lammps_skins).split(",") if s.strip()])
+                     lammps_skins=[float(s) for s in str(args.lammps_skins).split(",") if s.strip()],
+                     classifier_sizes=[check_int("classifier-sizes", _number("classifier-sizes", s, int),
+                                                 1000, 10**6)
+                                       for s in str(args.classifier_sizes).split(",") if s.strip()])
 
 
 def _names(text: str) -> list[str]:

@@ -48,29 +48,24 @@ def _start(scene: MDScene, seed: int, equilibration_time: float) -> Simulation:
 
 def plate_gas_state(scene: MDScene, seed: int, equilibration_time: float, time_units: float,
                     cache_dir=None, progress=False) -> Simulation:
-    """The bench's plate+gas state: :func:`_start`, then ``time_units`` t0 of shear (the
-    boundary-driven start forms plate+gas at the interface point by t ~ 10 at N = 10^4). With
-    ``cache_dir`` the state is saved there as a checkpoint and reused when the same scene, seed
-    and time are asked for again (the skin and the rebuild rule do not matter)."""
-    sc = dataclasses.replace(scene, equilibration_time=equilibration_time)
+    """The bench's plate+gas state: the bench's start, then ``time_units`` t0 of shear (the
+    boundary-driven start forms plate+gas at the interface point by t ~ 10 at N = 10^4), run
+    through the run driver. With ``cache_dir`` the driver keeps the state there as a checkpoint
+    (``plate-gas-N<N>-seed<seed>-t<time>.ckpt.npz``) and a rerun resumes or reuses it; the skin
+    and the rebuild rule do not matter for the state and are fixed for it."""
+    from md.engine.driver import RunFiles, RunPlan, run
+
+    sc = dataclasses.replace(scene, equilibration_time=equilibration_time, skin=0.5,
+                             rebuild_rule="affine")
     steps = int(round(time_units / sc.dt))
-    path = None
-    if cache_dir is not None:
-        path = Path(cache_dir) / f"plate-gas-N{sc.N}-seed{seed}-t{time_units:g}.npz"
-        if path.exists():
-            try:
-                sim = Simulation.from_checkpoint(path)
-            except ParameterError:
-                sim = None
-            same = lambda a: dataclasses.replace(a, skin=sc.skin, rebuild_rule=sc.rebuild_rule,
-                                                 steps=sc.steps)
-            if sim is not None and same(sim.scene) == same(sc) and sim.seed == seed \
-                    and sim.step == steps:
-                return sim
-    sim = _start(sc, seed, equilibration_time)
-    sim.run(steps, progress=progress)
-    if path is not None:
-        sim.save_checkpoint(path)
+    files = RunFiles(checkpoint=f"plate-gas-N{sc.N}-seed{seed}-t{time_units:g}.ckpt.npz",
+                     thermo=False, trajectory=None, log=None, final=None, summary=None)
+    plan = RunPlan(sc, seed, steps=steps, out=None if cache_dir is None else Path(cache_dir),
+                   resume=True, mismatch="restart", checkpoint_every=max(steps // 10, 1),
+                   files=files)
+    sim = run(plan, progress=progress).sim
+    sim.scene = dataclasses.replace(sim.scene, skin=scene.skin, rebuild_rule=scene.rebuild_rule)
+    sim._configure("shear")  # the scene's own list; the state is unchanged
     return sim
 
 
@@ -139,7 +134,8 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
               size_steps: int = 200, equilibration_time: float = 5.0, skins=(0.5, 0.7, 1.0),
               lammps: bool = True, seed: int = 0, out=None, repeats: int = 1,
               rules=("affine", "profile", "adaptive"), states=STATES, plate_time: float = 150.0,
-              lammps_skins=(0.5, 0.8, 1.0, 1.3), progress=False) -> dict:
+              lammps_skins=(0.5, 0.8, 1.0, 1.3), classifier_sizes=(10_000, 100_000),
+              progress=False) -> dict:
     """The benchmark; returns the result dict (with a text ``table``) and writes bench.png and
     bench.json (and the cached plate+gas checkpoint) into ``out``."""
     t_all = time.perf_counter()
@@ -171,6 +167,8 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
         frame = start.frame()
         ours = {r: [] for r in rules}
         lrows = []
+        for rule in rules:  # compile (or load) every kernel the timed runs use, untimed
+            time_ours(start, 2, skins[0], rule)
         for _ in range(max(1, repeats)):
             for rule in rules:  # our rules and skins, then LAMMPS, alternating per repeat
                 ours[rule] += [time_ours(start, steps, s, rule) for s in skins]
@@ -193,8 +191,9 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
             st["ratio"] = None
         res["states"][state] = st
     first = res["states"][states[0]]
-    main_rule = rules[-1]
-    res["ours"] = first["ours"][main_rule]  # the first state, the last rule (the default one)
+    main_rule = scene.rebuild_rule if scene.rebuild_rule in rules else rules[0]
+    res["main_rule"] = main_rule
+    res["ours"] = first["ours"][main_rule]  # the first state, the scene's rule (the default one)
     res["lammps"] = first["lammps"]
     res["ratio"] = first["ratio"][main_rule] if first["ratio"] else None
     if not first["lammps"]:
@@ -217,6 +216,10 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
                       "steps_per_build": r["steps_per_build"],
                       "builds_per_step": r["builds_per_step"]})
     res["size_curve"] = curve
+    if classifier_sizes:  # the phase classifier, compiled against the flood-fill baseline
+        from md.jobs._bench_classifier import bench_classifier
+
+        res["classifier"] = bench_classifier(tuple(classifier_sizes), "plate+gas")
     res["table"] = _table(res)
     timings["bench_seconds"] = time.perf_counter() - t_all
     res["timings"] = timings
@@ -272,11 +275,17 @@ def _table(res: dict) -> str:
     if not res.get("lammps"):
         lines.append(f"lammps: {res.get('lammps_note')}")
     lines.append(f"time per step against N (onset of the imposed-profile start, rule "
-                 f"{res['rules'][-1]}, skin {res['ours']['skin']:g}):")
+                 f"{res['main_rule']}, skin {res['ours']['skin']:g}):")
     lines.append(f"{'N':>8} {'s/step':>10} {'atom-steps/s':>14} {'builds/step':>12}")
     for c in res["size_curve"]:
         lines.append(f"{c['N']:>8} {c['seconds_per_step']:>10.3g} {c['atom_steps_per_s']:>14.4g} "
                      f"{c['builds_per_step']:>12.3g}")
+    if res.get("classifier"):
+        from md.jobs._bench_classifier import table
+
+        lines.append("phase classifier (five variants per frame, synthetic plate+gas): compiled "
+                     "labelling against the pure-Python flood fill, medians per frame:")
+        lines.append(table(res["classifier"]))
     return "\n".join(lines)
 
 
