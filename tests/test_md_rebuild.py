@@ -10,7 +10,7 @@ from md.core import _kernels as K
 from md.core.box import Box
 from md.core.neighbors import NeighborList
 from md.engine import Simulation
-from md.jobs.patterns import _fill_gas, _lattice, cylinder_start, plate_start
+from md.engine.initial import _fill_gas, _lattice, cylinder_start, plate_start
 from md.scene import MDScene
 
 MODES = {"lees-edwards": 1, "walls": 2}
