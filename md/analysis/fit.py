@@ -201,17 +201,9 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
     (the global or the local one at the interface). ``centered`` defaults to the
     RotatedMoments' own ``center`` setting."""
     gd = check_real("shear_rate", shear_rate)
-    if isinstance(moments, tuple):
-        vec, cov, labels = moments
-        centered = True if centered is None else centered
-    else:
-        vec, cov, labels = moments.tensor()
-        centered = moments.center if centered is None else centered
-    vec, cov = np.asarray(vec, float), np.asarray(cov, float)
-    orders = sorted({n for n, _ in labels}) if orders is None else list(orders)
-    sel = [i for i, (n, _) in enumerate(labels) if n in orders]
-    vec, cov = vec[sel], cov[np.ix_(sel, sel)]
-    labels = [labels[i] for i in sel]
+    asked = orders
+    vec, cov, labels, centered = _moment_data(moments, orders, centered)
+    orders = sorted({n for n, _ in labels}) if asked is None else list(asked)
     if 2 not in orders:
         raise ParameterError("orders", orders, "a set containing 2 (kappa needs the second moments)")
     if not np.all(np.isfinite(vec)) or not np.all(np.isfinite(cov)):
