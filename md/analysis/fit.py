@@ -208,14 +208,7 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
         raise ParameterError("orders", orders, "a set containing 2 (kappa needs the second moments)")
     if not np.all(np.isfinite(vec)) or not np.all(np.isfinite(cov)):
         raise ParameterError("moments", "non-finite", "finite moments and covariance")
-    weights = check_choice("weights", weights, ("diagonal", "full"))
-    sig = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-    Lc = np.diag(sig)
-    if weights == "full":
-        try:
-            Lc = np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            weights = "diagonal"
+    Lc, sig, weights = _whitening(cov, weights)
     ords = sorted({n for n, _ in labels})
 
     def model(p):
@@ -364,6 +357,20 @@ def chi2_of(fit: TracerFit, moments) -> tuple[float, int]:
 # ------------------------------------------------------------------------------------------
 # fits with any forward model (md.analysis.models)
 # ------------------------------------------------------------------------------------------
+def _whitening(cov, weights):
+    """(L, sig, weights) with cov ~ L L^T and sig the standard errors: L = diag(sig)
+    (``diagonal``), or the Cholesky factor of the full covariance (``full``; back to diagonal
+    when it is singular)."""
+    weights = check_choice("weights", weights, ("diagonal", "full"))
+    sig = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    if weights == "full":
+        try:
+            return np.linalg.cholesky(cov), sig, weights
+        except np.linalg.LinAlgError:
+            weights = "diagonal"
+    return np.diag(sig), sig, weights
+
+
 def _moment_data(moments, orders, centered):
     if isinstance(moments, tuple):
         vec, cov, labels = moments
@@ -440,14 +447,7 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
         if start is None:
             start = fit_tracer((vec, cov, labels), gd, centered=centered, shared_psi=shared_psi,
                                weights=weights)
-        weights = check_choice("weights", weights, ("diagonal", "full"))
-        sig = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-        Lc = np.diag(sig)
-        if weights == "full":
-            try:
-                Lc = np.linalg.cholesky(cov)
-            except np.linalg.LinAlgError:
-                weights = "diagonal"
+        Lc, sig, weights = _whitening(cov, weights)
         Linv = np.linalg.inv(Lc)
     else:
         vd = vdf_data(data, slab, min_counts)
