@@ -267,14 +267,7 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
     wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi
     psi = wrap(psi)
     pg = None if pg is None else wrap(pg)
-    # D = gamma-dot / (g kappa^2) by the delta method; unbounded when g = 0 (no shear anisotropy)
-    if g > 0 and gd != 0:
-        D = gd / (g * k**2)
-        grad = np.zeros(len(best.x))
-        grad[0], grad[1] = -2 * D / k, -D / g
-        D_err = float(math.sqrt(max(grad @ pcov @ grad, 0.0)))
-    else:
-        D, D_err = math.inf, math.nan
+    D, D_err = _diffusion(gd, k, g, pcov)
     fit = TracerFit(float(k), float(D), float(eA), float(psi), float(perr[0]), D_err,
                     float(perr[2]), float(perr[3]), None if pg is None else float(pg),
                     None if pg is None else float(perr[4]), gd, chi2, dof, bool(centered), pcov,
@@ -357,6 +350,17 @@ def chi2_of(fit: TracerFit, moments) -> tuple[float, int]:
 # ------------------------------------------------------------------------------------------
 # fits with any forward model (md.analysis.models)
 # ------------------------------------------------------------------------------------------
+def _diffusion(gd, k, g, pcov):
+    """D = gamma-dot / (g kappa^2) and its error by the delta method (kappa and g are the first
+    two fit parameters); unbounded when g = 0 (no shear anisotropy)."""
+    if not (g > 0 and gd != 0):
+        return math.inf, math.nan
+    D = gd / (g * k**2)
+    grad = np.zeros(pcov.shape[0])
+    grad[0], grad[1] = -2 * D / k, -D / g
+    return D, float(math.sqrt(max(grad @ pcov @ grad, 0.0)))
+
+
 def _whitening(cov, weights):
     """(L, sig, weights) with cov ~ L L^T and sig the standard errors: L = diag(sig)
     (``diagonal``), or the Cholesky factor of the full covariance (``full``; back to diagonal
@@ -520,13 +524,7 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
         chi2 = float(np.sum(res_final**2)) / dof
     k, g, eA, psi, pg, n_ = unpack(r.x)
     ix = {n: i for i, n in enumerate(names)}
-    if g > 0 and gd != 0:
-        D = gd / (g * k**2)
-        grad = np.zeros(len(r.x))
-        grad[0], grad[1] = -2 * D / k, -D / g
-        D_err = float(math.sqrt(max(grad @ pcov @ grad, 0.0)))
-    else:
-        D, D_err = math.inf, math.nan
+    D, D_err = _diffusion(gd, k, g, pcov)
     wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
     fit = TracerFit(float(k), float(D), float(eA), float(wrap(psi)), float(perr[0]), D_err,
                     float(perr[2]), float(perr[3]), None if pg is None else float(wrap(pg)),
