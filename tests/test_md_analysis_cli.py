@@ -140,8 +140,11 @@ def test_patterns_cli_records_a_blow_up_and_goes_on(tmp_path, monkeypatch, capsy
     monkeypatch.setattr(pat, "run_pattern", fake)
     rc = main(["patterns", "table1-b", "table1-a", "--N", "400", "--time", "0.5", "--frames", "1",
                "--equilibration", "0.2", "--dir", str(tmp_path), "--json"])
-    res = json.loads(capsys.readouterr().out)
-    assert rc == 0 and [r["preset"] for r in res["runs"]] == ["table1-a"]
+    out = capsys.readouterr()
+    res = json.loads(out.out)
+    # the finished point is printed; the exit status (2) and one stderr line say one failed
+    assert rc == 2 and [r["preset"] for r in res["runs"]] == ["table1-a"]
+    assert "1 of 2 points failed; first: table1-b" in out.err
     assert res["failed"][0]["preset"] == "table1-b" and res["failed"][0]["step"] == 17
     assert "0.2 sigma" in res["failed"][0]["error"] and (tmp_path / "patterns.png").exists()
 

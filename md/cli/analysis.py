@@ -382,8 +382,13 @@ def _run_patterns(args):
     if not rows:  # every point failed: the first failure is the one-line error
         raise first_error
     montage = str(montage_from_runs(args.dir, [r["preset"] for r in rows]))
-    return {"runs": rows, "failed": failed, "matches": sum(r["match"] for r in rows),
-            "seed": args.seed, "montage": montage}
+    res = {"runs": rows, "failed": failed, "matches": sum(r["match"] for r in rows),
+           "seed": args.seed, "montage": montage}
+    if failed:  # the finished points are printed and saved; the status (2) says some failed, as a sweep
+        res["exit_status"] = 2
+        res["failure"] = (f"{len(failed)} of {len(presets)} points failed; first: "
+                          f"{failed[0]['preset']}: {failed[0]['error']}")
+    return res
 
 
 def _text_patterns(res):
