@@ -269,3 +269,17 @@ def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
     with pytest.raises(ParameterError, match="density") as e:
         Simulation(MDScene(N=400, density=1.2), seed=0)
     assert "smallest distance" in str(e.value)
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32, 2**63 - 1])
+def test_engine_and_plans_take_the_clis_seed_range(seed):
+    # the engine, the run plan and the sweep refuse what the CLIs refuse: seeds in [0, 2^32 - 1]
+    from md.engine.driver import RunPlan
+    from md.jobs.sweep import SweepGrid
+
+    with pytest.raises(ParameterError, match=r"'seed"):
+        Simulation(small_scene(), seed=seed)
+    with pytest.raises(ParameterError, match=r"'seed"):
+        RunPlan(small_scene(), seed=seed)
+    with pytest.raises(ParameterError, match=r"'seeds'"):
+        SweepGrid(densities=(0.3,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(seed,))

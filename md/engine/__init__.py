@@ -42,7 +42,7 @@ from md.core.neighbors import NeighborList
 from md.core.pair import lj_energy
 from md.engine.checkpoint import load_checkpoint, save_checkpoint
 from md.scene import MDScene
-from powdershear import ParameterError, Timer, check_int
+from powdershear import ParameterError, Timer, check_int, check_seed
 from powdershear import progress as progress_bar
 
 __all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
@@ -88,7 +88,7 @@ class Simulation:
         if not isinstance(scene, MDScene):
             raise ParameterError("scene", type(scene).__name__, "an md.scene.MDScene")
         self.scene = scene
-        self.seed = check_int("seed", seed, 0, 2**63 - 1)
+        self.seed = check_seed("seed", seed)
         import numba
 
         nmax = numba.config.NUMBA_NUM_THREADS

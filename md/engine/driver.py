@@ -50,6 +50,7 @@ from powdershear import (
     check_choice,
     check_int,
     check_real,
+    check_seed,
     to_jsonable,
 )
 from powdershear import progress as progress_bar
@@ -177,7 +178,7 @@ class RunPlan:
         if not isinstance(self.scene, MDScene):
             raise ParameterError("scene", type(self.scene).__name__, "an md.scene.MDScene")
         s = object.__setattr__
-        s(self, "seed", check_int("seed", self.seed, 0, 2**63 - 1))
+        s(self, "seed", check_seed("seed", self.seed))
         s(self, "steps", self.scene.steps if self.steps is None else check_int("steps", self.steps, 0))
         if isinstance(self.start, str):
             s(self, "start", Start(self.start))

@@ -57,6 +57,7 @@ from powdershear import (
     atomic_write_text,
     check_int,
     check_real,
+    check_seed,
     progress,
     to_jsonable,
     toolkit_version,
@@ -154,7 +155,7 @@ class SweepGrid:
             if not vals:
                 raise ParameterError(name, vals, "at least one value")
             object.__setattr__(self, name, vals)
-        seeds = tuple(check_int("seeds", s, 0, 2**63 - 1) for s in self.seeds)
+        seeds = tuple(check_seed("seeds", s) for s in self.seeds)
         if not seeds or len(set(seeds)) != len(seeds):
             raise ParameterError("seeds", self.seeds, "at least one seed, all distinct")
         object.__setattr__(self, "seeds", seeds)
