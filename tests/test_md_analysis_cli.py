@@ -201,3 +201,25 @@ def test_hold_stops_on_a_held_label_but_never_on_unclear(monkeypatch):
             assert not r["stopped_early"] and len(r["labels"]) == 6
         else:  # plate from segment 2 (t = 0.08) has held 0.08 at segment 4 (t = 0.16)
             assert r["stopped_early"] and len(r["labels"]) == stop_at
+
+
+def test_survey_over_seeds_reclassifies_the_last_frames(tmp_path, capsys):
+    # `md survey` reads each seed's checkpoint, classifies it again and counts the patterns
+    from md.__main__ import main
+    from md.jobs.patterns import run_pattern
+
+    for seed in (3, 4):
+        run_pattern("interface", N=400, time_units=0.5, seed=seed, frames=1, equilibration_time=0.2,
+                    out=tmp_path / f"s{seed}")
+    rc = main(["survey", "interface", str(tmp_path / "s3"), str(tmp_path / "s4"), str(tmp_path / "none"),
+               "--png", str(tmp_path / "seeds.png"), "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and res["seeds"] == 2 and [r["seed"] for r in res["rows"]] == [3, 4]
+    assert sum(res["labels"].values()) == 2 and sum(res["patterns"].values()) == 2
+    for r in res["rows"]:
+        rec = json.loads((tmp_path / f"s{r['seed']}" / "interface.json").read_text())
+        assert r["label"] == rec["phase"]  # the same last frame, classified the same way
+        o = r["orientation"]
+        assert r["pattern"] == (r["label"] if o["kind"] is None else f"{r['label']} ({o['kind']} {o['axis']})")
+    assert (tmp_path / "seeds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["survey", "interface", str(tmp_path / "none")]) == 2  # no finished run: one line

@@ -136,3 +136,26 @@ def test_cell_counts_match_numpy_histogram():
         ref = np.zeros((M, M, M))
         np.add.at(ref, (idx[:, 0], idx[:, 1], idx[:, 2]), 1.0)
         assert np.array_equal(phases._cell_counts(f.positions, L, M), ref)
+
+
+@pytest.mark.parametrize("pattern, shape, delta, kind, axis", [
+    ("plate+gas", "plate-z", 5.3, "normal", "z"),
+    ("plate", "plate-x", -6.1, "normal", "x"),
+    ("plate", "plate-y", 0.0, "normal", "y"),
+    ("cylinder+gas", "cylinder-x", 4.0, "axis", "x"),
+    ("cylinder", "cylinder-y", -3.7, "axis", "y"),
+    ("inverse-cylinder", "cylinder-y", 2.2, "axis", "y"),
+    ("droplet+gas", "sphere", 1.0, None, None),
+])
+def test_orientation_of_plates_and_cylinders(pattern, shape, delta, kind, axis):
+    # the plate's normal and the cylinder's (or the hole's) axis, from the lattice vectors the
+    # largest region wraps, in a sheared box with an offset
+    L = 16.0
+    f = pattern_frame(pattern, L=L, delta=delta, center=(1.3, -2.0, 0.7), fraction=0.25, seed=2,
+                      shape=shape)
+    r = classify(f, variants=False)
+    assert r.label == pattern, r.reason
+    o = phases.orientation(r, L, delta)
+    assert (o["kind"], o["axis"]) == (kind, axis)
+    if kind is not None:
+        assert o["alignment"] > 0.9 and abs(np.linalg.norm(o["vector"]) - 1) < 1e-12

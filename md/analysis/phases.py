@@ -42,7 +42,7 @@ from md.analysis._kernels import _DIRS, cell_counts, label_components
 from powdershear import ParameterError, check_real
 
 __all__ = ["PHASES", "PhaseResult", "PhaseClassifier", "classify", "density_grid", "components",
-           "otsu_threshold"]
+           "otsu_threshold", "orientation"]
 
 PHASES = ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder", "plate",
           "inverse-cylinder", "inverse-droplet", "unclear")
@@ -317,6 +317,50 @@ def classify(frame, cell: float = 1.6, fano_uniform: float = 3.0, gas_density: f
     details = {k: v for k, v in main.items() if k not in ("label", "reason")}
     return PhaseResult(main["label"], main["reason"], agree, margins, details,
                        [r["label"] for r in runs])
+
+
+_AXES = "xyz"
+
+
+def orientation(result: PhaseResult, box_length: float, shear_offset: float = 0.0) -> dict:
+    """How a classified pattern lies in the box: a plate's normal, a cylinder's axis (for the
+    inverse patterns the hole's). From the lattice vectors i a + j b + k c (a = (L, 0, 0),
+    b = (0, L, 0), c = (0, delta, L)) that the largest region wraps (step 3): a cylinder's axis
+    is its wrap vector, a plate's normal the cross product of two independent ones.
+
+    Returns {"shape", "kind" ("normal", "axis" or None), "axis" ("x", "y", "z": the Cartesian
+    axis nearest the vector, or None), "vector" (unit, real space), "alignment" (|cosine| with
+    that axis)}. Droplets, uniform and unclear frames have no orientation (kind None).
+    """
+    shape = result.label.split("+")[0]
+    out = {"shape": shape, "kind": None, "axis": None, "vector": None, "alignment": None}
+    if shape not in ("cylinder", "plate", "inverse-cylinder"):
+        return out
+    L = check_real("box_length", box_length, 0.0, lo_open=True)
+    delta = check_real("shear_offset", shear_offset)
+    key = "wraps_dilute" if shape == "inverse-cylinder" else "wraps_dense"
+    lattice = np.array([[L, 0.0, 0.0], [0.0, L, 0.0], [0.0, delta, L]])
+    vecs = [np.asarray(w, dtype=float) @ lattice for w in result.details.get(key, [])]
+    vecs = [v for v in vecs if np.linalg.norm(v) > 0]
+    if not vecs:
+        return out
+    v = min(vecs, key=np.linalg.norm)  # the shortest wrap: the primitive direction
+    kind = "axis"
+    if shape == "plate":
+        kind, best = "normal", None
+        for w in vecs:  # the second wrap most independent of the first
+            c = np.cross(v, w)
+            if best is None or np.linalg.norm(c) > np.linalg.norm(best):
+                best = c
+        if best is None or np.linalg.norm(best) < 1e-9 * L * L:
+            return out
+        v = best
+    u = v / np.linalg.norm(v)
+    if u[int(np.argmax(np.abs(u)))] < 0:
+        u = -u
+    k = int(np.argmax(np.abs(u)))
+    out.update(kind=kind, axis=_AXES[k], vector=[float(x) for x in u], alignment=float(abs(u[k])))
+    return out
 
 
 class PhaseClassifier(Compute):

@@ -408,5 +408,37 @@ PATTERNS = Command("patterns", "run Table I state points with the engine and cla
                    "(snapshots as PNG)", _add_patterns, _run_patterns, _text_patterns,
                    out_dirs=("dir",))
 
-COMMANDS = [RESTITUTION, FCC_ENERGY, ANALYZE, PATTERNS]
+# --------------------------------------------------------------------------------------------
+# survey: one state point over seeds (Fig. initial_configuration)
+# --------------------------------------------------------------------------------------------
+def _add_survey(p):
+    p.add_argument("preset", help="the preset the runs were made with, e.g. initial-configuration")
+    p.add_argument("dirs", nargs="+", help="run folders of `md patterns` (one per seed)")
+    p.add_argument("--png", default=None,
+                   help="montage PNG (default: <preset>-seeds.png in the first folder)")
+
+
+def _run_survey(args):
+    from md.jobs.patterns import seed_survey
+    from md.scene import MDScene
+
+    MDScene.preset(args.preset)
+    return seed_survey(args.dirs, args.preset, args.png)
+
+
+def _text_survey(res):
+    out = [f"{res['preset']} over {res['seeds']} seeds (paper: {res['expected'] or '-'})",
+           f"{'seed':>5} {'pattern':<30} {'conf':>5} {'held t0':>7} {'t/t0':>6} {'wall min':>8}"]
+    for r in res["rows"]:
+        out.append(f"{r['seed']:5d} {r['pattern']:<30} {r['confidence']:5.2f} {r['stable_for_t0'] or 0:7g}"
+                   f" {r['run_time_t0']:6g} {(r['wall_seconds'] or 0) / 60:8.1f}")
+    out.append("patterns: " + ", ".join(f"{k} x{v}" for k, v in res["patterns"].items()))
+    return "\n".join(out)
+
+
+SURVEY = Command("survey", "the patterns and orientations that finished runs of one preset reached "
+                 "over seeds (last frames, montage)", _add_survey, _run_survey, _text_survey,
+                 out_files=("png",))
+
+COMMANDS = [RESTITUTION, FCC_ENERGY, ANALYZE, PATTERNS, SURVEY]
 

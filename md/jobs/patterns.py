@@ -19,7 +19,7 @@ from md.scene import TABLE1, MDScene
 from powdershear import ParameterError, atomic_write_json, check_choice, check_int, check_real, to_jsonable
 
 __all__ = ["run_pattern", "run_from_plate", "plate_start", "cylinder_start", "expected_label",
-           "stable_since", "label_history", "montage_from_runs"]
+           "stable_since", "label_history", "montage_from_runs", "seed_survey"]
 
 
 def expected_label(preset: str) -> str | None:
@@ -175,6 +175,56 @@ def montage_from_runs(folder, presets=None, path=None):
         raise ParameterError("folder", str(folder), "a folder with finished runs "
                              "(<preset>.json and <preset>.ckpt.npz)")
     return montage(frames, titles, path or folder / "patterns.png")
+
+
+def seed_survey(folders, preset: str, path=None) -> dict:
+    """The patterns one state point reaches over seeds (the paper's Fig. initial_configuration:
+    at strong dissipation the pattern and its orientation depend on the initial velocities).
+
+    ``folders``: run folders of :func:`run_pattern` (one per seed) holding ``<preset>.json`` and
+    ``<preset>.ckpt.npz``. The last frame of each (its checkpoint) is classified again and its
+    orientation taken (:func:`md.analysis.phases.orientation`: a plate's normal, a cylinder's
+    axis). Returns one row per seed (label, orientation, how long the label held, run length,
+    wall time), the counts of each pattern and of each (pattern, orientation), and writes a
+    montage of the last frames to ``path`` (default: ``<preset>-seeds.png`` in the first folder).
+    """
+    from md.analysis.phases import classify, orientation
+    from md.analysis.render import montage
+    from md.engine import Simulation
+
+    rows, frames, titles = [], [], []
+    for folder in [Path(f) for f in folders]:
+        jf, ck = folder / f"{preset}.json", folder / f"{preset}.ckpt.npz"
+        if not (jf.exists() and ck.exists()):
+            continue
+        rec = json.loads(jf.read_text())
+        frame = Simulation.from_checkpoint(ck, threads=1).frame()
+        res = classify(frame)
+        o = orientation(res, frame.box_length, frame.shear_offset)
+        pattern = res.label if o["kind"] is None else f"{res.label} ({o['kind']} {o['axis']})"
+        rows.append({"folder": str(folder), "seed": rec["seed"], "label": res.label,
+                     "recorded_label": rec["phase"], "orientation": o, "pattern": pattern,
+                     "confidence": res.confidence, "stable_for_t0": rec.get("stable_for_t0"),
+                     "run_time_t0": rec["run_time_t0"], "wall_seconds": rec.get("wall_seconds"),
+                     "N": rec["N"], "dt": rec.get("dt")})
+        frames.append(frame)
+        titles.append(f"seed {rec['seed']}: {pattern}\n(t = {rec['run_time_t0']:g} t0, "
+                      f"held {rec.get('stable_for_t0') or 0:g})")
+    if not rows:
+        raise ParameterError("folders", [str(f) for f in folders],
+                             f"folders with finished runs of {preset} ({preset}.json and .ckpt.npz)")
+    order = sorted(range(len(rows)), key=lambda k: rows[k]["seed"])
+    rows = [rows[k] for k in order]
+    png = montage([frames[k] for k in order], [titles[k] for k in order],
+                  path or Path(folders[0]) / f"{preset}-seeds.png")
+    count = {}
+    for key in ("label", "pattern"):
+        c = {}
+        for r in rows:
+            c[r[key]] = c.get(r[key], 0) + 1
+        count[key] = dict(sorted(c.items(), key=lambda kv: -kv[1]))
+    return {"preset": preset, "expected": expected_label(preset), "seeds": len(rows), "rows": rows,
+            "labels": count["label"], "patterns": count["pattern"], "montage": str(png)}
 
 
 _STARTS = SHAPES
