@@ -57,8 +57,8 @@ from powdershear import (
 
 __all__ = ["run_report", "report_scene", "SIZES"]
 
-#: Run sizes. ``default`` finishes within ~10 minutes on 2 cores, ``quick`` within ~1-2 minutes
-#: (quick skips the per-slab FEM fits: about 25 s per slab on a loaded machine).
+#: Run sizes. ``default`` finishes within ~10 minutes on 2 cores (measured: 3 minutes beside two
+#: niced MD runs), ``quick`` within a minute (measured: 20 s; it skips the per-slab FEM fits).
 #: The MD runs the paper's protocol (Sec. II B): WCA for ``equilibration_time`` t0, then the
 #: sheared run, a frame every ``frame_every`` steps classified as it comes (md patterns' rule),
 #: until plate+gas has held ``hold`` t0 or ``steps`` sheared steps (the cap) have run.
