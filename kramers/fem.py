@@ -387,7 +387,7 @@ class FEMSolution:
     def raw_moment(self, k: int, l: int) -> float:
         """<q_y^k q_z^l> over the domain."""
         x, fw = self._quad()
-        return float(np.dot(fw, x[0] ** k * x[1] ** l))
+        return _dot(fw, x[0] ** k * x[1] ** l)
 
     def moment(self, n: int, theta=0.0, axis: str = "y"):
         """<q_y'^n> (axis "y") or <q_z'^n> (axis "z") in the frame rotated by theta,
@@ -411,8 +411,8 @@ class FEMSolution:
     def summary_moments(self) -> dict:
         x, fw = self._quad()
         r = np.sqrt((x**2).sum(0))
-        return {"mean_abs_q": float(np.dot(fw, r)), "mean_q2": float(np.dot(fw, r * r)),
-                "mean_qy_qz": float(np.dot(fw, x[0] * x[1])), "mass": float(fw.sum())}
+        return {"mean_abs_q": _dot(fw, r), "mean_q2": _dot(fw, r * r),
+                "mean_qy_qz": _dot(fw, x[0] * x[1]), "mass": float(fw.sum())}
 
     def marginal(self, axis: str, x, panels: int = 96, points: int = 8):
         """P(q_y = x) (axis "y") or P(q_z = x) (axis "z"): f integrated along the chord
@@ -432,7 +432,7 @@ class FEMSolution:
             ww = (0.5 * (hi - lo)[:, None] * gw[None, :]).ravel()
             vals = self.evaluate(np.full_like(zz, xv), zz) if axis == "y" else \
                 self.evaluate(zz, np.full_like(zz, xv))
-            out[i] = np.dot(ww, vals)
+            out[i] = _dot(ww, vals)
         return out if np.ndim(x) else float(out[0])
 
     def grid(self, n: int = 101, extent: float | None = None):
@@ -463,6 +463,12 @@ class FEMSolution:
             "boundary": self.boundary, "radius_study": self.radius_study,
             "timings": self.timings,
         }
+
+
+def _dot(a, b) -> float:
+    """a . b of two vectors by einsum: a 1D BLAS dot product (np.dot) took 8 ms for 3e4 entries
+    when OpenBLAS's threads competed with other processes for the cores, einsum 0.01 ms."""
+    return float(np.einsum("i,i->", np.ravel(a), np.ravel(b)))
 
 
 def _graded_edges(half: float, n: int) -> np.ndarray:
@@ -534,11 +540,11 @@ def _solve_unit_mass(basis, K, m, rhs):
     uh = np.empty(N)
     uh[keep] = sols[:, 0] * d
     uh[i0] = 1.0
-    u = uh / np.dot(m, uh)
+    u = uh / _dot(m, uh)
     if sols.shape[1] > 1:
         us = np.zeros(N)
         us[keep] = sols[:, 1] * d
-        u = u + us - np.dot(m, us) * u
+        u = u + us - _dot(m, us) * u
     # the dropped equation holds when the others do (conservation): report its residual
     r = K @ u - rhs
     return u, float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
@@ -609,7 +615,7 @@ def _second_moment_identity(sol: FEMSolution, B: float) -> tuple[float, float]:
     """Residual of <|q|> + nu <q^2> + g <q_y q_z> = 2 mass - B - int (q^2/2) S."""
     x, fw = sol._quad()
     r = np.sqrt((x**2).sum(0))
-    lhs = np.dot(fw, r + sol.nu * r * r + sol.g * x[0] * x[1])
+    lhs = _dot(fw, r + sol.nu * r * r + sol.g * x[0] * x[1])
     sq = 0.0
     if sol.a != 0.0 or sol.shear_source != 0.0:
         b = sol.basis
@@ -992,7 +998,7 @@ def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> tuple[float,
     mass = bd["circle_integral_f"] * decay
     n = st.moment_order
     x, fw = sol._quad()
-    mn = float(np.dot(fw, np.sqrt((x**2).sum(0)) ** n))
+    mn = _dot(fw, np.sqrt((x**2).sum(0)) ** n)
     return mass, max(mass, mass * sol.radius**n / max(mn, 1e-300))
 
 
