@@ -77,6 +77,25 @@ __all__ = [
 
 _ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4}
 
+# The previous version's code path, kept for `python -m kramers bench`'s side-by-side baseline
+# column (same meshes, same answers to rounding; only the speed differs): BLAS dot products,
+# the radius by bisection over quadratures, quadrature values and boundary integrals
+# recomputed on every use, the unit-mass solve with sliced and rescaled sparse copies.
+_PREVIOUS = {"on": False}
+
+
+class previous_path:
+    """Context manager: run :func:`solve` through the previous version's code path (above)."""
+
+    def __enter__(self):
+        self._was = _PREVIOUS["on"]
+        _PREVIOUS["on"] = True
+        return self
+
+    def __exit__(self, *exc):
+        _PREVIOUS["on"] = self._was
+        return False
+
 
 # --------------------------------------------------------------------------------------------
 # geometry
@@ -215,6 +234,15 @@ def choose_radius(g: float, nu: float, tol: float, a: float = 0.0, moment_order:
     n = check_int("moment_order", moment_order, 0, 12)
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
     coulomb = g == 0 or nu == 0
+    if not _PREVIOUS["on"] and (s2 is None or not coulomb):
+        # closed forms: r^(1+n) e^-r (nu = 0) has the tail share Q(2 + n, R), the Gaussian
+        # r^(1+n) exp(-r^2/(2 s2)) has Q(1 + n/2, R^2/(2 s2)) (Q the regularized upper
+        # incomplete gamma function; the bisection below agrees to its tolerance, tested)
+        from scipy.special import gammainccinv
+
+        if s2 is None:
+            return max(float(gammainccinv(2.0 + n, tol)), 6.0)
+        return max(math.sqrt(2.0 * s2 * float(gammainccinv(1.0 + n / 2.0, tol))), 6.0)
     lo, hi = 1.0, 10.0
     while _tail_fraction(hi, s2, coulomb, n) > tol:
         hi *= 1.5
@@ -293,18 +321,30 @@ class FEMSolution:
     convergence_rate: float = math.nan  # k in e ~ dofs^-k used by the estimate
     moment_truncation_error: float = math.nan  # share of <|q|^moment_order> outside the domain
     _qp: Any = field(default=None, repr=False)
+    _fq: Any = field(default=None, repr=False)
+    _bd: dict = field(default_factory=dict, repr=False)  # boundary integrals by quadrature order
     _finder: Any = field(default=None, repr=False)
 
     # ---- quadrature data ---------------------------------------------------------------
+    def _f_at_qp(self):
+        """(x, f) at the quadrature points of the solution's basis, shapes (2, e, p) and (e, p);
+        computed once (the moments, the extrema and the error estimate all need them)."""
+        if self._fq is None or _PREVIOUS["on"]:
+            b = self.basis
+            x = np.asarray(b.mapping.F(b.quadrature[0]))
+            f = np.asarray(b.interpolate(self.coeffs))
+            if self.formulation == "factored":
+                f = f * forms.weight(x, self.M)
+            if _PREVIOUS["on"]:
+                return x, f
+            self._fq = (x, f)
+        return self._fq
+
     def _quad(self):
         """Quadrature points (2, N) and weights f dx (N) of the solution on its mesh."""
         if self._qp is None:
-            b = self.basis
-            x = b.mapping.F(b.quadrature[0])
-            u = np.asarray(b.interpolate(self.coeffs))
-            wt = forms.weight(x, self.M) if self.formulation == "factored" else 1.0
-            fw = (wt * u * b.dx).ravel()
-            self._qp = (x.reshape(2, -1), fw)
+            x, f = self._f_at_qp()
+            self._qp = (x.reshape(2, -1), (f * self.basis.dx).ravel())
         return self._qp
 
     @property
@@ -319,14 +359,12 @@ class FEMSolution:
     def _nodal_and_qp_values(self):
         """f at the vertices and at the quadrature points (no point location needed)."""
         b = self.basis
-        x = b.mapping.F(b.quadrature[0])
-        u = np.asarray(b.interpolate(self.coeffs))
+        f = self._f_at_qp()[1]
         pv = self.mesh.p
         uv = self.coeffs[b.nodal_dofs[0]]
         if self.formulation == "factored":
-            u = u * forms.weight(x, self.M)
             uv = uv * forms.weight(pv, self.M)
-        return np.concatenate([uv.ravel(), u.ravel()])
+        return np.concatenate([uv.ravel(), f.ravel()])
 
     @property
     def min_f(self) -> float:
@@ -346,11 +384,14 @@ class FEMSolution:
         out = np.zeros(pts.shape[1])
         if pts.shape[1] == 0:
             return out.reshape(shape)
-        if self._finder is None:
-            from matplotlib.tri import Triangulation
+        if self._finder is None or _PREVIOUS["on"]:
+            if _PREVIOUS["on"]:  # the previous version: matplotlib's trifinder (0.3 s to import)
+                from matplotlib.tri import Triangulation
 
-            tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
-            self._finder = tri.get_trifinder()
+                tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
+                self._finder = tri.get_trifinder()
+            else:
+                self._finder = _TriFinder(self.mesh.p, self.mesh.t)
         xu = pts if self.to_unit is None else self.to_unit @ pts
         rx = self.radius if self.to_unit is None else self.radius_unit
         inside = np.sqrt((xu**2).sum(0)) <= rx * (1 + 1e-12)
@@ -468,7 +509,68 @@ class FEMSolution:
 def _dot(a, b) -> float:
     """a . b of two vectors by einsum: a 1D BLAS dot product (np.dot) took 8 ms for 3e4 entries
     when OpenBLAS's threads competed with other processes for the cores, einsum 0.01 ms."""
+    if _PREVIOUS["on"]:
+        return float(np.dot(np.ravel(a), np.ravel(b)))
     return float(np.einsum("i,i->", np.ravel(a), np.ravel(b)))
+
+
+class _TriFinder:
+    """The triangle of a triangulation (p, t) that contains each point, -1 outside: candidates
+    are the triangles with the nearest centroids (a k-d tree), tested by barycentric
+    coordinates; the few points that none of them contains are tested against every triangle
+    whose bounding box holds them. Same answers as matplotlib's trifinder (tested), without
+    importing matplotlib (0.3 s, more than the solve it served)."""
+
+    def __init__(self, p: np.ndarray, t: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.p, self.t = p, t
+        x0, x1, x2 = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+        a00, a10, a01, a11 = x1[0] - x0[0], x1[1] - x0[1], x2[0] - x0[0], x2[1] - x0[1]
+        det = a00 * a11 - a01 * a10
+        # per triangle: x0 and the inverse of [x1 - x0, x2 - x0] (x -> reference coordinates)
+        self.aff = np.ascontiguousarray(np.array([x0[0], x0[1], a11 / det, -a01 / det,
+                                                  -a10 / det, a00 / det]).T)  # (e, 6)
+        self.lo = np.minimum(np.minimum(x0, x1), x2)
+        self.hi = np.maximum(np.maximum(x0, x1), x2)
+        self.tree = cKDTree(((x0 + x1 + x2) / 3).T)
+        self.eps = 1e-12
+
+    def _inside(self, pts, cand):
+        """Which candidate triangles cand (n, k) contain the points pts (2, n)."""
+        a = self.aff[cand]  # (n, k, 6): one gather
+        dx = pts[0][:, None] - a[..., 0]
+        dy = pts[1][:, None] - a[..., 1]
+        X = a[..., 2] * dx + a[..., 3] * dy
+        Y = a[..., 4] * dx + a[..., 5] * dy
+        e = self.eps
+        return (X >= -e) & (Y >= -e) & (X + Y <= 1 + e)
+
+    def __call__(self, x, y) -> np.ndarray:
+        pts = np.vstack([np.ravel(x), np.ravel(y)]).astype(float)
+        n, ne = pts.shape[1], self.t.shape[1]
+        out = np.full(n, -1, dtype=np.int64)
+        todo = np.arange(n)
+        for k in (4, 40):
+            if todo.size == 0:
+                break
+            k = min(k, ne)
+            cand = self.tree.query(pts[:, todo].T, k)[1].reshape(todo.size, k)
+            ins = self._inside(pts[:, todo], cand)
+            hit = ins.any(1)
+            out[todo[hit]] = cand[hit, ins[hit].argmax(1)]
+            todo = todo[~hit]
+        chunk = max(1, 2**19 // ne)  # the rest (near strong grading, or outside the polygon)
+        for c in range(0, todo.size, chunk):
+            idx = todo[c:c + chunk]
+            px, py = pts[0, idx][:, None], pts[1, idx][:, None]
+            ip, ie = np.nonzero((self.lo[0] <= px) & (px <= self.hi[0]) & (self.lo[1] <= py)
+                                & (py <= self.hi[1]))
+            ins = self._inside(pts[:, idx[ip]], ie[:, None])[:, 0]
+            ip, ie = ip[ins], ie[ins]
+            first = np.unique(ip, return_index=True)[1]  # np.nonzero is row-major: lowest e
+            out[idx[ip[first]]] = ie[first]
+        return out.reshape(np.shape(x))
 
 
 def _graded_edges(half: float, n: int) -> np.ndarray:
@@ -501,7 +603,7 @@ def _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
     if formulation == "factored":
         C = D - (M if M is not None else 0.0)
         wt = forms.weight(x, M)
-        K = forms.assemble_factored(basis, wt, C)
+        K = (forms._assemble_factored_previous if _PREVIOUS["on"] else forms.assemble_factored)(basis, wt, C)
     else:
         wt = np.ones(x.shape[1:])
         K = forms.plain_operator.assemble(basis, coul=1.0, c00=D[0, 0], c01=D[0, 1],
@@ -526,14 +628,17 @@ def _solve_unit_mass(basis, K, m, rhs):
     N = basis.N
     i0 = int(np.argmin((basis.doflocs**2).sum(0)))
     keep = np.concatenate([np.arange(i0), np.arange(i0 + 1, N)])
-    Kc = K.tocsc()
-    Kr = Kc[keep][:, keep]
-    # symmetric diagonal scaling: the factored weight spans many decades between q = 0 and R
-    d = np.abs(Kr.diagonal())
-    d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
-    Dm = sp.diags(d)
-    col0 = np.asarray(Kc[keep, i0].todense()).ravel()
-    As = (Dm @ Kr @ Dm).tocsc()
+    if _PREVIOUS["on"]:
+        Kc = K.tocsc()
+        Kr = Kc[keep][:, keep]
+        # symmetric diagonal scaling: the factored weight spans many decades between q = 0 and R
+        d = np.abs(Kr.diagonal())
+        d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
+        Dm = sp.diags(d)
+        col0 = np.asarray(Kc[keep, i0].todense()).ravel()
+        As = (Dm @ Kr @ Dm).tocsc()
+    else:
+        As, d, col0 = _reduce_and_scale(K, i0)
     rhs_h = -col0 * d
     B = np.column_stack([rhs_h, rhs[keep] * d]) if np.any(rhs) else rhs_h[:, None]
     sols = _sparse_solve(As, B)  # RuntimeError when exactly singular (the caller names g)
@@ -548,6 +653,31 @@ def _solve_unit_mass(basis, K, m, rhs):
     # the dropped equation holds when the others do (conservation): report its residual
     r = K @ u - rhs
     return u, float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
+
+
+def _reduce_and_scale(K, i0: int):
+    """(D K_r D in CSC, d, column i0 of K without row i0): K_r is K without row and column i0,
+    D = diag(d) with d = |diag K_r|^-1/2 (the factored weight spans many decades between q = 0
+    and R). One pass over the CSC arrays instead of sliced and multiplied sparse copies."""
+    Kc = K.tocsc()
+    Kc.sum_duplicates()  # canonical: sorted, unique indices
+    N = Kc.shape[0]
+    ip, ix, dat = Kc.indptr, Kc.indices, Kc.data
+    col0 = np.zeros(N)
+    sl = slice(ip[i0], ip[i0 + 1])
+    col0[ix[sl]] = dat[sl]
+    col0 = np.delete(col0, i0)
+    d = np.abs(np.delete(Kc.diagonal(), i0))
+    d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
+    col = np.repeat(np.arange(N), np.diff(ip))
+    keep = (col != i0) & (ix != i0)
+    rows, cols, vals = ix[keep], col[keep], dat[keep]
+    rows = rows - (rows > i0)
+    cols = cols - (cols > i0)
+    indptr = np.zeros(N, dtype=ip.dtype)
+    np.cumsum(np.bincount(cols, minlength=N - 1), out=indptr[1:])
+    As = sp.csc_matrix((vals * d[rows] * d[cols], rows.astype(ix.dtype), indptr), shape=(N - 1, N - 1))
+    return As, d, col0
 
 
 def _sparse_solve(A, B):
@@ -570,19 +700,22 @@ def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
     """||f1 - f2|| / ||f2|| in L2 over the quadrature points of s1's mesh.
 
     ``s2`` may be a FEMSolution, anything with ``evaluate(qy, qz)``, or a callable."""
-    b = s1.basis
-    x = b.mapping.F(b.quadrature[0])
-    dx = b.dx
-    f1 = np.asarray(b.interpolate(s1.coeffs))  # s1 at its own quadrature points
-    if s1.formulation == "factored":
-        f1 = f1 * forms.weight(x, s1.M)
+    x, f1 = s1._f_at_qp()  # s1 at its own quadrature points
+    dx = s1.basis.dx
     ev = s2.evaluate if hasattr(s2, "evaluate") else s2
     f2 = ev(x[0], x[1])
     return float(np.sqrt(np.sum((f1 - f2) ** 2 * dx) / np.sum(f2**2 * dx)))
 
 
 def _boundary_data(sol: FEMSolution, intorder: int) -> dict:
-    """Integrals over the boundary: B = oint f q.n, oint f, max f, and the outward flux."""
+    """Integrals over the boundary: B = oint f q.n, oint f, max f, and the outward flux
+    (computed once per solution and quadrature order)."""
+    if intorder not in sol._bd or _PREVIOUS["on"]:
+        sol._bd[intorder] = _boundary_integrals(sol, intorder)
+    return sol._bd[intorder]
+
+
+def _boundary_integrals(sol: FEMSolution, intorder: int) -> dict:
     fb = FacetBasis(sol.mesh, sol.basis.elem, intorder=intorder)
     x = np.asarray(fb.global_coordinates())
     n = np.asarray(fb.normals)
@@ -716,8 +849,12 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
                 weight=weight, estimate=estimate, adapt=adapt, max_dofs=max_dofs,
                 study_radius=study_radius, refine=refine, shear_source=shear_source, tail=tail,
                 domain=domain, moment_order=moment_order)
+    t_setup = time.perf_counter() - t_start
     sol, target, big = _adaptive_solve(st)
+    t0 = time.perf_counter()
     _finish(st, sol, target, big)
+    sol.timings["setup"] = t_setup
+    sol.timings["finish"] = time.perf_counter() - t0
     sol.seconds = time.perf_counter() - t_start
     sol.timings["total"] = sol.seconds
     if not sol.converged:
@@ -858,12 +995,15 @@ def _mesh_at(st: _Setup, scale: float, rad: float) -> MeshTri:
 def _level(st: _Setup, scale: float, rad: float | None = None) -> FEMSolution:
     """Mesh, assemble and solve at one mesh scale: an FEMSolution without error estimates."""
     rad = st.radius if rad is None else rad
+    t0 = time.perf_counter()
     msh = _mesh_at(st, scale, rad)
+    t_mesh = time.perf_counter() - t0
     if msh.t.shape[1] < 8:
         raise ParameterError("h_max", st.h_max * scale, f"< {rad / 2:g}",
                              "mesh too coarse to mean anything")
     basis, u, lam, tm = _assemble_and_solve(msh, st.order, st.g, st.nu, st.a, st.formulation,
                                             st.M, st.intorder, st.shear_source)
+    tm["mesh"] = t_mesh
     s = FEMSolution(g=st.g, nu=st.nu, a=st.a, radius=rad, order=st.order,
                     formulation=st.formulation, mesh=msh, basis=basis, coeffs=u, M=st.M,
                     dofs=basis.N, multiplier=lam, model=st.model, timings=tm,
@@ -879,17 +1019,33 @@ def _adaptive_solve(st: _Setup):
     estimate exceeds the target, go to the scale predicted from it (e ~ N^-k). Returns the
     finest solution (its estimates set), the target and, at nu = 0 != g, the solve at 1.5 R."""
     s = st.scale0
-    fine = _level(st, s)
+    tsum: dict = {}
+
+    def level(scale, rad=None):
+        lv = _level(st, scale, rad)
+        for k, v in lv.timings.items():
+            tsum[k] = tsum.get(k, 0.0) + v
+        tsum["levels"] = tsum.get("levels", 0) + 1
+        return lv
+
+    return _adaptive_levels(st, s, level, tsum)
+
+
+def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
+    """The body of :func:`_adaptive_solve`; ``level`` solves one mesh scale and adds its
+    timings (mesh, assemble, solve) to ``tsum``, which becomes the returned solution's."""
+    fine = level(s)
     target, big = st.tol, None
     if st.nu == 0 and st.g != 0 and st.study_radius:
         # no steady state: the answer moves with R by far more than tol; spend dofs only down
         # to 1% of that truncation effect
-        big = _level(st, s, rad=1.5 * st.radius)
+        big = level(s, rad=1.5 * st.radius)
         q1, q2 = fine.summary_moments()["mean_q2"], big.summary_moments()["mean_q2"]
         target = max(st.tol, 0.01 * abs(q2 - q1) / abs(q1))
     if not st.estimate:
+        fine.timings = tsum
         return fine, target, big
-    coarse, prev = _level(st, s * _STEP), None
+    coarse, prev = level(s * _STEP), None
     # what the truncation leaves of the target, for f and for the moments (a posteriori; it
     # hardly depends on the mesh)
     trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None \
@@ -897,17 +1053,21 @@ def _adaptive_solve(st: _Setup):
     accept = max(target - trunc[0], 0.5 * target)
     scale_m = accept / max(target - trunc[1], 0.5 * target)  # moments: compared on f's scale
     while True:
+        t0 = time.perf_counter()
         prev = _estimate_error(fine, coarse, prev)
+        tsum["estimate"] = tsum.get("estimate", 0.0) + time.perf_counter() - t0
         err = max(fine.discretization_error, fine.moment_error_max * scale_m)
         if not st.adapt or not err > accept:
             break
         s_new = _next_scale(s, err, accept, fine.dofs, st.max_dofs, st.order)
         if s_new is None:
             break
-        nxt = _level(st, s_new)
+        nxt = level(s_new)
         if nxt.dofs < 1.1 * fine.dofs:  # the mesh no longer changes with the scale
             break
         coarse, fine, s = fine, nxt, s_new
+    tsum["coarse_dofs"] = fine.timings.get("coarse_dofs", 0)
+    fine.timings = tsum
     return fine, target, big
 
 

@@ -113,10 +113,32 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
     gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
     wy, wz = gy * wdx[:, None, :], gz * wdx[:, None, :]  # test gradients times the weight
-    gT = np.concatenate([gy, gz], axis=2).transpose(0, 2, 1)  # (e, 2q, n)
-    loc = np.concatenate([wy, wz], axis=2) @ gT  # (e, n_test, n_trial)
+    loc = wy @ gy.transpose(0, 2, 1)  # (e, n_test, n_trial)
+    loc += wz @ gz.transpose(0, 2, 1)
     loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
     dofs = basis.element_dofs.T  # (e, n)
+    rows = np.broadcast_to(dofs[:, :, None], loc.shape).ravel()
+    cols = np.broadcast_to(dofs[:, None, :], loc.shape).ravel()
+    # CSC: the format the unit-mass solve reduces and factors (one conversion, not two)
+    return sp.coo_matrix((loc.ravel(), (rows, cols)), shape=(basis.N, basis.N)).tocsc()
+
+
+def _assemble_factored_previous(basis, wt: np.ndarray, C: np.ndarray):
+    """The previous version of :func:`assemble_factored` (concatenated gradients, CSR), kept
+    for the baseline column of ``python -m kramers bench``; same matrix (tested)."""
+    import scipy.sparse as sp
+
+    x = np.asarray(basis.mapping.F(basis.quadrature[0]))
+    wdx = wt * basis.dx
+    cq = np.einsum("ij,jeq->ieq", C, x)
+    phi = np.stack([np.asarray(b[0].value) for b in basis.basis], axis=1)
+    gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
+    gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
+    wy, wz = gy * wdx[:, None, :], gz * wdx[:, None, :]
+    gT = np.concatenate([gy, gz], axis=2).transpose(0, 2, 1)
+    loc = np.concatenate([wy, wz], axis=2) @ gT
+    loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
+    dofs = basis.element_dofs.T
     rows = np.broadcast_to(dofs[:, :, None], loc.shape).ravel()
     cols = np.broadcast_to(dofs[:, None, :], loc.shape).ravel()
     return sp.coo_matrix((loc.ravel(), (rows, cols)), shape=(basis.N, basis.N)).tocsr()

@@ -273,6 +273,79 @@ def test_error_estimate_against_a_fine_reference(g, nu, tols):
         assert err > 10 * ref_acc  # the reference resolves this error
         assert err / 3 <= s.error_estimate <= 3 * err, (tol, s.error_estimate, err)
         assert err <= tol
+        # the reported moments meet tol too (<q_y q_z> relative to <q^2>, as moment_error)
+        m, mr = s.summary_moments(), ref.summary_moments()
+        for k in ("mean_abs_q", "mean_q2", "mean_qy_qz"):
+            scale = abs(mr["mean_q2" if k == "mean_qy_qz" else k])
+            assert abs(m[k] - mr[k]) / scale <= tol, (tol, k, m[k], mr[k])
+
+
+# ---------------------------------------------------------------------------------------------
+# the faster code path against the previous one (python -m kramers bench's baseline column)
+# ---------------------------------------------------------------------------------------------
+def test_previous_path_gives_the_same_solution():
+    """fem.previous_path() runs the previous version's code (BLAS dots, sliced copies, CSR
+    assembly, matplotlib's point location, quadrature values recomputed): same meshes, so the
+    same solution, estimate and moments up to rounding."""
+    kw = dict(g=1.0, nu=1.0, tol=1e-6, radius=9.0)
+    new = fem.solve(**kw)
+    with fem.previous_path():
+        old = fem.solve(**kw)
+    assert new.dofs == old.dofs and new.timings["levels"] == old.timings["levels"]
+    assert np.abs(new.coeffs - old.coeffs).max() <= 1e-9 * np.abs(old.coeffs).max()
+    assert abs(new.discretization_error / old.discretization_error - 1) <= 1e-6
+    for k, v in old.summary_moments().items():
+        assert abs(new.summary_moments()[k] - v) <= 1e-12 * max(1.0, abs(v))
+    assert abs(new.boundary_term - old.boundary_term) <= 1e-12
+    assert not fem._PREVIOUS["on"]
+
+
+@pytest.mark.parametrize("kind", ["graded", "uniform"])
+def test_trifinder_matches_matplotlib(kind):
+    """The k-d tree point location returns matplotlib's triangle, or, for a point on an edge
+    shared by two triangles, another triangle that contains it too; -1 exactly where
+    matplotlib says outside."""
+    from matplotlib.tri import Triangulation
+
+    m = fem.disk_mesh(8.0, h_max=0.8, h_min=2e-3, kind=kind)
+    rng = np.random.default_rng(3)
+    r = np.concatenate([8.02 * np.sqrt(rng.random(20000)), 0.01 * rng.random(2000)])
+    th = 2 * np.pi * rng.random(r.size)
+    x, y = r * np.cos(th), r * np.sin(th)
+    x[:200], y[:200] = m.p[0, :200], m.p[1, :200]  # vertices: on edges of several triangles
+    mine = fem._TriFinder(m.p, m.t)(x, y)
+    ref = np.asarray(Triangulation(m.p[0], m.p[1], m.t.T).get_trifinder()(x, y))
+    assert np.array_equal(mine < 0, ref < 0) and (ref < 0).sum() > 50
+    for i in np.flatnonzero(mine != ref):
+        p0, p1, p2 = (m.p[:, m.t[j, mine[i]]] for j in range(3))
+        lam = np.linalg.solve(np.column_stack([p1 - p0, p2 - p0]), np.array([x[i], y[i]]) - p0)
+        assert lam.min() >= -1e-10 and lam.sum() <= 1 + 1e-10
+
+
+def test_reduce_and_scale_equals_sliced_copies():
+    import scipy.sparse as sp
+
+    K = (sp.random(60, 60, density=0.15, random_state=4) + 5 * sp.eye(60)).tocsr()
+    for i0 in (0, 23, 59):
+        As, d, col0 = fem._reduce_and_scale(K, i0)
+        keep = np.delete(np.arange(60), i0)
+        Kr = K.toarray()[np.ix_(keep, keep)]
+        dd = 1 / np.sqrt(np.abs(np.diag(Kr)))
+        assert np.allclose(As.toarray(), dd[:, None] * Kr * dd[None, :], rtol=0, atol=1e-15)
+        assert np.array_equal(col0, K.toarray()[keep, i0]) and np.allclose(d, dd, rtol=1e-15)
+
+
+@pytest.mark.parametrize("g,nu,n", [(0.0, 0.0, 2), (0.0, 0.0, 4), (1.0, 1.0, 2), (10.0, 1.0, 0)])
+def test_radius_closed_form_equals_the_bisection(g, nu, n):
+    """The incomplete-gamma radius and the previous bisection over quadratures agree to the
+    latter's accuracy, and its tail share is tol (checked by quadrature)."""
+    R = fem.choose_radius(g, nu, 1e-9, moment_order=n)
+    with fem.previous_path():
+        R_old = fem.choose_radius(g, nu, 1e-9, moment_order=n)
+    assert abs(R / R_old - 1) <= 1e-7
+    s2 = float(np.linalg.eigvalsh(fem.ou_covariance(g, nu)).max()) if nu > 0 else None
+    share = fem._tail_fraction(R, s2, coulomb=g == 0 or nu == 0, power=n)
+    assert abs(share / 1e-9 - 1) <= 1e-5
 
 
 # ---------------------------------------------------------------------------------------------
