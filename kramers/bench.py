@@ -18,6 +18,7 @@ so the speed ratios against the baseline are side by side.
 from __future__ import annotations
 
 import math
+import statistics
 import time
 import warnings
 
@@ -31,6 +32,8 @@ CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
 TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
         (10.0, 1.0): (1e-2, 1e-3)}
 _MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
+# first solve in a fresh interpreter, as `python -m kramers solve --g G --nu NU --tol TOL` runs it
+FRESH = [(1.0, 1.0, 1e-8)]
 
 # name -> (solve keywords, list of mesh scales); scales multiply h_max (uniform) or both
 # h_max and grading (graded)
@@ -70,18 +73,20 @@ def _timed_solve(g, nu, radius, domain, kw):
     return sol, best
 
 
-def _tol_row(g, nu, tol, ref, ref_moments) -> dict:
-    """solve(g, nu, tol=tol) as a user calls it: time (best of two below one second), dofs,
-    the true error beside the solver's estimate, and the true relative error of the moments."""
-    best, s = math.inf, None
-    for _ in range(2):
+def _tol_row(g, nu, tol, ref, ref_moments, reps: int = 3) -> dict:
+    """solve(g, nu, tol=tol) as a user calls it, alternately through the current code path and
+    the previous one (``fem.previous_path()``: same meshes and answers, the code before the
+    speed-up), ``reps`` times each, side by side: median times, dofs, the true error beside
+    the solver's estimate, and the true relative error of the moments."""
+    new_t, old_t, s = [], [], None
+    for _ in range(reps):
         t0 = time.perf_counter()
-        sol = fem.solve(g=g, nu=nu, tol=tol)
-        dt = time.perf_counter() - t0
-        if dt < best:
-            best, s = dt, sol
-        if dt > 1.0:
-            break
+        s = fem.solve(g=g, nu=nu, tol=tol)
+        new_t.append(time.perf_counter() - t0)
+        with fem.previous_path():
+            t0 = time.perf_counter()
+            fem.solve(g=g, nu=nu, tol=tol)
+            old_t.append(time.perf_counter() - t0)
     err = fem.relative_l2_difference(s, ref)
     m = s.summary_moments()
     merr = math.nan
@@ -89,9 +94,40 @@ def _tol_row(g, nu, tol, ref, ref_moments) -> dict:
         merr = max(abs(m[k] - ref_moments[k]) / abs(ref_moments["mean_q2" if k == "mean_qy_qz"
                                                                   else k]) for k in _MOMENTS)
     return {"g": g, "nu": nu, "method": f"solve(tol={tol:.0e})", "scale": math.nan,
-            "dofs": int(s.dofs), "seconds": best, "error": err, "tol": tol,
+            "dofs": int(s.dofs), "seconds": statistics.median(new_t),
+            "seconds_previous": statistics.median(old_t), "runs": reps, "error": err, "tol": tol,
             "estimate": s.error_estimate, "moment_error": merr, "converged": s.converged,
+            "levels": s.timings.get("levels", 0),
+            "phases": {k: s.timings[k] for k in ("mesh", "assemble", "solve", "estimate", "finish")
+                       if k in s.timings},
             "min_f_over_max": s.min_f / s.max_f, "note": "" if s.converged else "not converged"}
+
+
+_FRESH = ("import json, sys, warnings, contextlib\n"
+          "warnings.simplefilter('ignore')\n"
+          "from kramers import fem\n"
+          "ctx = fem.previous_path() if sys.argv[1] == 'previous' else contextlib.nullcontext()\n"
+          "with ctx:\n"
+          "    s = fem.solve(g=float(sys.argv[2]), nu=float(sys.argv[3]), tol=float(sys.argv[4]))\n"
+          "print(json.dumps({'seconds': s.seconds, 'dofs': int(s.dofs)}))\n")
+
+
+def _fresh_process_row(g, nu, tol, reps: int = 3) -> dict:
+    """The first solve in a fresh interpreter (what ``python -m kramers solve`` reports as its
+    seconds: lazy imports included), current and previous path alternately, ``reps`` each."""
+    import json
+    import subprocess
+    import sys
+
+    out = {"current": [], "previous": []}
+    for _ in range(reps):
+        for path in out:
+            r = subprocess.run([sys.executable, "-c", _FRESH, path, str(g), str(nu), str(tol)],
+                               capture_output=True, text=True, check=True)
+            out[path].append(json.loads(r.stdout.strip().splitlines()[-1]))
+    return {"g": g, "nu": nu, "tol": tol, "runs": reps, "dofs": out["current"][0]["dofs"],
+            "seconds": statistics.median(d["seconds"] for d in out["current"]),
+            "seconds_previous": statistics.median(d["seconds"] for d in out["previous"])}
 
 
 def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
@@ -109,11 +145,13 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
             for tol in TOLS[(g, nu)]:
                 rows.append(_tol_row(g, nu, tol, ref, ref_moments))
             rows += _method_rows(g, nu, R, domain, ref, quick)
+    fresh = [_fresh_process_row(g, nu, tol) for g, nu, tol in FRESH]
     for key in summary:
         summary[key].update(_summarise(rows, *map(float, key.split(","))))
-    table = _table(rows, summary)
+    table = _table(rows, summary, fresh)
     path = _plot(rows, png)
-    return {"table": table, "rows": rows, "summary": summary, "png": str(path)}
+    return {"table": table, "rows": rows, "summary": summary, "fresh_process": fresh,
+            "png": str(path)}
 
 
 def _reference(g, nu, R, domain):
@@ -145,6 +183,9 @@ def _method_rows(g, nu, R, domain, ref, quick) -> list[dict]:
             row = {"g": g, "nu": nu, "method": name, "scale": sc, "dofs": 0,
                    "seconds": math.nan, "error": math.nan, "note": ""}
             kw = _kwargs(mkw, sc)
+            if quick and last_dt > 10.0:  # --quick: no finer mesh after a 10 s solve
+                rows.append(row | {"note": "skipped: the coarser mesh took > 10 s (--quick)"})
+                continue
             if kw.get("mesh") == "uniform":  # ~20 (R/h)^2 P1 dofs; keep below ~3e5
                 per = 20 * (1 if kw["order"] == 1 else 4)
                 if per * (R / kw["h_max"]) ** 2 > (4e4 if quick else 3e5) or last_dt > 8.0:
@@ -170,8 +211,8 @@ def _summarise(rows, g, nu) -> dict:
     ours = [r for r in sel if "factored" in r["method"]]
     b = min(base, key=lambda r: r["error"]) if base else None
     out["solve_tol"] = [
-        {k: r[k] for k in ("tol", "seconds", "dofs", "error", "estimate", "moment_error",
-                           "converged")}
+        {k: r[k] for k in ("tol", "seconds", "seconds_previous", "dofs", "error", "estimate",
+                           "moment_error", "converged")}
         | {"speedup_vs_baseline_best": b["seconds"] / r["seconds"] if b and r["error"] <= b["error"]
            else math.nan}
         for r in sel if r["method"].startswith("solve(")]
@@ -188,16 +229,29 @@ def _summarise(rows, g, nu) -> dict:
     return out
 
 
-def _table(rows, summary) -> str:
-    out = [f"{'g':>4} {'nu':>3}  {'method':<27} {'scale':>5} {'dofs':>7} {'seconds':>8} "
-           f"{'rel L2 error':>12} {'min f/max f':>11}"]
+def _table(rows, summary, fresh=()) -> str:
+    out = ["solve(tol=...) as users call it: the current code path and the previous one "
+           "(fem.previous_path(): same meshes and answers) run alternately, medians of the runs",
+           f"{'g':>4} {'nu':>3}  {'method':<27} {'dofs':>7} {'current':>8} {'previous':>8} {'ratio':>5} "
+           f"{'rel L2 error':>12}  estimate (x the true error), moments' true error"]
     for r in rows:
         if r["method"].startswith("solve("):
-            out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {'auto':>5} {r['dofs']:>7d} "
-                       f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r['min_f_over_max']:>11.1e}  "
-                       f"estimate {r['estimate']:.2e} ({r['estimate'] / r['error']:.2g}x the true "
-                       f"error), moments {r['moment_error']:.1e}" + (f"  {r['note']}" if r["note"]
-                                                                     else ""))
+            out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {r['dofs']:>7d} "
+                       f"{r['seconds']:>8.3f} {r['seconds_previous']:>8.3f} "
+                       f"{r['seconds_previous'] / r['seconds']:>5.2f} {r['error']:>12.2e}  "
+                       f"{r['estimate']:.2e} ({r['estimate'] / r['error']:.2g}x), "
+                       f"{r['moment_error']:.1e}" + (f"  {r['note']}" if r["note"] else ""))
+    for f in fresh:
+        out.append(f"{f['g']:>4g} {f['nu']:>3g}  {'first solve, fresh process':<27} {f['dofs']:>7d} "
+                   f"{f['seconds']:>8.3f} {f['seconds_previous']:>8.3f} "
+                   f"{f['seconds_previous'] / f['seconds']:>5.2f}  (python -m kramers solve --g "
+                   f"{f['g']:g} --nu {f['nu']:g} --tol {f['tol']:.0e}: its reported seconds)")
+    out += ["", "methods on fixed meshes (no estimate, no adaptation; best of two runs below 1 s), "
+            "the naive baseline among them",
+            f"{'g':>4} {'nu':>3}  {'method':<27} {'scale':>5} {'dofs':>7} {'seconds':>8} "
+            f"{'rel L2 error':>12} {'min f/max f':>11}"]
+    for r in rows:
+        if r["method"].startswith("solve("):
             continue
         out.append(f"{r['g']:>4g} {r['nu']:>3g}  {r['method']:<27} {r['scale']:>5g} {r['dofs']:>7d} "
                    f"{r['seconds']:>8.3f} {r['error']:>12.2e} {r.get('min_f_over_max', math.nan):>11.1e}"
@@ -215,7 +269,8 @@ def _table(rows, summary) -> str:
                        f"{s['speedup_at_baseline_best_error']:.0f}x less time")
         for t in s.get("solve_tol", []):
             sp = t["speedup_vs_baseline_best"]
-            out.append(f"   solve(tol={t['tol']:.0e}): {t['seconds']:.3f} s, {t['dofs']} dofs, true error "
+            out.append(f"   solve(tol={t['tol']:.0e}): {t['seconds']:.3f} s (previous path "
+                       f"{t['seconds_previous']:.3f} s), {t['dofs']} dofs, true error "
                        f"{t['error']:.2e}, estimate {t['estimate']:.2e}, moments {t['moment_error']:.1e}"
                        + (f"; {sp:.2g}x the speed of the baseline's best" if math.isfinite(sp) else ""))
         f8 = s["fastest_to_1e-8"]
@@ -244,6 +299,10 @@ def _plot(rows, png):
         sel = [r for r in rows if r["g"] == g and r["nu"] == nu and r["method"].startswith("solve(")
                and math.isfinite(r["error"]) and r["error"] > 0]
         if sel:
+            ax.loglog([r["seconds_previous"] for r in sel], [r["error"] for r in sel], "*",
+                      color="0.6", ms=9, mfc="none", label="solve(tol=...), previous code path")
+            for r in sel:
+                ax.plot([r["seconds_previous"], r["seconds"]], [r["error"]] * 2, color="0.6", lw=0.8)
             ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "k*", ms=11,
                       label="solve(tol=...): the path users call")
             for r in sel:
