@@ -28,9 +28,9 @@ from powdershear import atomic_write_bytes
 __all__ = ["run", "METHODS", "CASES", "TOLS"]
 
 CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
-# tolerances asked of solve(tol=...) per case; at (10, 1) the reference is good to ~5e-5 only
+# tolerances asked of solve(tol=...) per case; at (10, 1) the reference is good to ~3e-8
 TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
-        (10.0, 1.0): (1e-2, 1e-3)}
+        (10.0, 1.0): (1e-3, 1e-5, 1e-6)}
 _MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
 # first solve in a fresh interpreter, as `python -m kramers solve --g G --nu NU --tol TOL` runs it
 FRESH = [(1.0, 1.0, 1e-8)]
@@ -78,16 +78,19 @@ def _tol_row(g, nu, tol, ref, ref_moments, reps: int = 3) -> dict:
     the previous one (``fem.previous_path()``: same meshes and answers, the code before the
     speed-up), ``reps`` times each, side by side: median times, dofs, the true error beside
     the solver's estimate, and the true relative error of the moments."""
-    new_t, old_t, s = [], [], None
+    new_t, old_t, s, so = [], [], None, None
     for _ in range(reps):
-        t0 = time.perf_counter()
-        s = fem.solve(g=g, nu=nu, tol=tol)
-        new_t.append(time.perf_counter() - t0)
-        with fem.previous_path():
+        if not (new_t and max(new_t) > 5.0):  # a solve above 5 s is not repeated
             t0 = time.perf_counter()
-            fem.solve(g=g, nu=nu, tol=tol)
-            old_t.append(time.perf_counter() - t0)
+            s = fem.solve(g=g, nu=nu, tol=tol)
+            new_t.append(time.perf_counter() - t0)
+        if not (old_t and max(old_t) > 5.0):
+            with fem.previous_path():
+                t0 = time.perf_counter()
+                so = fem.solve(g=g, nu=nu, tol=tol)
+                old_t.append(time.perf_counter() - t0)
     err = fem.relative_l2_difference(s, ref)
+    err_old = fem.relative_l2_difference(so, ref)
     m = s.summary_moments()
     merr = math.nan
     if ref_moments is not None:  # <q_y q_z> relative to <q^2> (it vanishes at g = 0)
@@ -95,7 +98,8 @@ def _tol_row(g, nu, tol, ref, ref_moments, reps: int = 3) -> dict:
                                                                   else k]) for k in _MOMENTS)
     return {"g": g, "nu": nu, "method": f"solve(tol={tol:.0e})", "scale": math.nan,
             "dofs": int(s.dofs), "seconds": statistics.median(new_t),
-            "seconds_previous": statistics.median(old_t), "runs": reps, "error": err, "tol": tol,
+            "seconds_previous": statistics.median(old_t), "runs": (len(new_t), len(old_t)),
+            "error": err, "error_previous": err_old, "dofs_previous": int(so.dofs), "tol": tol,
             "estimate": s.error_estimate, "moment_error": merr, "converged": s.converged,
             "levels": s.timings.get("levels", 0),
             "phases": {k: s.timings[k] for k in ("mesh", "assemble", "solve", "estimate", "finish")
@@ -162,9 +166,12 @@ def _reference(g, nu, R, domain):
         exact = {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": 0.0} if nu == 0 else None
         return ref, exact, 0.0, "closed form on the disk"
     t0 = time.perf_counter()
-    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain=domain, order=4)
-    ref = fem.solve(g=g, nu=nu, h_max=0.25, grading=0.1, **kw)  # solver's default tail
-    ref2 = fem.solve(g=g, nu=nu, h_max=0.35, grading=0.14, **kw)
+    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain=domain, order=4,
+              max_dofs=10**6)
+    # solver's default tail; on the ellipse the (isotropic) spacing is in q
+    h1, h2 = (0.35, 0.5) if domain == "ellipse" else (0.25, 0.35)
+    ref = fem.solve(g=g, nu=nu, h_max=h1, grading=0.1, **kw)
+    ref2 = fem.solve(g=g, nu=nu, h_max=h2, grading=0.14, **kw)
     acc = fem.relative_l2_difference(ref2, ref)
     name = f"factored P4, {ref.dofs} dofs ({time.perf_counter() - t0:.1f} s with its check)"
     return ref, ref.summary_moments(), acc, name
@@ -240,7 +247,9 @@ def _table(rows, summary, fresh=()) -> str:
                        f"{r['seconds']:>8.3f} {r['seconds_previous']:>8.3f} "
                        f"{r['seconds_previous'] / r['seconds']:>5.2f} {r['error']:>12.2e}  "
                        f"{r['estimate']:.2e} ({r['estimate'] / r['error']:.2g}x), "
-                       f"{r['moment_error']:.1e}" + (f"  {r['note']}" if r["note"] else ""))
+                       f"{r['moment_error']:.1e}" + (f"  {r['note']}" if r["note"] else "")
+                       + (f"  [previous path: {r['dofs_previous']} dofs, error {r['error_previous']:.2e}]"
+                          if abs(math.log(r["error_previous"] / r["error"])) > math.log(1.5) else ""))
     for f in fresh:
         out.append(f"{f['g']:>4g} {f['nu']:>3g}  {'first solve, fresh process':<27} {f['dofs']:>7d} "
                    f"{f['seconds']:>8.3f} {f['seconds_previous']:>8.3f} "

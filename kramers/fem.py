@@ -67,6 +67,7 @@ __all__ = [
     "solve",
     "solve_scene",
     "disk_mesh",
+    "ellipse_mesh",
     "ou_covariance",
     "choose_radius",
     "radius_study",
@@ -156,6 +157,73 @@ def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: f
     for _ in range(refine):
         m = _refine_circle(m, R)
     return m
+
+
+def ellipse_mesh(L: np.ndarray, rx: float, h_max: float = 1.0, h_min: float = 1e-3,
+                 grading: float = 0.3, tail: float = 0.0) -> MeshTri:
+    """A triangulation of the ellipse |L^-1 q| <= rx that is isotropic in q, graded toward q = 0.
+
+    Vertices: q = 0, circles |q| = r_k with the spacing ``h(r) = min(max(h_min, grading r),
+    h_max)`` of :func:`disk_mesh` (each a multiple of 4 vertices, so the mesh is symmetric
+    under q -> -q), kept where they are more than 0.6 h inside the ellipse, and the ellipse
+    itself sampled at the local spacing; Delaunay triangulation. ``tail`` > 0 thins the
+    vertices where the Gaussian weight is small, by ``exp(tail max(0, |x|^2/2 - 2))``,
+    x = L^-1 q.
+
+    Measured at (g, nu) = (10, 1), P4 (docs/fem.md): 11.5k dofs give a relative L2 error of
+    4.7e-5 where the linear image of the disk mesh (elements ~10 times longer along the
+    sheared axis than across) gave 3.5e-3 with 15k dofs: the Gaussian is in the weight, and
+    what is left in u varies on the scale of the friction, |q| ~ 1, in every direction.
+    """
+    L = np.asarray(L, float)
+    Li = np.linalg.inv(L)
+    rx = check_real("rx", rx, 0.0, lo_open=True)
+    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    h_min = check_real("h_min", h_min, 0.0, lo_open=True)
+
+    def h_iso(r):
+        return np.minimum(np.maximum(h_min, grading * r), h_max)
+
+    def h_at(q):
+        h = h_iso(np.sqrt((q**2).sum(0)))
+        if tail > 0:
+            x2 = ((Li @ q) ** 2).sum(0)
+            h = h * np.exp(np.minimum(50.0, tail * np.maximum(0.0, x2 / 2 - 2.0)))
+        return h
+
+    # the boundary, at the local spacing (arc length in q over h, integrated in the x angle)
+    phi = np.linspace(0.0, 2 * math.pi, 20001)
+    qb = L @ (rx * np.vstack([np.cos(phi), np.sin(phi)]))
+    s = np.concatenate([[0.0], np.cumsum(np.sqrt((np.diff(qb, axis=1) ** 2).sum(0)) / h_at(qb[:, :-1]))])
+    nb = 4 * max(4, int(math.ceil(s[-1] / 4)))
+    tb = np.interp(np.arange(nb) * s[-1] / nb, s, phi)
+    pts = [np.zeros((2, 1)), L @ (rx * np.vstack([np.cos(tb), np.sin(tb)]))]
+    r_end = math.sqrt(float(np.linalg.eigvalsh(L @ L.T).max())) * rx
+    r, k = min(h_min, rx / 4), 1
+    while r < r_end:
+        hr = float(h_iso(r))
+        n = 4 * max(2, int(math.ceil(2 * math.pi * r / hr / 4)))
+        ang = 2 * math.pi * (np.arange(n) + 0.5 * (k % 2)) / n
+        q = r * np.vstack([np.cos(ang), np.sin(ang)])
+        xq = Li @ q
+        x = np.sqrt((xq**2).sum(0))
+        # distance to the boundary ~ (rx - |x|) / |grad_q |x||
+        grad = np.sqrt(((Li.T @ xq) ** 2).sum(0)) / np.maximum(x, 1e-300)
+        hq = h_at(q)
+        keep = (rx - x) / grad > 0.6 * hq
+        if tail > 0 and keep.any():  # every (hq/hr)-th vertex of the ring, in angle order
+            sel = np.flatnonzero(keep)
+            acc = np.floor(np.cumsum(hr / hq[sel]) + 1e-9)
+            keep = np.zeros(n, bool)
+            keep[sel[np.diff(np.concatenate([[-1.0], acc])) > 0]] = True
+        pts.append(q[:, keep])
+        r += hr
+        k += 1
+    p = np.hstack(pts)
+    t = Delaunay(p.T).simplices.T.copy()
+    a = _areas(p, t)
+    t = t[:, np.abs(a) > 1e-14 * rx**2]
+    return MeshTri(np.ascontiguousarray(p), np.ascontiguousarray(t))
 
 
 def _ring_radii(R: float, r1: float, spacing) -> list[float]:
@@ -771,6 +839,9 @@ _RATE = {1: 1.0, 2: 1.5, 3: 2.0, 4: 3.0}
 _MOMENT_RATE = {1: 1.0, 2: 2.0, 3: 3.0, 4: 4.0}
 # relative L2 error at scale 1 measured at (g, nu) = (1, 1): only sets the first mesh for a tol
 _ERR_AT_SCALE1 = {1: 1e-3, 2: 1e-6, 3: 1e-7, 4: 7e-9}
+# the same on the isotropic ellipse mesh, measured at (10, 1), P4 (6.6e-6 with 24k dofs); the
+# other orders are scaled alike (not measured; the adaptive loop corrects a wrong first guess)
+_ERR_AT_SCALE1_ELLIPSE = {k: v * 6.6e-6 / 7e-9 for k, v in _ERR_AT_SCALE1.items()}
 _STEP = 1.5  # the coarse solution of the error estimate has all spacings 1.5 times larger
 _TRUNCATION_SHARE = 0.1  # the radius leaves this share of tol to the truncation
 
@@ -877,21 +948,23 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
     tol = check_real("tol", tol, 1e-13, 0.1)
     order = check_int("order", order, 1, 4)
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
-    mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
+    mesh_kind = check_choice("mesh", mesh, ("graded", "uniform", "image"))
     weight = check_choice("weight", weight, ("auto", "iso", "ou", "none"))
     max_dofs = check_int("max_dofs", max_dofs, 100)
     moment_order = check_int("moment_order", moment_order, 0, 12)
     domain = _choose_domain(domain, g, nu, formulation)
     if intorder is None:  # sources are not smooth at q = 0; the ellipse's elements are long
-        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md)
+        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md;
+        # on the isotropic ellipse mesh too: intorder 8 left 4.6e-6 in the moments at 11.5k dofs)
         intorder = max(2 * order, 6) + (4 if hard else 0)
     intorder = check_int("intorder", intorder, 1, 40)
     R, Rx, L = _choose_radius(domain, radius, g, nu, tol, moment_order)
     explicit_h = h_max is not None
-    scale0 = 1.0 if h_max is not None else _first_scale(order, tol)
+    iso_ellipse = domain == "ellipse" and mesh_kind == "graded" and not _PREVIOUS["on"]
+    scale0 = 1.0 if h_max is not None else _first_scale(order, tol, iso_ellipse)
     if g == 0 and a == 0 and shear_source == 0 and formulation == "factored" and h_max is None:
         scale0 = max(scale0, 1.0)  # u = const is in every space: only quadrature errs
-    h_max = _default_h(g, nu, order, tol) if h_max is None else h_max
+    h_max = _default_h(g, nu, order, tol, iso_ellipse) if h_max is None else h_max
     h_max = check_real("h_max", h_max, 0.0, lo_open=True)
     if explicit_h and (R / h_max) ** 2 * order**2 * math.pi > 10 * max_dofs:  # ~ uniform-mesh dofs
         raise ParameterError("h_max", h_max, f">= {R * order * math.sqrt(math.pi / (10 * max_dofs)):.3g}"
@@ -965,17 +1038,28 @@ def _choose_weight(formulation: str, weight: str, g: float, nu: float) -> np.nda
     return nu * np.eye(2)
 
 
-def _default_h(g: float, nu: float, order: int, tol: float) -> float:
-    """Spacing far from q = 0 at scale 1 (measured, docs/fem.md): coarser for higher order."""
+def _default_h(g: float, nu: float, order: int, tol: float, iso_ellipse: bool = False) -> float:
+    """Spacing far from q = 0 at scale 1 (measured, docs/fem.md): coarser for higher order.
+
+    On the ellipse with the isotropic mesh (:func:`ellipse_mesh`) the spacing is in q: 1.4
+    sqrt(lambda_min(Sigma)) for P4 (1.0 at (10, 1): relative L2 error 6.6e-6 with 24k dofs),
+    grown with the square root of the aspect ratio beyond 10 so that the first mesh keeps
+    about the same number of dofs at larger g/nu."""
     base = {1: 0.25, 2: 0.4, 3: 0.6, 4: 0.7}[order]
+    if iso_ellipse:
+        lam = np.linalg.eigvalsh(ou_covariance(g, nu))
+        aspect = math.sqrt(float(lam[1] / lam[0]))
+        return base / 0.7 * 1.4 * math.sqrt(float(lam[0])) * max(1.0, math.sqrt(aspect / 10.0))
     if abs(g) > 1:
         base /= min(4.0, math.sqrt(abs(g)))
     return base
 
 
-def _first_scale(order: int, tol: float) -> float:
-    """The mesh scale expected to give an error of 0.3 tol at (g, nu) = (1, 1)."""
-    s = (0.3 * tol / _ERR_AT_SCALE1[order]) ** (1.0 / (2 * _RATE[order]))
+def _first_scale(order: int, tol: float, iso_ellipse: bool = False) -> float:
+    """The mesh scale expected to give an error of 0.3 tol at (g, nu) = (1, 1) (on the
+    isotropic ellipse mesh: at (10, 1))."""
+    e1 = (_ERR_AT_SCALE1_ELLIPSE if iso_ellipse else _ERR_AT_SCALE1)[order]
+    s = (0.3 * tol / e1) ** (1.0 / (2 * _RATE[order]))
     return min(max(s, 0.3), 1.5)  # above 1.5 the coarse mesh of the estimate stops coarsening
 
 
@@ -987,16 +1071,26 @@ def _mesh_at(st: _Setup, scale: float, rad: float) -> MeshTri:
     kw = dict(h_min=st.h_min, grading=grading, kind=st.mesh_kind, refine=st.refine, tail=st.tail)
     if st.domain == "ellipse":
         rx = st.radius_unit * rad / st.radius
+        if st.mesh_kind == "graded" and not _PREVIOUS["on"]:
+            minor = rx * math.sqrt(float(np.linalg.eigvalsh(st.L @ st.L.T).min()))
+            return ellipse_mesh(st.L, rx, h_max=min(h, minor / 2), h_min=st.h_min,
+                                grading=grading, tail=st.tail)
+        # "image" (and the previous version): the linear image q = L x of the graded disk mesh
+        kw["kind"] = "graded" if st.mesh_kind == "image" else st.mesh_kind
         msh = disk_mesh(rx, h_max=min(h, rx / 4), s2=1.0, **kw)
         return MeshTri(np.ascontiguousarray(st.L @ msh.p), msh.t)
+    if st.mesh_kind == "image":
+        kw["kind"] = "graded"
     return disk_mesh(rad, h_max=min(h, rad / 4), s2=st.s2, **kw)
 
 
-def _level(st: _Setup, scale: float, rad: float | None = None) -> FEMSolution:
-    """Mesh, assemble and solve at one mesh scale: an FEMSolution without error estimates."""
+def _level(st: _Setup, scale: float, rad: float | None = None, msh: MeshTri | None = None
+           ) -> FEMSolution:
+    """Mesh (unless given), assemble and solve at one mesh scale: an FEMSolution without error
+    estimates."""
     rad = st.radius if rad is None else rad
     t0 = time.perf_counter()
-    msh = _mesh_at(st, scale, rad)
+    msh = _mesh_at(st, scale, rad) if msh is None else msh
     t_mesh = time.perf_counter() - t0
     if msh.t.shape[1] < 8:
         raise ParameterError("h_max", st.h_max * scale, f"< {rad / 2:g}",
@@ -1021,8 +1115,8 @@ def _adaptive_solve(st: _Setup):
     s = st.scale0
     tsum: dict = {}
 
-    def level(scale, rad=None):
-        lv = _level(st, scale, rad)
+    def level(scale, rad=None, msh=None):
+        lv = _level(st, scale, rad, msh)
         for k, v in lv.timings.items():
             tsum[k] = tsum.get(k, 0.0) + v
         tsum["levels"] = tsum.get("levels", 0) + 1
@@ -1034,7 +1128,10 @@ def _adaptive_solve(st: _Setup):
 def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
     """The body of :func:`_adaptive_solve`; ``level`` solves one mesh scale and adds its
     timings (mesh, assemble, solve) to ``tsum``, which becomes the returned solution's."""
-    fine = level(s)
+    msh = None
+    if not _PREVIOUS["on"]:
+        s, msh = _scale_within(st, s)
+    fine = level(s, msh=msh)
     target, big = st.tol, None
     if st.nu == 0 and st.g != 0 and st.study_radius:
         # no steady state: the answer moves with R by far more than tol; spend dofs only down
@@ -1069,6 +1166,21 @@ def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
     tsum["coarse_dofs"] = fine.timings.get("coarse_dofs", 0)
     fine.timings = tsum
     return fine, target, big
+
+
+def _scale_within(st: _Setup, s: float) -> float:
+    """The first scale, coarsened until the mesh's dofs (counted before assembling: P_p has
+    V + (p - 1) E + (p - 1)(p - 2)/2 T of them) fit in max_dofs: a tight tol asked of a hard
+    case would otherwise start with a mesh too fine to solve."""
+    p = st.order
+    for _ in range(30):
+        m = _mesh_at(st, s, st.radius)
+        nv, nt = m.p.shape[1], m.t.shape[1]
+        ne = nv + nt - 1  # Euler: V - E + T = 1 on a disk-like domain
+        if nv + (p - 1) * ne + (p - 1) * (p - 2) // 2 * nt <= st.max_dofs:
+            break
+        s *= 1.15
+    return s, m
 
 
 def _next_scale(s, err, accept, dofs, max_dofs, order):

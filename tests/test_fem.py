@@ -256,16 +256,17 @@ def test_vectorised_assembly_equals_the_weak_form(order):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("g,nu,tols", [(1.0, 1.0, (1e-6, 1e-8)), (2.0, 1.0, (1e-7,)),
-                                       (1.0, 2.0, (1e-7,)), (10.0, 1.0, (1e-2, 1e-3))])
+                                       (1.0, 2.0, (1e-7,)), (10.0, 1.0, (1e-3, 1e-5, 1e-6))])
 def test_error_estimate_against_a_fine_reference(g, nu, tols):
     """solve(tol) as users call it: estimate within 3x of the error against a much finer P4
     solve on a larger domain (its own accuracy checked against a second fine solve)."""
     ell = abs(g) >= 6 * nu
     R = None if ell else fem.choose_radius(g, nu, 1e-12, moment_order=2)
-    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=0.25, grading=0.1, adapt=False,
-                    estimate=False)
-    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=0.35, grading=0.14, adapt=False,
-                     estimate=False)
+    h1, h2 = (0.35, 0.5) if ell else (0.25, 0.35)  # on the ellipse: isotropic spacing in q
+    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h1, grading=0.1, adapt=False,
+                    estimate=False, max_dofs=10**6)
+    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h2, grading=0.14, adapt=False,
+                     estimate=False, max_dofs=10**6)
     ref_acc = _rel_l2(ref2, ref)
     for tol in tols:
         s = fem.solve(g=g, nu=nu, tol=tol)
@@ -416,13 +417,52 @@ def test_cli_bad_input(cli):
 # ---------------------------------------------------------------------------------------------
 def test_large_g_with_drag_positive_and_identity():
     """g = 10, nu = 1: ellipse domain aligned with the sheared tail; no oscillations."""
-    s = fem.solve(g=10.0, nu=1.0, h_max=0.5, grading=0.3, adapt=False, estimate=False)
+    s = fem.solve(g=10.0, nu=1.0, h_max=1.0, grading=0.3, adapt=False, estimate=False)
     assert s.domain == "ellipse" and s.steady
     assert s.min_f >= -1e-10 * s.max_f
     assert abs(s.identity_residual) < 1e-8 and abs(s.mass - 1) < 1e-12
     assert s.truncation_error < 1e-8
     # the shear makes <q_y q_z> negative and <q_y^2> > <q_z^2>
     assert s.raw_moment(1, 1) < 0 and s.raw_moment(2, 0) > s.raw_moment(0, 2)
+
+
+def test_ellipse_mesh_covers_the_ellipse_isotropically():
+    """ellipse_mesh: vertices inside |L^-1 q| <= rx, boundary vertices on it, the polygon's
+    area that of the ellipse up to the inscribed-polygon defect, counter-clockwise triangles,
+    symmetric under q -> -q, and triangles that are not stretched along the sheared axis
+    (the linear image of a disk mesh has aspect ratios ~ sqrt(lambda_max/lambda_min) = 10)."""
+    Sig = fem.ou_covariance(10.0, 1.0)
+    L = np.linalg.cholesky(Sig)
+    rx = 6.0
+    m = fem.ellipse_mesh(L, rx, h_max=1.0, h_min=2e-3, grading=0.3)
+    x = np.linalg.solve(L, m.p)
+    r = np.sqrt((x**2).sum(0))
+    assert r.max() <= rx * (1 + 1e-12)
+    b = m.boundary_nodes()
+    assert np.allclose(r[b], rx, rtol=1e-12)
+    area = np.abs(fem._areas(m.p, m.t))  # (skfem sorts the vertices of each triangle)
+    assert area.min() > 1e-8
+    exact = math.pi * rx**2 * math.sqrt(np.linalg.det(Sig))
+    assert 0 < 1 - area.sum() / exact < 1e-2
+    key = lambda p: {tuple(v) for v in np.round(p.T, 9)}  # noqa: E731
+    assert key(m.p) == key(-m.p)
+    e = [np.sqrt(((m.p[:, m.t[i]] - m.p[:, m.t[(i + 1) % 3]]) ** 2).sum(0)) for i in range(3)]
+    longest = np.max(e, axis=0)
+    aspect = longest**2 / (2 * area)  # longest edge over the height on it
+    inner = r[m.t].max(0) < 0.9 * rx  # away from the boundary, where the rings are cut
+    assert np.median(aspect[inner]) < 1.6 and np.quantile(aspect[inner], 0.99) < 4
+
+
+def test_error_estimate_at_large_shear_on_the_isotropic_ellipse_mesh():
+    """(g, nu) = (10, 1), tol 1e-3: the estimate from the 1.5x coarser solve is within 3x of
+    the difference to a solve with > 6x the dofs (whose own error is > 100x smaller, e ~ N^-2.7)."""
+    s = fem.solve(g=10.0, nu=1.0, tol=1e-3)
+    fine = fem.solve(g=10.0, nu=1.0, radius=s.radius, h_max=0.5, grading=0.15, adapt=False,
+                     estimate=False)
+    assert fine.dofs > 6 * s.dofs and s.domain == fine.domain == "ellipse"
+    err = fem.relative_l2_difference(s, fine)
+    assert s.converged and err <= 1e-3
+    assert err / 3 <= s.discretization_error <= 3 * err, (s.discretization_error, err)
 
 
 def test_against_perturbative_solution():
