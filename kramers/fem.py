@@ -13,7 +13,9 @@ with the weak forms of :mod:`kramers.forms`. Methods (docs/fem.md has the measur
   quadratic polynomial to first order in g), so P3/P4 elements converge fast.
 * ``formulation="plain"``: f itself, with the discontinuous drift q/|q| (the naive baseline).
 * meshes: ``mesh="graded"`` rings of vertices around a vertex at q = 0, spacing growing
-  geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk.
+  geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk. On
+  the ellipse domain (large shear with drag) "graded" is isotropic in q (:func:`ellipse_mesh`);
+  ``mesh="image"`` is the linear image of the graded disk mesh (the previous choice).
 * error estimate: a second solve with all spacings 1.5 times larger; the difference, scaled by
   the expected error ratio (N_coarse/N_fine)^k, estimates the error of the finer solution
   (Richardson; calibrated against exact and fine reference solutions in tests/test_fem.py,
@@ -895,14 +897,16 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     target relative error ``tol`` of f (L2) and of the reported moments, disk ``radius``
     (default: from the tail, so that the truncated share of the mass and of <|q|^n>,
     n <= ``moment_order``, is below tol/10), element ``order`` 1..4, ``formulation`` "factored"
-    or "plain", ``mesh`` "graded" or "uniform" with spacing ``h_max`` (near q = 0: ``h_min``,
+    or "plain", ``mesh`` "graded", "uniform" or "image" with spacing ``h_max`` (near q = 0: ``h_min``,
     growing by ``grading``; default: chosen from tol), quadrature ``intorder`` (default
     max(2 order, 6), + 4 with a source or on the ellipse), ``weight`` "auto" or "ou"
     (M = Sigma^-1 of the Ornstein-Uhlenbeck part when nu > 0; measured 10-50x smaller errors
     than M = nu I at g = nu = 1, docs/fem.md), "iso" (M = nu I) or "none" (M = 0).
     ``domain``: "disk" (|q| <= R), "ellipse" (q.Sigma^-1 q <= R_x^2, the level set of the
-    Ornstein-Uhlenbeck density, with a mesh that is a linear image of the graded disk mesh,
-    elements aligned with the sheared tail; ``radius`` is then its semi-major axis) or "auto"
+    Ornstein-Uhlenbeck density, with a mesh isotropic in q and graded toward q = 0
+    (:func:`ellipse_mesh`; ``mesh="image"``: the linear image of the graded disk mesh, elements
+    stretched along the sheared tail, 70x larger errors at (10, 1)); ``radius`` is then its
+    semi-major axis, ``h_max`` the spacing in q) or "auto"
     (ellipse when nu > 0 and |g| >= 6 nu, where the disk would be mostly empty). At nu > 0 the
     truncated mass is below tol either way, so the domain does not change the answer.
     ``tail``: growth rate of the elements where f is small (default 0.5/(order+1) for the
