@@ -880,6 +880,7 @@ class _Setup:
     max_dofs: int
     study_radius: bool
     moment_order: int
+    auto_h: bool = True  # h_max chosen by the solver (not given)
 
 
 def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
@@ -990,7 +991,7 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
         tail=check_real("tail", tail, 0.0, 2.0), refine=check_int("refine", refine, 0, 4),
         scale0=scale0, s2=float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None,
         estimate=bool(estimate), adapt=bool(adapt), max_dofs=max_dofs,
-        study_radius=bool(study_radius), moment_order=moment_order)
+        study_radius=bool(study_radius), moment_order=moment_order, auto_h=not explicit_h)
 
 
 def _choose_domain(domain: str, g: float, nu: float, formulation: str) -> str:
@@ -1133,7 +1134,7 @@ def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
     """The body of :func:`_adaptive_solve`; ``level`` solves one mesh scale and adds its
     timings (mesh, assemble, solve) to ``tsum``, which becomes the returned solution's."""
     msh = None
-    if not _PREVIOUS["on"]:
+    if st.auto_h and not _PREVIOUS["on"]:  # an explicit h_max is the mesh asked for
         s, msh = _scale_within(st, s)
     fine = level(s, msh=msh)
     target, big = st.tol, None

@@ -453,6 +453,16 @@ def test_ellipse_mesh_covers_the_ellipse_isotropically():
     assert np.median(aspect[inner]) < 1.6 and np.quantile(aspect[inner], 0.99) < 4
 
 
+def test_first_mesh_fits_max_dofs_unless_h_max_is_given():
+    """An automatic first mesh is coarsened until its dofs (counted from the mesh before
+    assembling) fit max_dofs; an explicit h_max is the mesh asked for, whatever max_dofs."""
+    kw = dict(g=1.0, nu=1.0, radius=10.0, adapt=False, estimate=False)
+    big = fem.solve(h_max=0.7, max_dofs=10**6, **kw)
+    assert fem.solve(h_max=0.7, max_dofs=2000, **kw).dofs == big.dofs > 2000
+    auto = fem.solve(tol=1e-8, max_dofs=6000, **kw)
+    assert 3000 < auto.dofs <= 6000 < fem.solve(tol=1e-8, **kw).dofs
+
+
 def test_error_estimate_at_large_shear_on_the_isotropic_ellipse_mesh():
     """(g, nu) = (10, 1), tol 1e-3: the estimate from the 1.5x coarser solve is within 3x of
     the difference to a solve with > 6x the dofs (whose own error is > 100x smaller, e ~ N^-2.7)."""
