@@ -3,9 +3,11 @@
 For (g, nu) = (0, 0), (1, 1), (10, 1):
 
 * **the path users call**: ``fem.solve(g, nu, tol=t)`` with everything chosen by the solver
-  (radius, mesh, adaptation, error estimate) for each requested tol; printed are the wall time,
-  the dofs, the true relative L2 error of f, the solver's own estimate and their ratio, and
-  the largest true relative error of <|q|>, <q^2>, <q_y q_z>;
+  (radius, mesh, adaptation, error estimate) for each requested tol, through the current code
+  and the previous one (``fem.previous_path()``) alternately; printed are the two median wall
+  times and their ratio, the dofs, the true relative L2 error of f, the solver's own estimate
+  and their ratio, and the largest true relative error of <|q|>, <q^2>, <q_y q_z>; and the
+  first solve in a fresh interpreter (what ``python -m kramers solve`` reports), both paths;
 * **the methods on fixed meshes** (no estimate, no adaptation; best of two runs below one
   second), among them the naive baseline, uniform P1 on the disk with the plain f formulation.
 
@@ -75,9 +77,10 @@ def _timed_solve(g, nu, radius, domain, kw):
 
 def _tol_row(g, nu, tol, ref, ref_moments, reps: int = 3) -> dict:
     """solve(g, nu, tol=tol) as a user calls it, alternately through the current code path and
-    the previous one (``fem.previous_path()``: same meshes and answers, the code before the
-    speed-up), ``reps`` times each, side by side: median times, dofs, the true error beside
-    the solver's estimate, and the true relative error of the moments."""
+    the previous one (``fem.previous_path()``: the code before the speed-up; same meshes and
+    answers on the disk, the previous linear-image mesh on the ellipse), ``reps`` times each
+    (once above 5 s), side by side: median times, dofs, the true error beside the solver's
+    estimate, and the true relative error of the moments."""
     new_t, old_t, s, so = [], [], None, None
     for _ in range(reps):
         if not (new_t and max(new_t) > 5.0):  # a solve above 5 s is not repeated
@@ -238,7 +241,8 @@ def _summarise(rows, g, nu) -> dict:
 
 def _table(rows, summary, fresh=()) -> str:
     out = ["solve(tol=...) as users call it: the current code path and the previous one "
-           "(fem.previous_path(): same meshes and answers) run alternately, medians of the runs",
+           "(fem.previous_path(): same meshes and answers on the disk; on the ellipse, g >= 6 nu, "
+           "the previous mesh, its dofs and error in brackets) run alternately, medians of the runs",
            f"{'g':>4} {'nu':>3}  {'method':<27} {'dofs':>7} {'current':>8} {'previous':>8} {'ratio':>5} "
            f"{'rel L2 error':>12}  estimate (x the true error), moments' true error"]
     for r in rows:
@@ -308,10 +312,11 @@ def _plot(rows, png):
         sel = [r for r in rows if r["g"] == g and r["nu"] == nu and r["method"].startswith("solve(")
                and math.isfinite(r["error"]) and r["error"] > 0]
         if sel:
-            ax.loglog([r["seconds_previous"] for r in sel], [r["error"] for r in sel], "*",
+            ax.loglog([r["seconds_previous"] for r in sel], [r["error_previous"] for r in sel], "*",
                       color="0.6", ms=9, mfc="none", label="solve(tol=...), previous code path")
-            for r in sel:
-                ax.plot([r["seconds_previous"], r["seconds"]], [r["error"]] * 2, color="0.6", lw=0.8)
+            for r in sel:  # each tol: previous -> current
+                ax.plot([r["seconds_previous"], r["seconds"]], [r["error_previous"], r["error"]],
+                        color="0.6", lw=0.8)
             ax.loglog([r["seconds"] for r in sel], [r["error"] for r in sel], "k*", ms=11,
                       label="solve(tol=...): the path users call")
             for r in sel:
