@@ -13,7 +13,9 @@ with the weak forms of :mod:`kramers.forms`. Methods (docs/fem.md has the measur
   quadratic polynomial to first order in g), so P3/P4 elements converge fast.
 * ``formulation="plain"``: f itself, with the discontinuous drift q/|q| (the naive baseline).
 * meshes: ``mesh="graded"`` rings of vertices around a vertex at q = 0, spacing growing
-  geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk.
+  geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk. On
+  the ellipse domain (large shear with drag) "graded" is isotropic in q (:func:`ellipse_mesh`);
+  ``mesh="image"`` is the linear image of the graded disk mesh (the previous choice).
 * error estimate: a second solve with all spacings 1.5 times larger; the difference, scaled by
   the expected error ratio (N_coarse/N_fine)^k, estimates the error of the finer solution
   (Richardson; calibrated against exact and fine reference solutions in tests/test_fem.py,
@@ -67,6 +69,7 @@ __all__ = [
     "solve",
     "solve_scene",
     "disk_mesh",
+    "ellipse_mesh",
     "ou_covariance",
     "choose_radius",
     "radius_study",
@@ -76,6 +79,25 @@ __all__ = [
 ]
 
 _ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4}
+
+# The previous version's code path, kept for `python -m kramers bench`'s side-by-side baseline
+# column (same meshes, same answers to rounding; only the speed differs): BLAS dot products,
+# the radius by bisection over quadratures, quadrature values and boundary integrals
+# recomputed on every use, the unit-mass solve with sliced and rescaled sparse copies.
+_PREVIOUS = {"on": False}
+
+
+class previous_path:
+    """Context manager: run :func:`solve` through the previous version's code path (above)."""
+
+    def __enter__(self):
+        self._was = _PREVIOUS["on"]
+        _PREVIOUS["on"] = True
+        return self
+
+    def __exit__(self, *exc):
+        _PREVIOUS["on"] = self._was
+        return False
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,6 +159,73 @@ def disk_mesh(radius: float, h_max: float = 1.0, h_min: float = 1e-3, grading: f
     for _ in range(refine):
         m = _refine_circle(m, R)
     return m
+
+
+def ellipse_mesh(L: np.ndarray, rx: float, h_max: float = 1.0, h_min: float = 1e-3,
+                 grading: float = 0.3, tail: float = 0.0) -> MeshTri:
+    """A triangulation of the ellipse |L^-1 q| <= rx that is isotropic in q, graded toward q = 0.
+
+    Vertices: q = 0, circles |q| = r_k with the spacing ``h(r) = min(max(h_min, grading r),
+    h_max)`` of :func:`disk_mesh` (each a multiple of 4 vertices, so the mesh is symmetric
+    under q -> -q), kept where they are more than 0.6 h inside the ellipse, and the ellipse
+    itself sampled at the local spacing; Delaunay triangulation. ``tail`` > 0 thins the
+    vertices where the Gaussian weight is small, by ``exp(tail max(0, |x|^2/2 - 2))``,
+    x = L^-1 q.
+
+    Measured at (g, nu) = (10, 1), P4 (docs/fem.md): 11.5k dofs give a relative L2 error of
+    4.7e-5 where the linear image of the disk mesh (elements ~10 times longer along the
+    sheared axis than across) gave 3.5e-3 with 15k dofs: the Gaussian is in the weight, and
+    what is left in u varies on the scale of the friction, |q| ~ 1, in every direction.
+    """
+    L = np.asarray(L, float)
+    Li = np.linalg.inv(L)
+    rx = check_real("rx", rx, 0.0, lo_open=True)
+    h_max = check_real("h_max", h_max, 0.0, lo_open=True)
+    h_min = check_real("h_min", h_min, 0.0, lo_open=True)
+
+    def h_iso(r):
+        return np.minimum(np.maximum(h_min, grading * r), h_max)
+
+    def h_at(q):
+        h = h_iso(np.sqrt((q**2).sum(0)))
+        if tail > 0:
+            x2 = ((Li @ q) ** 2).sum(0)
+            h = h * np.exp(np.minimum(50.0, tail * np.maximum(0.0, x2 / 2 - 2.0)))
+        return h
+
+    # the boundary, at the local spacing (arc length in q over h, integrated in the x angle)
+    phi = np.linspace(0.0, 2 * math.pi, 20001)
+    qb = L @ (rx * np.vstack([np.cos(phi), np.sin(phi)]))
+    s = np.concatenate([[0.0], np.cumsum(np.sqrt((np.diff(qb, axis=1) ** 2).sum(0)) / h_at(qb[:, :-1]))])
+    nb = 4 * max(4, int(math.ceil(s[-1] / 4)))
+    tb = np.interp(np.arange(nb) * s[-1] / nb, s, phi)
+    pts = [np.zeros((2, 1)), L @ (rx * np.vstack([np.cos(tb), np.sin(tb)]))]
+    r_end = math.sqrt(float(np.linalg.eigvalsh(L @ L.T).max())) * rx
+    r, k = min(h_min, rx / 4), 1
+    while r < r_end:
+        hr = float(h_iso(r))
+        n = 4 * max(2, int(math.ceil(2 * math.pi * r / hr / 4)))
+        ang = 2 * math.pi * (np.arange(n) + 0.5 * (k % 2)) / n
+        q = r * np.vstack([np.cos(ang), np.sin(ang)])
+        xq = Li @ q
+        x = np.sqrt((xq**2).sum(0))
+        # distance to the boundary ~ (rx - |x|) / |grad_q |x||
+        grad = np.sqrt(((Li.T @ xq) ** 2).sum(0)) / np.maximum(x, 1e-300)
+        hq = h_at(q)
+        keep = (rx - x) / grad > 0.6 * hq
+        if tail > 0 and keep.any():  # every (hq/hr)-th vertex of the ring, in angle order
+            sel = np.flatnonzero(keep)
+            acc = np.floor(np.cumsum(hr / hq[sel]) + 1e-9)
+            keep = np.zeros(n, bool)
+            keep[sel[np.diff(np.concatenate([[-1.0], acc])) > 0]] = True
+        pts.append(q[:, keep])
+        r += hr
+        k += 1
+    p = np.hstack(pts)
+    t = Delaunay(p.T).simplices.T.copy()
+    a = _areas(p, t)
+    t = t[:, np.abs(a) > 1e-14 * rx**2]
+    return MeshTri(np.ascontiguousarray(p), np.ascontiguousarray(t))
 
 
 def _ring_radii(R: float, r1: float, spacing) -> list[float]:
@@ -215,6 +304,15 @@ def choose_radius(g: float, nu: float, tol: float, a: float = 0.0, moment_order:
     n = check_int("moment_order", moment_order, 0, 12)
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
     coulomb = g == 0 or nu == 0
+    if not _PREVIOUS["on"] and (s2 is None or not coulomb):
+        # closed forms: r^(1+n) e^-r (nu = 0) has the tail share Q(2 + n, R), the Gaussian
+        # r^(1+n) exp(-r^2/(2 s2)) has Q(1 + n/2, R^2/(2 s2)) (Q the regularized upper
+        # incomplete gamma function; the bisection below agrees to its tolerance, tested)
+        from scipy.special import gammainccinv
+
+        if s2 is None:
+            return max(float(gammainccinv(2.0 + n, tol)), 6.0)
+        return max(math.sqrt(2.0 * s2 * float(gammainccinv(1.0 + n / 2.0, tol))), 6.0)
     lo, hi = 1.0, 10.0
     while _tail_fraction(hi, s2, coulomb, n) > tol:
         hi *= 1.5
@@ -293,18 +391,30 @@ class FEMSolution:
     convergence_rate: float = math.nan  # k in e ~ dofs^-k used by the estimate
     moment_truncation_error: float = math.nan  # share of <|q|^moment_order> outside the domain
     _qp: Any = field(default=None, repr=False)
+    _fq: Any = field(default=None, repr=False)
+    _bd: dict = field(default_factory=dict, repr=False)  # boundary integrals by quadrature order
     _finder: Any = field(default=None, repr=False)
 
     # ---- quadrature data ---------------------------------------------------------------
+    def _f_at_qp(self):
+        """(x, f) at the quadrature points of the solution's basis, shapes (2, e, p) and (e, p);
+        computed once (the moments, the extrema and the error estimate all need them)."""
+        if self._fq is None or _PREVIOUS["on"]:
+            b = self.basis
+            x = np.asarray(b.mapping.F(b.quadrature[0]))
+            f = np.asarray(b.interpolate(self.coeffs))
+            if self.formulation == "factored":
+                f = f * forms.weight(x, self.M)
+            if _PREVIOUS["on"]:
+                return x, f
+            self._fq = (x, f)
+        return self._fq
+
     def _quad(self):
         """Quadrature points (2, N) and weights f dx (N) of the solution on its mesh."""
         if self._qp is None:
-            b = self.basis
-            x = b.mapping.F(b.quadrature[0])
-            u = np.asarray(b.interpolate(self.coeffs))
-            wt = forms.weight(x, self.M) if self.formulation == "factored" else 1.0
-            fw = (wt * u * b.dx).ravel()
-            self._qp = (x.reshape(2, -1), fw)
+            x, f = self._f_at_qp()
+            self._qp = (x.reshape(2, -1), (f * self.basis.dx).ravel())
         return self._qp
 
     @property
@@ -319,14 +429,12 @@ class FEMSolution:
     def _nodal_and_qp_values(self):
         """f at the vertices and at the quadrature points (no point location needed)."""
         b = self.basis
-        x = b.mapping.F(b.quadrature[0])
-        u = np.asarray(b.interpolate(self.coeffs))
+        f = self._f_at_qp()[1]
         pv = self.mesh.p
         uv = self.coeffs[b.nodal_dofs[0]]
         if self.formulation == "factored":
-            u = u * forms.weight(x, self.M)
             uv = uv * forms.weight(pv, self.M)
-        return np.concatenate([uv.ravel(), u.ravel()])
+        return np.concatenate([uv.ravel(), f.ravel()])
 
     @property
     def min_f(self) -> float:
@@ -346,11 +454,14 @@ class FEMSolution:
         out = np.zeros(pts.shape[1])
         if pts.shape[1] == 0:
             return out.reshape(shape)
-        if self._finder is None:
-            from matplotlib.tri import Triangulation
+        if self._finder is None or _PREVIOUS["on"]:
+            if _PREVIOUS["on"]:  # the previous version: matplotlib's trifinder (0.3 s to import)
+                from matplotlib.tri import Triangulation
 
-            tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
-            self._finder = tri.get_trifinder()
+                tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
+                self._finder = tri.get_trifinder()
+            else:
+                self._finder = _TriFinder(self.mesh.p, self.mesh.t)
         xu = pts if self.to_unit is None else self.to_unit @ pts
         rx = self.radius if self.to_unit is None else self.radius_unit
         inside = np.sqrt((xu**2).sum(0)) <= rx * (1 + 1e-12)
@@ -387,7 +498,7 @@ class FEMSolution:
     def raw_moment(self, k: int, l: int) -> float:
         """<q_y^k q_z^l> over the domain."""
         x, fw = self._quad()
-        return float(np.dot(fw, x[0] ** k * x[1] ** l))
+        return _dot(fw, x[0] ** k * x[1] ** l)
 
     def moment(self, n: int, theta=0.0, axis: str = "y"):
         """<q_y'^n> (axis "y") or <q_z'^n> (axis "z") in the frame rotated by theta,
@@ -411,8 +522,8 @@ class FEMSolution:
     def summary_moments(self) -> dict:
         x, fw = self._quad()
         r = np.sqrt((x**2).sum(0))
-        return {"mean_abs_q": float(np.dot(fw, r)), "mean_q2": float(np.dot(fw, r * r)),
-                "mean_qy_qz": float(np.dot(fw, x[0] * x[1])), "mass": float(fw.sum())}
+        return {"mean_abs_q": _dot(fw, r), "mean_q2": _dot(fw, r * r),
+                "mean_qy_qz": _dot(fw, x[0] * x[1]), "mass": float(fw.sum())}
 
     def marginal(self, axis: str, x, panels: int = 96, points: int = 8):
         """P(q_y = x) (axis "y") or P(q_z = x) (axis "z"): f integrated along the chord
@@ -432,7 +543,7 @@ class FEMSolution:
             ww = (0.5 * (hi - lo)[:, None] * gw[None, :]).ravel()
             vals = self.evaluate(np.full_like(zz, xv), zz) if axis == "y" else \
                 self.evaluate(zz, np.full_like(zz, xv))
-            out[i] = np.dot(ww, vals)
+            out[i] = _dot(ww, vals)
         return out if np.ndim(x) else float(out[0])
 
     def grid(self, n: int = 101, extent: float | None = None):
@@ -465,6 +576,73 @@ class FEMSolution:
         }
 
 
+def _dot(a, b) -> float:
+    """a . b of two vectors by einsum: a 1D BLAS dot product (np.dot) took 8 ms for 3e4 entries
+    when OpenBLAS's threads competed with other processes for the cores, einsum 0.01 ms."""
+    if _PREVIOUS["on"]:
+        return float(np.dot(np.ravel(a), np.ravel(b)))
+    return float(np.einsum("i,i->", np.ravel(a), np.ravel(b)))
+
+
+class _TriFinder:
+    """The triangle of a triangulation (p, t) that contains each point, -1 outside: candidates
+    are the triangles with the nearest centroids (a k-d tree), tested by barycentric
+    coordinates; the few points that none of them contains are tested against every triangle
+    whose bounding box holds them. Same answers as matplotlib's trifinder (tested), without
+    importing matplotlib (0.3 s, more than the solve it served)."""
+
+    def __init__(self, p: np.ndarray, t: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.p, self.t = p, t
+        x0, x1, x2 = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+        a00, a10, a01, a11 = x1[0] - x0[0], x1[1] - x0[1], x2[0] - x0[0], x2[1] - x0[1]
+        det = a00 * a11 - a01 * a10
+        # per triangle: x0 and the inverse of [x1 - x0, x2 - x0] (x -> reference coordinates)
+        self.aff = np.ascontiguousarray(np.array([x0[0], x0[1], a11 / det, -a01 / det,
+                                                  -a10 / det, a00 / det]).T)  # (e, 6)
+        self.lo = np.minimum(np.minimum(x0, x1), x2)
+        self.hi = np.maximum(np.maximum(x0, x1), x2)
+        self.tree = cKDTree(((x0 + x1 + x2) / 3).T)
+        self.eps = 1e-12
+
+    def _inside(self, pts, cand):
+        """Which candidate triangles cand (n, k) contain the points pts (2, n)."""
+        a = self.aff[cand]  # (n, k, 6): one gather
+        dx = pts[0][:, None] - a[..., 0]
+        dy = pts[1][:, None] - a[..., 1]
+        X = a[..., 2] * dx + a[..., 3] * dy
+        Y = a[..., 4] * dx + a[..., 5] * dy
+        e = self.eps
+        return (X >= -e) & (Y >= -e) & (X + Y <= 1 + e)
+
+    def __call__(self, x, y) -> np.ndarray:
+        pts = np.vstack([np.ravel(x), np.ravel(y)]).astype(float)
+        n, ne = pts.shape[1], self.t.shape[1]
+        out = np.full(n, -1, dtype=np.int64)
+        todo = np.arange(n)
+        for k in (4, 40):
+            if todo.size == 0:
+                break
+            k = min(k, ne)
+            cand = self.tree.query(pts[:, todo].T, k)[1].reshape(todo.size, k)
+            ins = self._inside(pts[:, todo], cand)
+            hit = ins.any(1)
+            out[todo[hit]] = cand[hit, ins[hit].argmax(1)]
+            todo = todo[~hit]
+        chunk = max(1, 2**19 // ne)  # the rest (near strong grading, or outside the polygon)
+        for c in range(0, todo.size, chunk):
+            idx = todo[c:c + chunk]
+            px, py = pts[0, idx][:, None], pts[1, idx][:, None]
+            ip, ie = np.nonzero((self.lo[0] <= px) & (px <= self.hi[0]) & (self.lo[1] <= py)
+                                & (py <= self.hi[1]))
+            ins = self._inside(pts[:, idx[ip]], ie[:, None])[:, 0]
+            ip, ie = ip[ins], ie[ins]
+            first = np.unique(ip, return_index=True)[1]  # np.nonzero is row-major: lowest e
+            out[idx[ip[first]]] = ie[first]
+        return out.reshape(np.shape(x))
+
+
 def _graded_edges(half: float, n: int) -> np.ndarray:
     """0 = e_0 < ... < e_n = half, fine near 0 (where the cusp of f is)."""
     s = np.linspace(0.0, 1.0, n + 1)
@@ -495,7 +673,7 @@ def _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
     if formulation == "factored":
         C = D - (M if M is not None else 0.0)
         wt = forms.weight(x, M)
-        K = forms.assemble_factored(basis, wt, C)
+        K = (forms._assemble_factored_previous if _PREVIOUS["on"] else forms.assemble_factored)(basis, wt, C)
     else:
         wt = np.ones(x.shape[1:])
         K = forms.plain_operator.assemble(basis, coul=1.0, c00=D[0, 0], c01=D[0, 1],
@@ -520,28 +698,56 @@ def _solve_unit_mass(basis, K, m, rhs):
     N = basis.N
     i0 = int(np.argmin((basis.doflocs**2).sum(0)))
     keep = np.concatenate([np.arange(i0), np.arange(i0 + 1, N)])
-    Kc = K.tocsc()
-    Kr = Kc[keep][:, keep]
-    # symmetric diagonal scaling: the factored weight spans many decades between q = 0 and R
-    d = np.abs(Kr.diagonal())
-    d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
-    Dm = sp.diags(d)
-    col0 = np.asarray(Kc[keep, i0].todense()).ravel()
-    As = (Dm @ Kr @ Dm).tocsc()
+    if _PREVIOUS["on"]:
+        Kc = K.tocsc()
+        Kr = Kc[keep][:, keep]
+        # symmetric diagonal scaling: the factored weight spans many decades between q = 0 and R
+        d = np.abs(Kr.diagonal())
+        d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
+        Dm = sp.diags(d)
+        col0 = np.asarray(Kc[keep, i0].todense()).ravel()
+        As = (Dm @ Kr @ Dm).tocsc()
+    else:
+        As, d, col0 = _reduce_and_scale(K, i0)
     rhs_h = -col0 * d
     B = np.column_stack([rhs_h, rhs[keep] * d]) if np.any(rhs) else rhs_h[:, None]
     sols = _sparse_solve(As, B)  # RuntimeError when exactly singular (the caller names g)
     uh = np.empty(N)
     uh[keep] = sols[:, 0] * d
     uh[i0] = 1.0
-    u = uh / np.dot(m, uh)
+    u = uh / _dot(m, uh)
     if sols.shape[1] > 1:
         us = np.zeros(N)
         us[keep] = sols[:, 1] * d
-        u = u + us - np.dot(m, us) * u
+        u = u + us - _dot(m, us) * u
     # the dropped equation holds when the others do (conservation): report its residual
     r = K @ u - rhs
     return u, float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
+
+
+def _reduce_and_scale(K, i0: int):
+    """(D K_r D in CSC, d, column i0 of K without row i0): K_r is K without row and column i0,
+    D = diag(d) with d = |diag K_r|^-1/2 (the factored weight spans many decades between q = 0
+    and R). One pass over the CSC arrays instead of sliced and multiplied sparse copies."""
+    Kc = K.tocsc()
+    Kc.sum_duplicates()  # canonical: sorted, unique indices
+    N = Kc.shape[0]
+    ip, ix, dat = Kc.indptr, Kc.indices, Kc.data
+    col0 = np.zeros(N)
+    sl = slice(ip[i0], ip[i0 + 1])
+    col0[ix[sl]] = dat[sl]
+    col0 = np.delete(col0, i0)
+    d = np.abs(np.delete(Kc.diagonal(), i0))
+    d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
+    col = np.repeat(np.arange(N), np.diff(ip))
+    keep = (col != i0) & (ix != i0)
+    rows, cols, vals = ix[keep], col[keep], dat[keep]
+    rows = rows - (rows > i0)
+    cols = cols - (cols > i0)
+    indptr = np.zeros(N, dtype=ip.dtype)
+    np.cumsum(np.bincount(cols, minlength=N - 1), out=indptr[1:])
+    As = sp.csc_matrix((vals * d[rows] * d[cols], rows.astype(ix.dtype), indptr), shape=(N - 1, N - 1))
+    return As, d, col0
 
 
 def _sparse_solve(A, B):
@@ -564,19 +770,22 @@ def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
     """||f1 - f2|| / ||f2|| in L2 over the quadrature points of s1's mesh.
 
     ``s2`` may be a FEMSolution, anything with ``evaluate(qy, qz)``, or a callable."""
-    b = s1.basis
-    x = b.mapping.F(b.quadrature[0])
-    dx = b.dx
-    f1 = np.asarray(b.interpolate(s1.coeffs))  # s1 at its own quadrature points
-    if s1.formulation == "factored":
-        f1 = f1 * forms.weight(x, s1.M)
+    x, f1 = s1._f_at_qp()  # s1 at its own quadrature points
+    dx = s1.basis.dx
     ev = s2.evaluate if hasattr(s2, "evaluate") else s2
     f2 = ev(x[0], x[1])
     return float(np.sqrt(np.sum((f1 - f2) ** 2 * dx) / np.sum(f2**2 * dx)))
 
 
 def _boundary_data(sol: FEMSolution, intorder: int) -> dict:
-    """Integrals over the boundary: B = oint f q.n, oint f, max f, and the outward flux."""
+    """Integrals over the boundary: B = oint f q.n, oint f, max f, and the outward flux
+    (computed once per solution and quadrature order)."""
+    if intorder not in sol._bd or _PREVIOUS["on"]:
+        sol._bd[intorder] = _boundary_integrals(sol, intorder)
+    return sol._bd[intorder]
+
+
+def _boundary_integrals(sol: FEMSolution, intorder: int) -> dict:
     fb = FacetBasis(sol.mesh, sol.basis.elem, intorder=intorder)
     x = np.asarray(fb.global_coordinates())
     n = np.asarray(fb.normals)
@@ -609,7 +818,7 @@ def _second_moment_identity(sol: FEMSolution, B: float) -> tuple[float, float]:
     """Residual of <|q|> + nu <q^2> + g <q_y q_z> = 2 mass - B - int (q^2/2) S."""
     x, fw = sol._quad()
     r = np.sqrt((x**2).sum(0))
-    lhs = np.dot(fw, r + sol.nu * r * r + sol.g * x[0] * x[1])
+    lhs = _dot(fw, r + sol.nu * r * r + sol.g * x[0] * x[1])
     sq = 0.0
     if sol.a != 0.0 or sol.shear_source != 0.0:
         b = sol.basis
@@ -632,6 +841,9 @@ _RATE = {1: 1.0, 2: 1.5, 3: 2.0, 4: 3.0}
 _MOMENT_RATE = {1: 1.0, 2: 2.0, 3: 3.0, 4: 4.0}
 # relative L2 error at scale 1 measured at (g, nu) = (1, 1): only sets the first mesh for a tol
 _ERR_AT_SCALE1 = {1: 1e-3, 2: 1e-6, 3: 1e-7, 4: 7e-9}
+# the same on the isotropic ellipse mesh, measured at (10, 1), P4 (6.6e-6 with 24k dofs); the
+# other orders are scaled alike (not measured; the adaptive loop corrects a wrong first guess)
+_ERR_AT_SCALE1_ELLIPSE = {k: v * 6.6e-6 / 7e-9 for k, v in _ERR_AT_SCALE1.items()}
 _STEP = 1.5  # the coarse solution of the error estimate has all spacings 1.5 times larger
 _TRUNCATION_SHARE = 0.1  # the radius leaves this share of tol to the truncation
 
@@ -668,6 +880,7 @@ class _Setup:
     max_dofs: int
     study_radius: bool
     moment_order: int
+    auto_h: bool = True  # h_max chosen by the solver (not given)
 
 
 def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
@@ -685,14 +898,16 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     target relative error ``tol`` of f (L2) and of the reported moments, disk ``radius``
     (default: from the tail, so that the truncated share of the mass and of <|q|^n>,
     n <= ``moment_order``, is below tol/10), element ``order`` 1..4, ``formulation`` "factored"
-    or "plain", ``mesh`` "graded" or "uniform" with spacing ``h_max`` (near q = 0: ``h_min``,
+    or "plain", ``mesh`` "graded", "uniform" or "image" with spacing ``h_max`` (near q = 0: ``h_min``,
     growing by ``grading``; default: chosen from tol), quadrature ``intorder`` (default
     max(2 order, 6), + 4 with a source or on the ellipse), ``weight`` "auto" or "ou"
     (M = Sigma^-1 of the Ornstein-Uhlenbeck part when nu > 0; measured 10-50x smaller errors
     than M = nu I at g = nu = 1, docs/fem.md), "iso" (M = nu I) or "none" (M = 0).
     ``domain``: "disk" (|q| <= R), "ellipse" (q.Sigma^-1 q <= R_x^2, the level set of the
-    Ornstein-Uhlenbeck density, with a mesh that is a linear image of the graded disk mesh,
-    elements aligned with the sheared tail; ``radius`` is then its semi-major axis) or "auto"
+    Ornstein-Uhlenbeck density, with a mesh isotropic in q and graded toward q = 0
+    (:func:`ellipse_mesh`; ``mesh="image"``: the linear image of the graded disk mesh, elements
+    stretched along the sheared tail, 70x larger errors at (10, 1)); ``radius`` is then its
+    semi-major axis, ``h_max`` the spacing in q) or "auto"
     (ellipse when nu > 0 and |g| >= 6 nu, where the disk would be mostly empty). At nu > 0 the
     truncated mass is below tol either way, so the domain does not change the answer.
     ``tail``: growth rate of the elements where f is small (default 0.5/(order+1) for the
@@ -710,8 +925,12 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
                 weight=weight, estimate=estimate, adapt=adapt, max_dofs=max_dofs,
                 study_radius=study_radius, refine=refine, shear_source=shear_source, tail=tail,
                 domain=domain, moment_order=moment_order)
+    t_setup = time.perf_counter() - t_start
     sol, target, big = _adaptive_solve(st)
+    t0 = time.perf_counter()
     _finish(st, sol, target, big)
+    sol.timings["setup"] = t_setup
+    sol.timings["finish"] = time.perf_counter() - t0
     sol.seconds = time.perf_counter() - t_start
     sol.timings["total"] = sol.seconds
     if not sol.converged:
@@ -734,21 +953,23 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
     tol = check_real("tol", tol, 1e-13, 0.1)
     order = check_int("order", order, 1, 4)
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
-    mesh_kind = check_choice("mesh", mesh, ("graded", "uniform"))
+    mesh_kind = check_choice("mesh", mesh, ("graded", "uniform", "image"))
     weight = check_choice("weight", weight, ("auto", "iso", "ou", "none"))
     max_dofs = check_int("max_dofs", max_dofs, 100)
     moment_order = check_int("moment_order", moment_order, 0, 12)
     domain = _choose_domain(domain, g, nu, formulation)
     if intorder is None:  # sources are not smooth at q = 0; the ellipse's elements are long
-        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md)
+        hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md;
+        # on the isotropic ellipse mesh too: intorder 8 left 4.6e-6 in the moments at 11.5k dofs)
         intorder = max(2 * order, 6) + (4 if hard else 0)
     intorder = check_int("intorder", intorder, 1, 40)
     R, Rx, L = _choose_radius(domain, radius, g, nu, tol, moment_order)
     explicit_h = h_max is not None
-    scale0 = 1.0 if h_max is not None else _first_scale(order, tol)
+    iso_ellipse = domain == "ellipse" and mesh_kind == "graded" and not _PREVIOUS["on"]
+    scale0 = 1.0 if h_max is not None else _first_scale(order, tol, iso_ellipse)
     if g == 0 and a == 0 and shear_source == 0 and formulation == "factored" and h_max is None:
         scale0 = max(scale0, 1.0)  # u = const is in every space: only quadrature errs
-    h_max = _default_h(g, nu, order, tol) if h_max is None else h_max
+    h_max = _default_h(g, nu, order, tol, iso_ellipse) if h_max is None else h_max
     h_max = check_real("h_max", h_max, 0.0, lo_open=True)
     if explicit_h and (R / h_max) ** 2 * order**2 * math.pi > 10 * max_dofs:  # ~ uniform-mesh dofs
         raise ParameterError("h_max", h_max, f">= {R * order * math.sqrt(math.pi / (10 * max_dofs)):.3g}"
@@ -770,7 +991,7 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
         tail=check_real("tail", tail, 0.0, 2.0), refine=check_int("refine", refine, 0, 4),
         scale0=scale0, s2=float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None,
         estimate=bool(estimate), adapt=bool(adapt), max_dofs=max_dofs,
-        study_radius=bool(study_radius), moment_order=moment_order)
+        study_radius=bool(study_radius), moment_order=moment_order, auto_h=not explicit_h)
 
 
 def _choose_domain(domain: str, g: float, nu: float, formulation: str) -> str:
@@ -822,17 +1043,28 @@ def _choose_weight(formulation: str, weight: str, g: float, nu: float) -> np.nda
     return nu * np.eye(2)
 
 
-def _default_h(g: float, nu: float, order: int, tol: float) -> float:
-    """Spacing far from q = 0 at scale 1 (measured, docs/fem.md): coarser for higher order."""
+def _default_h(g: float, nu: float, order: int, tol: float, iso_ellipse: bool = False) -> float:
+    """Spacing far from q = 0 at scale 1 (measured, docs/fem.md): coarser for higher order.
+
+    On the ellipse with the isotropic mesh (:func:`ellipse_mesh`) the spacing is in q: 1.4
+    sqrt(lambda_min(Sigma)) for P4 (1.0 at (10, 1): relative L2 error 6.6e-6 with 24k dofs),
+    grown with the square root of the aspect ratio beyond 10 so that the first mesh keeps
+    about the same number of dofs at larger g/nu."""
     base = {1: 0.25, 2: 0.4, 3: 0.6, 4: 0.7}[order]
+    if iso_ellipse:
+        lam = np.linalg.eigvalsh(ou_covariance(g, nu))
+        aspect = math.sqrt(float(lam[1] / lam[0]))
+        return base / 0.7 * 1.4 * math.sqrt(float(lam[0])) * max(1.0, math.sqrt(aspect / 10.0))
     if abs(g) > 1:
         base /= min(4.0, math.sqrt(abs(g)))
     return base
 
 
-def _first_scale(order: int, tol: float) -> float:
-    """The mesh scale expected to give an error of 0.3 tol at (g, nu) = (1, 1)."""
-    s = (0.3 * tol / _ERR_AT_SCALE1[order]) ** (1.0 / (2 * _RATE[order]))
+def _first_scale(order: int, tol: float, iso_ellipse: bool = False) -> float:
+    """The mesh scale expected to give an error of 0.3 tol at (g, nu) = (1, 1) (on the
+    isotropic ellipse mesh: at (10, 1))."""
+    e1 = (_ERR_AT_SCALE1_ELLIPSE if iso_ellipse else _ERR_AT_SCALE1)[order]
+    s = (0.3 * tol / e1) ** (1.0 / (2 * _RATE[order]))
     return min(max(s, 0.3), 1.5)  # above 1.5 the coarse mesh of the estimate stops coarsening
 
 
@@ -844,20 +1076,33 @@ def _mesh_at(st: _Setup, scale: float, rad: float) -> MeshTri:
     kw = dict(h_min=st.h_min, grading=grading, kind=st.mesh_kind, refine=st.refine, tail=st.tail)
     if st.domain == "ellipse":
         rx = st.radius_unit * rad / st.radius
+        if st.mesh_kind == "graded" and not _PREVIOUS["on"]:
+            minor = rx * math.sqrt(float(np.linalg.eigvalsh(st.L @ st.L.T).min()))
+            return ellipse_mesh(st.L, rx, h_max=min(h, minor / 2), h_min=st.h_min,
+                                grading=grading, tail=st.tail)
+        # "image" (and the previous version): the linear image q = L x of the graded disk mesh
+        kw["kind"] = "graded" if st.mesh_kind == "image" else st.mesh_kind
         msh = disk_mesh(rx, h_max=min(h, rx / 4), s2=1.0, **kw)
         return MeshTri(np.ascontiguousarray(st.L @ msh.p), msh.t)
+    if st.mesh_kind == "image":
+        kw["kind"] = "graded"
     return disk_mesh(rad, h_max=min(h, rad / 4), s2=st.s2, **kw)
 
 
-def _level(st: _Setup, scale: float, rad: float | None = None) -> FEMSolution:
-    """Mesh, assemble and solve at one mesh scale: an FEMSolution without error estimates."""
+def _level(st: _Setup, scale: float, rad: float | None = None, msh: MeshTri | None = None
+           ) -> FEMSolution:
+    """Mesh (unless given), assemble and solve at one mesh scale: an FEMSolution without error
+    estimates."""
     rad = st.radius if rad is None else rad
-    msh = _mesh_at(st, scale, rad)
+    t0 = time.perf_counter()
+    msh = _mesh_at(st, scale, rad) if msh is None else msh
+    t_mesh = time.perf_counter() - t0
     if msh.t.shape[1] < 8:
         raise ParameterError("h_max", st.h_max * scale, f"< {rad / 2:g}",
                              "mesh too coarse to mean anything")
     basis, u, lam, tm = _assemble_and_solve(msh, st.order, st.g, st.nu, st.a, st.formulation,
                                             st.M, st.intorder, st.shear_source)
+    tm["mesh"] = t_mesh
     s = FEMSolution(g=st.g, nu=st.nu, a=st.a, radius=rad, order=st.order,
                     formulation=st.formulation, mesh=msh, basis=basis, coeffs=u, M=st.M,
                     dofs=basis.N, multiplier=lam, model=st.model, timings=tm,
@@ -873,17 +1118,36 @@ def _adaptive_solve(st: _Setup):
     estimate exceeds the target, go to the scale predicted from it (e ~ N^-k). Returns the
     finest solution (its estimates set), the target and, at nu = 0 != g, the solve at 1.5 R."""
     s = st.scale0
-    fine = _level(st, s)
+    tsum: dict = {}
+
+    def level(scale, rad=None, msh=None):
+        lv = _level(st, scale, rad, msh)
+        for k, v in lv.timings.items():
+            tsum[k] = tsum.get(k, 0.0) + v
+        tsum["levels"] = tsum.get("levels", 0) + 1
+        return lv
+
+    return _adaptive_levels(st, s, level, tsum)
+
+
+def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
+    """The body of :func:`_adaptive_solve`; ``level`` solves one mesh scale and adds its
+    timings (mesh, assemble, solve) to ``tsum``, which becomes the returned solution's."""
+    msh = None
+    if st.auto_h and not _PREVIOUS["on"]:  # an explicit h_max is the mesh asked for
+        s, msh = _scale_within(st, s)
+    fine = level(s, msh=msh)
     target, big = st.tol, None
     if st.nu == 0 and st.g != 0 and st.study_radius:
         # no steady state: the answer moves with R by far more than tol; spend dofs only down
         # to 1% of that truncation effect
-        big = _level(st, s, rad=1.5 * st.radius)
+        big = level(s, rad=1.5 * st.radius)
         q1, q2 = fine.summary_moments()["mean_q2"], big.summary_moments()["mean_q2"]
         target = max(st.tol, 0.01 * abs(q2 - q1) / abs(q1))
     if not st.estimate:
+        fine.timings = tsum
         return fine, target, big
-    coarse, prev = _level(st, s * _STEP), None
+    coarse, prev = level(s * _STEP), None
     # what the truncation leaves of the target, for f and for the moments (a posteriori; it
     # hardly depends on the mesh)
     trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None \
@@ -891,18 +1155,37 @@ def _adaptive_solve(st: _Setup):
     accept = max(target - trunc[0], 0.5 * target)
     scale_m = accept / max(target - trunc[1], 0.5 * target)  # moments: compared on f's scale
     while True:
+        t0 = time.perf_counter()
         prev = _estimate_error(fine, coarse, prev)
+        tsum["estimate"] = tsum.get("estimate", 0.0) + time.perf_counter() - t0
         err = max(fine.discretization_error, fine.moment_error_max * scale_m)
         if not st.adapt or not err > accept:
             break
         s_new = _next_scale(s, err, accept, fine.dofs, st.max_dofs, st.order)
         if s_new is None:
             break
-        nxt = _level(st, s_new)
+        nxt = level(s_new)
         if nxt.dofs < 1.1 * fine.dofs:  # the mesh no longer changes with the scale
             break
         coarse, fine, s = fine, nxt, s_new
+    tsum["coarse_dofs"] = fine.timings.get("coarse_dofs", 0)
+    fine.timings = tsum
     return fine, target, big
+
+
+def _scale_within(st: _Setup, s: float) -> float:
+    """The first scale, coarsened until the mesh's dofs (counted before assembling: P_p has
+    V + (p - 1) E + (p - 1)(p - 2)/2 T of them) fit in max_dofs: a tight tol asked of a hard
+    case would otherwise start with a mesh too fine to solve."""
+    p = st.order
+    for _ in range(30):
+        m = _mesh_at(st, s, st.radius)
+        nv, nt = m.p.shape[1], m.t.shape[1]
+        ne = nv + nt - 1  # Euler: V - E + T = 1 on a disk-like domain
+        if nv + (p - 1) * ne + (p - 1) * (p - 2) // 2 * nt <= st.max_dofs:
+            break
+        s *= 1.15
+    return s, m
 
 
 def _next_scale(s, err, accept, dofs, max_dofs, order):
@@ -992,7 +1275,7 @@ def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> tuple[float,
     mass = bd["circle_integral_f"] * decay
     n = st.moment_order
     x, fw = sol._quad()
-    mn = float(np.dot(fw, np.sqrt((x**2).sum(0)) ** n))
+    mn = _dot(fw, np.sqrt((x**2).sum(0)) ** n)
     return mass, max(mass, mass * sol.radius**n / max(mn, 1e-300))
 
 

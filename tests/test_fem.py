@@ -256,16 +256,17 @@ def test_vectorised_assembly_equals_the_weak_form(order):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("g,nu,tols", [(1.0, 1.0, (1e-6, 1e-8)), (2.0, 1.0, (1e-7,)),
-                                       (1.0, 2.0, (1e-7,)), (10.0, 1.0, (1e-2, 1e-3))])
+                                       (1.0, 2.0, (1e-7,)), (10.0, 1.0, (1e-3, 1e-5))])
 def test_error_estimate_against_a_fine_reference(g, nu, tols):
     """solve(tol) as users call it: estimate within 3x of the error against a much finer P4
     solve on a larger domain (its own accuracy checked against a second fine solve)."""
     ell = abs(g) >= 6 * nu
     R = None if ell else fem.choose_radius(g, nu, 1e-12, moment_order=2)
-    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=0.25, grading=0.1, adapt=False,
-                    estimate=False)
-    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=0.35, grading=0.14, adapt=False,
-                     estimate=False)
+    h1, h2 = (0.35, 0.5) if ell else (0.25, 0.35)  # on the ellipse: isotropic spacing in q
+    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h1, grading=0.1, adapt=False,
+                    estimate=False, max_dofs=10**6)
+    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h2, grading=0.14, adapt=False,
+                     estimate=False, max_dofs=10**6)
     ref_acc = _rel_l2(ref2, ref)
     for tol in tols:
         s = fem.solve(g=g, nu=nu, tol=tol)
@@ -273,6 +274,79 @@ def test_error_estimate_against_a_fine_reference(g, nu, tols):
         assert err > 10 * ref_acc  # the reference resolves this error
         assert err / 3 <= s.error_estimate <= 3 * err, (tol, s.error_estimate, err)
         assert err <= tol
+        # the reported moments meet tol too (<q_y q_z> relative to <q^2>, as moment_error)
+        m, mr = s.summary_moments(), ref.summary_moments()
+        for k in ("mean_abs_q", "mean_q2", "mean_qy_qz"):
+            scale = abs(mr["mean_q2" if k == "mean_qy_qz" else k])
+            assert abs(m[k] - mr[k]) / scale <= tol, (tol, k, m[k], mr[k])
+
+
+# ---------------------------------------------------------------------------------------------
+# the faster code path against the previous one (python -m kramers bench's baseline column)
+# ---------------------------------------------------------------------------------------------
+def test_previous_path_gives_the_same_solution():
+    """fem.previous_path() runs the previous version's code (BLAS dots, sliced copies, CSR
+    assembly, matplotlib's point location, quadrature values recomputed): same meshes, so the
+    same solution, estimate and moments up to rounding."""
+    kw = dict(g=1.0, nu=1.0, tol=1e-6, radius=9.0)
+    new = fem.solve(**kw)
+    with fem.previous_path():
+        old = fem.solve(**kw)
+    assert new.dofs == old.dofs and new.timings["levels"] == old.timings["levels"]
+    assert np.abs(new.coeffs - old.coeffs).max() <= 1e-9 * np.abs(old.coeffs).max()
+    assert abs(new.discretization_error / old.discretization_error - 1) <= 1e-6
+    for k, v in old.summary_moments().items():
+        assert abs(new.summary_moments()[k] - v) <= 1e-12 * max(1.0, abs(v))
+    assert abs(new.boundary_term - old.boundary_term) <= 1e-12
+    assert not fem._PREVIOUS["on"]
+
+
+@pytest.mark.parametrize("kind", ["graded", "uniform"])
+def test_trifinder_matches_matplotlib(kind):
+    """The k-d tree point location returns matplotlib's triangle, or, for a point on an edge
+    shared by two triangles, another triangle that contains it too; -1 exactly where
+    matplotlib says outside."""
+    from matplotlib.tri import Triangulation
+
+    m = fem.disk_mesh(8.0, h_max=0.8, h_min=2e-3, kind=kind)
+    rng = np.random.default_rng(3)
+    r = np.concatenate([8.02 * np.sqrt(rng.random(20000)), 0.01 * rng.random(2000)])
+    th = 2 * np.pi * rng.random(r.size)
+    x, y = r * np.cos(th), r * np.sin(th)
+    x[:200], y[:200] = m.p[0, :200], m.p[1, :200]  # vertices: on edges of several triangles
+    mine = fem._TriFinder(m.p, m.t)(x, y)
+    ref = np.asarray(Triangulation(m.p[0], m.p[1], m.t.T).get_trifinder()(x, y))
+    assert np.array_equal(mine < 0, ref < 0) and (ref < 0).sum() > 50
+    for i in np.flatnonzero(mine != ref):
+        p0, p1, p2 = (m.p[:, m.t[j, mine[i]]] for j in range(3))
+        lam = np.linalg.solve(np.column_stack([p1 - p0, p2 - p0]), np.array([x[i], y[i]]) - p0)
+        assert lam.min() >= -1e-10 and lam.sum() <= 1 + 1e-10
+
+
+def test_reduce_and_scale_equals_sliced_copies():
+    import scipy.sparse as sp
+
+    K = (sp.random(60, 60, density=0.15, random_state=4) + 5 * sp.eye(60)).tocsr()
+    for i0 in (0, 23, 59):
+        As, d, col0 = fem._reduce_and_scale(K, i0)
+        keep = np.delete(np.arange(60), i0)
+        Kr = K.toarray()[np.ix_(keep, keep)]
+        dd = 1 / np.sqrt(np.abs(np.diag(Kr)))
+        assert np.allclose(As.toarray(), dd[:, None] * Kr * dd[None, :], rtol=0, atol=1e-15)
+        assert np.array_equal(col0, K.toarray()[keep, i0]) and np.allclose(d, dd, rtol=1e-15)
+
+
+@pytest.mark.parametrize("g,nu,n", [(0.0, 0.0, 2), (0.0, 0.0, 4), (1.0, 1.0, 2), (10.0, 1.0, 0)])
+def test_radius_closed_form_equals_the_bisection(g, nu, n):
+    """The incomplete-gamma radius and the previous bisection over quadratures agree to the
+    latter's accuracy, and its tail share is tol (checked by quadrature)."""
+    R = fem.choose_radius(g, nu, 1e-9, moment_order=n)
+    with fem.previous_path():
+        R_old = fem.choose_radius(g, nu, 1e-9, moment_order=n)
+    assert abs(R / R_old - 1) <= 1e-7
+    s2 = float(np.linalg.eigvalsh(fem.ou_covariance(g, nu)).max()) if nu > 0 else None
+    share = fem._tail_fraction(R, s2, coulomb=g == 0 or nu == 0, power=n)
+    assert abs(share / 1e-9 - 1) <= 1e-5
 
 
 # ---------------------------------------------------------------------------------------------
@@ -343,13 +417,62 @@ def test_cli_bad_input(cli):
 # ---------------------------------------------------------------------------------------------
 def test_large_g_with_drag_positive_and_identity():
     """g = 10, nu = 1: ellipse domain aligned with the sheared tail; no oscillations."""
-    s = fem.solve(g=10.0, nu=1.0, h_max=0.5, grading=0.3, adapt=False, estimate=False)
+    s = fem.solve(g=10.0, nu=1.0, h_max=1.0, grading=0.3, adapt=False, estimate=False)
     assert s.domain == "ellipse" and s.steady
     assert s.min_f >= -1e-10 * s.max_f
     assert abs(s.identity_residual) < 1e-8 and abs(s.mass - 1) < 1e-12
     assert s.truncation_error < 1e-8
     # the shear makes <q_y q_z> negative and <q_y^2> > <q_z^2>
     assert s.raw_moment(1, 1) < 0 and s.raw_moment(2, 0) > s.raw_moment(0, 2)
+
+
+def test_ellipse_mesh_covers_the_ellipse_isotropically():
+    """ellipse_mesh: vertices inside |L^-1 q| <= rx, boundary vertices on it, the polygon's
+    area that of the ellipse up to the inscribed-polygon defect, counter-clockwise triangles,
+    symmetric under q -> -q, and triangles that are not stretched along the sheared axis
+    (the linear image of a disk mesh has aspect ratios ~ sqrt(lambda_max/lambda_min) = 10)."""
+    Sig = fem.ou_covariance(10.0, 1.0)
+    L = np.linalg.cholesky(Sig)
+    rx = 6.0
+    m = fem.ellipse_mesh(L, rx, h_max=1.0, h_min=2e-3, grading=0.3)
+    x = np.linalg.solve(L, m.p)
+    r = np.sqrt((x**2).sum(0))
+    assert r.max() <= rx * (1 + 1e-12)
+    b = m.boundary_nodes()
+    assert np.allclose(r[b], rx, rtol=1e-12)
+    area = np.abs(fem._areas(m.p, m.t))  # (skfem sorts the vertices of each triangle)
+    assert area.min() > 1e-8
+    exact = math.pi * rx**2 * math.sqrt(np.linalg.det(Sig))
+    assert 0 < 1 - area.sum() / exact < 1e-2
+    key = lambda p: {tuple(v) for v in np.round(p.T, 9)}  # noqa: E731
+    assert key(m.p) == key(-m.p)
+    e = [np.sqrt(((m.p[:, m.t[i]] - m.p[:, m.t[(i + 1) % 3]]) ** 2).sum(0)) for i in range(3)]
+    longest = np.max(e, axis=0)
+    aspect = longest**2 / (2 * area)  # longest edge over the height on it
+    inner = r[m.t].max(0) < 0.9 * rx  # away from the boundary, where the rings are cut
+    assert np.median(aspect[inner]) < 1.6 and np.quantile(aspect[inner], 0.99) < 4
+
+
+def test_first_mesh_fits_max_dofs_unless_h_max_is_given():
+    """An automatic first mesh is coarsened until its dofs (counted from the mesh before
+    assembling) fit max_dofs; an explicit h_max is the mesh asked for, whatever max_dofs."""
+    kw = dict(g=1.0, nu=1.0, radius=10.0, adapt=False, estimate=False)
+    big = fem.solve(h_max=0.7, max_dofs=10**6, **kw)
+    assert fem.solve(h_max=0.7, max_dofs=2000, **kw).dofs == big.dofs > 2000
+    auto = fem.solve(tol=1e-8, max_dofs=6000, **kw)
+    assert 3000 < auto.dofs <= 6000 < fem.solve(tol=1e-8, **kw).dofs
+
+
+def test_error_estimate_at_large_shear_on_the_isotropic_ellipse_mesh():
+    """(g, nu) = (10, 1), tol 1e-3: the estimate from the 1.5x coarser solve is within 3x of
+    the difference to a solve with > 6x the dofs (whose own error is > 100x smaller, e ~ N^-2.7)."""
+    s = fem.solve(g=10.0, nu=1.0, tol=1e-3)
+    fine = fem.solve(g=10.0, nu=1.0, radius=s.radius, h_max=0.5, grading=0.15, adapt=False,
+                     estimate=False)
+    assert fine.dofs > 6 * s.dofs and s.domain == fine.domain == "ellipse"
+    err = fem.relative_l2_difference(s, fine)
+    assert s.converged and err <= 1e-3
+    assert err / 3 <= s.discretization_error <= 3 * err, (s.discretization_error, err)
 
 
 def test_against_perturbative_solution():
