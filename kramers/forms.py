@@ -109,7 +109,7 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
     wdx = wt * basis.dx
     cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta  # the residual drift (2, e, q)
-    phi = np.stack([np.asarray(b[0].value) for b in basis.basis], axis=1)  # (e, n, q)
+    phi = np.stack([np.asarray(b[0]) for b in basis.basis], axis=1)  # (e, n, q)
     gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
     gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
     wy, wz = gy * wdx[:, None, :], gz * wdx[:, None, :]  # test gradients times the weight
@@ -131,7 +131,7 @@ def _assemble_factored_previous(basis, wt: np.ndarray, C: np.ndarray):
     x = np.asarray(basis.mapping.F(basis.quadrature[0]))
     wdx = wt * basis.dx
     cq = np.einsum("ij,jeq->ieq", C, x)
-    phi = np.stack([np.asarray(b[0].value) for b in basis.basis], axis=1)
+    phi = np.stack([np.asarray(b[0]) for b in basis.basis], axis=1)
     gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
     gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
     wy, wz = gy * wdx[:, None, :], gz * wdx[:, None, :]
