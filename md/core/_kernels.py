@@ -270,6 +270,165 @@ def build_cells(pos, L, delta, mode, nc, m, cell_start, rc, sk, nl, cnt):
     return cnt.max() if N > 0 else 0
 
 
+@njit(cache=True, inline="always")
+def _seg_dist2(p0, p1, q0, q1, iqq, b0, b1):
+    """min over t in [b0, b1] of |p + t q|^2 in the plane (p = (p0, p1), q = (q0, q1),
+    iqq = 1 / |q|^2)."""
+    t = -(p0 * q0 + p1 * q1) * iqq
+    t = min(max(t, b0), b1)
+    x = p0 + t * q0
+    y = p1 + t * q1
+    return x * x + y * y
+
+
+@njit(cache=True, inline="always")
+def _row_dist2(u0, u1, v0, v1, L, delta, iqb, iqc):
+    """Squared distance from the origin to the parallelogram {(L u + delta v, L v): u in [u0, u1],
+    v in [v0, v1]} of the (y, z) plane: the cross-section of a row of cells of the sheared cell
+    (u, v the fractional offsets along b = (0, L, 0) and c = (0, delta, L); iqb = 1 / L^2,
+    iqc = 1 / (L^2 + delta^2)). Exact: 0 if the origin (u = v = 0: the map is invertible) is
+    inside; else the closest point lies on an edge that faces the origin (a convex polygon seen
+    from outside), i.e. v = v0 if v0 > 0, v = v1 if v1 < 0, and likewise in u: at most two
+    edges."""
+    d = 1e300
+    inside = True
+    if v0 > 0.0 or v1 < 0.0:  # edge v = vv, u free: (delta vv, L vv) + u (L, 0)
+        vv = v0 if v0 > 0.0 else v1
+        d = _seg_dist2(delta * vv, L * vv, L, 0.0, iqb, u0, u1)
+        inside = False
+    if u0 > 0.0 or u1 < 0.0:  # edge u = uu, v free: (L uu, 0) + v (delta, L)
+        uu = u0 if u0 > 0.0 else u1
+        d = min(d, _seg_dist2(L * uu, 0.0, delta, L, iqc, v0, v1))
+        inside = False
+    return 0.0 if inside else d
+
+
+#: relative margin of the spherical stencil's ranges (fractional units): rounding of the
+#: fractional coordinates (~1e-16) can never move a particle out of the cells searched
+_STENCIL_EPS = 1e-9
+
+
+@njit(cache=True, parallel=True)
+def build_sphere(pos, L, delta, mode, nc, cell_start, rc, sk, skmax, nl, cnt):
+    """Half Verlet list of cell-sorted particles with a per-particle spherical stencil: for each
+    i the j > i within rc + sk[i] + sk[j], searched among the particles whose cells can hold a
+    point within R_i = rc + sk[i] + skmax of i (``skmax`` >= every sk[j]). The same pairs as
+    :func:`build_cells` (the same acceptance test on a superset of the candidates), found among
+    far fewer candidates:
+
+    * cells are indexed by the fractional coordinates of the sheared cell (as :func:`cell_sort`),
+      sorted with x fastest, so the cells of one (y, z) row that lie within a range of x are
+      contiguous in the sorted order and are scanned as one or two (x-periodic) index ranges;
+    * z slabs: the rows whose z-range comes within R_i of i (|r_z| < R_i);
+    * y rows within a slab: a vector with |r| < R_i and r_z in the slab's range [L v0, L v1] has
+      |r_y| < rho = sqrt(R_i^2 - dz^2) (dz the slab's z-distance to i) and fractional y offset
+      (r_y - (delta/L) r_z) / L, which bounds the rows;
+    * each row: the exact (y, z) distance d of i to the row's parallelogram (:func:`_row_dist2`);
+      rows with d >= R_i are skipped and in the others only |r_x| < sqrt(R_i^2 - d^2) is
+      scanned.
+
+    Every bound is widened by ``_STENCIL_EPS`` (fractional) so that rounding in the cell
+    indices cannot drop a pair. The ranges must not wrap onto themselves (checked by the
+    caller: at most n_k cells in any range). Rows whose particles all precede i are skipped (half
+    list). Returns the longest row (the caller regrows on overflow)."""
+    N = pos.shape[0]
+    cap = nl.shape[1]
+    nx, ny, nz = nc[0], nc[1], nc[2]
+    le = mode == MODE_LEES_EDWARDS
+    dl = delta if le else 0.0
+    tilt = dl / L
+    zper = mode != MODE_WALLS
+    eps = _STENCIL_EPS
+    iqb = 1.0 / (L * L)
+    iqc = 1.0 / (L * L + dl * dl)
+    iny = 1.0 / ny
+    for i in prange(N):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        ri = rc + sk[i]
+        R = ri + skmax
+        R2 = R * R
+        m2 = eps * R2
+        sx = xi / L + 0.5
+        sz = zi / L + 0.5
+        sy = yi / L - tilt * zi / L + 0.5
+        sy -= math.floor(sy)
+        rf = R / L + eps
+        jz_lo = int(math.floor((sz - rf) * nz))
+        jz_hi = int(math.floor((sz + rf) * nz))
+        if not zper:
+            jz_lo = max(jz_lo, 0)
+            jz_hi = min(jz_hi, nz - 1)
+        k = 0
+        for jzu in range(jz_lo, jz_hi + 1):
+            v0 = jzu / nz - sz
+            v1 = (jzu + 1) / nz - sz
+            vz = 0.0 if v0 <= 0.0 <= v1 else min(abs(v0), abs(v1))
+            dz = max(L * (vz - eps), 0.0)
+            if dz * dz >= R2:
+                continue
+            rho = math.sqrt(R2 - dz * dz) / L
+            t0 = tilt * v0
+            t1 = tilt * v1
+            jy_lo = int(math.floor((sy - rho - max(t0, t1) - eps) * ny))
+            jy_hi = int(math.floor((sy + rho - min(t0, t1) + eps) * ny))
+            jz = jzu
+            if jz < 0:
+                jz += nz
+            elif jz >= nz:
+                jz -= nz
+            jy = jy_lo
+            while jy < 0:
+                jy += ny
+            while jy >= ny:
+                jy -= ny
+            for jyu in range(jy_lo, jy_hi + 1):
+                row = (jz * ny + jy) * nx
+                jy += 1
+                if jy == ny:
+                    jy = 0
+                if cell_start[row + nx] <= i + 1:  # every particle of the row precedes i + 1
+                    continue
+                # the row's (y, z) distance to i, widened by the margin m: a = R^2 - d^2 + m
+                a = R2 + m2 - _row_dist2(jyu * iny - sy, (jyu + 1) * iny - sy, v0, v1, L, dl,
+                                         iqb, iqc)
+                if a <= 0.0:
+                    continue
+                wf = math.sqrt(a) / L + eps
+                jx_lo = int(math.floor((sx - wf) * nx))
+                jx_hi = int(math.floor((sx + wf) * nx))
+                # up to two index ranges, in increasing x offset: [a0, b0] then [a1, b1]
+                a1 = 0
+                b1 = -1
+                if jx_lo < 0:
+                    a0 = jx_lo + nx
+                    b0 = nx - 1
+                    b1 = jx_hi
+                elif jx_hi >= nx:
+                    a0 = jx_lo
+                    b0 = nx - 1
+                    b1 = jx_hi - nx
+                else:
+                    a0 = jx_lo
+                    b0 = jx_hi
+                for seg in range(2):
+                    if seg == 0:
+                        lo = cell_start[row + a0]
+                        hi = cell_start[row + b0 + 1]
+                    else:
+                        if b1 < a1:
+                            break
+                        lo = cell_start[row + a1]
+                        hi = cell_start[row + b1 + 1]
+                    for j in range(max(lo, i + 1), hi):
+                        dx, dy, dzz, _ = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
+                                                            zi - pos[j, 2], L, delta, mode)
+                        nl[i, min(k, cap - 1)] = j
+                        rl = ri + sk[j]
+                        k += 1 if dx * dx + dy * dy + dzz * dzz < rl * rl else 0
+        cnt[i] = k
+    return cnt.max() if N > 0 else 0
+
+
 @njit(cache=True)
 def flow_profile(pos, vel, L, gamma, mode, nb, w):
     """Streaming profile for the rebuild rule (md/core/neighbors.py): ``w[k]`` = mean of the

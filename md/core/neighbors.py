@@ -39,11 +39,17 @@ from md.core import _kernels as K
 from md.core.box import Box
 from powdershear import check_choice, check_real
 
-__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "PROFILE_BIN_WIDTH"]
+__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "STENCILS", "PROFILE_BIN_WIDTH"]
 
 #: reference flows of the rebuild rule: the affine flow gamma-dot z e_y, or the streaming
 #: profile measured at each build
 REBUILD_RULES = ("affine", "profile", "adaptive")
+#: cell searches: ``sphere`` (per-particle spherical stencil over fine cells,
+#: :func:`md.core._kernels.build_sphere`) or ``full`` (the (2 reach + 1)^3 cells around the home
+#: cell, cells as wide as the widest pair; the old build, kept as the bench's baseline)
+STENCILS = ("sphere", "full")
+#: sphere stencil: cells (r_c + skin) / SPHERE_CELLS wide along (x, y, z)
+SPHERE_CELLS = (4, 2, 2)
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
 PROFILE_BIN_WIDTH = 2.0
 #: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
@@ -68,8 +74,11 @@ class NeighborList:
     """
 
     def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0,
-                 reach: int = 1, rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH):
+                 reach: int = 1, rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH,
+                 stencil: str = "sphere", fine: tuple = SPHERE_CELLS):
         self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
+        self.stencil = check_choice("stencil", stencil, STENCILS)
+        self.fine = tuple(int(f) for f in fine)  # sphere: cells of (r_c + skin) / fine wide
         self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
         self.uref = np.zeros(N)
         self.sk = np.full(N, 0.5 * float(skin))  # per-particle half skins
@@ -104,6 +113,26 @@ class NeighborList:
                 return nc, m
         return None
 
+    def _sphere_grid(self, box: Box, skmax: float):
+        """Cells of the spherical stencil ((r_c + skin) / fine wide, perpendicular), or None if
+        a search range of the widest particle, R = r_c + 2 skmax, could wrap onto itself (at
+        most n_k cells along a periodic direction k: :func:`md.core._kernels.build_sphere`)."""
+        L = box.L
+        tilt = box.offset / L if box.boundary == "lees-edwards" else 0.0
+        wy = L / math.sqrt(1.0 + tilt * tilt)
+        base = self.cutoff + self.skin
+        nc = np.array([int(L * f // base) for f in (self.fine[0],)]
+                      + [int(wy * self.fine[1] // base), int(L * self.fine[2] // base)], np.int64)
+        if nc.min() < 1:
+            return None
+        rf = (self.cutoff + 2.0 * skmax) / L + 2.0 * K._STENCIL_EPS
+        need = [(2 * rf) * nc[0] + 2, (2 * rf + abs(tilt) / nc[2]) * nc[1] + 2,
+                (2 * rf) * nc[2] + 2]
+        periodic = [True, True, box.boundary != "walls"]
+        if any(p and w > n for w, n, p in zip(need, nc, periodic, strict=True)):
+            return None
+        return nc
+
     def build(self, pos: np.ndarray, box: Box) -> np.ndarray | None:
         """Build the list for ``pos``, which is sorted by cell in place: pairs within
         cutoff + sk_i + sk_j (the half skins of :meth:`set_reference`, skin / 2 each by
@@ -114,9 +143,10 @@ class NeighborList:
             self.sk = np.full(len(pos), 0.5 * self.skin)
         sk = self.sk
         self.radius = self.cutoff + 2.0 * float(sk.max())
-        st = self._stencil(box)
         rc = self.cutoff
         perm = None
+        sph = self._sphere_grid(box, float(sk.max())) if self.stencil == "sphere" else None
+        st = self._stencil(box) if sph is None else (sph, 0)
         if st is None:
             self.method = "all-pairs"
             self.ncells = (1, 1, 1)
@@ -131,8 +161,14 @@ class NeighborList:
             sk = self.sk = np.ascontiguousarray(sk[perm])
             if len(self.uref) == len(pos):
                 self.uref = np.ascontiguousarray(self.uref[perm])
-            build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rc, sk,
-                                          self.nl, self.cnt)
+            if sph is not None:
+                self.method = "sphere"
+                skmax = float(sk.max())
+                build = lambda: K.build_sphere(pos, box.L, box.offset, box.mode, nc, start, rc, sk,
+                                               skmax, self.nl, self.cnt)
+            else:
+                build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rc,
+                                              sk, self.nl, self.cnt)
         longest = build()
         if longest > self.capacity:
             self.capacity = int(longest * 1.25) + 8

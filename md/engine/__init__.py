@@ -109,6 +109,8 @@ class Simulation:
         self.last_checkpoint: str | None = None
         self.steps_run = 0
         self.always_rebuild = False  # rebuild the list every step (tests)
+        # the list's cell search (md.core.neighbors.STENCILS; the lists hold the same pairs)
+        self.stencil = "sphere"
         if scene.boundary == "walls":
             self.boundary = "walls"
         elif scene.shear_rate == 0.0:
@@ -236,7 +238,7 @@ class Simulation:
             self.use_dashpot = self.dashpot
             self.g = self.gamma
         self.nlist = NeighborList(self.N, self.rc, sc.skin, density=max(sc.density, 0.9),
-                                  rule=sc.rebuild_rule)
+                                  rule=sc.rebuild_rule, stencil=self.stencil)
         self._rebuild(self.time)
 
     def _rebuild(self, t):

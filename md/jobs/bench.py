@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from md.core.neighbors import REBUILD_RULES
+from md.core.neighbors import REBUILD_RULES, STENCILS
 from md.engine import Simulation
 from md.scene import MDScene
 from powdershear import ParameterError, atomic_write_json, check_choice
@@ -70,11 +70,15 @@ def plate_gas_state(scene: MDScene, seed: int, equilibration_time: float, time_u
 
 
 def time_ours(start: Simulation, steps: int, skin: float | None = None,
-              rule: str | None = None) -> dict:
-    """Run ``steps`` sheared steps from a copy of ``start`` (optionally with another skin or
-    rebuild rule; the state is unchanged, only the list is built anew)."""
+              rule: str | None = None, stencil: str | None = None) -> dict:
+    """Run ``steps`` sheared steps from a copy of ``start`` (optionally with another skin,
+    rebuild rule or cell search ``stencil``; the state is unchanged, only the list is built
+    anew)."""
     sim = copy.deepcopy(start)
     changes = {}
+    if stencil is not None and stencil != sim.stencil:
+        sim.stencil = check_choice("stencil", stencil, STENCILS)
+        sim._configure("shear")
     if skin is not None and skin != sim.scene.skin:
         changes["skin"] = float(skin)
     if rule is not None and rule != sim.scene.rebuild_rule:
@@ -83,13 +87,26 @@ def time_ours(start: Simulation, steps: int, skin: float | None = None,
         sim.scene = dataclasses.replace(sim.scene, **changes)
         sim._configure("shear")  # a new list of radius r_c + skin; the state is unchanged
     sim.rebuilds = 0
+    builds = [0, 0.0]  # list builds timed inside the run: count, seconds
+    build = sim.nlist.build
+
+    def timed_build(*a, **k):
+        t = time.perf_counter()
+        try:
+            return build(*a, **k)
+        finally:
+            builds[0] += 1
+            builds[1] += time.perf_counter() - t
+
+    sim.nlist.build = timed_build
     t0 = time.perf_counter()
     c0 = time.process_time()
     sim.run(steps)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     return {"code": "ours", "rule": sim.scene.rebuild_rule, "skin": sim.scene.skin, "N": sim.N,
-            "steps": steps, "seconds": wall, "cpu_seconds": cpu,
+            "stencil": sim.stencil, "steps": steps, "seconds": wall, "cpu_seconds": cpu,
+            "build_seconds": builds[1], "seconds_per_build": builds[1] / max(builds[0], 1),
             "atom_steps_per_s": sim.N * steps / wall,
             "neighbor_builds": sim.rebuilds, "steps_per_build": steps / max(sim.rebuilds, 1),
             "builds_per_step": sim.rebuilds / steps, "pairs": sim.nlist.pairs,
