@@ -63,8 +63,8 @@ def ref_pairs(pos, vel, L, delta, gamma, boundary, rc, zeta, eshift=0.0):
     return F, U, vir(fc), vir(fd), diss, power
 
 
-def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True):
-    nl = NeighborList(len(pos), rc, skin, density=1.0)
+def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True, stencil="sphere"):
+    nl = NeighborList(len(pos), rc, skin, density=1.0, stencil=stencil)
     pos = pos.copy()
     perm = nl.build(pos, box)
     if perm is not None:
@@ -95,8 +95,9 @@ CASES = [
 ]
 
 
+@pytest.mark.parametrize("stencil", ["sphere", "full"])
 @pytest.mark.parametrize("boundary,L,N,rc,skin", CASES)
-def test_forces_match_brute_force(boundary, L, N, rc, skin):
+def test_forces_match_brute_force(boundary, L, N, rc, skin, stencil):
     rng = np.random.default_rng(hash((boundary, N)) % 2**32)
     gamma, zeta = 0.63, 1.58
     pos0 = random_config(N, L, rng)
@@ -105,10 +106,11 @@ def test_forces_match_brute_force(boundary, L, N, rc, skin):
         box = Box(L, gamma, delta, boundary, rc + skin)
         vel0 = rng.normal(size=(N, 3))
         vel0[:, 1] += gamma * pos0[:, 2]
-        perm, pos, vel, F, a, nl = run_kernels(pos0, vel0, box, rc, skin, zeta)
+        perm, pos, vel, F, a, nl = run_kernels(pos0, vel0, box, rc, skin, zeta, stencil=stencil)
         nc = nl.cells_for(box)
         small = min(nc[:2]) < 3 or (boundary != "walls" and nc[2] < 3)
-        assert nl.method == ("all-pairs" if small else "cells")
+        sphere = stencil == "sphere" and nl._sphere_grid(box, 0.5 * skin) is not None
+        assert nl.method == ("sphere" if sphere else "all-pairs" if small else "cells")
         methods.add(nl.method)
         Fr, U, vir, dvir, diss, power = ref_pairs(pos0, vel0, L, box.offset, gamma, boundary, rc,
                                                   zeta)
@@ -122,7 +124,11 @@ def test_forces_match_brute_force(boundary, L, N, rc, skin):
         assert np.abs(F.sum(axis=0)).max() < 1e-9 * scale  # Newton's third law
         if boundary == "lees-edwards" and delta != 0.0:
             assert diss > 0 and power != 0.0
-    assert methods == ({"all-pairs"} if L < 7 else {"cells"} if L == 8.0 else {"cells", "all-pairs"})
+    if stencil == "full":
+        assert methods == ({"all-pairs"} if L < 7 else {"cells"} if L == 8.0
+                           else {"cells", "all-pairs"})
+    else:  # the spherical stencil fits every box but the smallest (then the O(N^2) loop)
+        assert methods == ({"all-pairs"} if L < 7 else {"sphere"})
 
 
 def test_conservative_kernel_and_wca_shift():
@@ -141,18 +147,21 @@ def test_conservative_kernel_and_wca_shift():
     np.testing.assert_array_equal(a[K.A_DVIR:K.A_DVIR + 7], 0.0)
 
 
-@pytest.mark.parametrize("reach", [1, 2, 3])
+@pytest.mark.parametrize("reach,stencil", [(1, "full"), (2, "full"), (3, "full"), (1, "sphere")])
 @pytest.mark.parametrize("boundary", ["lees-edwards", "walls", "periodic"])
-def test_neighbor_list_has_every_pair(boundary, reach):
+def test_neighbor_list_has_every_pair(boundary, reach, stencil):
     rng = np.random.default_rng(7)
     L, N, rc, skin = 9.0, 400, 1.6, 0.4
     pos0 = random_config(N, L, rng, dmin=0.7)
     box = Box(L, 0.5, 2.9, boundary, rc + skin)
     # too small a capacity on purpose: it regrows
-    nl = NeighborList(N, rc, skin, density=0.05, reach=reach)
+    nl = NeighborList(N, rc, skin, density=0.05, reach=reach, stencil=stencil)
     pos = pos0.copy()
     perm = nl.build(pos, box)
-    assert nl.method == "cells" and nl._stencil(box)[1] == reach
+    if stencil == "full":
+        assert nl.method == "cells" and nl._stencil(box)[1] == reach
+    else:
+        assert nl.method == "sphere"
     np.testing.assert_array_equal(pos, pos0[perm])
     got = {tuple(sorted(p)) for p in nl.pair_array()}
     d, _ = box.minimum_image(pos[:, None, :] - pos[None, :, :])
@@ -163,20 +172,24 @@ def test_neighbor_list_has_every_pair(boundary, reach):
     assert len(nl.pair_array()) == len(got)  # each pair once
 
 
+@pytest.mark.parametrize("stencil", ["sphere", "full"])
 @pytest.mark.parametrize("boundary", ["lees-edwards", "walls"])
 @pytest.mark.parametrize("L", [9.0, 4.5])  # cells and the O(N^2) loop
-def test_neighbor_list_per_particle_skins(boundary, L):
+def test_neighbor_list_per_particle_skins(boundary, L, stencil):
     """Pairs within rc + sk_i + sk_j, sk the per-particle half skins (carried through the sort)."""
     rng = np.random.default_rng(8)
     N, rc, skin = (400, 1.6, 0.4) if L > 6 else (50, 1.2, 0.3)
     pos = random_config(N, L, rng, dmin=0.7)
     box = Box(L, 0.5, 1.7, boundary, rc + 1.5 * skin)
-    nl = NeighborList(N, rc, skin, density=0.05)
+    nl = NeighborList(N, rc, skin, density=0.05, stencil=stencil)
     nl.sk = rng.uniform(0.5, 1.5, N) * 0.5 * skin
     sk0 = nl.sk.copy()
     p = pos.copy()
     perm = nl.build(p, box)
-    assert nl.method == ("cells" if L > 6 else "all-pairs")
+    if stencil == "full":
+        assert nl.method == ("cells" if L > 6 else "all-pairs")
+    else:  # the sphere fits this small box too (a grid refined along z)
+        assert nl.method == "sphere"
     if perm is not None:
         np.testing.assert_array_equal(nl.sk, sk0[perm])
     got = {tuple(sorted(q)) for q in nl.pair_array()}
@@ -316,3 +329,61 @@ def test_pair_helpers_compiled_equal_numpy_and_the_textbook_forms():
     rh = d / np.linalg.norm(d)
     np.testing.assert_allclose(g * d, -2.0 * (v @ rh) * rh, rtol=1e-13)
     assert q == pytest.approx(2.0 * (v @ rh) ** 2, rel=1e-13)
+
+
+def test_row_distance_is_the_parallelogram_distance():
+    """K._row_dist2 (the spherical stencil's (y, z) distance from a particle to a row of sheared
+    cells) against the minimum over a dense sampling of the parallelogram
+    {(L u + delta v, L v)}: never above it (the pruning must be conservative) and equal to it
+    within the sampling's resolution."""
+    rng = np.random.default_rng(21)
+    L = 10.0
+    for _ in range(300):
+        delta = rng.uniform(-L / 2, L / 2)
+        u0, v0 = rng.uniform(-0.6, 0.5, 2)
+        u1, v1 = u0 + rng.uniform(0.01, 0.3), v0 + rng.uniform(0.01, 0.3)
+        d2 = K._row_dist2(u0, u1, v0, v1, L, delta, 1 / L**2, 1 / (L**2 + delta**2))
+        u, v = np.meshgrid(np.linspace(u0, u1, 301), np.linspace(v0, v1, 301))
+        s2 = ((L * u + delta * v) ** 2 + (L * v) ** 2).min()
+        h = L * max(u1 - u0, v1 - v0) / 300 * 1.5  # the sampling's resolution (sheared grid)
+        assert d2 <= s2 * (1 + 1e-12) + 1e-12
+        assert np.sqrt(s2) - np.sqrt(d2) <= h
+
+
+@pytest.mark.parametrize("boundary", ["lees-edwards", "walls", "periodic"])
+def test_sphere_stencil_has_every_pair_whatever_the_shift(boundary):
+    """The spherical stencil's list equals the brute-force set of pairs within rc + sk_i + sk_j
+    for Lees-Edwards offsets across [-L/2, L/2] (both ends included), per-particle skins up to
+    three times the base, particles on cell faces and on the box faces, a dense slab (the
+    plate) in a dilute gas, and box sizes where the grid must be refined to fit the stencil."""
+    rng = np.random.default_rng({"lees-edwards": 1, "walls": 2, "periodic": 3}[boundary])
+    for trial in range(6):
+        L = rng.uniform(10.0, 13.0)
+        rc, skin = rng.uniform(1.2, 2.5), rng.uniform(0.1, 0.5)
+        N = int(0.3 * L**3)
+        pos = rng.uniform(-L / 2, L / 2, (N, 3))
+        pos[: N // 2, 2] = rng.uniform(-1.5, 1.5, N // 2)  # a dense slab
+        q = pos[N // 2: N // 2 + N // 6]
+        q[:] = np.round(q / (L / 12)) * (L / 12)  # on cell faces (any grid of L/12-multiples)
+        q[: 5] = -L / 2  # on the box faces
+        pos[pos >= L / 2] -= L
+        delta = 0.0
+        if boundary == "lees-edwards":
+            delta = [L / 2, -L / 2, 0.0][trial] if trial < 3 else rng.uniform(-L / 2, L / 2)
+        box = Box(L, 0.4 if boundary != "periodic" else 0.0, delta, boundary, rc + skin)
+        sk = np.full(N, 0.5 * skin)
+        if trial % 2:
+            sk = np.clip(0.5 * skin * rng.exponential(1.0, N), 0.5 * skin, 1.5 * skin)
+        nl = NeighborList(N, rc, skin, density=0.05, stencil="sphere")
+        nl.sk = sk.copy()
+        p = pos.copy()
+        perm = nl.build(p, box)
+        assert nl.method == "sphere"
+        ids = np.arange(N) if perm is None else perm
+        P = ids[nl.pair_array()]
+        got = set(zip(P.min(axis=1).tolist(), P.max(axis=1).tolist(), strict=True))
+        assert len(got) == len(P)  # each pair once
+        iu = np.triu_indices(N, 1)
+        d, _ = box.minimum_image(pos[iu[0]] - pos[iu[1]])
+        m = np.einsum("ij,ij->i", d, d) < (rc + sk[iu[0]] + sk[iu[1]]) ** 2
+        assert got == set(zip(iu[0][m].tolist(), iu[1][m].tolist(), strict=True))

@@ -303,6 +303,23 @@ def _row_dist2(u0, u1, v0, v1, L, delta, iqb, iqc):
     return 0.0 if inside else d
 
 
+@njit(cache=True, inline="always")
+def _scan(pos, yc, sk, nl, i, lo, hi, k, xs, ys, zs, ri, cap):
+    """Append to row i of ``nl`` (from position k) the j in [max(lo, i + 1), hi) within
+    ri + sk[j] of (xs, ys, zs), i's position shifted by the image of the cells scanned (so
+    that r = (xs, ys, zs) - (x_j, yc_j, z_j) is the separation from that image of j; ``yc``
+    the y of each particle in its fractional cell); returns the new k (rows longer than cap
+    are counted, not written)."""
+    for j in range(max(lo, i + 1), hi):
+        dx = xs - pos[j, 0]
+        dy = ys - yc[j]
+        dz = zs - pos[j, 2]
+        nl[i, min(k, cap - 1)] = j  # branch-free append: store always, advance when inside
+        rl = ri + sk[j]
+        k += 1 if dx * dx + dy * dy + dz * dz < rl * rl else 0
+    return k
+
+
 #: relative margin of the spherical stencil's ranges (fractional units): rounding of the
 #: fractional coordinates (~1e-16) can never move a particle out of the cells searched
 _STENCIL_EPS = 1e-9
@@ -342,6 +359,9 @@ def build_sphere(pos, L, delta, mode, nc, cell_start, rc, sk, skmax, nl, cnt):
     iqb = 1.0 / (L * L)
     iqc = 1.0 / (L * L + dl * dl)
     iny = 1.0 / ny
+    yc = np.empty(N)  # y of each particle in its fractional cell: s_y in [0, 1)
+    for i in prange(N):
+        yc[i] = pos[i, 1] - L * math.floor(pos[i, 1] / L - tilt * pos[i, 2] / L + 0.5)
     for i in prange(N):
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         ri = rc + sk[i]
@@ -352,6 +372,7 @@ def build_sphere(pos, L, delta, mode, nc, cell_start, rc, sk, skmax, nl, cnt):
         sz = zi / L + 0.5
         sy = yi / L - tilt * zi / L + 0.5
         sy -= math.floor(sy)
+        yci = yc[i]
         rf = R / L + eps
         jz_lo = int(math.floor((sz - rf) * nz))
         jz_hi = int(math.floor((sz + rf) * nz))
@@ -372,20 +393,29 @@ def build_sphere(pos, L, delta, mode, nc, cell_start, rc, sk, skmax, nl, cnt):
             jy_lo = int(math.floor((sy - rho - max(t0, t1) - eps) * ny))
             jy_hi = int(math.floor((sy + rho - min(t0, t1) + eps) * ny))
             jz = jzu
+            zs = zi  # i shifted by minus the image of the slab: n_z c, c = (0, delta, L)
+            ys0 = yci
             if jz < 0:
                 jz += nz
+                zs += L
+                ys0 += dl
             elif jz >= nz:
                 jz -= nz
+                zs -= L
+                ys0 -= dl
             jy = jy_lo
+            ys0 -= L * math.floor(jy_lo / ny)  # and minus the y image n_y b of the first row
             while jy < 0:
                 jy += ny
             while jy >= ny:
                 jy -= ny
             for jyu in range(jy_lo, jy_hi + 1):
                 row = (jz * ny + jy) * nx
+                ys = ys0
                 jy += 1
                 if jy == ny:
                     jy = 0
+                    ys0 -= L
                 if cell_start[row + nx] <= i + 1:  # every particle of the row precedes i + 1
                     continue
                 # the row's (y, z) distance to i, widened by the margin m: a = R^2 - d^2 + m
@@ -396,35 +426,21 @@ def build_sphere(pos, L, delta, mode, nc, cell_start, rc, sk, skmax, nl, cnt):
                 wf = math.sqrt(a) / L + eps
                 jx_lo = int(math.floor((sx - wf) * nx))
                 jx_hi = int(math.floor((sx + wf) * nx))
-                # up to two index ranges, in increasing x offset: [a0, b0] then [a1, b1]
-                a1 = 0
-                b1 = -1
+                # one or two (x-periodic) index ranges, in increasing x offset, each with
+                # its x image
                 if jx_lo < 0:
-                    a0 = jx_lo + nx
-                    b0 = nx - 1
-                    b1 = jx_hi
+                    k = _scan(pos, yc, sk, nl, i, cell_start[row + jx_lo + nx],
+                              cell_start[row + nx], k, xi + L, ys, zs, ri, cap)
+                    k = _scan(pos, yc, sk, nl, i, cell_start[row], cell_start[row + jx_hi + 1],
+                              k, xi, ys, zs, ri, cap)
                 elif jx_hi >= nx:
-                    a0 = jx_lo
-                    b0 = nx - 1
-                    b1 = jx_hi - nx
+                    k = _scan(pos, yc, sk, nl, i, cell_start[row + jx_lo], cell_start[row + nx],
+                              k, xi, ys, zs, ri, cap)
+                    k = _scan(pos, yc, sk, nl, i, cell_start[row],
+                              cell_start[row + jx_hi - nx + 1], k, xi - L, ys, zs, ri, cap)
                 else:
-                    a0 = jx_lo
-                    b0 = jx_hi
-                for seg in range(2):
-                    if seg == 0:
-                        lo = cell_start[row + a0]
-                        hi = cell_start[row + b0 + 1]
-                    else:
-                        if b1 < a1:
-                            break
-                        lo = cell_start[row + a1]
-                        hi = cell_start[row + b1 + 1]
-                    for j in range(max(lo, i + 1), hi):
-                        dx, dy, dzz, _ = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
-                                                            zi - pos[j, 2], L, delta, mode)
-                        nl[i, min(k, cap - 1)] = j
-                        rl = ri + sk[j]
-                        k += 1 if dx * dx + dy * dy + dzz * dzz < rl * rl else 0
+                    k = _scan(pos, yc, sk, nl, i, cell_start[row + jx_lo],
+                              cell_start[row + jx_hi + 1], k, xi, ys, zs, ri, cap)
         cnt[i] = k
     return cnt.max() if N > 0 else 0
 

@@ -49,7 +49,7 @@ REBUILD_RULES = ("affine", "profile", "adaptive")
 #: cell, cells as wide as the widest pair; the old build, kept as the bench's baseline)
 STENCILS = ("sphere", "full")
 #: sphere stencil: cells (r_c + skin) / SPHERE_CELLS wide along (x, y, z)
-SPHERE_CELLS = (4, 2, 2)
+SPHERE_CELLS = (6, 2, 1)
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
 PROFILE_BIN_WIDTH = 2.0
 #: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
@@ -78,7 +78,7 @@ class NeighborList:
                  stencil: str = "sphere", fine: tuple = SPHERE_CELLS):
         self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
         self.stencil = check_choice("stencil", stencil, STENCILS)
-        self.fine = tuple(int(f) for f in fine)  # sphere: cells of (r_c + skin) / fine wide
+        self.fine = tuple(float(f) for f in fine)  # sphere: cells of (r_c + skin) / fine wide
         self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
         self.uref = np.zeros(N)
         self.sk = np.full(N, 0.5 * float(skin))  # per-particle half skins
@@ -114,24 +114,30 @@ class NeighborList:
         return None
 
     def _sphere_grid(self, box: Box, skmax: float):
-        """Cells of the spherical stencil ((r_c + skin) / fine wide, perpendicular), or None if
-        a search range of the widest particle, R = r_c + 2 skmax, could wrap onto itself (at
-        most n_k cells along a periodic direction k: :func:`md.core._kernels.build_sphere`)."""
+        """Cells of the spherical stencil, about (r_c + skin) / fine wide, or None (then the
+        full stencil's grid or the O(N^2) loop) if the box is too small for it. The kernel
+        (:func:`md.core._kernels.build_sphere`) scans, along each periodic direction k, an
+        index range of at most (2 R / L + w_k) n_k + 2 cells (R = r_c + 2 skmax the widest
+        pair, w_y = |delta| / (L n_z) the tilt of a z slab, w_x = w_z = 0, plus the rounding
+        margins): the range must not hold a cell twice, so n_k is raised to the smallest count
+        for which it fits, if that is at most max(4 times the count asked for, 16)."""
         L = box.L
         tilt = box.offset / L if box.boundary == "lees-edwards" else 0.0
         wy = L / math.sqrt(1.0 + tilt * tilt)
         base = self.cutoff + self.skin
-        nc = np.array([int(L * f // base) for f in (self.fine[0],)]
-                      + [int(wy * self.fine[1] // base), int(L * self.fine[2] // base)], np.int64)
-        if nc.min() < 1:
-            return None
+        want = [max(1, int(w * f // base)) for w, f in zip((L, wy, L), self.fine, strict=True)]
         rf = (self.cutoff + 2.0 * skmax) / L + 2.0 * K._STENCIL_EPS
-        need = [(2 * rf) * nc[0] + 2, (2 * rf + abs(tilt) / nc[2]) * nc[1] + 2,
-                (2 * rf) * nc[2] + 2]
         periodic = [True, True, box.boundary != "walls"]
-        if any(p and w > n for w, n, p in zip(need, nc, periodic, strict=True)):
+
+        def least(extra):  # the smallest n with (2 rf + extra) n + 2 <= n
+            room = 1.0 - 2.0 * rf - extra
+            return math.inf if room <= 0.0 else math.ceil(2.0 / room)
+
+        nz = max(want[2], least(0.0)) if periodic[2] else want[2]
+        nc = [max(want[0], least(0.0)), max(want[1], least(abs(tilt) / nz)), nz]
+        if any(n > max(4 * w, 16) for n, w in zip(nc, want, strict=True)):
             return None
-        return nc
+        return np.array(nc, np.int64)
 
     def build(self, pos: np.ndarray, box: Box) -> np.ndarray | None:
         """Build the list for ``pos``, which is sorted by cell in place: pairs within
