@@ -141,9 +141,12 @@ def _best(rows: list[dict]) -> dict:
     return dict(rs[0], atom_steps_per_s=med[best], repeats=len(rs),
                 builds_per_step=float(np.median([r["builds_per_step"] for r in rs])),
                 steps_per_build=float(np.median([r["steps_per_build"] for r in rs])),
+                seconds_per_build=float(np.median([r["seconds_per_build"] for r in rs])),
                 by_skin=[dict(skin=s, atom_steps_per_s=v,
                               builds_per_step=float(np.median([r["builds_per_step"]
-                                                               for r in by_skin[s]])))
+                                                               for r in by_skin[s]])),
+                              seconds_per_build=float(np.median([r["seconds_per_build"]
+                                                                 for r in by_skin[s]])))
                          for s, v in med.items()])
 
 
@@ -152,11 +155,21 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
               lammps: bool = True, seed: int = 0, out=None, repeats: int = 1,
               rules=("affine", "profile", "adaptive"), states=STATES, plate_time: float = 150.0,
               lammps_skins=(0.5, 0.8, 1.0, 1.3), classifier_sizes=(10_000, 100_000),
-              progress=False) -> dict:
+              stencils=STENCILS, progress=False) -> dict:
     """The benchmark; returns the result dict (with a text ``table``) and writes bench.png and
-    bench.json (and the cached plate+gas checkpoint) into ``out``."""
+    bench.json (and the cached plate+gas checkpoint) into ``out``. ``stencils``: the list
+    builds timed, the first being the engine's (its rows are named by the rule alone), the
+    others baselines (rows ``rule/stencil``), each rule at each skin."""
     t_all = time.perf_counter()
     rules = [check_choice("rule", r, REBUILD_RULES) for r in rules]
+    stencils = [check_choice("stencil", x, STENCILS) for x in stencils]
+    if not stencils:
+        raise ParameterError("stencils", stencils, "at least one of " + ", ".join(STENCILS))
+    codes = [(r, x) for x in stencils for r in rules]
+
+    def key(rule, stencil):
+        return rule if stencil == stencils[0] else f"{rule}/{stencil}"
+
     states = [check_choice("state", s, STATES) for s in states]
     if not rules or not states:
         raise ParameterError("rules", rules, "at least one rule and one state")
@@ -171,7 +184,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
             lammps_error = str(e)
     res = {"scene": scene, "seed": seed, "N": scene.N, "steps": steps,
            "equilibration_time": equilibration_time, "plate_time": plate_time,
-           "rules": rules, "states": {}}
+           "rules": rules, "stencils": stencils, "states": {}}
     timings = {}
     for state in states:
         t_state = time.perf_counter()
@@ -182,13 +195,13 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
                                     progress=progress)
         timings[f"{state}_start_seconds"] = time.perf_counter() - t_state
         frame = start.frame()
-        ours = {r: [] for r in rules}
+        ours = {key(r, x): [] for r, x in codes}
         lrows = []
-        for rule in rules:  # compile (or load) every kernel the timed runs use, untimed
-            time_ours(start, 2, skins[0], rule)
+        for rule, x in codes:  # compile (or load) every kernel the timed runs use, untimed
+            time_ours(start, 2, skins[0], rule, x)
         for _ in range(max(1, repeats)):
-            for rule in rules:  # our rules and skins, then LAMMPS, alternating per repeat
-                ours[rule] += [time_ours(start, steps, s, rule) for s in skins]
+            for rule, x in codes:  # our codes and skins, then LAMMPS, alternating per repeat
+                ours[key(rule, x)] += [time_ours(start, steps, s, rule, x) for s in skins]
             if have_lammps:
                 try:
                     lrows.append(_lammps_row(scene, frame, steps, seed, lammps_skins))
@@ -227,7 +240,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
         sc = dataclasses.replace(scene, N=int(n), skin=best_skin, rebuild_rule=main_rule,
                                  impose_profile=True)
         stn = _start(sc, seed, min(equilibration_time, 1.0))
-        r = time_ours(stn, size_steps)
+        r = time_ours(stn, size_steps, stencil=stencils[0])
         curve.append({"N": int(n), "seconds_per_step": r["seconds"] / size_steps,
                       "atom_steps_per_s": r["atom_steps_per_s"], "threads": r["threads"],
                       "steps_per_build": r["steps_per_build"],
@@ -267,23 +280,41 @@ def _table(res: dict) -> str:
     sc = res["scene"]
     lines = [f"interface scene, N = {res['N']}, {res['steps']} timed steps, dt = {sc.dt:g}; "
              "each engine at its fastest skin"]
-    head = (f"{'state':<10} {'code':<15} {'skin':>5} {'atom-steps/s':>13} {'builds/step':>12} "
-            f"{'ratio':>6}")
+    stencils = res.get("stencils", ["sphere"])
+    if len(stencils) > 1:
+        lines.append(f"list build: ours/RULE = the engine's ({stencils[0]} stencil), ours/RULE/"
+                     + "|".join(stencils[1:]) + " = the old build(s), in the same run")
+    head = (f"{'state':<10} {'code':<20} {'skin':>5} {'atom-steps/s':>13} {'builds/step':>12} "
+            f"{'ms/build':>9} {'ratio':>6}")
     lines.append(head)
     for name, st in res["states"].items():
         lm = st["lammps"]
         for rule, o in st["ours"].items():
             ratio = f"{st['ratio'][rule]:>6.3g}" if st["ratio"] else f"{'-':>6}"
-            lines.append(f"{name:<10} {'ours/' + rule:<15} {o['skin']:>5.2f} "
-                         f"{o['atom_steps_per_s']:>13.4g} {o['builds_per_step']:>12.3g} {ratio}")
+            lines.append(f"{name:<10} {'ours/' + rule:<20} {o['skin']:>5.2f} "
+                         f"{o['atom_steps_per_s']:>13.4g} {o['builds_per_step']:>12.3g} "
+                         f"{1e3 * o['seconds_per_build']:>9.3g} {ratio}")
         if lm:
-            lines.append(f"{name:<10} {'lammps':<15} {lm['skin']:>5.2f} "
+            lines.append(f"{name:<10} {'lammps':<20} {lm['skin']:>5.2f} "
                          f"{lm['atom_steps_per_s']:>13.4g} {lm['builds_per_step']:>12.3g} "
-                         f"{'1':>6}   (2 OpenMP threads, from {lm.get('start', '?').split(' (')[0]})")
+                         f"{'-':>9} {'1':>6}   (2 OpenMP threads, from "
+                         f"{lm.get('start', '?').split(' (')[0]})")
         for rule, o in st["ours"].items():
             lines.append(f"{'':<10} ours/{rule} by skin: " + ", ".join(
-                f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['builds_per_step']:.2g}/step)"
-                for r in o["by_skin"]))
+                f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['builds_per_step']:.2g}/step, "
+                f"{1e3 * r['seconds_per_build']:.3g} ms/build)" for r in o["by_skin"]))
+        for rule, o in st["ours"].items():  # the new build against each baseline, same skin
+            for x in stencils[1:]:
+                b = st["ours"].get(f"{rule}/{x}")
+                if b is None or "/" in rule:
+                    continue
+                old = {r["skin"]: r for r in b["by_skin"]}
+                pairs = [(r, old[r["skin"]]) for r in o["by_skin"] if r["skin"] in old]
+                lines.append(f"{'':<10} {rule}: {stencils[0]} against {x} stencil by skin, speed "
+                             "ratio (build cost ratio): " + ", ".join(
+                                 f"{r['skin']:g}: {r['atom_steps_per_s'] / q['atom_steps_per_s']:.3g}"
+                                 f" ({q['seconds_per_build'] / r['seconds_per_build']:.3g}x cheaper)"
+                                 for r, q in pairs))
         if lm and lm.get("rows"):
             lines.append(f"{'':<10} lammps by skin: " + ", ".join(
                 f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['steps_per_build']:.2g} steps/build"
