@@ -1,11 +1,16 @@
 """Cell and half Verlet lists that know the Lees-Edwards shift (paper Sec. II; docs/md.md).
 
 Cells are built in the fractional coordinates of the sheared cell (a = (L,0,0), b = (0,L,0),
-c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and the 27-cell stencil needs
-no special case. The number of cells along y accounts for the tilt: the distance between the
-planes of constant s_y is L^2 / (n_y sqrt(L^2 + delta^2)). With fewer than 3 cells along a
-periodic direction the list is built by the O(N^2) loop instead. A build sorts the particles by
-cell (locality); the caller applies the permutation to its arrays.
+c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and a stencil of cells needs
+no special case. Two cell searches, listing the same pairs: ``stencil="sphere"`` (the default)
+scans, for each particle, only the cells of its own search sphere of radius
+r_c + sk_i + max sk_j, among fine cells (:func:`md.core._kernels.build_sphere`, whose docstring
+and docs/md.md prove that no pair is missed); ``stencil="full"`` (the old build, the bench's
+baseline) scans the 27 cells around the home cell, cells as wide as the widest pair (the
+number of cells along y accounts for the tilt: the distance between the planes of constant s_y
+is L^2 / (n_y sqrt(L^2 + delta^2))). When neither fits the box (fewer than 3 cells along a
+periodic direction) the list is built by the O(N^2) loop instead. A build sorts the particles
+by cell (locality); the caller applies the permutation to its arrays.
 
 Rebuild rule. At each build a reference flow u(z) e_y is fixed and every particle gets the
 reference velocity u_i = u(z_i(t_b)); d_i = r_i(t) - r_i(t_b) - u_i (t - t_b) e_y (minimum
