@@ -61,7 +61,7 @@ class MDScene(Scene):
     steps: int = param(20000, lo=0, hi=10**9, doc="sheared steps after equilibration")
     rebuild_rule: str = param("affine", choices=("affine", "profile", "adaptive"),
                               doc="Verlet-list rebuild test: displacements against the affine flow "
-                              "gamma-dot z (fastest measured), or against the streaming profile "
+                              "gamma-dot z (fastest measured at onset), or against the streaming profile "
                               "measured at each build with one skin (profile) or skins by speed "
                               "(adaptive); all exact")
     impose_profile: bool = param(False, doc="add the linear profile gamma-dot z e_y at the switch "

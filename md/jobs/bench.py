@@ -361,7 +361,7 @@ def _plot(res: dict, path: Path) -> Path:
                       alpha=0.8, label=f"{name}: ours/{rule}"
                       + (f" (ratio {st['ratio'][rule]:.2g})" if st["ratio"] else ""))
         if st["lammps"]:
-            ax.loglog([res["N"]], [res["N"] / st["lammps"]["atom_steps_per_s"]], ml, color="C3",
+            ax.loglog([res["N"]], [res["N"] / st["lammps"]["atom_steps_per_s"]], ml, color="k",
                       label=f"{name}: LAMMPS, 2 OpenMP threads")
     ax.set_xlabel("N")
     ax.set_ylabel("wall seconds per step")
