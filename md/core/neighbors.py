@@ -1,11 +1,16 @@
 """Cell and half Verlet lists that know the Lees-Edwards shift (paper Sec. II; docs/md.md).
 
 Cells are built in the fractional coordinates of the sheared cell (a = (L,0,0), b = (0,L,0),
-c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and the 27-cell stencil needs
-no special case. The number of cells along y accounts for the tilt: the distance between the
-planes of constant s_y is L^2 / (n_y sqrt(L^2 + delta^2)). With fewer than 3 cells along a
-periodic direction the list is built by the O(N^2) loop instead. A build sorts the particles by
-cell (locality); the caller applies the permutation to its arrays.
+c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and a stencil of cells needs
+no special case. Two cell searches, listing the same pairs: ``stencil="sphere"`` (the default)
+scans, for each particle, only the cells of its own search sphere of radius
+r_c + sk_i + max sk_j, among fine cells (:func:`md.core._kernels.build_sphere`, whose docstring
+and docs/md.md prove that no pair is missed); ``stencil="full"`` (the old build, the bench's
+baseline) scans the 27 cells around the home cell, cells as wide as the widest pair (the
+number of cells along y accounts for the tilt: the distance between the planes of constant s_y
+is L^2 / (n_y sqrt(L^2 + delta^2))). When neither fits the box (fewer than 3 cells along a
+periodic direction) the list is built by the O(N^2) loop instead. A build sorts the particles
+by cell (locality); the caller applies the permutation to its arrays.
 
 Rebuild rule. At each build a reference flow u(z) e_y is fixed and every particle gets the
 reference velocity u_i = u(z_i(t_b)); d_i = r_i(t) - r_i(t_b) - u_i (t - t_b) e_y (minimum
@@ -39,11 +44,17 @@ from md.core import _kernels as K
 from md.core.box import Box
 from powdershear import check_choice, check_real
 
-__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "PROFILE_BIN_WIDTH"]
+__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "STENCILS", "PROFILE_BIN_WIDTH"]
 
 #: reference flows of the rebuild rule: the affine flow gamma-dot z e_y, or the streaming
 #: profile measured at each build
 REBUILD_RULES = ("affine", "profile", "adaptive")
+#: cell searches: ``sphere`` (per-particle spherical stencil over fine cells,
+#: :func:`md.core._kernels.build_sphere`) or ``full`` (the (2 reach + 1)^3 cells around the home
+#: cell, cells as wide as the widest pair; the old build, kept as the bench's baseline)
+STENCILS = ("sphere", "full")
+#: sphere stencil: cells (r_c + skin) / SPHERE_CELLS wide along (x, y, z)
+SPHERE_CELLS = (6, 2, 1)
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
 PROFILE_BIN_WIDTH = 2.0
 #: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
@@ -68,8 +79,11 @@ class NeighborList:
     """
 
     def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0,
-                 reach: int = 1, rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH):
+                 reach: int = 1, rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH,
+                 stencil: str = "sphere", fine: tuple = SPHERE_CELLS):
         self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
+        self.stencil = check_choice("stencil", stencil, STENCILS)
+        self.fine = tuple(float(f) for f in fine)  # sphere: cells of (r_c + skin) / fine wide
         self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
         self.uref = np.zeros(N)
         self.sk = np.full(N, 0.5 * float(skin))  # per-particle half skins
@@ -104,6 +118,32 @@ class NeighborList:
                 return nc, m
         return None
 
+    def _sphere_grid(self, box: Box, skmax: float):
+        """Cells of the spherical stencil, about (r_c + skin) / fine wide, or None (then the
+        full stencil's grid or the O(N^2) loop) if the box is too small for it. The kernel
+        (:func:`md.core._kernels.build_sphere`) scans, along each periodic direction k, an
+        index range of at most (2 R / L + w_k) n_k + 2 cells (R = r_c + 2 skmax the widest
+        pair, w_y = |delta| / (L n_z) the tilt of a z slab, w_x = w_z = 0, plus the rounding
+        margins): the range must not hold a cell twice, so n_k is raised to the smallest count
+        for which it fits, if that is at most max(4 times the count asked for, 16)."""
+        L = box.L
+        tilt = box.offset / L if box.boundary == "lees-edwards" else 0.0
+        wy = L / math.sqrt(1.0 + tilt * tilt)
+        base = self.cutoff + self.skin
+        want = [max(1, int(w * f // base)) for w, f in zip((L, wy, L), self.fine, strict=True)]
+        rf = (self.cutoff + 2.0 * skmax) / L + 2.0 * K._STENCIL_EPS
+        periodic = [True, True, box.boundary != "walls"]
+
+        def least(extra):  # the smallest n with (2 rf + extra) n + 2 <= n
+            room = 1.0 - 2.0 * rf - extra
+            return math.inf if room <= 0.0 else math.ceil(2.0 / room)
+
+        nz = max(want[2], least(0.0)) if periodic[2] else want[2]
+        nc = [max(want[0], least(0.0)), max(want[1], least(abs(tilt) / nz)), nz]
+        if any(n > max(4 * w, 16) for n, w in zip(nc, want, strict=True)):
+            return None
+        return np.array(nc, np.int64)
+
     def build(self, pos: np.ndarray, box: Box) -> np.ndarray | None:
         """Build the list for ``pos``, which is sorted by cell in place: pairs within
         cutoff + sk_i + sk_j (the half skins of :meth:`set_reference`, skin / 2 each by
@@ -114,9 +154,10 @@ class NeighborList:
             self.sk = np.full(len(pos), 0.5 * self.skin)
         sk = self.sk
         self.radius = self.cutoff + 2.0 * float(sk.max())
-        st = self._stencil(box)
         rc = self.cutoff
         perm = None
+        sph = self._sphere_grid(box, float(sk.max())) if self.stencil == "sphere" else None
+        st = self._stencil(box) if sph is None else (sph, 0)
         if st is None:
             self.method = "all-pairs"
             self.ncells = (1, 1, 1)
@@ -131,8 +172,14 @@ class NeighborList:
             sk = self.sk = np.ascontiguousarray(sk[perm])
             if len(self.uref) == len(pos):
                 self.uref = np.ascontiguousarray(self.uref[perm])
-            build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rc, sk,
-                                          self.nl, self.cnt)
+            if sph is not None:
+                self.method = "sphere"
+                skmax = float(sk.max())
+                build = lambda: K.build_sphere(pos, box.L, box.offset, box.mode, nc, start, rc, sk,
+                                               skmax, self.nl, self.cnt)
+            else:
+                build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rc,
+                                              sk, self.nl, self.cnt)
         longest = build()
         if longest > self.capacity:
             self.capacity = int(longest * 1.25) + 8
