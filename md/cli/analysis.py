@@ -210,7 +210,6 @@ def _run_analyze(args):
             or len(set(args.orders)) != len(args.orders):
         raise ParameterError("orders", list(args.orders), "distinct moment orders out of 2 3 4")
     check_int("classify-every", args.classify_every, 1, 10**9)
-    check_real("skip", args.skip, 0.0, 1.0, hi_open=True)
     with Timer() as t_read:
         frames = _frames(args)
     timings = {"read_seconds": t_read.seconds}

@@ -12,6 +12,7 @@ run length and wall time.
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
 
 from md.engine.initial import SHAPES, cylinder_start, plate_start
@@ -152,22 +153,32 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     return res
 
 
+def _finished_run(folder: Path, preset: str):
+    """(record, last frame) of a finished run of ``preset`` in ``folder`` (its ``<preset>.json``
+    and the frame of its ``<preset>.ckpt.npz``), or None if either is missing."""
+    from md.engine import Simulation
+
+    jf, ck = folder / f"{preset}.json", folder / f"{preset}.ckpt.npz"
+    if not (jf.exists() and ck.exists()):
+        return None
+    return json.loads(jf.read_text()), Simulation.from_checkpoint(ck, threads=1).frame()
+
+
 def montage_from_runs(folder, presets=None, path=None):
     """One PNG of the last frames of the runs in ``folder`` (their checkpoints), titled with the
     paper's pattern and the label found, in the layout of the paper's Fig. steady."""
     from md.analysis.render import montage
-    from md.engine import Simulation
 
     folder = Path(folder)
     presets = presets or sorted(p.name[: -len(".json")] for p in folder.glob("*.json")
                                 if not p.name.endswith(".partial.json"))
     frames, titles = [], []
     for p in presets:
-        jf, ck = folder / f"{p}.json", folder / f"{p}.ckpt.npz"
-        if not (jf.exists() and ck.exists()):
+        run = _finished_run(folder, p)
+        if run is None:
             continue
-        r = json.loads(jf.read_text())
-        frames.append(Simulation.from_checkpoint(ck, threads=1).frame())
+        r, frame = run
+        frames.append(frame)
         tag = p[7:] if p.startswith("table1-") else p
         titles.append(f"({tag}) paper: {r['expected']}\nfound: {r['phase']} "
                       f"(N={r['N']}, t={r['run_time_t0']:g})")
@@ -190,39 +201,26 @@ def seed_survey(folders, preset: str, path=None) -> dict:
     """
     from md.analysis.phases import classify, orientation
     from md.analysis.render import montage
-    from md.engine import Simulation
 
-    rows, frames, titles = [], [], []
-    for folder in [Path(f) for f in folders]:
-        jf, ck = folder / f"{preset}.json", folder / f"{preset}.ckpt.npz"
-        if not (jf.exists() and ck.exists()):
-            continue
-        rec = json.loads(jf.read_text())
-        frame = Simulation.from_checkpoint(ck, threads=1).frame()
+    runs = [(str(f),) + r for f in folders if (r := _finished_run(Path(f), preset)) is not None]
+    if not runs:
+        raise ParameterError("folders", [str(f) for f in folders],
+                             f"folders with finished runs of {preset} ({preset}.json and .ckpt.npz)")
+    runs.sort(key=lambda run: run[1]["seed"])
+    rows, titles = [], []
+    for folder, rec, frame in runs:
         res = classify(frame)
         o = orientation(res, frame.box_length, frame.shear_offset)
         pattern = res.label if o["kind"] is None else f"{res.label} ({o['kind']} {o['axis']})"
-        rows.append({"folder": str(folder), "seed": rec["seed"], "label": res.label,
+        rows.append({"folder": folder, "seed": rec["seed"], "label": res.label,
                      "recorded_label": rec["phase"], "orientation": o, "pattern": pattern,
                      "confidence": res.confidence, "stable_for_t0": rec.get("stable_for_t0"),
                      "run_time_t0": rec["run_time_t0"], "wall_seconds": rec.get("wall_seconds"),
                      "N": rec["N"], "dt": rec.get("dt")})
-        frames.append(frame)
         titles.append(f"seed {rec['seed']}: {pattern}\n(t = {rec['run_time_t0']:g} t0, "
                       f"held {rec.get('stable_for_t0') or 0:g})")
-    if not rows:
-        raise ParameterError("folders", [str(f) for f in folders],
-                             f"folders with finished runs of {preset} ({preset}.json and .ckpt.npz)")
-    order = sorted(range(len(rows)), key=lambda k: rows[k]["seed"])
-    rows = [rows[k] for k in order]
-    png = montage([frames[k] for k in order], [titles[k] for k in order],
-                  path or Path(folders[0]) / f"{preset}-seeds.png")
-    count = {}
-    for key in ("label", "pattern"):
-        c = {}
-        for r in rows:
-            c[r[key]] = c.get(r[key], 0) + 1
-        count[key] = dict(sorted(c.items(), key=lambda kv: -kv[1]))
+    png = montage([frame for _, _, frame in runs], titles, path or Path(folders[0]) / f"{preset}-seeds.png")
+    count = {key: dict(Counter(r[key] for r in rows).most_common()) for key in ("label", "pattern")}
     return {"preset": preset, "expected": expected_label(preset), "seeds": len(rows), "rows": rows,
             "labels": count["label"], "patterns": count["pattern"], "montage": str(png)}
 
