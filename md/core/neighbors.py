@@ -153,10 +153,11 @@ class NeighborList:
         if len(self.sk) != len(pos):
             self.sk = np.full(len(pos), 0.5 * self.skin)
         sk = self.sk
-        self.radius = self.cutoff + 2.0 * float(sk.max())
+        skmax = float(sk.max())  # unchanged by the sort below
+        self.radius = self.cutoff + 2.0 * skmax
         rc = self.cutoff
         perm = None
-        sph = self._sphere_grid(box, float(sk.max())) if self.stencil == "sphere" else None
+        sph = self._sphere_grid(box, skmax) if self.stencil == "sphere" else None
         st = self._stencil(box) if sph is None else (sph, 0)
         if st is None:
             self.method = "all-pairs"
@@ -174,7 +175,6 @@ class NeighborList:
                 self.uref = np.ascontiguousarray(self.uref[perm])
             if sph is not None:
                 self.method = "sphere"
-                skmax = float(sk.max())
                 build = lambda: K.build_sphere(pos, box.L, box.offset, box.mode, nc, start, rc, sk,
                                                skmax, self.nl, self.cnt)
             else:
