@@ -104,44 +104,45 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     time over all quadrature points; here the local matrices are two einsums over the basis
     values as batched matrix products (4-10x less time for P4, measured),
     ``K_ij = sum wt grad phi_j . grad phi_i + phi_j (wt C q) . grad phi_i``."""
-    import scipy.sparse as sp
-
-    x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
-    wdx = wt * basis.dx
-    cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta  # the residual drift (2, e, q)
-    phi = np.stack([np.asarray(b[0]) for b in basis.basis], axis=1)  # (e, n, q)
-    gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
-    gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
-    wy, wz = gy * wdx[:, None, :], gz * wdx[:, None, :]  # test gradients times the weight
+    phi, gy, gz, wy, wz, cq = _local_values(basis, wt, C, beta)
     loc = wy @ gy.transpose(0, 2, 1)  # (e, n_test, n_trial)
     loc += wz @ gz.transpose(0, 2, 1)
     loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
-    dofs = basis.element_dofs.T  # (e, n)
-    rows = np.broadcast_to(dofs[:, :, None], loc.shape).ravel()
-    cols = np.broadcast_to(dofs[:, None, :], loc.shape).ravel()
     # CSC: the format the unit-mass solve reduces and factors (one conversion, not two)
-    return sp.coo_matrix((loc.ravel(), (rows, cols)), shape=(basis.N, basis.N)).tocsc()
+    return _global(basis, loc).tocsc()
 
 
 def _assemble_factored_previous(basis, wt: np.ndarray, C: np.ndarray):
     """The previous version of :func:`assemble_factored` (concatenated gradients, CSR), kept
     for the baseline column of ``python -m kramers bench``; same matrix (tested)."""
-    import scipy.sparse as sp
-
-    x = np.asarray(basis.mapping.F(basis.quadrature[0]))
-    wdx = wt * basis.dx
-    cq = np.einsum("ij,jeq->ieq", C, x)
-    phi = np.stack([np.asarray(b[0]) for b in basis.basis], axis=1)
-    gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
-    gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
-    wy, wz = gy * wdx[:, None, :], gz * wdx[:, None, :]
+    phi, gy, gz, wy, wz, cq = _local_values(basis, wt, C, None)
     gT = np.concatenate([gy, gz], axis=2).transpose(0, 2, 1)
     loc = np.concatenate([wy, wz], axis=2) @ gT
     loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
-    dofs = basis.element_dofs.T
+    return _global(basis, loc).tocsr()
+
+
+def _local_values(basis, wt, C, beta):
+    """Basis values phi and gradients (gy, gz) at the quadrature points, shape (e, n, q), the
+    test gradients times the weight wt dx (wy, wz) and the residual drift cq (2, e, q): C q,
+    or ``beta`` if given."""
+    x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
+    wdx = wt * basis.dx
+    cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta
+    phi = np.stack([np.asarray(b[0]) for b in basis.basis], axis=1)
+    gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
+    gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
+    return phi, gy, gz, gy * wdx[:, None, :], gz * wdx[:, None, :], cq
+
+
+def _global(basis, loc):
+    """The global COO matrix of the local matrices ``loc`` (e, n_test, n_trial)."""
+    import scipy.sparse as sp
+
+    dofs = basis.element_dofs.T  # (e, n)
     rows = np.broadcast_to(dofs[:, :, None], loc.shape).ravel()
     cols = np.broadcast_to(dofs[:, None, :], loc.shape).ravel()
-    return sp.coo_matrix((loc.ravel(), (rows, cols)), shape=(basis.N, basis.N)).tocsr()
+    return sp.coo_matrix((loc.ravel(), (rows, cols)), shape=(basis.N, basis.N))
 
 
 @BilinearForm
