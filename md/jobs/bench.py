@@ -76,16 +76,17 @@ def time_ours(start: Simulation, steps: int, skin: float | None = None,
     anew)."""
     sim = copy.deepcopy(start)
     changes = {}
-    if stencil is not None and stencil != sim.stencil:
+    new_stencil = stencil is not None and stencil != sim.stencil
+    if new_stencil:
         sim.stencil = check_choice("stencil", stencil, STENCILS)
-        sim._configure("shear")
     if skin is not None and skin != sim.scene.skin:
         changes["skin"] = float(skin)
     if rule is not None and rule != sim.scene.rebuild_rule:
         changes["rebuild_rule"] = check_choice("rule", rule, REBUILD_RULES)
     if changes:
         sim.scene = dataclasses.replace(sim.scene, **changes)
-        sim._configure("shear")  # a new list of radius r_c + skin; the state is unchanged
+    if changes or new_stencil:
+        sim._configure("shear")  # a new list (radius r_c + skin, the stencil); the state is unchanged
     sim.rebuilds = 0
     builds = [0, 0.0]  # list builds timed inside the run: count, seconds
     build = sim.nlist.build
