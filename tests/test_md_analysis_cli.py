@@ -216,10 +216,12 @@ def test_survey_over_seeds_reclassifies_the_last_frames(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     assert rc == 0 and res["seeds"] == 2 and [r["seed"] for r in res["rows"]] == [3, 4]
     assert sum(res["labels"].values()) == 2 and sum(res["patterns"].values()) == 2
+    assert sum(res["leanings"].values()) == 2
     for r in res["rows"]:
         rec = json.loads((tmp_path / f"s{r['seed']}" / "interface.json").read_text())
         assert r["label"] == rec["phase"]  # the same last frame, classified the same way
         o = r["orientation"]
         assert r["pattern"] == (r["label"] if o["kind"] is None else f"{r['label']} ({o['kind']} {o['axis']})")
+        assert set(r["modes"]) == set("xyz") and r["leaning"] in res["leanings"]
     assert (tmp_path / "seeds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["survey", "interface", str(tmp_path / "none")]) == 2  # no finished run: one line

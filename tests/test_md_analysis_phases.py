@@ -159,3 +159,46 @@ def test_orientation_of_plates_and_cylinders(pattern, shape, delta, kind, axis):
     assert (o["kind"], o["axis"]) == (kind, axis)
     if kind is not None:
         assert o["alignment"] > 0.9 and abs(np.linalg.norm(o["vector"]) - 1) < 1e-12
+
+
+@pytest.mark.parametrize("pattern, shape, delta, leaning", [
+    ("plate+gas", "plate-z", 5.3, "slab normal to z"),
+    ("plate", "plate-x", -6.1, "slab normal to x"),
+    ("plate", "plate-y", 0.0, "slab normal to y"),
+    ("cylinder+gas", "cylinder-x", 4.0, "tube along x"),
+    ("cylinder", "cylinder-y", -3.7, "tube along y"),
+    ("inverse-cylinder", "cylinder-y", 2.2, "tube along y"),
+    ("droplet+gas", "sphere", 1.0, "isotropic"),
+    ("inverse-droplet", "sphere", -2.0, "isotropic"),
+    ("uniform", None, 3.0, "none"),
+])
+def test_density_modes_lean_to_the_shape(pattern, shape, delta, leaning):
+    # the longest density modes along the three lattice directions of the sheared box name the
+    # shape without any thresholding of the density (so also for frames the classifier calls
+    # unclear)
+    f = pattern_frame(pattern, L=16.0, delta=delta, center=(1.3, -2.0, 0.7), fraction=0.25,
+                      seed=2, shape=shape)
+    m = phases.density_modes(f)
+    assert m["leaning"] == leaning, m
+    assert m["noise"] == pytest.approx(phases.MODE_NOISE / np.sqrt(len(f.positions)))
+
+
+def test_density_mode_of_a_sheared_slab_is_lees_edwards_periodic():
+    # a density wave exp(i k (y - delta z / L)) is periodic in the sheared box; the amplitude of
+    # particles placed with that wave is the wave's, for any offset, and shifting every particle
+    # by a lattice vector (0, delta, L) leaves all three amplitudes unchanged
+    rng = np.random.default_rng(11)
+    L, N, amp = 12.0, 40000, 0.4
+    for delta in (0.0, 3.1, -5.5):
+        x, z = rng.uniform(-L / 2, L / 2, (2, 4 * N))
+        s = rng.uniform(-L / 2, L / 2, 4 * N)  # s = y - delta z / L, accepted with 1 + 2 amp cos
+        keep = rng.uniform(0, 1 + 2 * amp, 4 * N) < 1 + 2 * amp * np.cos(2 * np.pi * s / L)
+        pos = np.column_stack([x, s + delta * z / L, z])[keep][:N]
+        f = Frame(positions=pos, velocities=np.zeros_like(pos), box_length=L, shear_offset=delta)
+        m = phases.density_modes(f)["amplitudes"]
+        # <exp(i k s)> = amp / (1) for the density 1 + 2 amp cos(k s): 5 sigma of N samples
+        assert abs(m["y"] - amp) < 5 / np.sqrt(N) and m["x"] < 5 / np.sqrt(N) and m["z"] < 5 / np.sqrt(N)
+        moved = Frame(positions=pos + np.array([0.0, delta, L]), velocities=np.zeros_like(pos),
+                      box_length=L, shear_offset=delta)
+        m2 = phases.density_modes(moved)["amplitudes"]
+        assert all(abs(m2[a] - m[a]) < 1e-9 for a in "xyz")

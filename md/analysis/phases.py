@@ -42,7 +42,7 @@ from md.analysis._kernels import _DIRS, cell_counts, label_components
 from powdershear import ParameterError, check_real
 
 __all__ = ["PHASES", "PhaseResult", "PhaseClassifier", "classify", "density_grid", "components",
-           "otsu_threshold", "orientation"]
+           "otsu_threshold", "orientation", "density_modes"]
 
 PHASES = ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder", "plate",
           "inverse-cylinder", "inverse-droplet", "unclear")
@@ -361,6 +361,54 @@ def orientation(result: PhaseResult, box_length: float, shear_offset: float = 0.
     k = int(np.argmax(np.abs(u)))
     out.update(kind=kind, axis=_AXES[k], vector=[float(x) for x in u], alignment=float(abs(u[k])))
     return out
+
+
+#: a mode amplitude counts only above this many times 1/sqrt(N) (random positions give
+#: Rayleigh-distributed amplitudes of scale 1/sqrt(2N): 5/sqrt(N) is ~7 of those)
+MODE_NOISE = 5.0
+#: a mode dominates another when its amplitude is at least this many times larger
+MODE_DOMINANCE = 2.0
+
+
+def density_modes(frame) -> dict:
+    """Amplitudes of the longest-wavelength density modes along the three lattice directions,
+    and the shape they lean to, for any frame (unclear ones included).
+
+    a_x = |<exp(i k x)>|, a_y = |<exp(i k (y - delta z / L))>|, a_z = |<exp(i k z)>|, averages
+    over the particles and k = 2 pi / L. These are the reciprocal vectors of the sheared lattice
+    a = (L, 0, 0), b = (0, L, 0), c = (0, delta, L), so each mode is periodic under the
+    Lees-Edwards images. A plate normal to z has a large a_z and small a_x and a_y. A cylinder
+    along y has large a_x and a_z. A droplet, or a bicontinuous network without a preferred
+    axis, has three comparable amplitudes. Random positions give amplitudes of order
+    1/sqrt(N).
+
+    Returns {"amplitudes": {"x", "y", "z"}, "noise": MODE_NOISE / sqrt(N), "leaning"}.
+    ``leaning`` is decided with the amplitudes sorted a1 >= a2 >= a3:
+    - "none" when a1 is below the noise level;
+    - "slab normal to A" when a1 >= MODE_DOMINANCE a2;
+    - "tube along A" when a2 >= MODE_DOMINANCE a3, A being the axis of a3;
+    - "isotropic" otherwise.
+
+    Only the three lattice directions are looked at, so a slab tilted away from all of them
+    shows up as weak.
+    """
+    pos = np.asarray(frame.positions, dtype=float)
+    L = float(frame.box_length)
+    delta = float(frame.shear_offset)
+    k = 2.0 * np.pi / L
+    phases = {"x": k * pos[:, 0], "y": k * (pos[:, 1] - delta * pos[:, 2] / L), "z": k * pos[:, 2]}
+    amp = {a: float(abs(np.exp(1j * ph).mean())) for a, ph in phases.items()}
+    noise = MODE_NOISE / np.sqrt(len(pos))
+    (a1, v1), (a2, _), (a3, ax3) = sorted(((v, a) for a, v in amp.items()), reverse=True)
+    if a1 < noise:
+        leaning = "none"
+    elif a1 >= MODE_DOMINANCE * a2:
+        leaning = f"slab normal to {v1}"
+    elif a2 >= MODE_DOMINANCE * a3:
+        leaning = f"tube along {ax3}"
+    else:
+        leaning = "isotropic"
+    return {"amplitudes": amp, "noise": float(noise), "leaning": leaning}
 
 
 class PhaseClassifier(Compute):

@@ -427,11 +427,16 @@ def _run_survey(args):
 
 def _text_survey(res):
     out = [f"{res['preset']} over {res['seeds']} seeds (paper: {res['expected'] or '-'})",
-           f"{'seed':>5} {'pattern':<30} {'conf':>5} {'held t0':>7} {'t/t0':>6} {'wall min':>8}"]
+           f"{'seed':>5} {'pattern':<30} {'conf':>5} {'held t0':>7} {'t/t0':>6} {'wall min':>8}"
+           f"  {'a_x':>4} {'a_y':>4} {'a_z':>4}  leaning"]
     for r in res["rows"]:
+        m = r["modes"]
         out.append(f"{r['seed']:5d} {r['pattern']:<30} {r['confidence']:5.2f} {r['stable_for_t0'] or 0:7g}"
-                   f" {r['run_time_t0']:6g} {(r['wall_seconds'] or 0) / 60:8.1f}")
+                   f" {r['run_time_t0']:6g} {(r['wall_seconds'] or 0) / 60:8.1f}"
+                   f"  {m['x']:4.2f} {m['y']:4.2f} {m['z']:4.2f}  {r['leaning']}")
     out.append("patterns: " + ", ".join(f"{k} x{v}" for k, v in res["patterns"].items()))
+    out.append("leanings (longest density modes): "
+               + ", ".join(f"{k} x{v}" for k, v in res["leanings"].items()))
     return "\n".join(out)
 
 

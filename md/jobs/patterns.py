@@ -195,11 +195,13 @@ def seed_survey(folders, preset: str, path=None) -> dict:
     ``folders``: run folders of :func:`run_pattern` (one per seed) holding ``<preset>.json`` and
     ``<preset>.ckpt.npz``. The last frame of each (its checkpoint) is classified again and its
     orientation taken (:func:`md.analysis.phases.orientation`: a plate's normal, a cylinder's
-    axis). Returns one row per seed (label, orientation, how long the label held, run length,
-    wall time), the counts of each pattern and of each (pattern, orientation), and writes a
+    axis), with the amplitudes of its longest density modes and the shape they lean to
+    (:func:`md.analysis.phases.density_modes`; unclear frames too). Returns one row per seed
+    (label, orientation, modes, leaning, how long the label held, run length, wall time), the
+    counts of each pattern, of each (pattern, orientation) and of each leaning, and writes a
     montage of the last frames to ``path`` (default: ``<preset>-seeds.png`` in the first folder).
     """
-    from md.analysis.phases import classify, orientation
+    from md.analysis.phases import classify, density_modes, orientation
     from md.analysis.render import montage
 
     runs = [(str(f),) + r for f in folders if (r := _finished_run(Path(f), preset)) is not None]
@@ -212,17 +214,22 @@ def seed_survey(folders, preset: str, path=None) -> dict:
         res = classify(frame)
         o = orientation(res, frame.box_length, frame.shear_offset)
         pattern = res.label if o["kind"] is None else f"{res.label} ({o['kind']} {o['axis']})"
+        modes = density_modes(frame)
         rows.append({"folder": folder, "seed": rec["seed"], "label": res.label,
                      "recorded_label": rec["phase"], "orientation": o, "pattern": pattern,
+                     "modes": modes["amplitudes"], "mode_noise": modes["noise"],
+                     "leaning": modes["leaning"],
                      "confidence": res.confidence, "stable_for_t0": rec.get("stable_for_t0"),
                      "run_time_t0": rec["run_time_t0"], "wall_seconds": rec.get("wall_seconds"),
                      "N": rec["N"], "dt": rec.get("dt")})
         titles.append(f"seed {rec['seed']}: {pattern}\n(t = {rec['run_time_t0']:g} t0, "
                       f"held {rec.get('stable_for_t0') or 0:g})")
     png = montage([frame for _, _, frame in runs], titles, path or Path(folders[0]) / f"{preset}-seeds.png")
-    count = {key: dict(Counter(r[key] for r in rows).most_common()) for key in ("label", "pattern")}
+    count = {key: dict(Counter(r[key] for r in rows).most_common())
+             for key in ("label", "pattern", "leaning")}
     return {"preset": preset, "expected": expected_label(preset), "seeds": len(rows), "rows": rows,
-            "labels": count["label"], "patterns": count["pattern"], "montage": str(png)}
+            "labels": count["label"], "patterns": count["pattern"], "leanings": count["leaning"],
+            "montage": str(png)}
 
 
 _STARTS = SHAPES
