@@ -119,8 +119,9 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
         run_pattern("table1-a", time_units=1.0, frames=2, out=part, **kw)
     png = montage_from_runs(part)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # a different seed does not pick up the checkpoint
-    other = run_pattern("table1-a", time_units=1.0, frames=2, out=part, **{**kw, "seed": 4})
+    # a different seed does not pick up the checkpoint, and says so
+    with pytest.warns(RuntimeWarning, match="holds seed 3, the plan 4"):
+        other = run_pattern("table1-a", time_units=1.0, frames=2, out=part, **{**kw, "seed": 4})
     assert other["resumed_from_step"] is None and len(other["times"]) == 2
 
 

@@ -179,7 +179,8 @@ def test_foreign_or_overtaken_checkpoints_are_refused(whole, tmp_path):
         run(plan(out, steps=200))
     assert "300" in str(e.value) and "\n" not in str(e.value)
     # mismatch="restart" starts afresh; resume=False always does
-    r = run(plan(out, seed=5, mismatch="restart"))
+    with pytest.warns(RuntimeWarning, match="holds seed 4, the plan 5"):
+        r = run(plan(out, seed=5, mismatch="restart"))
     assert r.resumed_from_step is None and r.sim.seed == 5
     r = run(plan(out, seed=5, resume=False))
     assert r.resumed_from_step is None
