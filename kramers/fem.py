@@ -1116,7 +1116,8 @@ def _level(st: _Setup, scale: float, rad: float | None = None, msh: MeshTri | No
 def _adaptive_solve(st: _Setup):
     """Solve at the first scale and, with ``estimate``, once more 1.5 times coarser; while the
     estimate exceeds the target, go to the scale predicted from it (e ~ N^-k). Returns the
-    finest solution (its estimates set), the target and, at nu = 0 != g, the solve at 1.5 R."""
+    finest solution (its estimates set), the target and, at nu = 0 != g, the solve at 1.5 R.
+    The timings of every level (mesh, assemble, solve) are summed into the returned solution's."""
     s = st.scale0
     tsum: dict = {}
 
@@ -1127,12 +1128,6 @@ def _adaptive_solve(st: _Setup):
         tsum["levels"] = tsum.get("levels", 0) + 1
         return lv
 
-    return _adaptive_levels(st, s, level, tsum)
-
-
-def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
-    """The body of :func:`_adaptive_solve`; ``level`` solves one mesh scale and adds its
-    timings (mesh, assemble, solve) to ``tsum``, which becomes the returned solution's."""
     msh = None
     if st.auto_h and not _PREVIOUS["on"]:  # an explicit h_max is the mesh asked for
         s, msh = _scale_within(st, s)
@@ -1173,10 +1168,10 @@ def _adaptive_levels(st: _Setup, s: float, level, tsum: dict):
     return fine, target, big
 
 
-def _scale_within(st: _Setup, s: float) -> float:
+def _scale_within(st: _Setup, s: float) -> tuple[float, MeshTri]:
     """The first scale, coarsened until the mesh's dofs (counted before assembling: P_p has
-    V + (p - 1) E + (p - 1)(p - 2)/2 T of them) fit in max_dofs: a tight tol asked of a hard
-    case would otherwise start with a mesh too fine to solve."""
+    V + (p - 1) E + (p - 1)(p - 2)/2 T of them) fit in max_dofs, and its mesh: a tight tol
+    asked of a hard case would otherwise start with a mesh too fine to solve."""
     p = st.order
     for _ in range(30):
         m = _mesh_at(st, s, st.radius)

@@ -392,9 +392,8 @@ def density_modes(frame) -> dict:
     Only the three lattice directions are looked at, so a slab tilted away from all of them
     shows up as weak.
     """
-    pos = np.asarray(frame.positions, dtype=float)
-    L = float(frame.box_length)
-    delta = float(frame.shear_offset)
+    f = as_frame(frame)
+    pos, L, delta = f.positions, f.box_length, f.shear_offset
     k = 2.0 * np.pi / L
     phases = {"x": k * pos[:, 0], "y": k * (pos[:, 1] - delta * pos[:, 2] / L), "z": k * pos[:, 2]}
     amp = {a: float(abs(np.exp(1j * ph).mean())) for a, ph in phases.items()}
