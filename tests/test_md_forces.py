@@ -76,10 +76,10 @@ def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True, stencil
     F = np.zeros((len(pos), 3))
     gL = box.shear_rate * box.L
     if dashpot:
-        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc,
+        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, nl.bounds, box.L, box.offset, gL, box.mode, rc * rc,
                             zeta, True, fbuf, acc, F)
     else:
-        K.forces_lj(pos, nl.nl, nl.cnt, box.L, box.offset, gL, box.mode, rc * rc, eshift, True,
+        K.forces_lj(pos, nl.nl, nl.cnt, nl.bounds, box.L, box.offset, gL, box.mode, rc * rc, eshift, True,
                     fbuf, acc, F)
     return perm, pos, vel, F, acc.sum(axis=0), nl
 
@@ -280,7 +280,7 @@ def test_observation_flag_changes_only_the_observables():
         fbuf = np.zeros((K.NCHUNK, N, 3))
         acc = np.zeros((K.NCHUNK, K.NACC))
         F = np.zeros((N, 3))
-        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc,
+        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, nl.bounds, L, box.offset, 0.6 * L, box.mode, rc * rc,
                             1.5, full, fbuf, acc, F)
         out.append((F, acc.sum(axis=0)))
     for lean in (K.forces_lj_dashpot_lean, K.forces_lj_lean):
@@ -288,15 +288,15 @@ def test_observation_flag_changes_only_the_observables():
         acc = np.zeros((K.NCHUNK, K.NACC))
         F = np.zeros((N, 3))
         if lean is K.forces_lj_dashpot_lean:
-            lean(pos, vel, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc, 1.5, fbuf,
+            lean(pos, vel, nl.nl, nl.cnt, nl.bounds, L, box.offset, 0.6 * L, box.mode, rc * rc, 1.5, fbuf,
                  acc, F)
             np.testing.assert_array_equal(F, out[0][0])
             assert acc.sum(axis=0)[K.A_DISS] == out[0][1][K.A_DISS]
         else:
-            lean(pos, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc, 0.0, fbuf, acc, F)
+            lean(pos, nl.nl, nl.cnt, nl.bounds, L, box.offset, 0.6 * L, box.mode, rc * rc, 0.0, fbuf, acc, F)
             Ff = np.zeros((N, 3))
             acc2 = np.zeros((K.NCHUNK, K.NACC))
-            K.forces_lj(pos, nl.nl, nl.cnt, L, box.offset, 0.6 * L, box.mode, rc * rc, 0.0, True,
+            K.forces_lj(pos, nl.nl, nl.cnt, nl.bounds, L, box.offset, 0.6 * L, box.mode, rc * rc, 0.0, True,
                         np.zeros((K.NCHUNK, N, 3)), acc2, Ff)
             np.testing.assert_array_equal(F, Ff)
             assert acc.sum(axis=0)[K.A_POWER] == acc2.sum(axis=0)[K.A_POWER]
@@ -387,3 +387,54 @@ def test_sphere_stencil_has_every_pair_whatever_the_shift(boundary):
         d, _ = box.minimum_image(pos[iu[0]] - pos[iu[1]])
         m = np.einsum("ij,ij->i", d, d) < (rc + sk[iu[0]] + sk[iu[1]]) ** 2
         assert got == set(zip(iu[0][m].tolist(), iu[1][m].tolist(), strict=True))
+
+
+@pytest.mark.parametrize("counts", ["slab", "zeros", "few"])
+def test_pair_chunks_split_the_listed_pairs_evenly(counts):
+    """K.pair_chunks: contiguous row ranges covering 0..N, each within one row's count of an
+    equal share of the pairs (the rows of a dense slab are one contiguous range of the sorted
+    order, so equal index ranges would put them on one thread)."""
+    rng = np.random.default_rng(5)
+    N = {"slab": 3000, "zeros": 50, "few": 5}[counts]
+    cnt = rng.integers(0, 30, N)
+    if counts == "slab":
+        cnt[1000:1600] += 200  # a dense range of rows
+    elif counts == "zeros":
+        cnt[:] = 0
+    bounds = np.full(K.NCHUNK + 1, -1, np.int64)
+    K.pair_chunks(cnt, K.NCHUNK, bounds)
+    assert bounds[0] == 0 and bounds[-1] == N and np.all(np.diff(bounds) >= 0)
+    share = cnt.sum() / K.NCHUNK
+    per = np.array([cnt[bounds[c]:bounds[c + 1]].sum() for c in range(K.NCHUNK)])
+    assert per.sum() == cnt.sum()
+    if cnt.sum():
+        assert np.all(np.abs(per - share) <= cnt.max())
+
+
+def test_forces_do_not_depend_on_the_chunks_beyond_rounding():
+    """The chunks only change the order of the sums: balanced chunks (the build's) against
+    equal index ranges give the same forces to rounding, and the lean kernel equals the full
+    one bit for bit for either split."""
+    rng = np.random.default_rng(21)
+    L, N, rc, skin = 8.0, 250, 1.5, 0.3
+    pos = random_config(N, L, rng)
+    pos[:, 2] *= 0.4  # a slab: most pairs in a few rows of the sorted order
+    vel = rng.normal(size=(N, 3))
+    box = Box(L, 0.6, 2.2, "lees-edwards", rc + skin)
+    nl = NeighborList(N, rc, skin)
+    vel = vel[nl.build(pos, box)]
+    even = (np.arange(K.NCHUNK + 1) * N) // K.NCHUNK
+    assert not np.array_equal(even, nl.bounds)
+    out = {}
+    for name, bd in (("balanced", nl.bounds), ("even", even)):
+        F, Fl = np.zeros((N, 3)), np.zeros((N, 3))
+        acc, accl = np.zeros((K.NCHUNK, K.NACC)), np.zeros((K.NCHUNK, K.NACC))
+        K.forces_lj_dashpot(pos, vel, nl.nl, nl.cnt, bd, L, box.offset, 0.6 * L, box.mode,
+                            rc * rc, 1.5, True, np.zeros((K.NCHUNK, N, 3)), acc, F)
+        K.forces_lj_dashpot_lean(pos, vel, nl.nl, nl.cnt, bd, L, box.offset, 0.6 * L, box.mode,
+                                 rc * rc, 1.5, np.zeros((K.NCHUNK, N, 3)), accl, Fl)
+        np.testing.assert_array_equal(F, Fl)
+        out[name] = (F, acc.sum(axis=0))
+    scale = np.abs(out["even"][0]).max()
+    np.testing.assert_allclose(out["balanced"][0], out["even"][0], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(out["balanced"][1], out["even"][1], rtol=1e-10)

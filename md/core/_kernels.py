@@ -528,6 +528,31 @@ def _chunk_bounds(c, N, nchunk):
     return (c * N) // nchunk, ((c + 1) * N) // nchunk
 
 
+@njit(cache=True)
+def pair_chunks(cnt, nchunk, bounds):
+    """Split the particles (in list order) into ``nchunk`` ranges of about equal listed pairs:
+    bounds[c] is the first i of chunk c (bounds[0] = 0, bounds[nchunk] = N). The force kernels
+    give chunk c the rows bounds[c] <= i < bounds[c + 1]; the split depends on the list only,
+    not on the thread count, so the forces stay the same bit for bit on any number of threads.
+    (Equal index ranges put most pairs on one thread in a clustered state: the dense slab is
+    a contiguous range of the cell-sorted order.)"""
+    N = cnt.shape[0]
+    total = 0
+    for i in range(N):
+        total += cnt[i]
+    bounds[0] = 0
+    c = 1
+    run = 0
+    for i in range(N):
+        while c < nchunk and run * nchunk >= c * total:
+            bounds[c] = i
+            c += 1
+        run += cnt[i]
+    while c <= nchunk:
+        bounds[c] = N
+        c += 1
+
+
 # ---- pair forces (md.core.pair, compiled and inlined into every force kernel) -------------------------
 _lj_untruncated = njit(inline="always", cache=True)(_pair.lj_pair)
 dashpot = njit(inline="always", cache=True)(_pair.dashpot)
@@ -544,14 +569,14 @@ def lj_pair(r2, rc2):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc, force):
+def forces_lj(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc, force):
     """LJ forces (Eq. LJ), truncated at sqrt(rc2) and shifted by ``eshift`` (0 for the paper's
     truncated-not-shifted LJ, 1 for WCA at rc = 2^(1/6)). Writes ``force`` and per-chunk
     accumulators ``acc`` (see the A_* slots)."""
     N = pos.shape[0]
     nchunk = fbuf.shape[0]
     for c in prange(nchunk):
-        lo, hi = _chunk_bounds(c, N, nchunk)
+        lo, hi = bounds[c], bounds[c + 1]
         fb = fbuf[c]
         for k in range(lo, N):
             fb[k, 0] = 0.0
@@ -612,18 +637,18 @@ def forces_lj(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, full, fbuf, acc
         a[A_VIR + 5] = vyz
         a[A_POWER] = gammaL * pw
         a[A_PAIRS] = npair
-    _reduce(fbuf, N, force)
+    _reduce(fbuf, bounds, force)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full, fbuf, acc,
+def forces_lj_dashpot(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc2, zeta, full, fbuf, acc,
                       force):
     """LJ (Eq. LJ, truncated not shifted) plus the dashpot (Eq. dashpot)
     F = -zeta Theta(1 - r)(v_ij . r_hat) r_hat, with v_ij carrying the Lees-Edwards offset."""
     N = pos.shape[0]
     nchunk = fbuf.shape[0]
     for c in prange(nchunk):
-        lo, hi = _chunk_bounds(c, N, nchunk)
+        lo, hi = bounds[c], bounds[c + 1]
         fb = fbuf[c]
         for k in range(lo, N):
             fb[k, 0] = 0.0
@@ -715,44 +740,72 @@ def forces_lj_dashpot(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, full
         a[A_DISS] = diss
         a[A_POWER] = gammaL * pw
         a[A_PAIRS] = npair
-    _reduce(fbuf, N, force)
+    _reduce(fbuf, bounds, force)
+
+
+@njit(cache=True, inline="always")
+def _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t):
+    """The LJ part of row i of the list in two passes over scratch ``t`` (5, capacity): first
+    the differences r_i - r_j (a gather, scalar), then the minimum image, r^2 and F_ij = fr r_ij
+    over contiguous arrays, which the compiler turns into SIMD code (no reductions, no
+    scatters, no fast-math: every value is the one the scalar kernels compute, bit for bit).
+    On return t[0:3, k] holds F_ij, t[3, k] r^2 and t[4, k] the z image n of pair k."""
+    tx = t[0]
+    ty = t[1]
+    tz = t[2]
+    tr = t[3]
+    tn = t[4]
+    for kk in range(m):
+        j = nli[kk]
+        tx[kk] = xi - pos[j, 0]
+        ty[kk] = yi - pos[j, 1]
+        tz[kk] = zi - pos[j, 2]
+    for kk in range(m):
+        dx, dy, dz, n = minimum_image_inbox(tx[kk], ty[kk], tz[kk], L, delta, mode)
+        r2 = dx * dx + dy * dy + dz * dz
+        _, fr = lj_pair(r2, rc2)
+        tx[kk] = fr * dx
+        ty[kk] = fr * dy
+        tz[kk] = fr * dz
+        tr[kk] = r2
+        tn[kk] = n
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def forces_lj_lean(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, force):
-    """:func:`forces_lj` without U, virials and pair count (steps without observers):
-    the same forces bit for bit, fewer live accumulators (no register spills)."""
+def forces_lj_lean(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, force):
+    """:func:`forces_lj` without U, virials and pair count (steps without observers): the same
+    forces bit for bit, computed row by row in the passes of :func:`_lj_rows` and then summed
+    and scattered in list order, as :func:`forces_lj` sums them."""
     N = pos.shape[0]
     nchunk = fbuf.shape[0]
     for c in prange(nchunk):
-        lo, hi = _chunk_bounds(c, N, nchunk)
+        lo, hi = bounds[c], bounds[c + 1]
         fb = fbuf[c]
         for k in range(lo, N):
             fb[k, 0] = 0.0
             fb[k, 1] = 0.0
             fb[k, 2] = 0.0
+        t = np.empty((5, nl.shape[1]))
         pw = 0.0
         for i in range(lo, hi):
-            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            m = cnt[i]
+            nli = nl[i]
+            _lj_rows(pos, nli, m, pos[i, 0], pos[i, 1], pos[i, 2], L, delta, mode, rc2, t)
             fxi = 0.0
             fyi = 0.0
             fzi = 0.0
-            for kk in range(cnt[i]):
-                j = nl[i, kk]
-                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
-                                              L, delta, mode)
-                r2 = dx * dx + dy * dy + dz * dz
-                _, fr = lj_pair(r2, rc2)  # F_ij = fr r_ij
-                fx = fr * dx
-                fy = fr * dy
-                fz = fr * dz
+            for kk in range(m):
+                j = nli[kk]
+                fx = t[0, kk]
+                fy = t[1, kk]
+                fz = t[2, kk]
                 fxi += fx
                 fyi += fy
                 fzi += fz
                 fb[j, 0] -= fx
                 fb[j, 1] -= fy
                 fb[j, 2] -= fz
-                pw += n * fy
+                pw += t[4, kk] * fy
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
@@ -760,51 +813,54 @@ def forces_lj_lean(pos, nl, cnt, L, delta, gammaL, mode, rc2, eshift, fbuf, acc,
         for s in range(NACC):
             a[s] = 0.0
         a[A_POWER] = gammaL * pw
-    _reduce(fbuf, N, force)
+    _reduce(fbuf, bounds, force)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def forces_lj_dashpot_lean(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta, fbuf, acc,
-                      force):
+def forces_lj_dashpot_lean(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc2, zeta, fbuf,
+                           acc, force):
     """:func:`forces_lj_dashpot` without U, virials and pair count (steps without observers):
-    the same forces bit for bit, fewer live accumulators (no register spills)."""
+    the same forces bit for bit. The LJ part of a row comes from :func:`_lj_rows`; the dashpot
+    is added in the scalar pass that sums and scatters, for the few pairs inside sigma only
+    (their r_ij recomputed by the same arithmetic), so the velocities are read only there."""
     N = pos.shape[0]
     nchunk = fbuf.shape[0]
     for c in prange(nchunk):
-        lo, hi = _chunk_bounds(c, N, nchunk)
+        lo, hi = bounds[c], bounds[c + 1]
         fb = fbuf[c]
         for k in range(lo, N):
             fb[k, 0] = 0.0
             fb[k, 1] = 0.0
             fb[k, 2] = 0.0
+        t = np.empty((5, nl.shape[1]))
         diss = 0.0
         pw = 0.0
         for i in range(lo, hi):
             xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            m = cnt[i]
+            nli = nl[i]
+            _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
             uxi, uyi, uzi = vel[i, 0], vel[i, 1], vel[i, 2]
             fxi = 0.0
             fyi = 0.0
             fzi = 0.0
-            for kk in range(cnt[i]):
-                j = nl[i, kk]
-                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
-                                              L, delta, mode)
-                r2 = dx * dx + dy * dy + dz * dz
-                _, fr = lj_pair(r2, rc2)
-                fx = fr * dx
-                fy = fr * dy
-                fz = fr * dz
-                if r2 < 1.0:
+            for kk in range(m):
+                j = nli[kk]
+                fx = t[0, kk]
+                fy = t[1, kk]
+                fz = t[2, kk]
+                n = t[4, kk]
+                if t[3, kk] < 1.0:
+                    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
+                                                        zi - pos[j, 2], L, delta, mode)
+                    r2 = dx * dx + dy * dy + dz * dz
                     # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
                     g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
                                    + (uzi - vel[j, 2]) * dz, r2, zeta)
-                    gx = g * dx
-                    gy = g * dy
-                    gz = g * dz
                     diss += q
-                    fx += gx
-                    fy += gy
-                    fz += gz
+                    fx += g * dx
+                    fy += g * dy
+                    fz += g * dz
                 fxi += fx
                 fyi += fy
                 fzi += fz
@@ -820,20 +876,20 @@ def forces_lj_dashpot_lean(pos, vel, nl, cnt, L, delta, gammaL, mode, rc2, zeta,
             a[s] = 0.0
         a[A_DISS] = diss
         a[A_POWER] = gammaL * pw
-    _reduce(fbuf, N, force)
+    _reduce(fbuf, bounds, force)
 
 
 @njit(cache=True, parallel=True)
-def _reduce(fbuf, N, force):
-    """force[k] = sum over chunks c (in order) of fbuf[c, k]; chunk c only touched k >= lo_c."""
+def _reduce(fbuf, bounds, force):
+    """force[k] = sum over chunks c (in order) of fbuf[c, k]; chunk c only touched k >= bounds[c]."""
     nchunk = fbuf.shape[0]
+    N = force.shape[0]
     for k in prange(N):
         fx = 0.0
         fy = 0.0
         fz = 0.0
         for c in range(nchunk):
-            lo = (c * N) // nchunk
-            if k >= lo:
+            if k >= bounds[c]:
                 fx += fbuf[c, k, 0]
                 fy += fbuf[c, k, 1]
                 fz += fbuf[c, k, 2]

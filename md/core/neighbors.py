@@ -97,6 +97,8 @@ class NeighborList:
         self.capacity = int(max(16, 1.5 * est + 16))
         self.nl = np.zeros((N, self.capacity), np.int32)
         self.cnt = np.zeros(N, np.int64)
+        # the force kernels' chunks of rows (K.pair_chunks, set by every build)
+        self.bounds = (np.arange(K.NCHUNK + 1, dtype=np.int64) * N) // K.NCHUNK
         self.builds = 0
         self.method = ""
         self.ncells = (0, 0, 0)
@@ -186,6 +188,7 @@ class NeighborList:
             self.nl = np.zeros((len(pos), self.capacity), np.int32)
             longest = build()
             assert longest <= self.capacity
+        K.pair_chunks(self.cnt, K.NCHUNK, self.bounds)
         self.builds += 1
         return perm
 

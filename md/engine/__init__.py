@@ -264,17 +264,18 @@ class Simulation:
         fbuf = self.fbuf if fbuf is None else fbuf
         acc = self.acc if acc is None else acc
         nl, cnt, gL, rc2 = self.nlist.nl, self.nlist.cnt, self.g * b.L, self.rc**2
+        bd = self.nlist.bounds
         if self.use_dashpot and full:
-            K.forces_lj_dashpot(self.pos, vel_for_dashpot, nl, cnt, b.L, b.offset, gL, b.mode,
+            K.forces_lj_dashpot(self.pos, vel_for_dashpot, nl, cnt, bd, b.L, b.offset, gL, b.mode,
                                 rc2, self.zeta, True, fbuf, acc, force)
         elif self.use_dashpot:  # the same forces bit for bit, half the cost
-            K.forces_lj_dashpot_lean(self.pos, vel_for_dashpot, nl, cnt, b.L, b.offset, gL,
+            K.forces_lj_dashpot_lean(self.pos, vel_for_dashpot, nl, cnt, bd, b.L, b.offset, gL,
                                      b.mode, rc2, self.zeta, fbuf, acc, force)
         elif full:
-            K.forces_lj(self.pos, nl, cnt, b.L, b.offset, gL, b.mode, rc2, self.eshift, True,
+            K.forces_lj(self.pos, nl, cnt, bd, b.L, b.offset, gL, b.mode, rc2, self.eshift, True,
                         fbuf, acc, force)
         else:
-            K.forces_lj_lean(self.pos, nl, cnt, b.L, b.offset, gL, b.mode, rc2, self.eshift,
+            K.forces_lj_lean(self.pos, nl, cnt, bd, b.L, b.offset, gL, b.mode, rc2, self.eshift,
                              fbuf, acc, force)
         a = acc.sum(axis=0)
         if acc is self.acc:
