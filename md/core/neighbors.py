@@ -54,7 +54,7 @@ REBUILD_RULES = ("affine", "profile", "adaptive")
 #: cell, cells as wide as the widest pair; the old build, kept as the bench's baseline)
 STENCILS = ("sphere", "full")
 #: sphere stencil: cells (r_c + skin) / SPHERE_CELLS wide along (x, y, z)
-SPHERE_CELLS = (6, 2, 1)
+SPHERE_CELLS = (6, 1, 1)
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
 PROFILE_BIN_WIDTH = 2.0
 #: relative slack of the rebuild test (floating-point rounding of d_i and u_i)
