@@ -226,3 +226,11 @@ def test_survey_over_seeds_reclassifies_the_last_frames(tmp_path, capsys):
         assert set(r["modes"]) == set("xyz") and r["leaning"] in res["leanings"]
     assert (tmp_path / "seeds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["survey", "interface", str(tmp_path / "none")]) == 2  # no finished run: one line
+    # a record that does not belong to its checkpoint (a run that went on after it) is left out
+    jf = tmp_path / "s4" / "interface.json"
+    rec = json.loads(jf.read_text())
+    jf.write_text(json.dumps(dict(rec, run_time_t0=rec["run_time_t0"] - 0.25)))
+    with pytest.warns(RuntimeWarning, match="the record is at t = 0.25 t0, the checkpoint at t = 0.5"):
+        rc = main(["survey", "interface", str(tmp_path / "s3"), str(tmp_path / "s4"), "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and res["seeds"] == 1 and [r["seed"] for r in res["rows"]] == [3]

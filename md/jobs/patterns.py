@@ -12,6 +12,7 @@ run length and wall time.
 from __future__ import annotations
 
 import json
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -155,13 +156,25 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
 
 def _finished_run(folder: Path, preset: str):
     """(record, last frame) of a finished run of ``preset`` in ``folder`` (its ``<preset>.json``
-    and the frame of its ``<preset>.ckpt.npz``), or None if either is missing."""
+    and the frame of its ``<preset>.ckpt.npz``), or None if either is missing, or if the two
+    hold different times (an extension that stopped after its last checkpoint, e.g. at a
+    blow-up, leaves the record of the shorter run beside a later checkpoint): then a
+    RuntimeWarning names both times, and the run is left out rather than shown with a label
+    that is not its frame's."""
     from md.engine import Simulation
 
     jf, ck = folder / f"{preset}.json", folder / f"{preset}.ckpt.npz"
     if not (jf.exists() and ck.exists()):
         return None
-    return json.loads(jf.read_text()), Simulation.from_checkpoint(ck, threads=1).frame()
+    rec = json.loads(jf.read_text())
+    sim = Simulation.from_checkpoint(ck, threads=1)
+    t_ck, t_rec = sim.step * sim.dt, float(rec["run_time_t0"])
+    if abs(t_ck - t_rec) > 0.5 * sim.dt:
+        warnings.warn(f"{preset} in {folder}: the record is at t = {t_rec:g} t0, the checkpoint "
+                      f"at t = {t_ck:g} t0 (the run went on after its record); left out",
+                      RuntimeWarning, stacklevel=2)
+        return None
+    return rec, sim.frame()
 
 
 def montage_from_runs(folder, presets=None, path=None):
