@@ -264,17 +264,25 @@ def test_kick_drift_matches_numpy(boundary):
     np.testing.assert_allclose(v, v_new + 0.5 * dt * F, atol=1e-13)
 
 
-def test_observation_flag_changes_only_the_observables():
+@pytest.mark.parametrize("rc,skin", [(1.5, 0.3), (3.0, 0.5)])
+def test_observation_flag_changes_only_the_observables(rc, skin):
     """full=False and the lean kernels (steps without observers) give the same forces, power
-    and dissipation bit for bit, and skip U, the virials and the pair count."""
+    and dissipation bit for bit, and skip U, the virials and the pair count. The lean kernels
+    take short rows in one pass and the others in three (K.SHORT_ROW): rc = 1.5 has only short
+    rows, rc = 3 both kinds."""
     rng = np.random.default_rng(13)
-    L, N, rc, skin = 8.0, 250, 1.5, 0.3
+    L, N = 8.0, 250
     pos = random_config(N, L, rng)
     vel = rng.normal(size=(N, 3))
     box = Box(L, 0.6, 2.2, "lees-edwards", rc + skin)
     nl = NeighborList(N, rc, skin)
     perm = nl.build(pos, box)
-    vel = vel[perm]
+    if rc == 1.5:
+        assert nl.cnt.max() < K.SHORT_ROW
+    else:
+        assert nl.cnt.min() < K.SHORT_ROW <= nl.cnt.max() and np.mean(nl.cnt >= K.SHORT_ROW) > 0.5
+    if perm is not None:  # None: the O(N^2) build (rc = 3 in this box), nothing moved
+        vel = vel[perm]
     out = []
     for full in (True, False):
         fbuf = np.zeros((K.NCHUNK, N, 3))

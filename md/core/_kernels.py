@@ -28,6 +28,10 @@ from numba import njit, prange  # noqa: E402
 from md.core import pair as _pair  # noqa: E402
 
 NCHUNK = 8
+#: rows of the list shorter than this take the one-pass loop in the lean force kernels (the
+#: three passes cost more loop overhead than their SIMD saves; the WCA stage's rows hold ~3
+#: pairs): both loops give the same values bit for bit
+SHORT_ROW = 16
 
 MODE_PERIODIC = 0
 MODE_LEES_EDWARDS = 1
@@ -790,10 +794,32 @@ def forces_lj_lean(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, fb
         for i in range(lo, hi):
             m = cnt[i]
             nli = nl[i]
-            _lj_rows(pos, nli, m, pos[i, 0], pos[i, 1], pos[i, 2], L, delta, mode, rc2, t)
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
             fxi = 0.0
             fyi = 0.0
             fzi = 0.0
+            if m < SHORT_ROW:  # one pass: the loop of forces_lj
+                for kk in range(m):
+                    j = nli[kk]
+                    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
+                                                        zi - pos[j, 2], L, delta, mode)
+                    r2 = dx * dx + dy * dy + dz * dz
+                    _, fr = lj_pair(r2, rc2)
+                    fx = fr * dx
+                    fy = fr * dy
+                    fz = fr * dz
+                    fxi += fx
+                    fyi += fy
+                    fzi += fz
+                    fb[j, 0] -= fx
+                    fb[j, 1] -= fy
+                    fb[j, 2] -= fz
+                    pw += n * fy
+                fb[i, 0] += fxi
+                fb[i, 1] += fyi
+                fb[i, 2] += fzi
+                continue
+            _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
             for kk in range(m):
                 j = nli[kk]
                 fx = t[0, kk]
@@ -839,11 +865,39 @@ def forces_lj_dashpot_lean(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc
             xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
             m = cnt[i]
             nli = nl[i]
-            _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
             uxi, uyi, uzi = vel[i, 0], vel[i, 1], vel[i, 2]
             fxi = 0.0
             fyi = 0.0
             fzi = 0.0
+            if m < SHORT_ROW:  # one pass: the loop of forces_lj_dashpot
+                for kk in range(m):
+                    j = nli[kk]
+                    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
+                                                        zi - pos[j, 2], L, delta, mode)
+                    r2 = dx * dx + dy * dy + dz * dz
+                    _, fr = lj_pair(r2, rc2)
+                    fx = fr * dx
+                    fy = fr * dy
+                    fz = fr * dz
+                    if r2 < 1.0:
+                        g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                                       + (uzi - vel[j, 2]) * dz, r2, zeta)
+                        diss += q
+                        fx += g * dx
+                        fy += g * dy
+                        fz += g * dz
+                    fxi += fx
+                    fyi += fy
+                    fzi += fz
+                    fb[j, 0] -= fx
+                    fb[j, 1] -= fy
+                    fb[j, 2] -= fz
+                    pw += n * fy
+                fb[i, 0] += fxi
+                fb[i, 1] += fyi
+                fb[i, 2] += fzi
+                continue
+            _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
             for kk in range(m):
                 j = nli[kk]
                 fx = t[0, kk]
