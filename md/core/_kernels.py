@@ -775,11 +775,44 @@ def _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t):
         tn[kk] = n
 
 
+@njit(cache=True, inline="always")
+def _separation(pos, j, xi, yi, zi, L, delta, mode):
+    """(dx, dy, dz, n, r^2) of the pair (i, j) for i at (xi, yi, zi): the arithmetic of every
+    force kernel."""
+    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2], L, delta,
+                                        mode)
+    return dx, dy, dz, n, dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, inline="always")
+def _add_dashpot(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2, gammaL, zeta, fx, fy, fz, diss):
+    """The dashpot of a pair inside sigma added to its force (fx, fy, fz) and to ``diss``, as
+    :func:`forces_lj_dashpot` adds it: v_ij . r_ij / r^2 with the image velocity offset
+    -n gamma-dot L e_y."""
+    g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                   + (uzi - vel[j, 2]) * dz, r2, zeta)
+    return fx + g * dx, fy + g * dy, fz + g * dz, diss + q
+
+
+@njit(cache=True, inline="always")
+def _add_pair(fb, j, fx, fy, fz, n, fxi, fyi, fzi, pw):
+    """F_ij into i's sums and -F_ij into j's buffer row, and the boundary power n F_ij,y, in the
+    order of :func:`forces_lj`; returns the new (fxi, fyi, fzi, pw)."""
+    fxi += fx
+    fyi += fy
+    fzi += fz
+    fb[j, 0] -= fx
+    fb[j, 1] -= fy
+    fb[j, 2] -= fz
+    return fxi, fyi, fzi, pw + n * fy
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def forces_lj_lean(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, fbuf, acc, force):
     """:func:`forces_lj` without U, virials and pair count (steps without observers): the same
-    forces bit for bit, computed row by row in the passes of :func:`_lj_rows` and then summed
-    and scattered in list order, as :func:`forces_lj` sums them."""
+    forces bit for bit. Rows of ``SHORT_ROW`` pairs or more are computed in the passes of
+    :func:`_lj_rows`, then summed and scattered in list order, as :func:`forces_lj` sums them;
+    shorter rows in one pass."""
     N = pos.shape[0]
     nchunk = fbuf.shape[0]
     for c in prange(nchunk):
@@ -798,40 +831,18 @@ def forces_lj_lean(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, fb
             fxi = 0.0
             fyi = 0.0
             fzi = 0.0
-            if m < SHORT_ROW:  # one pass: the loop of forces_lj
+            if m < SHORT_ROW:  # one pass
                 for kk in range(m):
                     j = nli[kk]
-                    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
-                                                        zi - pos[j, 2], L, delta, mode)
-                    r2 = dx * dx + dy * dy + dz * dz
+                    dx, dy, dz, n, r2 = _separation(pos, j, xi, yi, zi, L, delta, mode)
                     _, fr = lj_pair(r2, rc2)
-                    fx = fr * dx
-                    fy = fr * dy
-                    fz = fr * dz
-                    fxi += fx
-                    fyi += fy
-                    fzi += fz
-                    fb[j, 0] -= fx
-                    fb[j, 1] -= fy
-                    fb[j, 2] -= fz
-                    pw += n * fy
-                fb[i, 0] += fxi
-                fb[i, 1] += fyi
-                fb[i, 2] += fzi
-                continue
-            _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
-            for kk in range(m):
-                j = nli[kk]
-                fx = t[0, kk]
-                fy = t[1, kk]
-                fz = t[2, kk]
-                fxi += fx
-                fyi += fy
-                fzi += fz
-                fb[j, 0] -= fx
-                fb[j, 1] -= fy
-                fb[j, 2] -= fz
-                pw += t[4, kk] * fy
+                    fxi, fyi, fzi, pw = _add_pair(fb, j, fr * dx, fr * dy, fr * dz, n, fxi, fyi,
+                                                  fzi, pw)
+            else:
+                _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
+                for kk in range(m):
+                    fxi, fyi, fzi, pw = _add_pair(fb, nli[kk], t[0, kk], t[1, kk], t[2, kk],
+                                                  t[4, kk], fxi, fyi, fzi, pw)
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
@@ -846,9 +857,10 @@ def forces_lj_lean(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, fb
 def forces_lj_dashpot_lean(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc2, zeta, fbuf,
                            acc, force):
     """:func:`forces_lj_dashpot` without U, virials and pair count (steps without observers):
-    the same forces bit for bit. The LJ part of a row comes from :func:`_lj_rows`; the dashpot
-    is added in the scalar pass that sums and scatters, for the few pairs inside sigma only
-    (their r_ij recomputed by the same arithmetic), so the velocities are read only there."""
+    the same forces bit for bit. The LJ part of a row of ``SHORT_ROW`` pairs or more comes from
+    :func:`_lj_rows`; the dashpot is added in the scalar pass that sums and scatters, for the
+    few pairs inside sigma only (their r_ij recomputed by the same arithmetic), so the
+    velocities are read only there. Shorter rows in one pass."""
     N = pos.shape[0]
     nchunk = fbuf.shape[0]
     for c in prange(nchunk):
@@ -869,59 +881,31 @@ def forces_lj_dashpot_lean(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc
             fxi = 0.0
             fyi = 0.0
             fzi = 0.0
-            if m < SHORT_ROW:  # one pass: the loop of forces_lj_dashpot
+            if m < SHORT_ROW:  # one pass
                 for kk in range(m):
                     j = nli[kk]
-                    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
-                                                        zi - pos[j, 2], L, delta, mode)
-                    r2 = dx * dx + dy * dy + dz * dz
+                    dx, dy, dz, n, r2 = _separation(pos, j, xi, yi, zi, L, delta, mode)
                     _, fr = lj_pair(r2, rc2)
                     fx = fr * dx
                     fy = fr * dy
                     fz = fr * dz
                     if r2 < 1.0:
-                        g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                                       + (uzi - vel[j, 2]) * dz, r2, zeta)
-                        diss += q
-                        fx += g * dx
-                        fy += g * dy
-                        fz += g * dz
-                    fxi += fx
-                    fyi += fy
-                    fzi += fz
-                    fb[j, 0] -= fx
-                    fb[j, 1] -= fy
-                    fb[j, 2] -= fz
-                    pw += n * fy
-                fb[i, 0] += fxi
-                fb[i, 1] += fyi
-                fb[i, 2] += fzi
-                continue
-            _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
-            for kk in range(m):
-                j = nli[kk]
-                fx = t[0, kk]
-                fy = t[1, kk]
-                fz = t[2, kk]
-                n = t[4, kk]
-                if t[3, kk] < 1.0:
-                    dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
-                                                        zi - pos[j, 2], L, delta, mode)
-                    r2 = dx * dx + dy * dy + dz * dz
-                    # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
-                    g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                                   + (uzi - vel[j, 2]) * dz, r2, zeta)
-                    diss += q
-                    fx += g * dx
-                    fy += g * dy
-                    fz += g * dz
-                fxi += fx
-                fyi += fy
-                fzi += fz
-                fb[j, 0] -= fx
-                fb[j, 1] -= fy
-                fb[j, 2] -= fz
-                pw += n * fy
+                        fx, fy, fz, diss = _add_dashpot(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2,
+                                                        gammaL, zeta, fx, fy, fz, diss)
+                    fxi, fyi, fzi, pw = _add_pair(fb, j, fx, fy, fz, n, fxi, fyi, fzi, pw)
+            else:
+                _lj_rows(pos, nli, m, xi, yi, zi, L, delta, mode, rc2, t)
+                for kk in range(m):
+                    j = nli[kk]
+                    fx = t[0, kk]
+                    fy = t[1, kk]
+                    fz = t[2, kk]
+                    n = t[4, kk]
+                    if t[3, kk] < 1.0:
+                        dx, dy, dz, n, r2 = _separation(pos, j, xi, yi, zi, L, delta, mode)
+                        fx, fy, fz, diss = _add_dashpot(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2,
+                                                        gammaL, zeta, fx, fy, fz, diss)
+                    fxi, fyi, fzi, pw = _add_pair(fb, j, fx, fy, fz, n, fxi, fyi, fzi, pw)
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
