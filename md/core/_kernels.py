@@ -610,13 +610,7 @@ def forces_lj(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, full, f
                 fx = fr * dx
                 fy = fr * dy
                 fz = fr * dz
-                fxi += fx
-                fyi += fy
-                fzi += fz
-                fb[j, 0] -= fx
-                fb[j, 1] -= fy
-                fb[j, 2] -= fz
-                pw += n * fy
+                fxi, fyi, fzi, pw = _add_pair(fb, j, fx, fy, fz, n, fxi, fyi, fzi, pw)
                 if full:  # only on observation steps
                     u += (e + eshift) if inside else 0.0
                     vxx += dx * fx
@@ -717,13 +711,7 @@ def forces_lj_dashpot(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc2, ze
                     fx += gx
                     fy += gy
                     fz += gz
-                fxi += fx
-                fyi += fy
-                fzi += fz
-                fb[j, 0] -= fx
-                fb[j, 1] -= fy
-                fb[j, 2] -= fz
-                pw += n * fy
+                fxi, fyi, fzi, pw = _add_pair(fb, j, fx, fy, fz, n, fxi, fyi, fzi, pw)
             fb[i, 0] += fxi
             fb[i, 1] += fyi
             fb[i, 2] += fzi
