@@ -602,9 +602,7 @@ def forces_lj(pos, nl, cnt, bounds, L, delta, gammaL, mode, rc2, eshift, full, f
             fzi = 0.0
             for kk in range(cnt[i]):
                 j = nl[i, kk]
-                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
-                                              L, delta, mode)
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, n, r2 = _separation(pos, j, xi, yi, zi, L, delta, mode)
                 inside = r2 < rc2
                 e, fr = lj_pair(r2, rc2)  # F_ij = fr r_ij
                 fx = fr * dx
@@ -676,9 +674,7 @@ def forces_lj_dashpot(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc2, ze
             fzi = 0.0
             for kk in range(cnt[i]):
                 j = nl[i, kk]
-                dx, dy, dz, n = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1], zi - pos[j, 2],
-                                              L, delta, mode)
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, n, r2 = _separation(pos, j, xi, yi, zi, L, delta, mode)
                 inside = r2 < rc2
                 e, fr = lj_pair(r2, rc2)
                 fx = fr * dx
@@ -785,7 +781,7 @@ def _add_dashpot(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2, gammaL, zeta, fx, fy,
 @njit(cache=True, inline="always")
 def _add_pair(fb, j, fx, fy, fz, n, fxi, fyi, fzi, pw):
     """F_ij into i's sums and -F_ij into j's buffer row, and the boundary power n F_ij,y, in the
-    order of :func:`forces_lj`; returns the new (fxi, fyi, fzi, pw)."""
+    order every force kernel sums them in; returns the new (fxi, fyi, fzi, pw)."""
     fxi += fx
     fyi += fy
     fzi += fz
