@@ -394,6 +394,7 @@ class FEMSolution:
     _fq: Any = field(default=None, repr=False)
     _bd: dict = field(default_factory=dict, repr=False)  # boundary integrals by quadrature order
     _finder: Any = field(default=None, repr=False)
+    _exact: dict = field(default_factory=dict, repr=False)  # g = 0: errors measured exactly
 
     # ---- quadrature data ---------------------------------------------------------------
     def _f_at_qp(self):
@@ -916,7 +917,9 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     ``shear_source``: strength b of the order-shear source S_g (kramers.forms.source_shear),
     so that at g = 0 the exact solution is f00 + b f_2^(1,0) sin 2 theta.
     ``estimate``: also solve on a mesh with all spacings 1.5 times larger and estimate the
-    error of the returned solution from the difference (:func:`_estimate_error`); ``adapt``:
+    error of the returned solution from the difference (:func:`_estimate_error`); at g = 0
+    (u = const exact, :func:`_weight_exact`) the error is measured by a second quadrature
+    instead (:func:`_quadrature_error`), with no second solve; ``adapt``:
     refine until the estimate is below tol (up to ``max_dofs``).
     """
     t_start = time.perf_counter()
@@ -1142,6 +1145,27 @@ def _adaptive_solve(st: _Setup):
     if not st.estimate:
         fine.timings = tsum
         return fine, target, big
+    if _weight_exact(st) and not _PREVIOUS["on"]:
+        # g = 0: u = const solves (W) exactly, so the only error is the quadrature of the weight;
+        # it is measured, not estimated, and no coarse solve is needed (_quadrature_error)
+        accept = st.tol - _truncation_estimate(fine, st, _boundary_data(fine, st.intorder))[0]
+        while True:
+            t0 = time.perf_counter()
+            _quadrature_error(fine)
+            tsum["estimate"] = tsum.get("estimate", 0.0) + time.perf_counter() - t0
+            err = max(fine.discretization_error, fine.moment_error_max)
+            if not st.adapt or not err > max(accept, 0.5 * st.tol):
+                break
+            s_new = _next_scale(s, err, max(accept, 0.5 * st.tol), fine.dofs, st.max_dofs,
+                                st.order)
+            if s_new is None:
+                break
+            nxt = level(s_new)
+            if nxt.dofs < 1.1 * fine.dofs:
+                break
+            fine, s = nxt, s_new
+        fine.timings = tsum
+        return fine, target, big
     coarse, prev = level(s * _STEP), None
     # what the truncation leaves of the target, for f and for the moments (a posteriori; it
     # hardly depends on the mesh)
@@ -1195,6 +1219,76 @@ def _next_scale(s, err, accept, dofs, max_dofs, order):
     return s * f
 
 
+def _weight_exact(st: _Setup) -> bool:
+    """True when u = const is the exact solution of (W) on any mesh: g = a = 0, no shear
+    source, the factored form with M = nu I (then C = nu I - M = 0 and J = exp(-phi) grad u).
+    The discrete solution is then that constant (K 1 = 0 exactly), and its only error is the
+    quadrature of the weight in the unit mass (:func:`_quadrature_error`)."""
+    if st.g != 0 or st.a != 0 or st.shear_source != 0 or st.formulation != "factored":
+        return False
+    M = np.zeros((2, 2)) if st.M is None else np.asarray(st.M)
+    return bool(np.allclose(M, st.nu * np.eye(2), rtol=0.0, atol=1e-14 * max(1.0, st.nu)))
+
+
+#: Gauss-Legendre points per direction of the collapsed (Duffy) rule of _quadrature_error
+_DUFFY_POINTS = 16
+
+
+def _quadrature_error(sol: FEMSolution) -> None:
+    """Set the errors of a solution that is exactly exp(-phi) times a constant c
+    (:func:`_weight_exact`) from a second, far more accurate quadrature of the weight on the
+    same mesh: a collapsed Gauss-Legendre rule (Duffy) on every triangle, collapsed at the
+    vertex q = 0 on the triangles that hold it, where it integrates the cone |q| of the weight
+    without loss (|q| = u |v1 + s (v2 - v1)|, smooth in (u, s)). With I_n these integrals
+    (n: 1, |q|, q^2, q_y q_z), the exact density on the mesh's domain is exp(-phi) / I_0:
+    the relative L2 error of f is |c I_0 - 1| exactly, and each summary moment's relative
+    error is |m - I_n / I_0| / (I_n / I_0) (<q_y q_z> relative to <q^2>). Exact up to the
+    accuracy of the second rule (~1e-15 relative), not an estimate: ``convergence_rate`` is
+    nan. With the untruncated normalisation Z, the truncated share |1 - I_0 / Z| and the error
+    against the untruncated density, |c Z - 1|, are exact too (``_exact``; :func:`_finish`
+    reports them as ``truncation_error`` and ``error_estimate``)."""
+    from scipy.integrate import quad
+
+    m = sol.mesh
+    p, t = m.p, m.t
+    r2 = (p**2).sum(0)
+    i0 = int(np.argmin(r2))
+    if r2[i0] != 0.0:
+        raise RuntimeError("the mesh has no vertex at q = 0")
+    # each triangle as (a, b, c) with a = q = 0 where it holds that vertex
+    t = t.copy()
+    for k in (1, 2):
+        sw = t[k] == i0
+        t[0, sw], t[k, sw] = t[k, sw], t[0, sw]
+    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    x, w = np.polynomial.legendre.leggauss(_DUFFY_POINTS)
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    U, S = np.meshgrid(x, x, indexing="ij")
+    W = np.outer(w, w).ravel()
+    U, S = U.ravel(), S.ravel()
+    e1, e2 = b - a, c - b
+    det = np.abs(e1[0] * e2[1] - e1[1] * e2[0])  # q = a + u (e1 + s e2), dq = u det du ds
+    q = (a[:, :, None] + U[None, None, :] * (e1[:, :, None] + S[None, None, :] * e2[:, :, None]))
+    dq = det[:, None] * (U * W)[None, :]
+    wt = forms.weight(q, sol.M) * dq
+    r = np.sqrt((q**2).sum(0))
+    I0, I1, I2, I3 = (float(np.einsum("ij,ij->", wt, v)) for v in
+                      (np.ones_like(r), r, r * r, q[0] * q[1]))
+    c = float(np.mean(sol.coeffs))
+    sol.discretization_error = abs(c * I0 - 1.0)
+    # the untruncated normalisation 2 pi int_0^inf r exp(-r - nu r^2/2) dr: the truncated share
+    # of the mass and the error against the untruncated density, |c Z - 1| (signed sum of the two)
+    Z = 2 * math.pi * (1.0 if sol.nu == 0 else quad(
+        lambda v: v * math.exp(-v - 0.5 * sol.nu * v * v), 0, math.inf, epsabs=0, epsrel=1e-13,
+        limit=200)[0])
+    sol._exact = {"truncation": abs(1.0 - I0 / Z), "total": abs(c * Z - 1.0)}
+    mf = sol.summary_moments()
+    exact = {"mean_abs_q": I1 / I0, "mean_q2": I2 / I0, "mean_qy_qz": I3 / I0}
+    sol.moment_error = {k: abs(mf[k] - v) / abs(exact["mean_q2" if k == "mean_qy_qz" else k])
+                        for k, v in exact.items()}
+    sol.convergence_rate = math.nan
+
+
 def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     """Richardson estimate of the error of ``fine`` from its difference to ``coarse``.
 
@@ -1238,7 +1332,10 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
     if st.nu == 0 and st.g != 0:
         _no_steady_state(st, sol, bd, big)
     est = sol.discretization_error
-    sol.error_estimate = float(np.nansum([est, sol.truncation_error]))
+    if sol._exact:  # g = 0: measured (_quadrature_error), not estimated
+        sol.truncation_error = sol._exact["truncation"]
+    sol.error_estimate = float(sol._exact["total"] if sol._exact else
+                               np.nansum([est, sol.truncation_error]))
     msgs = []
     if st.estimate and math.isfinite(est) and max(est, sol.moment_error_max) > target:
         msgs.append(f"discretization error estimate {max(est, sol.moment_error_max):.2e} > tol "

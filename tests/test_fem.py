@@ -66,6 +66,59 @@ def test_g0_exact_exponential():
     assert abs(m["mean_qy_qz"]) < 1e-12
 
 
+def _polygon_integral(s, F):
+    """int over the solution's convex polygon (its boundary vertices lie on the circle of
+    radius R) of a radial function, from the polar form: the sum over the boundary edges of
+    int F(rho(theta)) dtheta, rho the distance from 0 to the edge along theta and
+    F(rho) = int_0^rho r h(r) dr in closed form. Independent of the mesh's triangles and of
+    the solver's quadratures."""
+    from scipy.integrate import quad
+
+    m = s.mesh
+    e = m.facets[:, m.boundary_facets()]
+    total = 0.0
+    for a, b in e.T:
+        pa, pb = m.p[:, a], m.p[:, b]
+        ta, tb = math.atan2(pa[1], pa[0]), math.atan2(pb[1], pb[0])
+        dt = (tb - ta + math.pi) % (2 * math.pi) - math.pi  # the short way round
+        n = np.array([pb[1] - pa[1], pa[0] - pb[0]])
+        d = abs(n @ pa) / np.linalg.norm(n)  # distance of the edge's line to 0
+        phi = math.atan2(*(n * np.sign(n @ pa))[::-1])  # direction of its foot point
+        total += quad(lambda t, d=d, phi=phi: F(d / math.cos(t - phi)), min(ta, ta + dt),
+                      max(ta, ta + dt), epsabs=0, epsrel=2e-14, limit=200)[0]
+    return total
+
+
+def test_g0_error_is_measured_exactly():
+    """At g = 0 the discrete u is a constant c and its only error is the quadrature of the
+    weight in the unit mass: the solver reports it (no coarse solve), and it equals
+    |c Z - 1| with Z = int exp(-|q|) over the mesh's polygon, here from the polar form; the
+    moment errors likewise, with <q^2> = int |q|^3 e^-|q| dtheta dr / Z."""
+    for tol in (1e-6, 1e-9):
+        s = fem.solve(g=0.0, tol=tol)
+        assert s.timings["levels"] == 1 and s.converged and math.isnan(s.convergence_rate)
+        assert np.ptp(s.coeffs) <= 1e-11 * np.mean(s.coeffs)  # u = const
+        Z = _polygon_integral(s, lambda r: 1 - (1 + r) * math.exp(-r))
+        Z2 = _polygon_integral(s, lambda r: 6 - math.exp(-r) * (r**3 + 3 * r**2 + 6 * r + 6))
+        true = abs(np.mean(s.coeffs) * Z - 1)
+        assert true > 1e-14  # the quadrature error is there to be measured ...
+        assert abs(s.discretization_error - true) <= 2e-15 + 0.01 * true  # ... and is
+        q2 = Z2 / Z
+        m = s.summary_moments()["mean_q2"]
+        assert abs(s.moment_error["mean_q2"] - abs(m - q2) / q2) <= 2e-15 + 0.01 * abs(m - q2)
+
+
+@pytest.mark.parametrize("nu", [0.0, 0.7])
+def test_g0_error_estimate_against_the_closed_form(nu):
+    """The reported error (quadrature of the weight + truncated mass) within 3x of the true
+    error against the untruncated closed form, at every tol of the bench and beyond."""
+    for tol in (1e-6, 1e-8, 1e-9, 1e-11):
+        s = fem.solve(g=0.0, nu=nu, tol=tol)
+        err = _rel_l2(s, lambda y, z: fem.exact_g0(y, z, nu))
+        assert s.converged and err <= tol
+        assert err / 3 <= s.error_estimate <= 3 * err, (tol, s.error_estimate, err)
+
+
 def test_nu_closed_form():
     nu = 0.7
     s = fem.solve(g=0.0, nu=nu, tol=1e-8)
