@@ -108,6 +108,17 @@ def test_g0_error_is_measured_exactly():
         assert abs(s.moment_error["mean_q2"] - abs(m - q2) / q2) <= 2e-15 + 0.01 * abs(m - q2)
 
 
+def test_g0_error_measured_on_an_ungraded_mesh():
+    """On the uniform mesh (no grading at the cusp) the quadrature of the weight errs by ~1e-5;
+    the solver reports that error as it is and does not claim a tol it misses (the Richardson
+    estimate of the previous version said 1.8e-6 for a true 8.3e-6 here)."""
+    s = fem.solve(g=0.0, tol=1e-6, radius=16.0, h_max=1.0, mesh="uniform", adapt=False)
+    true = _rel_l2(s, lambda y, z: fem.exact_g0(y, z, 0.0, 16.0))
+    assert true > 1e-6
+    assert abs(s.discretization_error - true) <= 0.01 * true
+    assert not s.converged and "tol" in s.message
+
+
 @pytest.mark.parametrize("nu", [0.0, 0.7])
 def test_g0_error_estimate_against_the_closed_form(nu):
     """The reported error (quadrature of the weight + truncated mass) within 3x of the true
