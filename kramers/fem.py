@@ -1339,8 +1339,8 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
     msgs = []
     if st.estimate and math.isfinite(est) and max(est, sol.moment_error_max) > target:
         msgs.append(f"discretization error estimate {max(est, sol.moment_error_max):.2e} > tol "
-                    f"{target:.1e} with {sol.dofs} dofs: raise max_dofs, lower h_max or raise "
-                    f"order (<= 4)")
+                    f"{target:.1e} with {sol.dofs} dofs{_dofs_needed(sol, target)}: raise "
+                    f"max_dofs, lower h_max or raise order (<= 4)")
     if sol.steady and max(sol.truncation_error, sol.moment_truncation_error) > st.tol:
         msgs.append(f"truncated share {max(sol.truncation_error, sol.moment_truncation_error):.2e}"
                     f" > tol: increase radius"
@@ -1357,6 +1357,19 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
     check_finite_result("the mass or the moments", [sol.mass, sol.summary_moments(), fmin, fmax],
                         "g" if st.a == 0 else "a", st.g if st.a == 0 else st.a,
                         f"inputs with a finite solution (g = {st.g:g}, nu = {st.nu:g}, a = {st.a:g})")
+
+
+def _dofs_needed(sol: FEMSolution, target: float) -> str:
+    """'; about N dofs would meet it ...': the dofs at which the estimates of f and of the
+    moments reach ``target`` at the rates the estimate used (e ~ N^-k; the moments' rate as in
+    :func:`_estimate_error`), or '' where no rate was used (g = 0: the error is measured)."""
+    k = sol.convergence_rate
+    if not (k > 0):
+        return ""
+    km = max(k, _MOMENT_RATE[sol.order] * k / _RATE[sol.order])
+    need = max(sol.dofs * (sol.discretization_error / target) ** (1 / k),
+               sol.dofs * (sol.moment_error_max / target) ** (1 / km))
+    return f"; at the rate seen (e ~ N^-{k:.2g}) about {need:.2g} dofs would meet it"
 
 
 def _truncation_estimate(sol: FEMSolution, st: _Setup, bd: dict) -> tuple[float, float]:

@@ -117,6 +117,21 @@ def test_g0_error_measured_on_an_ungraded_mesh():
     assert true > 1e-6
     assert abs(s.discretization_error - true) <= 0.01 * true
     assert not s.converged and "tol" in s.message
+    assert "would meet it" not in s.message  # no rate was used: no count of dofs is guessed
+
+
+def test_not_converged_says_how_many_dofs_would_do():
+    """A solve stopped by max_dofs names the dofs at which its estimate, at the rate it used,
+    meets tol; a solve allowed twice that many meets tol, with dofs within 2x of the number
+    named."""
+    import re
+
+    s = fem.solve(g=1.0, nu=1.0, tol=1e-9, max_dofs=12000)
+    assert not s.converged
+    need = float(re.search(r"about ([0-9.e+]+) dofs would meet it", s.message).group(1))
+    assert need > s.dofs
+    s2 = fem.solve(g=1.0, nu=1.0, tol=1e-9, max_dofs=int(2 * need))
+    assert s2.converged and need / 2 <= s2.dofs <= 2 * need
 
 
 @pytest.mark.parametrize("nu", [0.0, 0.7])
