@@ -1231,7 +1231,7 @@ def _weight_exact(st: _Setup) -> bool:
 
 
 #: Gauss-Legendre points per direction of the collapsed (Duffy) rule of _quadrature_error
-_DUFFY_POINTS = 16
+_DUFFY_POINTS = 12
 
 
 def _quadrature_error(sol: FEMSolution) -> None:
@@ -1260,20 +1260,22 @@ def _quadrature_error(sol: FEMSolution) -> None:
     for k in (1, 2):
         sw = t[k] == i0
         t[0, sw], t[k, sw] = t[k, sw], t[0, sw]
-    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
     x, w = np.polynomial.legendre.leggauss(_DUFFY_POINTS)
     x, w = 0.5 * (x + 1.0), 0.5 * w
     U, S = np.meshgrid(x, x, indexing="ij")
     W = np.outer(w, w).ravel()
     U, S = U.ravel(), S.ravel()
-    e1, e2 = b - a, c - b
-    det = np.abs(e1[0] * e2[1] - e1[1] * e2[0])  # q = a + u (e1 + s e2), dq = u det du ds
-    q = (a[:, :, None] + U[None, None, :] * (e1[:, :, None] + S[None, None, :] * e2[:, :, None]))
-    dq = det[:, None] * (U * W)[None, :]
-    wt = forms.weight(q, sol.M) * dq
-    r = np.sqrt((q**2).sum(0))
-    I0, I1, I2, I3 = (float(np.einsum("ij,ij->", wt, v)) for v in
-                      (np.ones_like(r), r, r * r, q[0] * q[1]))
+    I = np.zeros(4)
+    for lo in range(0, t.shape[1], 4096):  # blocks of triangles: bounded memory
+        a, b, c = (p[:, t[k, lo:lo + 4096]] for k in range(3))
+        e1, e2 = b - a, c - b
+        det = np.abs(e1[0] * e2[1] - e1[1] * e2[0])  # q = a + u (e1 + s e2), dq = u det du ds
+        q = a[:, :, None] + U[None, None, :] * (e1[:, :, None] + S[None, None, :] * e2[:, :, None])
+        wt = forms.weight(q, sol.M) * (det[:, None] * (U * W)[None, :])
+        r = np.sqrt((q**2).sum(0))
+        I += [np.einsum("ij->", wt), np.einsum("ij,ij->", wt, r), np.einsum("ij,ij->", wt, r * r),
+              np.einsum("ij,ij->", wt, q[0] * q[1])]
+    I0, I1, I2, I3 = (float(v) for v in I)
     c = float(np.mean(sol.coeffs))
     sol.discretization_error = abs(c * I0 - 1.0)
     # the untruncated normalisation 2 pi int_0^inf r exp(-r - nu r^2/2) dr: the truncated share
