@@ -82,6 +82,10 @@ def test_table1_interface_point_small(tmp_path):
     assert r["phase"] in ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder",
                           "plate", "inverse-cylinder", "inverse-droplet", "unclear")
     assert (tmp_path / "table1-d.png").exists() and np.isfinite(r["wall_seconds"])
+    # the record names its files relative to its own folder, so it can be moved with them
+    rec = json.loads((tmp_path / "table1-d.json").read_text())
+    for key in ("snapshot", "trajectory", "checkpoint"):
+        assert rec[key] == r[key] and "/" not in rec[key] and (tmp_path / rec[key]).exists()
 
 
 def test_run_pattern_resume_extends_bit_for_bit(tmp_path):

@@ -145,11 +145,12 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         from md.analysis.render import snapshot
 
         outdir = Path(out)
-        res["snapshot"] = str(snapshot(last_frame, outdir / f"{preset}.png",
-                                       title=f"{preset}: {last.label} (paper: {res['expected']}), "
-                                             f"N={N}, t={sim.step * scene.dt:g}"))
-        res["trajectory"] = str(plan.trajectory_path)
-        res["checkpoint"] = str(plan.checkpoint_path)
+        # the files beside the record, named relative to its folder (the record moves with them)
+        res["snapshot"] = snapshot(last_frame, outdir / f"{preset}.png",
+                                   title=f"{preset}: {last.label} (paper: {res['expected']}), "
+                                         f"N={N}, t={sim.step * scene.dt:g}").name
+        res["trajectory"] = plan.trajectory_path.name
+        res["checkpoint"] = plan.checkpoint_path.name
         atomic_write_json(outdir / f"{preset}.json", to_jsonable(res))
     return res
 
@@ -294,7 +295,8 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
 
         outdir = Path(out)
         outdir.mkdir(parents=True, exist_ok=True)
-        res["snapshot"] = str(snapshot(frames_kept[-1], outdir / f"{preset}-{shape}.png"))
-        res["trajectory"] = str(write_xyz(outdir / f"{preset}-{shape}.xyz", frames_kept))
+        # named relative to the record's folder, as in run_pattern
+        res["snapshot"] = snapshot(frames_kept[-1], outdir / f"{preset}-{shape}.png").name
+        res["trajectory"] = write_xyz(outdir / f"{preset}-{shape}.xyz", frames_kept).name
         atomic_write_json(outdir / f"{preset}-{shape}.json", to_jsonable(res))
     return res
