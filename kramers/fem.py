@@ -1117,8 +1117,9 @@ def _level(st: _Setup, scale: float, rad: float | None = None, msh: MeshTri | No
 
 # ---- adaptive loop and error estimate ----------------------------------------------------------
 def _adaptive_solve(st: _Setup):
-    """Solve at the first scale and, with ``estimate``, once more 1.5 times coarser; while the
-    estimate exceeds the target, go to the scale predicted from it (e ~ N^-k). Returns the
+    """Solve at the first scale and, with ``estimate``, once more 1.5 times coarser (at g = 0,
+    :func:`_weight_exact`, the error is measured instead); while the error exceeds the target,
+    go to the scale predicted from it (e ~ N^-k). Returns the
     finest solution (its estimates set), the target and, at nu = 0 != g, the solve at 1.5 R.
     The timings of every level (mesh, assemble, solve) are summed into the returned solution's."""
     s = st.scale0
@@ -1145,37 +1146,23 @@ def _adaptive_solve(st: _Setup):
     if not st.estimate:
         fine.timings = tsum
         return fine, target, big
-    if _weight_exact(st) and not _PREVIOUS["on"]:
-        # g = 0: u = const solves (W) exactly, so the only error is the quadrature of the weight;
-        # it is measured, not estimated, and no coarse solve is needed (_quadrature_error)
-        accept = st.tol - _truncation_estimate(fine, st, _boundary_data(fine, st.intorder))[0]
-        while True:
-            t0 = time.perf_counter()
-            _quadrature_error(fine)
-            tsum["estimate"] = tsum.get("estimate", 0.0) + time.perf_counter() - t0
-            err = max(fine.discretization_error, fine.moment_error_max)
-            if not st.adapt or not err > max(accept, 0.5 * st.tol):
-                break
-            s_new = _next_scale(s, err, max(accept, 0.5 * st.tol), fine.dofs, st.max_dofs,
-                                st.order)
-            if s_new is None:
-                break
-            nxt = level(s_new)
-            if nxt.dofs < 1.1 * fine.dofs:
-                break
-            fine, s = nxt, s_new
-        fine.timings = tsum
-        return fine, target, big
-    coarse, prev = level(s * _STEP), None
+    # g = 0: u = const solves (W) exactly, so the only error is the quadrature of the weight;
+    # it is measured (_quadrature_error), not estimated, and no coarse solve is needed
+    exact = _weight_exact(st) and not _PREVIOUS["on"]
+    coarse, prev = (None, None) if exact else (level(s * _STEP), None)
     # what the truncation leaves of the target, for f and for the moments (a posteriori; it
     # hardly depends on the mesh)
     trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None \
         else (0.0, 0.0)
     accept = max(target - trunc[0], 0.5 * target)
-    scale_m = accept / max(target - trunc[1], 0.5 * target)  # moments: compared on f's scale
+    # moments compared on f's scale; their measured errors (g = 0) as they are
+    scale_m = 1.0 if exact else accept / max(target - trunc[1], 0.5 * target)
     while True:
         t0 = time.perf_counter()
-        prev = _estimate_error(fine, coarse, prev)
+        if exact:
+            _quadrature_error(fine)
+        else:
+            prev = _estimate_error(fine, coarse, prev)
         tsum["estimate"] = tsum.get("estimate", 0.0) + time.perf_counter() - t0
         err = max(fine.discretization_error, fine.moment_error_max * scale_m)
         if not st.adapt or not err > accept:
@@ -1187,7 +1174,8 @@ def _adaptive_solve(st: _Setup):
         if nxt.dofs < 1.1 * fine.dofs:  # the mesh no longer changes with the scale
             break
         coarse, fine, s = fine, nxt, s_new
-    tsum["coarse_dofs"] = fine.timings.get("coarse_dofs", 0)
+    if not exact:
+        tsum["coarse_dofs"] = fine.timings.get("coarse_dofs", 0)
     fine.timings = tsum
     return fine, target, big
 
