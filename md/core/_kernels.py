@@ -690,9 +690,7 @@ def forces_lj_dashpot(pos, vel, nl, cnt, bounds, L, delta, gammaL, mode, rc2, ze
                     vyz += dy * fz
                     npair += 1 if inside else 0
                 if r2 < 1.0:
-                    # v_ij . r_ij / r^2 with the image velocity offset -n gamma-dot L e_y
-                    g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                                   + (uzi - vel[j, 2]) * dz, r2, zeta)
+                    g, q = _dashpot_pair(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2, gammaL, zeta)
                     gx = g * dx
                     gy = g * dy
                     gz = g * dz
@@ -769,12 +767,18 @@ def _separation(pos, j, xi, yi, zi, L, delta, mode):
 
 
 @njit(cache=True, inline="always")
+def _dashpot_pair(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2, gammaL, zeta):
+    """(g, q) of :func:`dashpot` for the pair (i, j) inside sigma: v_ij . r_ij / r^2 with the
+    image velocity offset -n gamma-dot L e_y (i's velocity (uxi, uyi, uzi))."""
+    return dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
+                   + (uzi - vel[j, 2]) * dz, r2, zeta)
+
+
+@njit(cache=True, inline="always")
 def _add_dashpot(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2, gammaL, zeta, fx, fy, fz, diss):
     """The dashpot of a pair inside sigma added to its force (fx, fy, fz) and to ``diss``, as
-    :func:`forces_lj_dashpot` adds it: v_ij . r_ij / r^2 with the image velocity offset
-    -n gamma-dot L e_y."""
-    g, q = dashpot((uxi - vel[j, 0]) * dx + (uyi - vel[j, 1] - n * gammaL) * dy
-                   + (uzi - vel[j, 2]) * dz, r2, zeta)
+    :func:`forces_lj_dashpot` adds it."""
+    g, q = _dashpot_pair(vel, j, uxi, uyi, uzi, dx, dy, dz, n, r2, gammaL, zeta)
     return fx + g * dx, fy + g * dy, fz + g * dz, diss + q
 
 
