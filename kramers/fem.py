@@ -455,6 +455,14 @@ class FEMSolution:
         out = np.zeros(pts.shape[1])
         if pts.shape[1] == 0:
             return out.reshape(shape)
+        elems = self._locate(pts)
+        ok = elems >= 0
+        if ok.any():
+            out[ok] = self._eval_in(pts[:, ok], elems[ok])
+        return out.reshape(shape)
+
+    def _locate(self, pts: np.ndarray) -> np.ndarray:
+        """The element of the mesh holding each point of pts (2, n); -1 outside the domain."""
         if self._finder is None or _PREVIOUS["on"]:
             if _PREVIOUS["on"]:  # the previous version: matplotlib's trifinder (0.3 s to import)
                 from matplotlib.tri import Triangulation
@@ -463,18 +471,14 @@ class FEMSolution:
                 self._finder = tri.get_trifinder()
             else:
                 self._finder = _TriFinder(self.mesh.p, self.mesh.t)
+        elems = np.full(pts.shape[1], -1, dtype=np.int64)
         xu = pts if self.to_unit is None else self.to_unit @ pts
         rx = self.radius if self.to_unit is None else self.radius_unit
         inside = np.sqrt((xu**2).sum(0)) <= rx * (1 + 1e-12)
         if inside.any():
             pin = pts[:, inside]
-            elems = np.asarray(self._finder(pin[0], pin[1]))  # -1 outside the polygon
-            ok = elems >= 0
-            vals = np.zeros(pin.shape[1])
-            if ok.any():
-                vals[ok] = self._eval_in(pin[:, ok], elems[ok])
-            out[inside] = vals
-        return out.reshape(shape)
+            elems[inside] = np.asarray(self._finder(pin[0], pin[1]))  # -1 outside the polygon
+        return elems
 
     def _eval_in(self, pts, elems):
         m = self.mesh
@@ -776,6 +780,39 @@ def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
     ev = s2.evaluate if hasattr(s2, "evaluate") else s2
     f2 = ev(x[0], x[1])
     return float(np.sqrt(np.sum((f1 - f2) ** 2 * dx) / np.sum(f2**2 * dx)))
+
+
+def _triangle_areas(m: MeshTri) -> np.ndarray:
+    a, b = m.p[:, m.t[1]] - m.p[:, m.t[0]], m.p[:, m.t[2]] - m.p[:, m.t[0]]
+    return 0.5 * np.abs(a[0] * b[1] - a[1] * b[0])
+
+
+def _difference_and_refinement(fine: FEMSolution, coarse: FEMSolution) -> tuple[float, float]:
+    """(d, rho): d = ||f_fine - f_coarse|| / ||f_coarse|| in L2 over the quadrature points of
+    the fine mesh (as :func:`relative_l2_difference`), and rho the local refinement between the
+    two meshes where that difference lives: the ratio A_coarse / A_fine of the areas of the two
+    elements holding each quadrature point (a local ratio of dof densities), averaged
+    geometrically with the weights of the squared difference. Where the spacings of both meshes
+    are bounded alike (h_min at q = 0, the caps on h and on the grading) the dofs do not scale
+    with the mesh, and the ratio of the dof counts understates the refinement where the error is
+    (at (1, 1), tol 1e-4: 1.66 against 1.91 here; docs/fem.md)."""
+    x, f1 = fine._f_at_qp()
+    dx = fine.basis.dx
+    pts = np.vstack([x[0].ravel(), x[1].ravel()])
+    el = coarse._locate(pts)
+    f2 = np.zeros(pts.shape[1])
+    ok = el >= 0
+    if ok.any():
+        f2[ok] = coarse._eval_in(pts[:, ok], el[ok])
+    f2 = f2.reshape(f1.shape)
+    d2 = (f1 - f2) ** 2 * dx
+    d = float(np.sqrt(np.einsum("ij->", d2) / np.einsum("ij,ij->", f2 * f2, dx)))
+    af = np.broadcast_to(_triangle_areas(fine.mesh)[:, None], f1.shape).ravel()
+    ac = np.where(ok, _triangle_areas(coarse.mesh)[np.maximum(el, 0)], af)  # outside: no change
+    w = d2.ravel()
+    tot = float(np.einsum("i->", w))
+    rho = math.exp(float(np.einsum("i,i->", w, np.log(ac / af))) / tot) if tot > 0 else math.nan
+    return d, rho
 
 
 def _boundary_data(sol: FEMSolution, intorder: int) -> dict:
@@ -1176,6 +1213,7 @@ def _adaptive_solve(st: _Setup):
         coarse, fine, s = fine, nxt, s_new
     if not exact:
         tsum["coarse_dofs"] = fine.timings.get("coarse_dofs", 0)
+        tsum["refinement"] = fine.timings.get("refinement", math.nan)
     fine.timings = tsum
     return fine, target, big
 
@@ -1283,7 +1321,11 @@ def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     """Richardson estimate of the error of ``fine`` from its difference to ``coarse``.
 
     With e ~ N^-k (k = _RATE[order], _MOMENT_RATE for moments) the two errors have the ratio
-    r = (N_c/N_f)^k, the difference is d ~ e_c - e_f = e_f (1 - r)/r, so ``e_f = d r/(1 - r)``. Applied to the
+    r = rho^-k, the difference is d ~ e_c - e_f = e_f (1 - r)/r, so ``e_f = d r/(1 - r)``.
+    rho is the refinement where the difference lives (:func:`_difference_and_refinement`: the
+    local ratio of dof densities weighted by the squared difference), not the ratio of the dof
+    counts N_f/N_c, which the parts of the mesh that do not scale (h_min, the caps) pull toward
+    1 (the previous path keeps N_f/N_c). Applied to the
     relative L2 norm of f (``discretization_error``) and to each summary moment
     (``moment_error``: relative; <q_y q_z> relative to <q^2>, since it vanishes at g = 0).
 
@@ -1291,11 +1333,17 @@ def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     level on, the rate observed between the two differences caps k (never assume faster
     convergence than seen: at (10, 1) P4 converges like N^-1.4 in the range reached, docs/fem.md).
     Returns this pair's (difference, fine dofs, coarse dofs)."""
+    if _PREVIOUS["on"]:  # the previous version: the ratio of the dof counts
+        d, ratio = relative_l2_difference(fine, coarse), fine.dofs / coarse.dofs
+    else:
+        d, ratio = _difference_and_refinement(fine, coarse)
+        if not ratio > 1.0:  # no refinement where the difference is: fall back on the counts
+            ratio = fine.dofs / coarse.dofs
+
     def factor(k):
-        r = (coarse.dofs / fine.dofs) ** k
+        r = ratio ** -k
         return r / (1 - r) if r < 1 else math.nan
 
-    d = relative_l2_difference(fine, coarse)
     k = _RATE[fine.order]
     if prev is not None and prev[0] > 0 and d > 0 and prev[1] > prev[2]:
         k = min(k, max(0.5, math.log(prev[0] / d) / math.log(prev[1] / prev[2])))
@@ -1306,6 +1354,7 @@ def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     ref = {"mean_abs_q": mf["mean_abs_q"], "mean_q2": mf["mean_q2"], "mean_qy_qz": mf["mean_q2"]}
     fine.moment_error = {key: abs(mf[key] - mc[key]) * fac / max(abs(v), 1e-300) for key, v in ref.items()}
     fine.timings["coarse_dofs"] = coarse.dofs
+    fine.timings["refinement"] = ratio
     return d, fine.dofs, coarse.dofs
 
 

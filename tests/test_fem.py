@@ -333,8 +333,28 @@ def test_vectorised_assembly_equals_the_weak_form(order):
     assert abs(K1 - K2).max() <= 1e-13 * abs(K1).max()
 
 
+def _level_on(m, g=1.0, nu=1.0):
+    st = fem._setup(g=g, nu=nu, a=0.0, tol=1e-6, radius=6.0, order=4, formulation="factored",
+                    mesh="graded", h_max=1.0, h_min=2e-3, grading=0.3, intorder=None,
+                    weight="auto", estimate=True, adapt=False, max_dofs=10**6,
+                    study_radius=False, refine=0, shear_source=0.0, tail=None, domain="disk",
+                    moment_order=2)
+    return fem._level(st, 1.0, msh=m)
+
+
+def test_refinement_where_the_difference_lives():
+    """The local refinement of the Richardson estimate: on a mesh and its uniform refinement
+    (every triangle split in four) the ratio of the element areas is 4 at every quadrature
+    point, so rho = 4 to rounding; and d is relative_l2_difference."""
+    m = fem.disk_mesh(6.0, h_max=1.5, grading=0.6, tail=0.0)
+    coarse, fine = _level_on(m), _level_on(m.refined())
+    d, rho = fem._difference_and_refinement(fine, coarse)
+    assert abs(d / fem.relative_l2_difference(fine, coarse) - 1) <= 1e-12
+    assert abs(rho - 4.0) <= 1e-10
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("g,nu,tols", [(1.0, 1.0, (1e-6, 1e-8)), (2.0, 1.0, (1e-7,)),
+@pytest.mark.parametrize("g,nu,tols", [(1.0, 1.0, (1e-4, 1e-6, 1e-8)), (2.0, 1.0, (1e-7,)),
                                        (1.0, 2.0, (1e-7,)), (10.0, 1.0, (1e-3, 1e-5))])
 def test_error_estimate_against_a_fine_reference(g, nu, tols):
     """solve(tol) as users call it: estimate within 3x of the error against a much finer P4
@@ -366,14 +386,24 @@ def test_error_estimate_against_a_fine_reference(g, nu, tols):
 def test_previous_path_gives_the_same_solution():
     """fem.previous_path() runs the previous version's code (BLAS dots, sliced copies, CSR
     assembly, matplotlib's point location, quadrature values recomputed): same meshes, so the
-    same solution, estimate and moments up to rounding."""
+    same solution and moments up to rounding; the estimate differs only by its refinement
+    ratio (the count N_f/N_c there, the local rho here): by r/(1 - r), r = ratio^-k."""
     kw = dict(g=1.0, nu=1.0, tol=1e-6, radius=9.0)
     new = fem.solve(**kw)
     with fem.previous_path():
         old = fem.solve(**kw)
     assert new.dofs == old.dofs and new.timings["levels"] == old.timings["levels"]
     assert np.abs(new.coeffs - old.coeffs).max() <= 1e-9 * np.abs(old.coeffs).max()
-    assert abs(new.discretization_error / old.discretization_error - 1) <= 1e-6
+
+    def fac(ratio):
+        r = ratio ** -new.convergence_rate
+        return r / (1 - r)
+
+    counts = new.dofs / new.timings["coarse_dofs"]
+    rho = new.timings["refinement"]
+    assert rho > counts  # the mesh's fixed parts (h_min, caps) pull the counts toward 1
+    assert abs(new.discretization_error / old.discretization_error
+               - fac(rho) / fac(counts)) <= 1e-6
     for k, v in old.summary_moments().items():
         assert abs(new.summary_moments()[k] - v) <= 1e-12 * max(1.0, abs(v))
     assert abs(new.boundary_term - old.boundary_term) <= 1e-12
