@@ -16,7 +16,8 @@ def _add_solve(p):
                    help="target relative L2 error and truncated mass (default 1e-8)")
     p.add_argument("--radius", type=float, default=None,
                    help="disk radius R in q-units (default: chosen from the tail)")
-    p.add_argument("--order", type=int, default=4, help="element order 1..4 (default 4)")
+    p.add_argument("--order", type=int, default=None,
+                   help="element order 1..8 (default: 4; 8 on the ellipse at tol <= 1e-7)")
     p.add_argument("--formulation", default="factored", help="factored (default) or plain")
     p.add_argument("--mesh", default="graded", help="graded (default) or uniform")
     p.add_argument("--h-max", type=float, default=None, help="largest element size")

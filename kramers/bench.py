@@ -12,7 +12,7 @@ For (g, nu) = (0, 0), (1, 1), (10, 1):
   second), among them the naive baseline, uniform P1 on the disk with the plain f formulation.
 
 The true error is measured against the closed form exp(-|q|)/Z (g = 0; the moments against
-the untruncated 2, 6, 0) or a much finer factored P4 solve on a larger domain (whose own
+the untruncated 2, 6, 0) or a much finer factored P8 solve on a larger domain (whose own
 distance to a second fine solve is printed as its accuracy). Everything runs in one process,
 so the speed ratios against the baseline are side by side.
 """
@@ -30,9 +30,9 @@ from powdershear import atomic_write_bytes
 __all__ = ["run", "METHODS", "CASES", "TOLS"]
 
 CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
-# tolerances asked of solve(tol=...) per case; at (10, 1) the reference is good to ~3e-8
+# tolerances asked of solve(tol=...) per case (at (10, 1) and tol <= 1e-7 the solver takes P8)
 TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
-        (10.0, 1.0): (1e-3, 1e-5, 1e-6)}
+        (10.0, 1.0): (1e-3, 1e-5, 1e-6, 1e-7, 1e-8)}
 _MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
 # first solve in a fresh interpreter, as `python -m kramers solve --g G --nu NU --tol TOL` runs it
 FRESH = [(1.0, 1.0, 1e-8)]
@@ -47,6 +47,8 @@ METHODS = {
     "P2 graded factored": (dict(order=2), [1.0, 0.6, 0.35]),
     "P3 graded factored": (dict(order=3), [1.0, 0.6, 0.4]),
     "P4 graded factored": (dict(order=4), [1.5, 1.0, 0.7, 0.5]),
+    "P6 graded factored": (dict(order=6), [2.0, 1.5, 1.0]),
+    "P8 graded factored": (dict(order=8), [2.0, 1.5, 1.2]),
 }
 _BASE_H = {"uniform": 1.0, "graded": 0.7}
 _BASE_GRADING = 0.3
@@ -163,20 +165,22 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
 
 def _reference(g, nu, R, domain):
     """(reference f, its moments, its accuracy, its name): the closed form at g = 0, else a fine
-    factored P4 solve checked against a second, coarser fine solve."""
+    factored P8 solve checked against a second, coarser fine solve (P4 references of 187k dofs
+    were good to only 2e-7 at (10, 1))."""
     if g == 0:
         ref = (lambda n, r: (lambda y, z: fem.exact_g0(y, z, n, r)))(nu, R)
         exact = {"mean_abs_q": 2.0, "mean_q2": 6.0, "mean_qy_qz": 0.0} if nu == 0 else None
         return ref, exact, 0.0, "closed form on the disk"
     t0 = time.perf_counter()
-    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain=domain, order=4,
+    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain=domain, order=8,
               max_dofs=10**6)
     # solver's default tail; on the ellipse the (isotropic) spacing is in q
-    h1, h2 = (0.35, 0.5) if domain == "ellipse" else (0.25, 0.35)
-    ref = fem.solve(g=g, nu=nu, h_max=h1, grading=0.1, **kw)
-    ref2 = fem.solve(g=g, nu=nu, h_max=h2, grading=0.14, **kw)
+    (h1, g1), (h2, g2) = ((0.7, 0.3), (0.9, 0.3)) if domain == "ellipse" else \
+        ((0.35, 0.15), (0.5, 0.2))
+    ref = fem.solve(g=g, nu=nu, h_max=h1, grading=g1, **kw)
+    ref2 = fem.solve(g=g, nu=nu, h_max=h2, grading=g2, **kw)
     acc = fem.relative_l2_difference(ref2, ref)
-    name = f"factored P4, {ref.dofs} dofs ({time.perf_counter() - t0:.1f} s with its check)"
+    name = f"factored P8, {ref.dofs} dofs ({time.perf_counter() - t0:.1f} s with its check)"
     return ref, ref.summary_moments(), acc, name
 
 

@@ -62,6 +62,7 @@ from skfem import (
 )
 
 from kramers import forms
+from kramers.elements import MAX_ORDER, lagrange_triangle
 from powdershear import ParameterError, check_choice, check_finite_result, check_int, check_real
 
 __all__ = [
@@ -78,7 +79,10 @@ __all__ = [
     "AffineSolver",
 ]
 
-_ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4}
+# scikit-fem's own up to P4, then kramers.elements' Lagrange triangles (P5 ... P8)
+_ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4,
+             **{p: lagrange_triangle(p) for p in range(5, MAX_ORDER + 1)}}
+_MAX_INTORDER = 19  # the highest triangle quadrature of scikit-fem
 
 # The previous version's code path, kept for `python -m kramers bench`'s side-by-side baseline
 # column (same meshes, same answers to rounding; only the speed differs): BLAS dot products,
@@ -491,10 +495,13 @@ class FEMSolution:
         X = np.vstack([(a11 * dx - a01 * dy) / det, (-a10 * dx + a00 * dy) / det])
         elem = self.basis.elem
         dofs = self.basis.element_dofs[:, elems]
-        u = np.zeros(pts.shape[1])
-        for i in range(dofs.shape[0]):
-            phi = elem.lbasis(X, i)[0]
-            u += self.coeffs[dofs[i]] * phi
+        if hasattr(elem, "lbasis_values"):  # kramers.elements: all functions in one product
+            u = np.einsum("ij,ij->j", self.coeffs[dofs], elem.lbasis_values(X))
+        else:
+            u = np.zeros(pts.shape[1])
+            for i in range(dofs.shape[0]):
+                phi = elem.lbasis(X, i)[0]
+                u += self.coeffs[dofs[i]] * phi
         if self.formulation == "factored":
             u *= forms.weight(pts, self.M)
         return u
@@ -662,11 +669,17 @@ def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear
     t0 = time.perf_counter()
     basis, K, m, rhs = _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear)
     t1 = time.perf_counter()
+    why = ""
     try:
         u, lam = _solve_unit_mass(basis, K, m, rhs)
-    except RuntimeError as e:  # exactly singular: the shear is what the mesh does not resolve
-        raise ParameterError("g", g, f"a shear that the finite-element mesh resolves at nu = {nu:g} "
-                             "(raise nu or lower |g|)", f"singular system with {basis.N} dofs: {e}") from None
+        if lam > _UNRESOLVED_MULTIPLIER:
+            why = f"the dropped conservation equation is left with a residual of {lam:.1e}"
+    except RuntimeError as e:  # singular: the shear is what the mesh does not resolve
+        why = str(e)
+    if why:
+        raise _Unresolved("g", g, f"a shear that the finite-element mesh resolves at nu = {nu:g} "
+                          "(raise nu or max_dofs, or lower |g|)",
+                          f"singular system with {basis.N} dofs: {why}") from None
     return basis, u, lam, {"assemble": t1 - t0, "solve": time.perf_counter() - t1}
 
 
@@ -759,16 +772,35 @@ def _sparse_solve(A, B):
     """SuperLU with a minimum-degree ordering of A + A^T and diagonal-preferring pivoting
     (measured: 3-30x less time than the default COLAMD on these meshes, docs/fem.md); falls
     back to COLAMD with partial pivoting if the residual is not small."""
-    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
-                   options={"SymmetricMode": True})
+    try:
+        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                       options={"SymmetricMode": True})
+    except MemoryError:  # SuperLU's fill exploded: a singular system (pivots refused)
+        raise RuntimeError("SuperLU ran out of memory (a singular system)") from None
     X = lu.solve(B)
     X += lu.solve(B - A @ X)  # one step of iterative refinement
-    res = np.abs(A @ X - B).max() / max(np.abs(B).max(), 1e-300)
+    bmax = max(np.abs(B).max(), 1e-300)
+    res = np.abs(A @ X - B).max() / bmax
+    if 1e-10 <= res < 1e-8:  # a second step: if it gains nothing, the residual is rounding
+        X2 = X + lu.solve(B - A @ X)  # (P5 ... P8 stall at 3e-10 ... 6e-10, docs/fem.md)
+        res2 = np.abs(A @ X2 - B).max() / bmax
+        X, res = (X2, 0.0) if res2 > 0.5 * res else (X2, res2)
     if not res < 1e-10:
         lu = spla.splu(A, permc_spec="COLAMD")
         X = lu.solve(B)
         X += lu.solve(B - A @ X)
     return X
+
+
+#: the residual of the equation dropped for the unit mass (conservation; ``multiplier``) above
+#: which a level counts as unresolved: ~1e-15 when the system is solved (every case measured),
+#: 7.5e-6 for P8 at (20, 1) on a mesh 2.1 wide, whose f then dips to -2e-5 of its maximum
+_UNRESOLVED_MULTIPLIER = 1e-8
+
+
+class _Unresolved(ParameterError):
+    """The system of one mesh is singular to working precision: at strong shear, elements too
+    coarse for the drift (the adaptive loop then starts finer, :func:`_adaptive_solve`)."""
 
 
 def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
@@ -873,15 +905,21 @@ def _second_moment_identity(sol: FEMSolution, B: float) -> tuple[float, float]:
 # Convergence exponent k of the relative L2 error in the number of dofs, e ~ N^-k, when all
 # spacings of the graded mesh are scaled together (factored form). Asymptotically (p + 1)/2; P4
 # measured 2.6 ... 4 at (g, nu) = (0.5, 1), (1, 1), (2, 1) between 3e3 and 3e4 dofs (docs/fem.md).
-_RATE = {1: 1.0, 2: 1.5, 3: 2.0, 4: 3.0}
+_RATE = {1: 1.0, 2: 1.5, 3: 2.0, 4: 3.0,
+         # P6 and P8 measured at (10, 1) and (1, 1) (docs/fem.md); P5, P7 between them
+         5: 3.0, 6: 3.25, 7: 3.5, 8: 3.75}
 # moments are linear functionals of f: their error falls like h^(2p) = N^-p (superconvergence;
 # measured faster still at (1, 1), P4: <q^2> 7e-8 -> 8e-10 for twice the dofs)
-_MOMENT_RATE = {1: 1.0, 2: 2.0, 3: 3.0, 4: 4.0}
+_MOMENT_RATE = {1: 1.0, 2: 2.0, 3: 3.0, 4: 4.0,
+                # above P4 no faster rate than f's is assumed: not measured (the moments' errors
+                # there, ~1e-11 ... 1e-13 at (10, 1), sit at the reference's accuracy)
+                **{p: _RATE[p] for p in range(5, MAX_ORDER + 1)}}
 # relative L2 error at scale 1 measured at (g, nu) = (1, 1): only sets the first mesh for a tol
-_ERR_AT_SCALE1 = {1: 1e-3, 2: 1e-6, 3: 1e-7, 4: 7e-9}
+_ERR_AT_SCALE1 = {1: 1e-3, 2: 1e-6, 3: 1e-7, 4: 7e-9, 5: 1e-9, 6: 6e-11, 7: 2e-11, 8: 1e-11}
 # the same on the isotropic ellipse mesh, measured at (10, 1), P4 (6.6e-6 with 24k dofs); the
 # other orders are scaled alike (not measured; the adaptive loop corrects a wrong first guess)
-_ERR_AT_SCALE1_ELLIPSE = {k: v * 6.6e-6 / 7e-9 for k, v in _ERR_AT_SCALE1.items()}
+_ERR_AT_SCALE1_ELLIPSE = {k: v * 6.6e-6 / 7e-9 for k, v in _ERR_AT_SCALE1.items() if k <= 4}
+_ERR_AT_SCALE1_ELLIPSE.update({5: 1.5e-7, 6: 3.4e-8, 7: 5e-9, 8: 6e-10})  # P6, P8 measured
 _STEP = 1.5  # the coarse solution of the error estimate has all spacings 1.5 times larger
 _TRUNCATION_SHARE = 0.1  # the radius leaves this share of tol to the truncation
 
@@ -922,7 +960,7 @@ class _Setup:
 
 
 def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
-          radius: float | None = None, order: int = 4, formulation: str = "factored",
+          radius: float | None = None, order: int | None = None, formulation: str = "factored",
           mesh: str = "graded", h_max: float | None = None, h_min: float = 2e-3,
           grading: float = 0.3, intorder: int | None = None, weight: str = "auto",
           estimate: bool = True, adapt: bool = True, max_dofs: int = 150_000,
@@ -935,10 +973,12 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     ``nu >= 0``, gradient source strength ``a`` (paper's first-order eps source, App. A),
     target relative error ``tol`` of f (L2) and of the reported moments, disk ``radius``
     (default: from the tail, so that the truncated share of the mass and of <|q|^n>,
-    n <= ``moment_order``, is below tol/10), element ``order`` 1..4, ``formulation`` "factored"
+    n <= ``moment_order``, is below tol/10), element ``order`` 1..8 (P1 ... P4 scikit-fem's, P5 ...
+    P8 :mod:`kramers.elements`; default: 4, and 8 on the ellipse mesh at tol <= 1e-7, where
+    it is 2x faster and reaches 1e-8 at (10, 1)), ``formulation`` "factored"
     or "plain", ``mesh`` "graded", "uniform" or "image" with spacing ``h_max`` (near q = 0: ``h_min``,
     growing by ``grading``; default: chosen from tol), quadrature ``intorder`` (default
-    max(2 order, 6), + 4 with a source or on the ellipse), ``weight`` "auto" or "ou"
+    max(2 order, 6), + 4 with a source or on the ellipse, at most 19), ``weight`` "auto" or "ou"
     (M = Sigma^-1 of the Ornstein-Uhlenbeck part when nu > 0; measured 10-50x smaller errors
     than M = nu I at g = nu = 1, docs/fem.md), "iso" (M = nu I) or "none" (M = 0).
     ``domain``: "disk" (|q| <= R), "ellipse" (q.Sigma^-1 q <= R_x^2, the level set of the
@@ -991,18 +1031,19 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
     a = check_real("a", a, -A_MAX, A_MAX)
     shear_source = check_real("shear_source", shear_source, -A_MAX, A_MAX)
     tol = check_real("tol", tol, 1e-13, 0.1)
-    order = check_int("order", order, 1, 4)
     formulation = check_choice("formulation", formulation, ("factored", "plain"))
     mesh_kind = check_choice("mesh", mesh, ("graded", "uniform", "image"))
     weight = check_choice("weight", weight, ("auto", "iso", "ou", "none"))
     max_dofs = check_int("max_dofs", max_dofs, 100)
     moment_order = check_int("moment_order", moment_order, 0, 12)
     domain = _choose_domain(domain, g, nu, formulation)
+    order = _choose_order(domain, mesh_kind, tol) if order is None else \
+        check_int("order", order, 1, MAX_ORDER)
     if intorder is None:  # sources are not smooth at q = 0; the ellipse's elements are long
         hard = a != 0 or shear_source != 0 or domain == "ellipse"  # (measured: docs/fem.md;
         # on the isotropic ellipse mesh too: intorder 8 left 4.6e-6 in the moments at 11.5k dofs)
-        intorder = max(2 * order, 6) + (4 if hard else 0)
-    intorder = check_int("intorder", intorder, 1, 40)
+        intorder = min(max(2 * order, 6) + (4 if hard else 0), _MAX_INTORDER)
+    intorder = check_int("intorder", intorder, 1, _MAX_INTORDER)
     R, Rx, L = _choose_radius(domain, radius, g, nu, tol, moment_order)
     explicit_h = h_max is not None
     iso_ellipse = domain == "ellipse" and mesh_kind == "graded" and not _PREVIOUS["on"]
@@ -1032,6 +1073,20 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
         scale0=scale0, s2=float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None,
         estimate=bool(estimate), adapt=bool(adapt), max_dofs=max_dofs,
         study_radius=bool(study_radius), moment_order=moment_order, auto_h=not explicit_h)
+
+
+#: on the ellipse (strong shear) the default order is 8 at tol <= this, else 4 (docs/fem.md:
+#: at (10, 1) P8 took 1.47 s for tol 1e-7 against P4's 3.16 s, and reached 1e-8 with 59k dofs
+#: where P4 stops at max_dofs; at tol 1e-6 and above P4's coarser first meshes win)
+_HIGH_ORDER_TOL = 1e-7
+
+
+def _choose_order(domain: str, mesh_kind: str, tol: float) -> int:
+    """The element order when none is given: 4, or 8 on the isotropic ellipse mesh at tight tol."""
+    if domain == "ellipse" and mesh_kind == "graded" and tol <= _HIGH_ORDER_TOL * (1 + 1e-9) \
+            and not _PREVIOUS["on"]:
+        return 8
+    return 4
 
 
 def _choose_domain(domain: str, g: float, nu: float, formulation: str) -> str:
@@ -1090,7 +1145,7 @@ def _default_h(g: float, nu: float, order: int, tol: float, iso_ellipse: bool = 
     sqrt(lambda_min(Sigma)) for P4 (1.0 at (10, 1): relative L2 error 6.6e-6 with 24k dofs),
     grown with the square root of the aspect ratio beyond 10 so that the first mesh keeps
     about the same number of dofs at larger g/nu."""
-    base = {1: 0.25, 2: 0.4, 3: 0.6, 4: 0.7}[order]
+    base = {1: 0.25, 2: 0.4, 3: 0.6}.get(order, 0.7)  # P5 ... P8: P4's spacing, the scales of docs/fem.md
     if iso_ellipse:
         lam = np.linalg.eigvalsh(ou_covariance(g, nu))
         aspect = math.sqrt(float(lam[1] / lam[0]))
@@ -1172,7 +1227,31 @@ def _adaptive_solve(st: _Setup):
     msh = None
     if st.auto_h and not _PREVIOUS["on"]:  # an explicit h_max is the mesh asked for
         s, msh = _scale_within(st, s)
-    fine = level(s, msh=msh)
+    exact = st.estimate and _weight_exact(st) and not _PREVIOUS["on"]
+    need_coarse = st.estimate and not exact
+    # a mesh too coarse for a strong drift gives a singular Galerkin system (at (20, 1), P4
+    # with 107k dofs: relative residual 0.5 after LU with partial pivoting); start finer
+    for attempt in range(8):
+        try:
+            fine = level(s, msh=msh)
+            coarse = None
+            for step in ((_STEP, 1.2) if need_coarse else ()):  # a closer coarse level
+                try:  # if the 1.5x coarser one is singular (rho, not the counts, sets r)
+                    coarse = level(s * step)
+                    break
+                except _Unresolved:
+                    if step == 1.2:
+                        raise
+            break
+        except _Unresolved:
+            if not st.auto_h or attempt == 7:
+                raise
+            s_new = s / 1.25
+            while _mesh_dofs(_mesh_at(st, s_new, st.radius), st.order) > st.max_dofs:
+                s_new *= 1.05  # the finest mesh within max_dofs
+                if s_new >= s / 1.02:
+                    raise
+            s, msh = s_new, None
     target, big = st.tol, None
     if st.nu == 0 and st.g != 0 and st.study_radius:
         # no steady state: the answer moves with R by far more than tol; spend dofs only down
@@ -1184,9 +1263,9 @@ def _adaptive_solve(st: _Setup):
         fine.timings = tsum
         return fine, target, big
     # g = 0: u = const solves (W) exactly, so the only error is the quadrature of the weight;
-    # it is measured (_quadrature_error), not estimated, and no coarse solve is needed
-    exact = _weight_exact(st) and not _PREVIOUS["on"]
-    coarse, prev = (None, None) if exact else (level(s * _STEP), None)
+    # it is measured (_quadrature_error), not estimated, and no coarse solve is needed (the
+    # coarse solve of the Richardson estimate was made with the first one, above)
+    prev = None
     # what the truncation leaves of the target, for f and for the moments (a posteriori; it
     # hardly depends on the mesh)
     trunc = _truncation_estimate(fine, st, _boundary_data(fine, st.intorder)) if big is None \
@@ -1207,7 +1286,10 @@ def _adaptive_solve(st: _Setup):
         s_new = _next_scale(s, err, accept, fine.dofs, st.max_dofs, st.order)
         if s_new is None:
             break
-        nxt = level(s_new)
+        try:
+            nxt = level(s_new)
+        except _Unresolved:  # finer than a mesh that solved, yet singular: stop with that one
+            break
         if nxt.dofs < 1.1 * fine.dofs:  # the mesh no longer changes with the scale
             break
         coarse, fine, s = fine, nxt, s_new
@@ -1222,15 +1304,19 @@ def _scale_within(st: _Setup, s: float) -> tuple[float, MeshTri]:
     """The first scale, coarsened until the mesh's dofs (counted before assembling: P_p has
     V + (p - 1) E + (p - 1)(p - 2)/2 T of them) fit in max_dofs, and its mesh: a tight tol
     asked of a hard case would otherwise start with a mesh too fine to solve."""
-    p = st.order
     for _ in range(30):
         m = _mesh_at(st, s, st.radius)
-        nv, nt = m.p.shape[1], m.t.shape[1]
-        ne = nv + nt - 1  # Euler: V - E + T = 1 on a disk-like domain
-        if nv + (p - 1) * ne + (p - 1) * (p - 2) // 2 * nt <= st.max_dofs:
+        if _mesh_dofs(m, st.order) <= st.max_dofs:
             break
         s *= 1.15
     return s, m
+
+
+def _mesh_dofs(m: MeshTri, p: int) -> int:
+    """The dofs of P_p on a mesh, counted before assembling: V + (p - 1) E + (p - 1)(p - 2)/2 T."""
+    nv, nt = m.p.shape[1], m.t.shape[1]
+    ne = nv + nt - 1  # Euler: V - E + T = 1 on a disk-like domain
+    return nv + (p - 1) * ne + (p - 1) * (p - 2) // 2 * nt
 
 
 def _next_scale(s, err, accept, dofs, max_dofs, order):
@@ -1379,7 +1465,7 @@ def _finish(st: _Setup, sol: FEMSolution, target: float, big: FEMSolution | None
     if st.estimate and math.isfinite(est) and max(est, sol.moment_error_max) > target:
         msgs.append(f"discretization error estimate {max(est, sol.moment_error_max):.2e} > tol "
                     f"{target:.1e} with {sol.dofs} dofs{_dofs_needed(sol, target)}: raise "
-                    f"max_dofs, lower h_max or raise order (<= 4)")
+                    f"max_dofs, lower h_max or raise order (<= {MAX_ORDER})")
     if sol.steady and max(sol.truncation_error, sol.moment_truncation_error) > st.tol:
         msgs.append(f"truncated share {max(sol.truncation_error, sol.moment_truncation_error):.2e}"
                     f" > tol: increase radius"
@@ -1499,8 +1585,9 @@ class AffineSolver:
                  grading: float = 0.3, intorder: int | None = None):
         t0 = time.perf_counter()
         self.radius = check_real("radius", radius, 2.0, 2000.0)
-        self.order = check_int("order", order, 1, 4)
-        intorder = max(2 * order, 6) + 4 if intorder is None else check_int("intorder", intorder, 1, 40)
+        self.order = check_int("order", order, 1, MAX_ORDER)
+        intorder = (min(max(2 * order, 6) + 4, _MAX_INTORDER) if intorder is None
+                    else check_int("intorder", intorder, 1, _MAX_INTORDER))
         self.mesh = disk_mesh(self.radius, h_max=h_max, h_min=h_min, grading=grading)
         self.basis = Basis(self.mesh, _ELEMENTS[self.order](), intorder=intorder)
         x = np.asarray(self.basis.global_coordinates())

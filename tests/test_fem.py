@@ -484,7 +484,7 @@ def test_nu0_positive_g_flags_truncation():
 # input validation and the command line
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kw", [dict(g=math.nan), dict(nu=-1.0), dict(tol=0.0), dict(tol=-1e-3),
-                                dict(order=7), dict(radius=0.5), dict(formulation="x")])
+                                dict(order=9), dict(order=0), dict(radius=0.5), dict(formulation="x")])
 def test_bad_input(kw):
     with pytest.raises(ParameterError):
         fem.solve(**kw)
