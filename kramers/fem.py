@@ -678,7 +678,7 @@ def _assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear
         why = str(e)
     if why:
         raise _Unresolved("g", g, f"a shear that the finite-element mesh resolves at nu = {nu:g} "
-                          "(raise nu or max_dofs, or lower |g|)",
+                          "(raise nu or max_dofs, lower h_max, or lower |g|)",
                           f"singular system with {basis.N} dofs: {why}") from None
     return basis, u, lam, {"assemble": t1 - t0, "solve": time.perf_counter() - t1}
 
@@ -770,8 +770,10 @@ def _reduce_and_scale(K, i0: int):
 
 def _sparse_solve(A, B):
     """SuperLU with a minimum-degree ordering of A + A^T and diagonal-preferring pivoting
-    (measured: 3-30x less time than the default COLAMD on these meshes, docs/fem.md); falls
-    back to COLAMD with partial pivoting if the residual is not small."""
+    (measured: 3-30x less time than the default COLAMD on these meshes, docs/fem.md), one step
+    of iterative refinement (two when the residual is in [1e-10, 1e-8): if the second gains less
+    than 2x the residual is rounding); falls back to COLAMD with partial pivoting if the
+    residual is not small. Out of memory in SuperLU (a singular system) is a RuntimeError."""
     try:
         lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
                        options={"SymmetricMode": True})
@@ -799,8 +801,9 @@ _UNRESOLVED_MULTIPLIER = 1e-8
 
 
 class _Unresolved(ParameterError):
-    """The system of one mesh is singular to working precision: at strong shear, elements too
-    coarse for the drift (the adaptive loop then starts finer, :func:`_adaptive_solve`)."""
+    """The system of one mesh is not solved: LU fails, or the dropped conservation equation
+    keeps a residual above _UNRESOLVED_MULTIPLIER. At strong shear: elements too coarse for the
+    drift (the adaptive loop then starts finer, :func:`_adaptive_solve`)."""
 
 
 def relative_l2_difference(s1: FEMSolution, s2: FEMSolution | Any) -> float:
@@ -1229,8 +1232,9 @@ def _adaptive_solve(st: _Setup):
         s, msh = _scale_within(st, s)
     exact = st.estimate and _weight_exact(st) and not _PREVIOUS["on"]
     need_coarse = st.estimate and not exact
-    # a mesh too coarse for a strong drift gives a singular Galerkin system (at (20, 1), P4
-    # with 107k dofs: relative residual 0.5 after LU with partial pivoting); start finer
+    # a mesh too coarse for a strong drift gives a Galerkin system that is not solved (at
+    # (20, 1), P8 with 40k dofs: f dips to -2e-5 of its maximum and the dropped conservation
+    # equation keeps a residual of 7.5e-6, _UNRESOLVED_MULTIPLIER); start finer
     for attempt in range(8):
         try:
             fine = level(s, msh=msh)
