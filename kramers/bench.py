@@ -30,9 +30,12 @@ from powdershear import atomic_write_bytes
 __all__ = ["run", "METHODS", "CASES", "TOLS"]
 
 CASES = [(0.0, 0.0), (1.0, 1.0), (10.0, 1.0)]
+# solve(tol=...) only (no fixed-mesh rows, no panel): the shear between 2 nu and 6 nu, on the
+# disk before this version and on the ellipse now (docs/fem.md, "Where the ellipse starts")
+TOL_ONLY_CASES = [(5.0, 1.0)]
 # tolerances asked of solve(tol=...) per case (at (10, 1) and tol <= 1e-7 the solver takes P8)
 TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
-        (10.0, 1.0): (1e-3, 1e-5, 1e-6, 1e-7, 1e-8)}
+        (10.0, 1.0): (1e-3, 1e-5, 1e-6, 1e-7, 1e-8), (5.0, 1.0): (1e-5, 1e-8)}
 _MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
 # first solve in a fresh interpreter, as `python -m kramers solve --g G --nu NU --tol TOL` runs it
 FRESH = [(1.0, 1.0, 1e-8)]
@@ -143,17 +146,18 @@ def run(png: str = "fem_bench.png", quick: bool = False) -> dict:
     rows, summary = [], {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        for g, nu in CASES:
-            # factored methods use the solver's own domain choice (the ellipse at g >= 6 nu);
+        for g, nu in CASES + TOL_ONLY_CASES:
+            # factored methods use the solver's own domain choice (the ellipse at |g| > 2 nu);
             # the plain ones the disk; both truncate below 1e-12 of the mass and of <q^2>
-            domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu) else "disk"
+            domain = "ellipse" if (nu > 0 and fem._strong_shear(g, nu)) else "disk"
             R = fem.choose_radius(g, nu, 1e-12, moment_order=2)
             ref, ref_moments, ref_acc, ref_name = _reference(g, nu, R, domain)
             summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,
                                         "reference_accuracy": ref_acc}
             for tol in TOLS[(g, nu)]:
                 rows.append(_tol_row(g, nu, tol, ref, ref_moments))
-            rows += _method_rows(g, nu, R, domain, ref, quick)
+            if (g, nu) in CASES:
+                rows += _method_rows(g, nu, R, domain, ref, quick)
     fresh = [_fresh_process_row(g, nu, tol) for g, nu, tol in FRESH]
     for key in summary:
         summary[key].update(_summarise(rows, *map(float, key.split(","))))
@@ -239,14 +243,16 @@ def _summarise(rows, g, nu) -> dict:
     hit = [r for r in ours if r["error"] <= 1e-8]
     out["fastest_to_1e-8"] = ({k: min(hit, key=lambda r: r["seconds"])[k] for k in
                                ("method", "error", "seconds", "dofs")} if hit else None)
-    out["best_error"] = min((r["error"] for r in ours), default=math.nan)
+    out["best_error"] = min((r["error"] for r in ours + [r for r in sel if r["method"].startswith(
+        "solve(")]), default=math.nan)  # the tol-only cases have no fixed-mesh rows
     return out
 
 
 def _table(rows, summary, fresh=()) -> str:
     out = ["solve(tol=...) as users call it: the current code path and the previous one "
-           "(fem.previous_path(): same meshes and answers on the disk; on the ellipse, g >= 6 nu, "
-           "the previous mesh, its dofs and error in brackets) run alternately, medians of the runs",
+           "(fem.previous_path(): same meshes and answers on the disk; on the ellipse (|g| > 2 nu; "
+           "the previous version: >= 6 nu), the previous mesh, its dofs and error in brackets) run "
+           "alternately, medians of the runs",
            f"{'g':>4} {'nu':>3}  {'method':<27} {'dofs':>7} {'current':>8} {'previous':>8} {'ratio':>5} "
            f"{'rel L2 error':>12}  estimate (x the true error), moments' true error"]
     for r in rows:

@@ -989,7 +989,7 @@ def solve(g: float = 0.0, nu: float = 0.0, a: float = 0.0, tol: float = 1e-8,
     (:func:`ellipse_mesh`; ``mesh="image"``: the linear image of the graded disk mesh, elements
     stretched along the sheared tail, 70x larger errors at (10, 1)); ``radius`` is then its
     semi-major axis, ``h_max`` the spacing in q) or "auto"
-    (ellipse when nu > 0 and |g| >= 6 nu, where the disk would be mostly empty). At nu > 0 the
+    (ellipse when nu > 0 and |g| > 2 nu, where the disk's tail would not coarsen). At nu > 0 the
     truncated mass is below tol either way, so the domain does not change the answer.
     ``tail``: growth rate of the elements where f is small (default 0.5/(order+1) for the
     factored form when g = 0 or |g| <= 2 nu, else 0; see :func:`disk_mesh`; 1/(order+1)
@@ -1092,10 +1092,19 @@ def _choose_order(domain: str, mesh_kind: str, tol: float) -> int:
     return 4
 
 
+def _strong_shear(g: float, nu: float) -> bool:
+    """Where the ellipse is the default domain: |g| > 2 nu, where the disk's mesh stops
+    coarsening its tail (docs/fem.md: at (2.5, 1), (3, 1), (5, 1) and (10, 2) the disk missed
+    tol 1e-8 after 3.5-94 s, the ellipse met it in 0.75-0.93 s; at (2, 1) the disk is faster).
+    The previous version: |g| >= 6 nu."""
+    return abs(g) >= 6 * nu if _PREVIOUS["on"] else abs(g) > 2 * nu
+
+
 def _choose_domain(domain: str, g: float, nu: float, formulation: str) -> str:
     domain = check_choice("domain", domain, ("auto", "disk", "ellipse"))
     if domain == "auto":
-        domain = "ellipse" if (nu > 0 and abs(g) >= 6 * nu and formulation == "factored") else "disk"
+        domain = "ellipse" if (nu > 0 and formulation == "factored" and _strong_shear(g, nu)) \
+            else "disk"
     if domain == "ellipse" and nu == 0:
         raise ParameterError("domain", domain, "disk when nu = 0 (no Gaussian tail)")
     return domain

@@ -359,7 +359,7 @@ def test_refinement_where_the_difference_lives():
 def test_error_estimate_against_a_fine_reference(g, nu, tols):
     """solve(tol) as users call it: estimate within 3x of the error against a much finer P4
     solve on a larger domain (its own accuracy checked against a second fine solve)."""
-    ell = abs(g) >= 6 * nu
+    ell = fem._strong_shear(g, nu)
     R = None if ell else fem.choose_radius(g, nu, 1e-12, moment_order=2)
     h1, h2 = (0.35, 0.5) if ell else (0.25, 0.35)  # on the ellipse: isotropic spacing in q
     ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h1, grading=0.1, adapt=False,
