@@ -296,10 +296,12 @@ def _table(rows, summary, fresh=()) -> str:
                        f"{t['seconds_previous']:.3f} s), {t['dofs']} dofs, true error "
                        f"{t['error']:.2e}, estimate {t['estimate']:.2e}, moments {t['moment_error']:.1e}"
                        + (f"; {sp:.2g}x the speed of the baseline's best" if math.isfinite(sp) else ""))
+        if tuple(map(float, k.split(","))) in TOL_ONLY_CASES:
+            continue  # no fixed-mesh rows there
         f8 = s["fastest_to_1e-8"]
-        out.append("   rel. L2 error <= 1e-8: " + (f"{f8['method']} in {f8['seconds']:.3f} s "
-                                                    f"({f8['dofs']} dofs)" if f8 else
-                                                    f"not reached (best {s['best_error']:.1e})"))
+        out.append("   rel. L2 error <= 1e-8 on a fixed mesh: " + (
+            f"{f8['method']} in {f8['seconds']:.3f} s ({f8['dofs']} dofs)" if f8 else
+            f"not reached (best {s['best_error']:.1e})"))
     return "\n".join(out)
 
 
