@@ -38,7 +38,7 @@ TOLS = {(0.0, 0.0): (1e-6, 1e-8, 1e-9), (1.0, 1.0): (1e-4, 1e-6, 1e-8),
         (10.0, 1.0): (1e-3, 1e-5, 1e-6, 1e-7, 1e-8), (5.0, 1.0): (1e-5, 1e-8)}
 _MOMENTS = ("mean_abs_q", "mean_q2", "mean_qy_qz")
 # first solve in a fresh interpreter, as `python -m kramers solve --g G --nu NU --tol TOL` runs it
-FRESH = [(1.0, 1.0, 1e-8)]
+FRESH = [(1.0, 1.0, 1e-8), (10.0, 1.0, 1e-8)]
 
 # name -> (solve keywords, list of mesh scales); scales multiply h_max (uniform) or both
 # h_max and grading (graded)

@@ -103,13 +103,36 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     skfem evaluates a BilinearForm once per pair of local basis functions (225 for P4), each
     time over all quadrature points; here the local matrices are two einsums over the basis
     values as batched matrix products (4-10x less time for P4, measured),
-    ``K_ij = sum wt grad phi_j . grad phi_i + phi_j (wt C q) . grad phi_i``."""
-    phi, gy, gz, wy, wz, cq = _local_values(basis, wt, C, beta)
-    loc = wy @ gy.transpose(0, 2, 1)  # (e, n_test, n_trial)
-    loc += wz @ gz.transpose(0, 2, 1)
-    loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
+    ``K_ij = sum wt grad phi_j . grad phi_i + phi_j (wt C q) . grad phi_i``.
+
+    In blocks of elements (``_BLOCK``), so that the (elements, basis, points) arrays stay small:
+    for P8 (45 functions, 73 points) the whole arrays are ~50 MB each, and their first touch
+    in a fresh process cost more than the products (a cold solve at (10, 1), tol 1e-8, took
+    2.5 s against 1.4-1.7 s warm; blocked 1.4 s cold, 1.25 s warm). Each element's matrix is the
+    same product either way (the same matrix bit for bit, measured)."""
+    x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
+    wdx = wt * basis.dx
+    cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta
+    ne, n = x.shape[1], len(basis.basis)
+    loc = np.empty((ne, n, n))
+    for lo in range(0, ne, _BLOCK):
+        hi = min(lo + _BLOCK, ne)
+        phi = np.stack([np.asarray(b[0])[lo:hi] for b in basis.basis], axis=1)
+        gy = np.stack([np.asarray(b[0].grad[0])[lo:hi] for b in basis.basis], axis=1)
+        gz = np.stack([np.asarray(b[0].grad[1])[lo:hi] for b in basis.basis], axis=1)
+        w = wdx[lo:hi, None, :]
+        wy, wz = gy * w, gz * w
+        blk = wy @ gy.transpose(0, 2, 1)  # (e, n_test, n_trial)
+        blk += wz @ gz.transpose(0, 2, 1)
+        blk += (wy * cq[0][lo:hi, None, :] + wz * cq[1][lo:hi, None, :]) @ phi.transpose(0, 2, 1)
+        loc[lo:hi] = blk
     # CSC: the format the unit-mass solve reduces and factors (one conversion, not two)
     return _global(basis, loc).tocsc()
+
+
+# elements per block of assemble_factored (P8 at (10, 1): 0.17 s against 0.36 s unblocked and
+# 0.22 s with 256; P4 the same for 64 ... 512)
+_BLOCK = 64
 
 
 def _assemble_factored_previous(basis, wt: np.ndarray, C: np.ndarray):
