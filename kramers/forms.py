@@ -110,16 +110,12 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     in a fresh process cost more than the products (a cold solve at (10, 1), tol 1e-8, took
     2.5 s against 1.4-1.7 s warm; blocked 1.4 s cold, 1.25 s warm). Each element's matrix is the
     same product either way (the same matrix bit for bit, measured)."""
-    x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
-    wdx = wt * basis.dx
-    cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta
-    ne, n = x.shape[1], len(basis.basis)
+    wdx, cq = _weight_and_drift(basis, wt, C, beta)
+    ne, n = wdx.shape[0], len(basis.basis)
     loc = np.empty((ne, n, n))
     for lo in range(0, ne, _BLOCK):
         hi = min(lo + _BLOCK, ne)
-        phi = np.stack([np.asarray(b[0])[lo:hi] for b in basis.basis], axis=1)
-        gy = np.stack([np.asarray(b[0].grad[0])[lo:hi] for b in basis.basis], axis=1)
-        gz = np.stack([np.asarray(b[0].grad[1])[lo:hi] for b in basis.basis], axis=1)
+        phi, gy, gz = _basis_values(basis, slice(lo, hi))
         w = wdx[lo:hi, None, :]
         wy, wz = gy * w, gz * w
         blk = wy @ gy.transpose(0, 2, 1)  # (e, n_test, n_trial)
@@ -149,13 +145,23 @@ def _local_values(basis, wt, C, beta):
     """Basis values phi and gradients (gy, gz) at the quadrature points, shape (e, n, q), the
     test gradients times the weight wt dx (wy, wz) and the residual drift cq (2, e, q): C q,
     or ``beta`` if given."""
-    x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
-    wdx = wt * basis.dx
-    cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta
-    phi = np.stack([np.asarray(b[0]) for b in basis.basis], axis=1)
-    gy = np.stack([np.asarray(b[0].grad[0]) for b in basis.basis], axis=1)
-    gz = np.stack([np.asarray(b[0].grad[1]) for b in basis.basis], axis=1)
+    wdx, cq = _weight_and_drift(basis, wt, C, beta)
+    phi, gy, gz = _basis_values(basis, slice(None))
     return phi, gy, gz, gy * wdx[:, None, :], gz * wdx[:, None, :], cq
+
+
+def _weight_and_drift(basis, wt, C, beta):
+    """wt dx (e, q) and the residual drift cq (2, e, q): C q, or ``beta`` if given."""
+    x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)
+    cq = np.einsum("ij,jeq->ieq", C, x) if beta is None else beta
+    return wt * basis.dx, cq
+
+
+def _basis_values(basis, elements: slice):
+    """Basis values and gradients (phi, gy, gz) on the elements of the slice, each (e, n, q)."""
+    return tuple(np.stack([np.asarray(f)[elements] for f in fields], axis=1) for fields in
+                 ([b[0] for b in basis.basis], [b[0].grad[0] for b in basis.basis],
+                  [b[0].grad[1] for b in basis.basis]))
 
 
 def _global(basis, loc):
