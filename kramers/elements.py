@@ -42,6 +42,27 @@ def lagrange_triangle(p: int) -> type:
     V = nodes[:, 0:1] ** mons[None, :, 0] * nodes[:, 1:2] ** mons[None, :, 1]
     coef = np.linalg.inv(V)  # column i: the monomial coefficients of basis function i
     n_int = (p - 1) * (p - 2) // 2
+    n = len(mons)
+    # d/dx x^a y^b = a x^(a-1) y^b: the monomial it comes from and the factor (0 when a = 0)
+    index = {(int(a), int(b)): k for k, (a, b) in enumerate(mons)}
+    dx_src = np.array([index.get((a - 1, b), 0) for a, b in mons])
+    dy_src = np.array([index.get((a, b - 1), 0) for a, b in mons])
+    dx_fac, dy_fac = mons[:, 0].astype(float)[:, None], mons[:, 1].astype(float)[:, None]
+
+    def monomials(x, y):
+        """x^a y^b at the points, shape (n_monomials, n_points), in the order of ``mons``
+        (by a, then b) by repeated products."""
+        mon = np.empty((n, x.size))
+        xa = np.ones_like(x)
+        k = 0
+        for a in range(p + 1):
+            row = xa.copy()
+            for _ in range(p + 1 - a):
+                mon[k] = row
+                row *= y
+                k += 1
+            xa *= x
+        return mon
 
     class _Lagrange(ElementH1):
         nodal_dofs = 1
@@ -59,18 +80,11 @@ def lagrange_triangle(p: int) -> type:
             times the coefficient matrix (one matrix product instead of a loop per function)."""
             if self._cache[0] is not X:
                 x, y = np.asarray(X[0], float), np.asarray(X[1], float)
-                shape = x.shape
-                x, y = x.ravel(), y.ravel()
-                xp = np.stack([x**a for a in range(p + 1)])
-                yp = np.stack([y**b for b in range(p + 1)])
-                zero = np.zeros_like(x)
-                mon = np.stack([xp[a] * yp[b] for a, b in mons])
-                mdx = np.stack([a * xp[a - 1] * yp[b] if a > 0 else zero for a, b in mons])
-                mdy = np.stack([b * xp[a] * yp[b - 1] if b > 0 else zero for a, b in mons])
-                n = coef.shape[1]
-                self._cache = (X, (coef.T @ mon).reshape((n,) + shape),
-                               np.stack([(coef.T @ mdx).reshape((n,) + shape),
-                                         (coef.T @ mdy).reshape((n,) + shape)]))
+                shape = (n,) + x.shape
+                mon = monomials(x.ravel(), y.ravel())
+                self._cache = (X, (coef.T @ mon).reshape(shape),
+                               np.stack([(coef.T @ (dx_fac * mon[dx_src])).reshape(shape),
+                                         (coef.T @ (dy_fac * mon[dy_src])).reshape(shape)]))
             return self._cache[1], self._cache[2]
 
         def lbasis(self, X, i):
@@ -80,18 +94,7 @@ def lagrange_triangle(p: int) -> type:
         def lbasis_values(self, X) -> np.ndarray:
             """All basis functions at the points X (2, n_points): shape (n_basis, n_points);
             values only (no gradients), for evaluating a solution at many points."""
-            x, y = np.asarray(X[0], float), np.asarray(X[1], float)
-            mon = np.empty((len(mons), x.size))
-            xa = np.ones_like(x)
-            k = 0
-            for a in range(p + 1):  # mons is ordered by a, then b
-                row = xa.copy()
-                for _ in range(p + 1 - a):
-                    mon[k] = row
-                    row *= y
-                    k += 1
-                xa *= x
-            return coef.T @ mon
+            return coef.T @ monomials(np.asarray(X[0], float), np.asarray(X[1], float))
 
     _Lagrange.__name__ = _Lagrange.__qualname__ = f"ElementTriLagrange{p}"
     _Lagrange.__doc__ = f"Lagrange triangle of order {p} (kramers.elements)."
