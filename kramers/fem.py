@@ -456,14 +456,18 @@ class FEMSolution:
         qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
         shape = qy.shape
         pts = np.vstack([qy.ravel(), qz.ravel()])
-        out = np.zeros(pts.shape[1])
         if pts.shape[1] == 0:
-            return out.reshape(shape)
+            return np.zeros(shape)
+        return self._values_at(pts)[0].reshape(shape)
+
+    def _values_at(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(f, element) at the points pts (2, n): 0 and -1 outside the domain."""
         elems = self._locate(pts)
+        out = np.zeros(pts.shape[1])
         ok = elems >= 0
         if ok.any():
             out[ok] = self._eval_in(pts[:, ok], elems[ok])
-        return out.reshape(shape)
+        return out, elems
 
     def _locate(self, pts: np.ndarray) -> np.ndarray:
         """The element of the mesh holding each point of pts (2, n); -1 outside the domain."""
@@ -786,7 +790,7 @@ def _sparse_solve(A, B):
     if 1e-10 <= res < 1e-8:  # a second step: if it gains nothing, the residual is rounding
         X2 = X + lu.solve(B - A @ X)  # (P5 ... P8 stall at 3e-10 ... 6e-10, docs/fem.md)
         res2 = np.abs(A @ X2 - B).max() / bmax
-        X, res = (X2, 0.0) if res2 > 0.5 * res else (X2, res2)
+        X, res = X2, (0.0 if res2 > 0.5 * res else res2)
     if not res < 1e-10:
         lu = spla.splu(A, permc_spec="COLAMD")
         X = lu.solve(B)
@@ -833,17 +837,12 @@ def _difference_and_refinement(fine: FEMSolution, coarse: FEMSolution) -> tuple[
     (at (1, 1), tol 1e-4: 1.66 against 1.91 here; docs/fem.md)."""
     x, f1 = fine._f_at_qp()
     dx = fine.basis.dx
-    pts = np.vstack([x[0].ravel(), x[1].ravel()])
-    el = coarse._locate(pts)
-    f2 = np.zeros(pts.shape[1])
-    ok = el >= 0
-    if ok.any():
-        f2[ok] = coarse._eval_in(pts[:, ok], el[ok])
+    f2, el = coarse._values_at(np.vstack([x[0].ravel(), x[1].ravel()]))
     f2 = f2.reshape(f1.shape)
     d2 = (f1 - f2) ** 2 * dx
     d = float(np.sqrt(np.einsum("ij->", d2) / np.einsum("ij,ij->", f2 * f2, dx)))
     af = np.broadcast_to(_triangle_areas(fine.mesh)[:, None], f1.shape).ravel()
-    ac = np.where(ok, _triangle_areas(coarse.mesh)[np.maximum(el, 0)], af)  # outside: no change
+    ac = np.where(el >= 0, _triangle_areas(coarse.mesh)[np.maximum(el, 0)], af)  # outside: no change
     w = d2.ravel()
     tot = float(np.einsum("i->", w))
     rho = math.exp(float(np.einsum("i,i->", w, np.log(ac / af))) / tot) if tot > 0 else math.nan
@@ -1241,20 +1240,21 @@ def _adaptive_solve(st: _Setup):
         s, msh = _scale_within(st, s)
     exact = st.estimate and _weight_exact(st) and not _PREVIOUS["on"]
     need_coarse = st.estimate and not exact
+    def first_pair(s, msh):
+        fine = level(s, msh=msh)
+        if not need_coarse:
+            return fine, None
+        try:
+            return fine, level(s * _STEP)
+        except _Unresolved:  # a closer coarse level (rho, not the counts, sets the ratio r)
+            return fine, level(s * 1.2)
+
     # a mesh too coarse for a strong drift gives a Galerkin system that is not solved (at
     # (20, 1), P8 with 40k dofs: f dips to -2e-5 of its maximum and the dropped conservation
     # equation keeps a residual of 7.5e-6, _UNRESOLVED_MULTIPLIER); start finer
     for attempt in range(8):
         try:
-            fine = level(s, msh=msh)
-            coarse = None
-            for step in ((_STEP, 1.2) if need_coarse else ()):  # a closer coarse level
-                try:  # if the 1.5x coarser one is singular (rho, not the counts, sets r)
-                    coarse = level(s * step)
-                    break
-                except _Unresolved:
-                    if step == 1.2:
-                        raise
+            fine, coarse = first_pair(s, msh)
             break
         except _Unresolved:
             if not st.auto_h or attempt == 7:
