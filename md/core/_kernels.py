@@ -220,6 +220,18 @@ def cell_sort(pos, L, delta, mode, nc):
     return perm, counts
 
 
+@njit(cache=True)
+def gather_rows(perm, src, dst):
+    """dst[i] = src[perm[i]] for the rows of (N, 3) arrays: the re-sort of the per-particle
+    state at a list build (numpy's fancy indexing of (N, 3) rows took 150 us at N = 10^4,
+    this loop 16 us)."""
+    for i in range(perm.shape[0]):
+        k = perm[i]
+        dst[i, 0] = src[k, 0]
+        dst[i, 1] = src[k, 1]
+        dst[i, 2] = src[k, 2]
+
+
 @njit(cache=True, parallel=True)
 def build_cells(pos, L, delta, mode, nc, m, cell_start, rc, sk, nl, cnt):
     """Half Verlet list from cells of already cell-sorted particles: for each i, the j > i

@@ -171,7 +171,9 @@ class NeighborList:
             self.method = "cells"
             self.ncells = tuple(int(n) for n in nc)
             perm, start = K.cell_sort(pos, box.L, box.offset, box.mode, nc)
-            pos[:] = pos[perm]
+            scratch = np.empty_like(pos)
+            K.gather_rows(perm, pos, scratch)
+            pos[:] = scratch
             sk = self.sk = np.ascontiguousarray(sk[perm])
             if len(self.uref) == len(pos):
                 self.uref = np.ascontiguousarray(self.uref[perm])

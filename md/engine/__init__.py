@@ -245,8 +245,12 @@ class Simulation:
         self.nlist.set_reference(self.pos, self.vel, self.box)  # the rebuild rule's flow, skins
         perm = self.nlist.build(self.pos, self.box)
         if perm is not None:
-            for name in ("vel", "force", "vpred", "ids"):
-                setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
+            for name in ("vel", "force", "vpred"):
+                a = getattr(self, name)
+                out = np.empty_like(a)
+                K.gather_rows(perm, a, out)
+                setattr(self, name, out)
+            self.ids = self.ids[perm]
         self.xref = self.pos.copy()
         self.tbuild = t
         self.rebuilds += 1
