@@ -15,12 +15,12 @@ Conventions shared by every kernel:
 from __future__ import annotations
 
 import math
-import os
 
-# Threads that wait at a barrier sleep instead of spinning: on a shared machine a spinning
-# thread steals the core its partner needs (measured: 2.4x faster wall time at N = 10^4 under
-# load). Must be set before the OpenMP runtime starts; an explicit setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from md.core.omp import set_wait_policy
+
+# Threads that wait at a barrier spin about 0.1 ms, then sleep (md/core/omp.py); before the
+# OpenMP runtime starts; a policy the user set wins.
+set_wait_policy()
 
 import numpy as np  # noqa: E402
 from numba import njit, prange  # noqa: E402

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from md.core.frame import Frame
+from md.core.omp import set_wait_policy
 from md.formats.io import _to_cell, _wrap_offset, to_cube
 from md.scene import MDScene
 from powdershear import (
@@ -132,9 +133,9 @@ def import_lammps():
     only when an instance is made, so the preload happens here, before any instance.
     """
     global _LAMMPS_ERR
-    # OpenMP threads that spin while waiting cost LAMMPS 10-30x on a shared, loaded machine
-    # (measured: 400 steps of 300 atoms, 2 threads: 20 s spinning, 0.7 s passive)
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # the wheel's own libgomp waits as ours does (md/core/omp.py: a bounded spin unless
+    # OMP_WAIT_POLICY is set), so that the bench times both engines under one policy
+    set_wait_policy()
     _preload_libmpi()
     try:
         import lammps
