@@ -1,5 +1,7 @@
 """The OpenMP wait policy set before a runtime starts (md/core/omp.py)."""
 
+import os
+
 from md.core import omp
 
 
@@ -7,16 +9,12 @@ def test_bounded_spin_when_no_policy_is_set(monkeypatch):
     for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCKTIME"):
         monkeypatch.delenv(k, raising=False)
     omp.set_wait_policy()
-    import os
-
     assert os.environ["GOMP_SPINCOUNT"] == str(omp.SPINCOUNT)
     assert os.environ["KMP_BLOCKTIME"] == "0"
     assert "OMP_WAIT_POLICY" not in os.environ
 
 
 def test_a_policy_the_user_set_wins(monkeypatch):
-    import os
-
     for k in ("GOMP_SPINCOUNT", "KMP_BLOCKTIME"):
         monkeypatch.delenv(k, raising=False)
     monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")
@@ -26,8 +24,6 @@ def test_a_policy_the_user_set_wins(monkeypatch):
 
 
 def test_a_spin_count_the_user_set_is_kept(monkeypatch):
-    import os
-
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     monkeypatch.setenv("GOMP_SPINCOUNT", "500")
     omp.set_wait_policy()
