@@ -86,6 +86,16 @@ def test_report_quick_end_to_end(cli, tmp_path):
     # no NaN/inf survived into the JSON (they would be null), numbers are plain
     assert all(isinstance(v, (int, float)) for _, v in _finite_numbers(summ))
     for f in ("report.md", "index.html", "snapshot.png", "profiles.png", "vdf.png", "moments.png",
-              "md/thermo.csv", "md/checkpoint.npz", "md/trajectory.xyz"):
+              "series.png", "md/seed0/thermo.csv", "md/seed1/checkpoint.npz", "md/seed1/trajectory.xyz"):
         assert (out / f).stat().st_size > 0, f
-    assert "chi2/dof" in (out / "report.md").read_text()
+    text = (out / "report.md").read_text()
+    assert "chi2/dof" in text
+    # the ensemble: one window per seed (steady or not, with the reason), before any fit
+    seeds = summ["protocol"]["seeds"]
+    assert [d["seed"] for d in seeds] == summ["meta"]["seeds"] == [0, 1]
+    for d in seeds:
+        assert isinstance(d["window"]["steady"], bool) and d["window"]["reason"]
+    assert len(summ["ensemble"]["seed_table"]["per_seed"]) == 2
+    assert text.index("## Steady window and seeds") < text.index("## Tracer model")
+    if not any(d["window"]["steady"] for d in seeds):
+        assert summ["fit_refused"].startswith("no seed has a steady plate+gas window")

@@ -1,36 +1,24 @@
-"""The main job's MD protocol (md/jobs/report.py, _stage_md and the decision whether to fit): the
-paper's start by default, frames classified as they come, the run stopped once plate+gas has
-held, the fit made on the plate+gas stretch only and refused, with its reason, otherwise."""
+"""The main job's MD protocol (md.jobs.ensemble and md/jobs/report.py): the paper's start by
+default, each seed measured only in its steady window (the fixed rule of md.analysis.steady), a
+seed stopped once its window is steady and long enough, the fit refused without a steady window,
+and the seed spread of a recorded run against its block errors."""
 
 import json
 import math
-import types
+from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy import stats
 
-import md.analysis.phases as phases
+import md.jobs.ensemble as ens
+from md.analysis.phases import LIQUID_DENSITY, classify
+from md.analysis.series import SERIES, frame_series, gas_temperature
+from md.analysis.synthetic import plate_frame
 from md.jobs.report import SIZES, STARTS, _stage_md, report_scene
 from md.scene import MDScene
 
-
-def _fake_classifier(monkeypatch, labels):
-    """The per-frame classify(frame, variants=False) of the MD stage returns labels[k] for the
-    k-th call (the last one after the end); every other call goes to the real classifier."""
-    calls = {"k": 0}
-    real = phases.classify
-
-    def classify(frame, *args, **kw):
-        if args or kw != {"variants": False}:
-            return real(frame, *args, **kw)
-        lab = labels[min(calls["k"], len(labels) - 1)]
-        calls["k"] += 1
-        return types.SimpleNamespace(label=lab, details={}, reason="fake", confidence=1.0)
-
-    monkeypatch.setattr(phases, "classify", classify)
-
-
-SIZE = dict(SIZES["quick"], frame_every=50, hold=1.0)
-SCENE = MDScene.preset("interface").replace(N=300, equilibration_time=0.2, steps=1000)
+SCENE = MDScene.preset("interface").replace(N=300, equilibration_time=0.2, steps=1200)
 
 
 def test_report_defaults_are_the_papers_protocol():
@@ -39,43 +27,129 @@ def test_report_defaults_are_the_papers_protocol():
     assert report_scene(MDScene.preset("interface"), "quick").start == "boundary-driven"
     assert report_scene(MDScene.preset("interface"), start="imposed-profile").impose_profile
     assert report_scene(MDScene.preset("interface"), start="plate").equilibration_time == 0.5
+    assert SIZES["default"]["seeds"] >= 3
 
 
-def test_stops_once_plate_gas_has_held_and_fits_that_stretch(monkeypatch, tmp_path):
-    # labels per frame (every 50 steps = 0.25 t0): uniform, uniform, then plate+gas
-    _fake_classifier(monkeypatch, ["uniform", "uniform"] + ["plate+gas"] * 100)
-    frames, summary, proto = _stage_md(SCENE, 1, SIZE, tmp_path, False)
-    assert proto["fit_refused"] is None and proto["placement"] == "random"
-    assert proto["onset"] == "boundary-driven" and summary["model"]["start"] == "boundary-driven"
-    # plate+gas from t = 0.75; held 1 t0 at t = 1.75: the run stops there (350 steps)
-    assert proto["plate_gas_first_t0"] == pytest.approx(0.75) and proto["stopped_early"]
-    assert summary["steps"] == 350 and math.isclose(proto["held_t0"], 1.0)
-    assert [f.time for f in frames] == pytest.approx([0.75, 1.0, 1.25, 1.5, 1.75])
-    log = json.loads((tmp_path / "md" / "segments.json").read_text())
+def _records(labels, series_fn):
+    return [{"step": 50 * (k + 1), "time": 0.25 * (k + 1), "label": lab, **series_fn(k)}
+            for k, lab in enumerate(labels)]
+
+
+def _noise(seed, transient=None):
+    rng = np.random.default_rng(seed)
+
+    def fn(k):
+        out = {name: 1.0 + 0.01 * rng.standard_normal() for name in SERIES}
+        if transient is not None:
+            out["gas_density"] += transient * math.exp(-k / 10.0)
+        return out
+    return fn
+
+
+def test_window_of_a_seed_follows_the_rule():
+    # uniform, then plate+gas with a gas density that relaxes (e^{-k/10}, 50x the noise)
+    recs = _records(["uniform"] * 5 + ["plate+gas"] * 200, _noise(1, transient=0.5))
+    w = ens.seed_window(recs, "plate+gas")
+    assert w["steady"], w["reason"]
+    assert w["since"] == pytest.approx(1.5) and w["start"] > w["since"]
+    # the gas-density transient sets the start: 0.5 e^{-k/10} below the noise 0.01 needs k > 39
+    assert w["series"]["gas_density"]["start_index"] + 5 <= w["start_index"]
+    assert w["start_index"] - 5 > 25 and "gas_density" in w["reason"]
+    # another pattern last, or an undefined series: no window
+    w2 = ens.seed_window(recs + _records(["unclear"], _noise(2)), "plate+gas")
+    assert not w2["steady"] and "the last label is unclear" in w2["reason"]
+    bad = recs[:-1] + [dict(recs[-1], gas_temperature=math.nan)]
+    w3 = ens.seed_window(bad, "plate+gas")
+    assert not w3["steady"] and "gas_temperature" in w3["reason"]
+
+
+def _fake_segment(labels, seed):
+    """on_segment of the ensemble with given labels and stationary series (noise)."""
+    calls = {"k": 0}
+    fn = _noise(seed)
+
+    def seg(frame):
+        k = calls["k"]
+        calls["k"] += 1
+        return {"label": labels[min(k, len(labels) - 1)], **fn(k)}
+    return seg
+
+
+def test_seed_stops_once_its_window_is_steady_and_long(monkeypatch, tmp_path):
+    monkeypatch.setattr(ens, "_on_segment", _fake_segment(["uniform"] * 2 + ["plate+gas"] * 400, 3))
+    sc = SCENE.replace(steps=4000)
+    r = ens.run_seed(sc, 1, tmp_path / "s1", "plate+gas", window=4.0, sample_every=50)
+    assert r.window["steady"] and r.window["length"] >= 4.0, r.window["reason"]
+    assert r.stopped_early and r.summary["steps"] < sc.steps
+    assert r.frames and all(f.time >= r.window["start"] - 1e-9 for f in r.frames)
+    assert r.frames[-1].time == pytest.approx(r.window["end"])
+    log = json.loads((tmp_path / "s1" / "segments.json").read_text())
     assert log["log"]["label"][:3] == ["uniform", "uniform", "plate+gas"]
+    assert len(log["log"]["potential_energy_per_particle"]) == len(log["log"]["label"])
 
 
-def test_refuses_to_fit_without_plate_gas(monkeypatch, tmp_path):
-    _fake_classifier(monkeypatch, ["uniform"] * 8 + ["plate+gas", "plate+gas"] + ["unclear"] * 100)
-    frames, summary, proto = _stage_md(SCENE, 1, SIZE, tmp_path, False)
-    assert not proto["stopped_early"] and summary["steps"] == 1000
+def test_refuses_to_fit_without_a_steady_window(monkeypatch, tmp_path):
+    monkeypatch.setattr(ens, "_on_segment", _fake_segment(["uniform"] * 4 + ["unclear"] * 100, 4))
+    size = dict(SIZES["quick"], sample_every=50, frame_every=50, window=2.0)
+    frames, labels, runs, summary, proto = _stage_md(SCENE, [1], size, tmp_path, _Bar())
+    assert summary["steps"] == SCENE.steps and not runs[0].stopped_early
     why = proto["fit_refused"]
-    assert "no plate+gas at the end" in why and "unclear" in why and "t = 2.25" in why
-    assert len(frames) == 10 and frames[-1].time == 5.0  # the second half, for the figures
-    # plate+gas only at the very end, fewer than MIN_FIT_FRAMES frames: refused as well
-    _fake_classifier(monkeypatch, ["uniform"] * 18 + ["plate+gas"] * 2)
-    _, _, proto = _stage_md(SCENE, 1, SIZE, tmp_path, False)
-    assert "fewer than" in proto["fit_refused"]
+    assert why.startswith("no seed has a steady plate+gas window") and "unclear" in why
+    assert frames and all(b is None for b in labels)  # the last half, for the figures only
 
 
-@pytest.mark.slow
-def test_report_with_no_plate_gas_writes_the_refusal(monkeypatch, tmp_path):
-    from md.jobs.report import run_report
+class _Bar:
+    def update(self, n):
+        pass
 
-    _fake_classifier(monkeypatch, ["uniform"])
-    sc = report_scene(MDScene.preset("interface"), "quick").replace(steps=600)
-    s = run_report(sc, out=tmp_path, quick=True, show_progress=False)
-    assert s["fit_refused"].startswith("no plate+gas") and s["fit"]["fit_refused"] == s["fit_refused"]
-    assert s["fit"]["source"].startswith("not fitted")
-    text = (tmp_path / "report.md").read_text()
-    assert "**Fit refused**: no plate+gas" in text and "Protocol: random placement" in text
+
+def test_plug_at_the_mean_density_is_not_a_plate():
+    # a plate-shaped region at the box's mean density (the boundary-driven plug) is not a liquid
+    plug = plate_frame(L=20.0, n_l=0.35, n_g=0.02, h=5.0, seed=1)
+    liquid = plate_frame(L=20.0, n_l=0.80, n_g=0.02, h=5.0, seed=1)
+    assert classify(liquid).label == "plate+gas"
+    r = classify(plug)
+    assert r.label == "unclear" and f"< {LIQUID_DENSITY:g}" in r.reason
+    assert frame_series(liquid, classify(liquid))["dense_density"] > LIQUID_DENSITY
+
+
+def test_gas_temperature_of_a_synthetic_plate():
+    T, gd = 2.0, 0.3
+    vals = []
+    for seed in range(5):
+        f = plate_frame(L=20.0, n_l=0.8, n_g=0.08, h=4.0, seed=seed, temperature=T, shear_rate=gd)
+        vals.append(gas_temperature(f))
+    # T_yy about the layer mean: T + gd^2 / 12 (the streaming change across a 1 sigma layer)
+    want = T + gd**2 / 12
+    n_gas = 0.08 * 20.0**2 * 8  # ~8 gas layers of 1 sigma
+    err = T * math.sqrt(2 / n_gas) / math.sqrt(len(vals))
+    assert abs(np.mean(vals) - want) < 5 * err
+
+
+RECORD = Path(__file__).parent / "data" / "report_seed_table.json"
+
+
+def test_seed_spread_agrees_with_block_errors_on_the_recorded_run():
+    """The recorded per-seed main-slab numbers of a default report run (3 seeds at N = 10^4):
+    the spread of the seed means about their weighted mean is what each seed's block errors
+    say (chi^2 with S - 1 dof per quantity)."""
+    rec = json.loads(RECORD.read_text())
+    per = [p for p in rec["per_seed"] if p["numbers"] is not None]
+    assert len(per) >= 3
+    total, dof = 0.0, 0
+    for name in ens.MAIN_QUANTITIES:
+        m = np.array([p["numbers"]["values"][name] for p in per])
+        e = np.array([p["numbers"]["errors"][name] for p in per])
+        w = 1 / e**2
+        mw = (w * m).sum() / w.sum()
+        c = float(((m - mw) ** 2 * w).sum())
+        assert stats.chi2.sf(c, len(m) - 1) > 1e-4, (name, m, e)
+        total += c
+        dof += len(m) - 1
+    assert stats.chi2.sf(total, dof) > 1e-3
+    # and the pooled errors are the per-seed ones shrunk by about sqrt(S)
+    pooled = rec["pooled"]["errors"]
+    for name in ("<u_y^2>", "<u_y^4>"):
+        e = np.array([p["numbers"]["errors"][name] for p in per])
+        ratio = pooled[name] / (np.sqrt(np.mean(e**2)) / math.sqrt(len(per)))
+        assert 0.5 < ratio < 2.0, (name, ratio)

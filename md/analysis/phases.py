@@ -22,7 +22,9 @@ reason. The criterion (docs/phases.md), for one frame:
    (1, 3) cylinder, (2, 2) plate, (3, 1) inverse-cylinder, (3, 0) inverse-droplet; anything
    else is unclear (e.g. (3, 3) a bicontinuous or perforated structure). Droplet, cylinder and
    plate get ``+gas`` when the dilute phase (dilute cells not touching a dense cell) has a
-   density above ``gas_density`` (default 0.01 sigma^-3).
+   density above ``gas_density`` (default 0.01 sigma^-3). A plate also needs a liquid-like dense
+   region: its cells' mean density at least :data:`LIQUID_DENSITY`, else the frame is unclear
+   (the unsheared plug of the first t0 after the boundary-driven onset).
 5. **Clarity.** The same steps are repeated with the threshold scaled by 0.8 and 1.25 and the
    cell size by 0.8 and 1.25; ``confidence`` is the fraction of these 5 analyses that give the
    label. ``margins`` lists how far each decisive number lies from its threshold (log ratios of
@@ -41,11 +43,18 @@ from md.analysis._common import Compute, as_frame
 from md.analysis._kernels import _DIRS, cell_counts, label_components
 from powdershear import ParameterError, check_real
 
-__all__ = ["PHASES", "PhaseResult", "PhaseClassifier", "classify", "density_grid", "components",
+__all__ = ["PHASES", "LIQUID_DENSITY", "PhaseResult", "PhaseClassifier", "classify", "density_grid",
+           "components",
            "otsu_threshold", "orientation", "density_modes"]
 
 PHASES = ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder", "plate",
           "inverse-cylinder", "inverse-droplet", "unclear")
+
+#: density (sigma^-3) the dense region of a plate must reach to be a liquid. Fixed before any run
+#: was looked at: the critical density of the truncated LJ fluid is about 0.32 and its coexisting
+#: liquid is denser than 0.5 below T ~ 1.1, while the plug that the boundary-driven start leaves
+#: in the first t0 of shear is at the box's mean density (0.305 at the interface point).
+LIQUID_DENSITY = 0.5
 
 _SHAPE = {(0, 3): "droplet", (1, 3): "cylinder", (2, 2): "plate", (3, 1): "inverse-cylinder",
           (3, 0): "inverse-droplet"}
@@ -281,6 +290,11 @@ def _analyse(frame, cell: float, threshold_scale: float, fano_uniform: float, ga
         res.update(label="unclear", reason=f"fragmented: the largest {what} region holds only "
                    f"{minority_share:.0%} of the {what} cells ({len(cg) if what == 'vacancy' else len(cd)} "
                    "regions)")
+        return res
+    dense_density = res["dense_density"]
+    if shape == "plate" and dense_density < LIQUID_DENSITY:
+        res.update(label="unclear", reason=f"a plate-shaped dense region at density "
+                   f"{dense_density:.3g} < {LIQUID_DENSITY:g}: not a liquid (an unsheared plug)")
         return res
     label = shape
     if shape in ("droplet", "cylinder", "plate") and n_gas > gas_density:

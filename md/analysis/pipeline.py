@@ -27,7 +27,7 @@ import numpy as np
 
 from powdershear import ParameterError
 
-__all__ = ["analyse_interface", "InterfaceAnalysis", "DEFAULTS"]
+__all__ = ["analyse_interface", "InterfaceAnalysis", "DEFAULTS", "fit_digest"]
 
 #: The one set of defaults.
 DEFAULTS = dict(slab=(0.0, 1.0), slabs=(-3, 3), eps_definition="slope", centered=True,
@@ -62,7 +62,7 @@ class InterfaceAnalysis:
         """A JSON-ready digest (fits without covariances)."""
         fits = {}
         for k, f in self.fits.items():
-            fits[k] = _fit_digest(f)
+            fits[k] = fit_digest(f)
         return {"shear_rate": self.shear_rate, "interface": self.interface.to_dict(),
                 "local_shear_rate": {"value": self.local_shear_rate[0],
                                      "stderr": self.local_shear_rate[1]},
@@ -76,7 +76,7 @@ class InterfaceAnalysis:
                 "errors": self.errors}
 
 
-def _fit_digest(f) -> dict:
+def fit_digest(f) -> dict:
     d = {"model": f.model, "kind": f.kind, "kappa": f.kappa, "kappa_err": f.kappa_err, "D": f.D,
          "D_err": f.D_err, "g": f.g, "g_err": f.extra.get("g_err"), "a": f.a, "epsA": f.epsA,
          "epsA_err": f.epsA_err, "psi": f.psi, "psi_err": f.psi_err, "psi_grad": f.psi_grad,
@@ -114,13 +114,15 @@ def _fit_row(fit, vdf, j, orders) -> dict:
 
 
 def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, seed: int = 0,
-                      progress=None, **options) -> InterfaceAnalysis:
+                      progress=None, blocks=None, **options) -> InterfaceAnalysis:
     """Analyse the interface of plate+gas frames (module docstring); ``options`` override
     :data:`DEFAULTS` (slab, slabs, eps_definition, centered, orders, weights, shared_psi, bins,
     vrange, profile_bin, per_slab, spatial, spatial_options, models, per_slab_models).
     ``fem_model``: a
     :class:`md.analysis.models.FEMModel` to reuse (assembled once). Raises ParameterError when
-    there is no interface to fit."""
+    there is no interface to fit. ``blocks``: one block label per frame (e.g. ``(seed, k)``);
+    the VDF and moment errors and covariances then come from these blocks
+    (md.analysis.covariance), which is how independent runs are pooled."""
     from md.analysis import Profiles, RotatedMoments, SlabVDF
     from md.analysis.fit import fit_model, fit_tracer
     from md.analysis.models import FEMModel
@@ -133,6 +135,9 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     frames = list(frames)
     if not frames:
         raise ParameterError("frames", 0, "at least one frame")
+    blocks = [None] * len(frames) if blocks is None else list(blocks)
+    if len(blocks) != len(frames):
+        raise ParameterError("blocks", len(blocks), f"one label per frame ({len(frames)})")
     gd = float(frames[-1].shear_rate if shear_rate is None else shear_rate)
     timings = {}
     t0 = time.perf_counter()
@@ -143,10 +148,10 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
                   center=opt["centered"], origin=lo)
     rm = RotatedMoments(slab=(lo, hi), reference="interface", center=opt["centered"],
                         bins=opt["bins"], range=opt["vrange"])
-    for f in frames:
+    for f, b in zip(frames, blocks, strict=True):
         prof.compute(f)
-        vdf.compute(f)
-        rm.compute(f)
+        vdf.compute(f, block=b)
+        rm.compute(f, block=b)
     itf = prof.interface(opt["eps_definition"])
     L = frames[-1].box_length
     try:

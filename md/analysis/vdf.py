@@ -36,6 +36,7 @@ from md.analysis._common import (
     n_blocks_for,
     ratio_blocks,
 )
+from md.analysis.covariance import BlockCovariance, block_covariance
 from md.analysis.profiles import REFERENCES, reference_coordinates
 from powdershear import ParameterError, check_choice, check_int
 
@@ -87,11 +88,16 @@ class _SlabAccumulator(Compute):
         self._samples_mode = None
         self._rows = []  # per frame: counts (S,), pair sums (S, P), ux sums (S, K), hist (S, 3, B)
         self._infos = []
+        self._labels = []  # per frame: the block it belongs to (None: contiguous blocks)
 
     def _slab_edges(self, L: float) -> np.ndarray:  # pragma: no cover - overridden
         raise NotImplementedError
 
-    def compute(self, system, reset: bool = False):
+    def compute(self, system, reset: bool = False, block=None):
+        """Add one frame (or one set of samples). ``block`` labels the block of frames it belongs
+        to (e.g. ``(seed, k)``): when every frame has a label and there are >= 2 blocks, errors
+        and covariances come from these blocks (md.analysis.covariance), not from contiguous
+        blocks of the frame sequence."""
         if reset:
             self.reset()
         u_samples = momenta_array(system, self.mass)
@@ -152,6 +158,7 @@ class _SlabAccumulator(Compute):
             hist[:, a, :] = np.bincount(flat, minlength=S * self.bins).reshape(S, self.bins)
         self._rows.append((counts, pair, uxs, hist))
         self._infos.append(info)
+        self._labels.append(block)
         self._frames += 1
         return self
 
@@ -192,7 +199,53 @@ class _SlabAccumulator(Compute):
         return list(self._infos)
 
     def _blocks(self) -> int:
+        if self.labelled_blocks:
+            return len(self._block_groups())
         return n_blocks_for(self._frames, self.n_blocks)
+
+    @property
+    def labelled_blocks(self) -> bool:
+        """True when every frame carries a block label and there are >= 2 blocks."""
+        return bool(self._labels) and all(b is not None for b in self._labels) and \
+            len(set(self._labels)) >= 2
+
+    def _block_groups(self) -> list[np.ndarray]:
+        order = {}
+        for i, b in enumerate(self._labels):
+            order.setdefault(b, []).append(i)
+        return [np.array(v) for v in order.values()]
+
+    def _block_estimates(self, sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """Per labelled block: sum of ``sums`` over its frames / sum of ``counts``."""
+        out = []
+        for g in self._block_groups():
+            c = counts[g].sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out.append(sums[g].sum(axis=0) / c[..., None])
+        return np.array(out)
+
+    @property
+    def blocks_used(self) -> int:
+        """Number of blocks behind the errors."""
+        return self._blocks()
+
+    def pdf_covariance(self, slab: int, axis: str) -> BlockCovariance:
+        """The block covariance (shrunk, md.analysis.covariance) of the pdf bins of one slab and
+        axis ('x', 'y', 'z'); needs labelled blocks (``compute(..., block=...)``) or >= 2
+        contiguous blocks. Bins without counts in some block keep their own variance."""
+        self._need()
+        a = check_choice("axis", axis, ("x", "y", "z"))
+        ai = "xyz".index(a)
+        H = np.array([r[3][slab, ai] for r in self._rows])  # (F, bins)
+        C = np.array([r[0][slab] for r in self._rows])  # (F,)
+        du = self._hedges[1] - self._hedges[0]
+        if self.labelled_blocks:
+            est = self._block_estimates(H, C) / du
+        else:
+            _, _, _, est = ratio_blocks(H, C, self._blocks())
+            est = est / du
+        est = np.nan_to_num(est, nan=0.0)
+        return block_covariance(est)
 
     def pdf(self) -> tuple[np.ndarray, np.ndarray]:
         """(pdf, stderr), each (slabs, 3, bins): counts / (N_slab du); errors from blocks of
@@ -205,6 +258,9 @@ class _SlabAccumulator(Compute):
         nb = self._blocks()
         flat = H.reshape(F, S, -1)
         mean, err, _, _ = ratio_blocks(flat, C, nb)
+        if self.labelled_blocks:
+            est = self._block_estimates(flat, C)
+            err = np.nanstd(est, axis=0, ddof=1) / math.sqrt(est.shape[0])
         pdf = mean.reshape(S, 3, self.bins) / du
         if nb >= self.min_blocks:
             perr = err.reshape(S, 3, self.bins) / du
@@ -219,7 +275,22 @@ class _SlabAccumulator(Compute):
         C = np.array([r[0] for r in self._rows])  # (F, S)
         P = np.array([r[1] for r in self._rows])  # (F, S, pairs)
         mean, err, _, _ = ratio_blocks(P, C, self._blocks())
+        if self.labelled_blocks:
+            est = self._block_estimates(P, C)
+            err = np.nanstd(est, axis=0, ddof=1) / math.sqrt(est.shape[0])
         return mean, err, C.sum(axis=0)
+
+    def moment_block_covariance(self, orders=(2, 3, 4), slab: int = 0) -> tuple:
+        """(BlockCovariance of the Cartesian moments of ``orders`` from labelled blocks, labels);
+        None without labelled blocks."""
+        if not self.labelled_blocks:
+            return None
+        C = np.array([r[0] for r in self._rows])[:, slab]
+        P = np.array([r[1] for r in self._rows])[:, slab]
+        labels = [(n, k) for n in orders for k in range(n + 1)]
+        idx = [self._pair_index[(n - k, k)] for n, k in labels]
+        est = self._block_estimates(P[:, idx], C)
+        return block_covariance(est), labels
 
     def cartesian_moments(self, orders=(2, 3, 4), slab: int = 0):
         """Stacked M_(n-k, k) = <u_y^(n-k) u_z^k> for n in ``orders`` (k = 0..n), their
@@ -241,7 +312,9 @@ class _SlabAccumulator(Compute):
                 a = (ni - ki) + (nj - kj)
                 b = ki + kj
                 cov[i, j] = (m[self._pair_index[(a, b)]] - vec[i] * vec[j]) / n_tot
-        if self._blocks() >= self.min_blocks:
+        if self.labelled_blocks:
+            cov = self.moment_block_covariance(orders, slab)[0].cov
+        elif self._blocks() >= self.min_blocks:
             var_b = e[idx] ** 2
             var_i = np.diag(cov).copy()
             with np.errstate(invalid="ignore", divide="ignore"):

@@ -14,11 +14,15 @@ def _add(p):
                    help="random: the paper's protocol (random placement, WCA, boundary-driven "
                    "onset; default); plate: a pre-formed plate plus gas (WCA 0.5 t0); "
                    "imposed-profile: random placement with the linear profile added at the switch")
-    p.add_argument("--seed", type=int, default=0, help="seed of the MD and the Langevin ensemble")
+    p.add_argument("--seed", type=int, default=0,
+                   help="first seed: the runs use seed, seed + 1, ... (and the Langevin ensemble seed)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="number of independent MD runs pooled (default 3; 2 with --quick); they "
+                   "run in parallel")
     p.add_argument("--N", type=int, default=None, help="number of particles (default: the size's)")
     p.add_argument("--steps", type=int, default=None,
-                   help="cap on the sheared MD steps (default: the size's; the run stops earlier "
-                   "once plate+gas has held)")
+                   help="cap on each seed's sheared MD steps (default: the size's; a seed stops "
+                   "earlier once its steady plate+gas window is long enough)")
 
 
 def _run(args):
@@ -34,9 +38,10 @@ def _run(args):
     check_seed("seed", args.seed)
     summary = run_report(scene, seed=args.seed, out=out, quick=args.quick,
                          scene_name=args.scene or "interface",
-                         show_progress=None if not args.json else False, start=args.start)
+                         show_progress=None if not args.json else False, start=args.start,
+                         seeds=args.seeds)
     res = {k: summary[k] for k in ("analysis", "fit", "theory", "agreement", "speed_vs_error",
-                                   "protocol", "fit_refused", "model")}
+                                   "protocol", "fit_refused", "model", "ensemble")}
     res.update(report=str(out), summary_file=f"{out}/summary.json", scene=scene, seed=args.seed,
                timings=summary["timings"])
     return res
@@ -45,12 +50,13 @@ def _run(args):
 def _text(r):
     a = r["agreement"]
     p = r["protocol"]
+    wins = "; ".join(f"seed {d['seed']}: " + (f"window {d['window']['start']:g}..{d['window']['end']:g} t0"
+                                             if d["window"].get("steady") else
+                                             f"no steady window ({d['window'].get('reason')})")
+                     for d in p["seeds"])
     return (f"report written to {r['report']}/ (index.html, report.md, summary.json)\n"
-            f"MD: {p['placement']} placement, {p['onset']} onset, {p['run_time_t0']:g} t0; "
-            + ("plate+gas never seen" if p["plate_gas_first_t0"] is None else
-               f"plate+gas first at t = {p['plate_gas_first_t0']:g}")
-            + f", {p['analysed_frames']} frames "
-            f"analysed\n"
+            f"MD: {p['placement']} placement, {p['onset']} onset; {wins}; "
+            f"{p['analysed_frames']} frames analysed\n"
             + (f"fit refused: {r['fit_refused']}\n" if r.get("fit_refused") else "")
             + f"phase: {r['analysis']['phase']}; tracer parameters from {r['fit']['source']}\n"
             f"chi2/dof of P(u_y): " + ", ".join(f"{k} {v:.3g}" for k, v in a["vdf_chi2_per_dof"].items()

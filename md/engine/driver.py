@@ -416,6 +416,9 @@ def run(plan: RunPlan, progress=None) -> RunResult:
             if at_segment:
                 frame = sim.frame()
                 rec = {"step": sim.step, "time": frame.time}
+                if thermo.rows and thermo.rows[-1]["step"] == sim.step:
+                    # the steady-window rule watches U/N beside the frame's own series
+                    rec["potential_energy_per_particle"] = thermo.rows[-1]["potential_energy_per_particle"]
                 if plan.on_segment is not None:
                     rec.update(plan.on_segment(frame) or {})
                 records.append(rec)

@@ -34,7 +34,6 @@ second half of the frames. ``--start plate`` starts from a pre-formed plate plus
 
 from __future__ import annotations
 
-import html
 import math
 import time
 from dataclasses import replace
@@ -43,11 +42,30 @@ from pathlib import Path
 import numpy as np
 
 from kramers.scene import TracerScene
+from langevin.ensemble import Save, integrate
+from md.analysis import (
+    HistogramDensity,
+    Profiles,
+    RotatedMoments,
+    SlabVDF,
+    analyse_interface,
+    rotated_marginal,
+)
+from md.analysis.covariance import chi2 as cov_chi2
+from md.analysis.fit import paper_fit
+from md.analysis.models import FEMModel, bin_average
+from md.analysis.phases import PhaseClassifier
+from md.analysis.pipeline import fit_digest
+from md.analysis.steady import RULE
+from md.analysis.vdf import rotation_weights
+from md.formats.io import read_xyz
+from md.jobs.ensemble import run_seeds, seed_table, window_blocks
+from md.jobs.patterns import label_history
+from md.jobs.report_page import figures, page, series_figure, speed_table
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
     atomic_write_json,
-    atomic_write_text,
     check_choice,
     check_int,
     progress,
@@ -57,16 +75,21 @@ from powdershear import (
 
 __all__ = ["run_report", "report_scene", "SIZES"]
 
-#: Run sizes. ``default`` finishes within ~10 minutes on 2 cores (measured: 3 minutes beside two
-#: niced MD runs), ``quick`` within a minute (measured: 20 s; it skips the per-slab FEM fits).
-#: The MD runs the paper's protocol (Sec. II B): WCA for ``equilibration_time`` t0, then the
-#: sheared run, a frame every ``frame_every`` steps classified as it comes (md patterns' rule),
-#: until plate+gas has held ``hold`` t0 or ``steps`` sheared steps (the cap) have run.
+#: Run sizes (``quick`` skips the per-slab FEM fits and is a chain check, not a measurement).
+#: Each of ``seeds`` MD runs follows the paper's protocol (Sec. II B): WCA for
+#: ``equilibration_time`` t0, then the sheared run, a frame every ``sample_every`` steps
+#: classified and its series recorded (the trajectory file every ``frame_every``), until its
+#: steady plate+gas window (md.analysis.steady) is ``window`` t0 long or ``steps`` sheared steps
+#: (the cap) have run.
+WINDOW_DEFAULT = 120.0
 SIZES = {
-    "default": dict(N=10000, equilibration_time=100.0, steps=40000, frame_every=250, hold=50.0,
-                    skin=0.6, tracers=200_000, langevin_steps=2000, fem_tol=1e-6, spatial_tracers=10000,
-                    spatial_time=20.0, per_slab_models=("first-order", "fem-vdf+drag", "spatial")),
-    "quick": dict(N=2000, equilibration_time=5.0, steps=8000, frame_every=200, hold=10.0,
+    "default": dict(N=10000, seeds=3, equilibration_time=100.0, steps=60000, sample_every=50,
+                    frame_every=250,
+                    window=WINDOW_DEFAULT, skin=0.6, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
+                    spatial_tracers=10000, spatial_time=20.0,
+                    per_slab_models=("first-order", "fem-vdf+drag", "spatial")),
+    "quick": dict(N=2000, seeds=2, equilibration_time=5.0, steps=12000, sample_every=100,
+                  frame_every=200, window=8.0,
                   skin=0.6, tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
                   spatial_time=10.0, per_slab_models=("first-order", "spatial")),
 }
@@ -85,74 +108,60 @@ MIN_FIT_FRAMES = 4
 # ------------------------------------------------------------------------------------------
 # stages
 # ------------------------------------------------------------------------------------------
-def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar,
-              start: str = "random") -> tuple[list, dict, dict]:
-    """The MD through the run driver (md/engine/driver.py): every ``frame_every`` steps a frame is
-    classified and kept; the run stops once plate+gas has held ``hold`` t0. Returns the frames
-    to analyse, the engine summary and the protocol record (labels, when plate+gas formed, how
-    long it held, and ``fit_refused`` with the reason when no plate+gas stretch can be fitted)."""
-    from md.analysis.phases import classify
-    from md.engine.driver import RunPlan, run
-    from md.jobs.patterns import label_history, stable_since
-
-    steps = scene.steps
-    fe = check_int("frame_every", min(size["frame_every"], max(steps // 4, 1)), 1)
-    hold = float(size["hold"])
-    kept = []
-
-    def on_segment(frame):
-        kept.append(frame)
-        return {"label": classify(frame, variants=False).label}
-
-    def held(records):
-        times, labels = [r["time"] for r in records], [r["label"] for r in records]
-        return labels[-1] == FIT_PATTERN and times[-1] - stable_since(times, labels) >= hold - 1e-9
-
-    plan = RunPlan(scene, seed, steps=steps, start="plate" if start == "plate" else "random",
-                   out=out / "md", segment_every=fe, trajectory_every=fe,
-                   thermo_every=max(fe // 4, 1), on_segment=on_segment, stop=held,
-                   log_header={"job": "report"})
-    done = run(plan, progress=bar)
-    times = [r["time"] for r in done.records]
-    labels = [r["label"] for r in done.records]
-    since = stable_since(times, labels)
-    n_last = sum(1 for t in times if since is not None and t >= since)
-    first = next((t for t, lab in zip(times, labels, strict=True) if lab == FIT_PATTERN), None)
-    proto = {"placement": plan.start.label, "onset": scene.start,
-             "equilibration_time_t0": scene.equilibration_time, "hold_t0": hold,
-             "frame_every_t0": fe * scene.dt, "max_time_t0": steps * scene.dt,
-             "run_time_t0": done.sim.time, "stopped_early": done.stopped_early,
-             "last_label": labels[-1] if labels else None, "stable_since_t0": since,
-             "held_t0": (times[-1] - since) if since is not None else None,
-             "plate_gas_first_t0": first, "history": label_history(times, labels),
+def _stage_md(scene: MDScene, seeds: list[int], size: dict, out: Path, bar,
+              start: str = "random") -> tuple[list, list, list, dict, dict]:
+    """The seeds through md.jobs.ensemble (in parallel), each until its steady window has lasted
+    ``window`` t0 or its cap. Returns the pooled window frames and their block labels (steady
+    seeds only), the SeedRuns, the pooled engine summary and the protocol record
+    (``fit_refused`` with the reason when no seed has a steady window)."""
+    se = check_int("sample_every", min(size["sample_every"], max(scene.steps // 4, 1)), 1)
+    fe = check_int("frame_every", max(size["frame_every"] // se, 1) * se, 1)
+    placement = "plate" if start == "plate" else "random"
+    runs = run_seeds(scene, seeds, out / "md", FIT_PATTERN, float(size["window"]), se, fe,
+                     placement, on_done=lambda r: bar.update(0))
+    steady = [r for r in runs if r.window.get("steady")]
+    frames, labels = window_blocks(steady)
+    sums = [r.summary for r in runs]
+    md_sum = dict(sums[0])
+    md_sum["steps"] = int(sum(x["steps"] for x in sums))
+    md_sum["time"] = float(max(x["time"] for x in sums))
+    md_sum["atom_steps_per_s"] = float(np.median([x["atom_steps_per_s"] for x in sums]))
+    md_sum["energy_budget_residual"] = float(max(abs(x["energy_budget_residual"]) for x in sums))
+    md_sum["per_seed"] = [{k: x.get(k) for k in ("steps", "time", "atom_steps_per_s",
+                                                 "energy_budget_residual", "neighbor_rebuilds")}
+                          for x in sums]
+    per_seed = []
+    for r in runs:
+        times = [x["time"] for x in r.records]
+        lab = [x.get("label") for x in r.records]
+        per_seed.append({"seed": r.seed, "run_time_t0": r.summary["time"],
+                         "stopped_early": r.stopped_early, "wall_seconds": r.wall_seconds,
+                         "window": r.window, "history": label_history(times, lab),
+                         "last_label": lab[-1] if lab else None})
+    proto = {"placement": placement, "onset": scene.start,
+             "equilibration_time_t0": scene.equilibration_time, "window_t0": float(size["window"]),
+             "sample_every_t0": se * scene.dt, "frame_every_t0": fe * scene.dt,
+             "max_time_t0": scene.steps * scene.dt,
+             "seeds": per_seed, "steady_seeds": len(steady), "rule": RULE.to_dict(),
              "fit_refused": None}
-    if labels and labels[-1] == FIT_PATTERN and n_last >= MIN_FIT_FRAMES:
-        frames = [f for f in kept if f.time >= since - 1e-9]
-        if proto["held_t0"] < hold - 1e-9:
-            proto["note"] = (f"plate+gas held only {proto['held_t0']:g} t0 (< {hold:g}) when the "
-                             f"run reached its cap of {steps * scene.dt:g} t0")
-    else:
-        if not labels:
-            why = "no frame was classified"
-        elif labels[-1] == FIT_PATTERN:
-            why = (f"plate+gas only in the last {n_last} frame(s) ({proto['held_t0']:g} t0), fewer "
-                   f"than {MIN_FIT_FRAMES}, by the cap of {steps * scene.dt:g} t0")
-        else:
-            why = (f"no plate+gas at the end of the run: the label was {labels[-1]} for the last "
-                   f"{proto['held_t0']:g} t0 of {done.sim.time:g} t0"
-                   + (f" (plate+gas first seen at t = {first:g})" if first is not None else
-                      " (plate+gas never seen)"))
-        proto["fit_refused"] = why
-        frames = kept[len(kept) // 2:] or [done.frame]
+    if len(frames) < MIN_FIT_FRAMES:
+        why = "; ".join(f"seed {r.seed}: {r.window.get('reason')}" for r in runs)
+        proto["fit_refused"] = f"no seed has a steady {FIT_PATTERN} window ({why})"
+        # predictions only: the last half of each seed's frames, not a measurement
+        frames, labels = [], []
+        for r in runs:
+            tr = read_xyz(out / "md" / f"seed{r.seed}" / "trajectory.xyz", shear_rate=scene.shear_rate)
+            frames += tr[len(tr) // 2:]
+            labels += [None] * (len(tr) - len(tr) // 2)
+    elif len(steady) < len(runs):
+        proto["note"] = ("seeds without a steady window are left out: "
+                         + "; ".join(f"seed {r.seed}: {r.window.get('reason')}" for r in runs
+                                     if not r.window.get("steady")))
     proto["analysed_frames"] = len(frames)
-    proto["analysed_from_t0"], proto["analysed_to_t0"] = frames[0].time, frames[-1].time
-    return frames, done.summary, proto
+    return frames, labels, runs, md_sum, proto
 
 
-def _stage_analysis(frames: list) -> dict:
-    from md.analysis import Profiles, RotatedMoments, SlabVDF
-    from md.analysis.phases import PhaseClassifier
-
+def _stage_analysis(frames: list, labels: list) -> dict:
     pc = PhaseClassifier()
     for f in frames:
         pc.compute(f)
@@ -173,17 +182,15 @@ def _stage_analysis(frames: list) -> dict:
     ref = "interface" if has_interface else "cluster"
     vdf = SlabVDF(width=1.0, reference=ref)
     rm = RotatedMoments(slab=(0.0, 1.0), reference=ref)
-    for f in frames:
-        vdf.compute(f)
-        rm.compute(f)
+    for f, b in zip(frames, labels, strict=True):
+        vdf.compute(f, block=b)
+        rm.compute(f, block=b)
     res.update(vdf=vdf, moments=rm, reference=ref)
     return res
 
 
 def _paper_fits(gdot: float, fem_model) -> dict:
     """The paper's fitted parameters as fits of each forward model (no interface to fit)."""
-    from md.analysis.fit import paper_fit
-
     fits = {}
     base = paper_fit(centered=True)
     base.shear_rate = gdot if gdot > 0 else base.shear_rate
@@ -193,13 +200,11 @@ def _paper_fits(gdot: float, fem_model) -> dict:
     return fits
 
 
-def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerScene, dict, object]:
+def _stage_fit(ana: dict, frames: list, labels: list, size: dict,
+               seed: int) -> tuple[TracerScene, dict, object]:
     """Fits of every forward model by md.analysis.analyse_interface (or the paper's parameters
     when there is no interface). Returns the tracer scene of the first-order fit, the info block
     and the InterfaceAnalysis (None without an interface)."""
-    from md.analysis import analyse_interface
-    from md.analysis.models import FEMModel
-
     base = TracerScene.preset("interface-tracer")
     gdot = frames[-1].shear_rate
     info = {"source": "", "parameters": {}, "uncertainties": {}}
@@ -208,6 +213,7 @@ def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerSc
     if ana["has_interface"]:
         try:
             analysis = analyse_interface(frames, shear_rate=gdot, fem_model=fem_model, seed=seed,
+                                         blocks=labels,
                                          spatial_options=dict(tracers=size["spatial_tracers"],
                                                               time_units=size["spatial_time"]),
                                          per_slab_models=tuple(size["per_slab_models"]))
@@ -234,9 +240,7 @@ def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerSc
     info["parameters"] = {k: getattr(ts, k) for k in ("kappa", "diffusion", "shear_rate", "eps",
                                                        "gradient", "psi")}
     info["fits_objects"] = _paper_fits(gdot, fem_model)
-    from md.analysis.pipeline import _fit_digest
-
-    info["fits"] = {k: _fit_digest(f) for k, f in info["fits_objects"].items()}
+    info["fits"] = {k: fit_digest(f) for k, f in info["fits_objects"].items()}
     return ts, info, analysis
 
 
@@ -249,8 +253,6 @@ PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
 def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -> dict:
     """Each prediction with its own fitted parameters; the Langevin ensemble at the (g, nu) of the
     FEM fit with drag (it cannot carry the gradient source: a = 0)."""
-    from langevin.ensemble import Save, integrate
-
     fits = fit_info["fits_objects"]
     out = {"tracer_scene": ts, "params": ts.dimensionless(), "fits": fits}
     t0 = time.perf_counter()
@@ -273,18 +275,7 @@ def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -
     return out
 
 
-def _chi2(meas, err, pred, min_err=1e-12):
-    meas, err, pred = (np.asarray(a, float) for a in (meas, err, pred))
-    ok = np.isfinite(meas) & np.isfinite(pred) & np.isfinite(err) & (err > min_err)
-    if ok.sum() < 2:
-        return math.nan, int(ok.sum())
-    r = (meas[ok] - pred[ok]) / err[ok]
-    return float(np.mean(r * r)), int(ok.sum())
-
-
 def _fit_rotated_moments(fit, thetas) -> dict:
-    from md.analysis.vdf import rotation_weights
-
     out = {}
     for n in (2, 3, 4):
         M = fit.model_moments(n)
@@ -293,34 +284,37 @@ def _fit_rotated_moments(fit, thetas) -> dict:
     return out
 
 
-def _langevin_predictions(th: dict, thetas: np.ndarray, edges: np.ndarray) -> tuple[dict, dict]:
-    """Centred rotated moments and bin-averaged marginals of the Langevin samples, rotated by the
-    psi and scaled by the kappa of the fit whose (g, nu) it ran at."""
-    from md.analysis import HistogramDensity, rotated_marginal
-    from md.analysis.models import bin_average
+def _langevin_samples(th: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(u_y, u_z) of the Langevin tracers, rotated by the psi and scaled by the kappa of the fit
+    whose (g, nu) it ran at, centred."""
+    f = th["langevin_fit"]
+    q = th["langevin"].final_q
+    ang, rad = np.arctan2(q[:, 1], q[:, 0]) + f.psi, np.hypot(q[:, 0], q[:, 1]) / f.kappa
+    uy, uz = rad * np.cos(ang), rad * np.sin(ang)
+    return uy - uy.mean(), uz - uz.mean()
 
+
+def _langevin_predictions(th: dict, thetas: np.ndarray, edges: np.ndarray) -> tuple[dict, dict, dict]:
+    """Rotated moments, Cartesian moments {n: M_(n-k, k)} and bin-averaged marginals of the
+    Langevin samples (rotated and scaled as in :func:`_langevin_samples`)."""
     f = th["langevin_fit"]
     k, psi = f.kappa, f.psi
     lan = th["langevin"]
-    q = lan.final_q
-    ang, rad = np.arctan2(q[:, 1], q[:, 0]), np.hypot(q[:, 0], q[:, 1])
-    mom = {}
-    for axis in ("y", "z"):
-        ph = ang[None, :] + psi - thetas[:, None]
-        comp = rad * (np.cos(ph) if axis == "y" else np.sin(ph)) / k
-        comp = comp - comp.mean(axis=1, keepdims=True)
-        for n in (2, 3, 4):
-            mom[f"{axis}{n}"] = np.mean(comp**n, axis=1)
+    uy, uz = _langevin_samples(th)
+    cart = {n: np.array([np.mean(uy ** (n - j) * uz**j) for j in range(n + 1)]) for n in (2, 3, 4)}
+    mom = {f"{axis}{n}": rotation_weights(n, thetas, axis) @ cart[n] for n in (2, 3, 4)
+           for axis in ("y", "z")}
     R = math.sqrt(2.0) * float(lan.hist2d.bin_edges[0][-1])
     hd = HistogramDensity(lan.hist2d)
     marg = {axis: bin_average(lambda u, axis=axis: k * rotated_marginal(hd, axis, k * u, psi, R), edges)
             for axis in ("y", "z")}
-    return mom, marg
+    return mom, cart, marg
 
 
 def _compare(ana: dict, th: dict) -> dict:
     """Agreement of each prediction (its own parameters) with the measured VDFs and moments of the
-    main slab: chi^2 per used bin (>= 10 counts) and per rotated-moment point."""
+    main slab, chi^2 with the block covariance (md.analysis.covariance): P(u_y), P(u_z) on the
+    bins with >= 10 counts; the moments of each order on its Cartesian moments."""
     vdf, rm = ana["vdf"], ana["moments"]
     pdf, perr = vdf.pdf()
     slab = vdf.slab_of(0.5)
@@ -330,7 +324,7 @@ def _compare(ana: dict, th: dict) -> dict:
     fits = th["fits"]
     thetas = rm.thetas
     marg = {ax: {} for ax in ("y", "z")}
-    mom_pred = {}
+    mom_pred, cart_pred = {}, {}
     for name, (key, _) in PREDICTIONS.items():
         f = fits.get(key)
         if f is None:
@@ -338,279 +332,42 @@ def _compare(ana: dict, th: dict) -> dict:
         py, pz = f.marginals(edges)
         marg["y"][name], marg["z"][name] = py, pz
         mom_pred[name] = _fit_rotated_moments(f, thetas)
-    mom_pred["langevin"], lm = _langevin_predictions(th, thetas, edges)
+        cart_pred[name] = {n: np.asarray(f.model_moments(n), float) for n in (2, 3, 4)}
+    mom_pred["langevin"], cart_pred["langevin"], lm = _langevin_predictions(th, thetas, edges)
     for ax in ("y", "z"):
         marg[ax]["langevin"] = lm[ax]
     names = list(mom_pred)
     preds, agree = {}, {"vdf_chi2_per_dof": {}, "moments_chi2_per_dof": {}, "vdf_bins": {},
+                        "covariance": {"blocks": vdf.blocks_used},
                         "predictions": {n: (PREDICTIONS[n][1] if n in PREDICTIONS else
                                             "Langevin ensemble at the (g, nu) of the FEM fit with "
                                             "drag, a = 0") for n in names}}
     for ai, axis in ((1, "y"), (2, "z")):
-        meas, err = pdf[slab, ai], perr[slab, ai]
+        meas = pdf[slab, ai]
+        bc = vdf.pdf_covariance(slab, axis)
+        agree["covariance"][f"shrinkage_{axis}"] = bc.shrinkage
         use = counts[ai] >= 10
-        preds[axis] = {"u": u, "measured": meas, "stderr": err, "used": use, **marg[axis]}
+        preds[axis] = {"u": u, "measured": meas, "stderr": perr[slab, ai], "used": use, **marg[axis]}
         for name in names:
-            c, n = _chi2(np.where(use, meas, np.nan), err, marg[axis][name])
-            agree["vdf_chi2_per_dof"][f"{name}_{axis}"] = c
+            c, n = cov_chi2(meas, marg[axis][name], bc.cov, use=use)
+            agree["vdf_chi2_per_dof"][f"{name}_{axis}"] = c / n if n else math.nan
             agree["vdf_bins"][axis] = n
+    bcm = rm.moment_block_covariance((2, 3, 4), 0)
+    agree["covariance"]["shrinkage_moments"] = bcm[0].shrinkage if bcm is not None else None
+    for n in (2, 3, 4):
+        vec, cov, _ = rm.cartesian_moments((n,), 0)
+        for name in names:
+            c, k = cov_chi2(vec, cart_pred[name][n], cov)
+            agree["moments_chi2_per_dof"][f"{name}_order{n}"] = c / k if k else math.nan
     mom_meas, mom_err = rm.moments, rm.stderr
     rel = {}
     for name, mp in mom_pred.items():
-        for n in (2, 3, 4):
-            c, _ = _chi2(np.concatenate([mom_meas[f"y{n}"], mom_meas[f"z{n}"]]),
-                         np.concatenate([mom_err[f"y{n}"], mom_err[f"z{n}"]]),
-                         np.concatenate([mp[f"y{n}"], mp[f"z{n}"]]))
-            agree["moments_chi2_per_dof"][f"{name}_order{n}"] = c
         a2 = np.concatenate([mp["y2"], mp["z2"]])
         m2 = np.concatenate([mom_meas["y2"], mom_meas["z2"]])
         rel[name] = float(np.sqrt(np.mean(((a2 - m2) / m2) ** 2)))
     agree["second_moment_rms_relative_residual"] = rel
     return {"vdf": preds, "moments": {"theta": thetas, "measured": mom_meas, "stderr": mom_err,
                                       "predicted": mom_pred}, "agreement": agree, "names": names}
-
-
-# ------------------------------------------------------------------------------------------
-# figures and page
-# ------------------------------------------------------------------------------------------
-def _figures(out: Path, frames, ana: dict, cmp: dict) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    files = {}
-    f = frames[-1]
-    fig, axs = plt.subplots(1, 2, figsize=(9, 4.2))
-    for ax, (i, j, lab) in zip(axs, ((1, 2, "y (flow)"), (0, 2, "x (vorticity)")), strict=True):
-        ax.scatter(f.positions[:, i], f.positions[:, j], s=2, c=f.positions[:, 2], cmap="viridis")
-        ax.set_xlabel(lab)
-        ax.set_ylabel("z (gradient)")
-        ax.set_aspect("equal")
-    fig.suptitle(f"t = {f.time:.1f} t0, phase: {ana['phase']}")
-    files["snapshot"] = _savefig(fig, out / "snapshot.png")
-    pr = ana["profiles"]
-    fig, axs = plt.subplots(1, 3, figsize=(12, 3.6))
-    z = pr.bin_centers
-    for ax, (val, err, lab) in zip(axs, ((pr.density, pr.density_stderr, "n*(z)"),
-                                         (pr.velocity[:, 1] if pr.velocity.ndim == 2 else pr.velocity,
-                                          pr.velocity_stderr[:, 1] if pr.velocity_stderr.ndim == 2
-                                          else pr.velocity_stderr, "v_y(z)"),
-                                         (pr.temperature, pr.temperature_stderr, "T(z)")),
-                                   strict=True):
-        ax.errorbar(z, val, yerr=err, fmt=".-", ms=3)
-        ax.set_xlabel("z - z_cluster")
-        ax.set_ylabel(lab)
-    files["profiles"] = _savefig(fig, out / "profiles.png")
-    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, axis in zip(axs, ("y", "z"), strict=True):
-        d = cmp["vdf"][axis]
-        use = d["used"]
-        ax.errorbar(d["u"][use], d["measured"][use], yerr=d["stderr"][use], fmt="k.", label="MD")
-        for name, st in zip(cmp["names"], ("-", "--", "-.", ":"), strict=False):
-            ax.plot(d["u"], np.maximum(d[name], 1e-8), st, label=name)
-        ax.set_yscale("log")
-        ax.set_ylim(1e-4, None)
-        ax.set_xlabel(f"u_{axis}")
-        ax.set_ylabel(f"P(u_{axis})")
-        ax.legend(fontsize=8)
-    files["vdf"] = _savefig(fig, out / "vdf.png")
-    mo = cmp["moments"]
-    th = np.degrees(mo["theta"])
-    fig, axs = plt.subplots(1, 3, figsize=(13, 3.8))
-    for ax, n in zip(axs, (2, 3, 4), strict=True):
-        for axis, mk in (("y", "o"), ("z", "^")):
-            key = f"{axis}{n}"
-            ax.errorbar(th, mo["measured"][key], yerr=mo["stderr"][key], fmt=mk, ms=3,
-                        label=f"MD {axis}'", mfc="none")
-            for name, st in zip(cmp["names"], ("-", "--", "-.", ":"), strict=False):
-                ax.plot(th, mo["predicted"][name][key], st, lw=1, label=f"{name} {axis}'")
-        ax.set_xlabel("theta [deg]")
-        ax.set_ylabel(f"<u'^{n}>")
-    axs[0].legend(fontsize=6, ncol=2)
-    files["moments"] = _savefig(fig, out / "moments.png")
-    return files
-
-
-def _savefig(fig, path: Path) -> str:
-    import io
-
-    from powdershear import atomic_write_bytes
-
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-    return path.name
-
-
-def _speed_table(md_sum: dict, th: dict) -> list[dict]:
-    fem, lan = th["fem"], th["langevin"]
-    mq2 = lan.statistics.get("mean_q2", {}) if isinstance(lan.statistics, dict) else {}
-    fa = th["fits"]["first-order"]
-    return [
-        {"solver": "MD (md.engine)", "speed": md_sum["atom_steps_per_s"], "speed_unit": "atom-steps/s",
-         "seconds": md_sum["timings"].get("run_seconds"),
-         "error": md_sum["energy_budget_residual"], "error_kind": "relative energy-budget residual"},
-        {"solver": "FEM (kramers.fem.AffineSolver)", "speed": fem.dofs, "speed_unit": "dofs",
-         "seconds": th["fem_seconds"], "error": 2e-4,
-         "error_kind": "relative error of <q_y^4> against the adaptive solver (md.analysis.models)"},
-        {"solver": "Langevin (langevin)", "speed": lan.tracer_steps_per_s, "speed_unit": "tracer-steps/s",
-         "seconds": th["langevin_seconds"],
-         "error": (mq2.get("stderr", math.nan) / mq2.get("mean", math.nan)) if mq2 else math.nan,
-         "error_kind": "relative standard error of <q^2>"},
-        {"solver": "analytic (kramers.analytic)", "speed": 101 / th["analytic_seconds"],
-         "speed_unit": "marginal points/s",
-         "seconds": th["analytic_seconds"], "error": abs(fa.g) ** 2 + abs(fa.a) ** 2,
-         "error_kind": "truncation O(g^2 + a^2)"},
-    ]
-
-
-def _f(v, spec: str = ".3g") -> str:
-    """Format a number of the summary (None stands for a non-finite value)."""
-    return "n/a" if v is None else format(v, spec)
-
-
-def _protocol_line(s: dict) -> str:
-    """How the MD ran: placement, onset, WCA time, when plate+gas formed and how long it held."""
-    p = s.get("protocol") or {}
-    return (f"Protocol: {p.get('placement')} placement, WCA {_f(p.get('equilibration_time_t0'), 'g')}"
-            f" t0, {p.get('onset')} onset; plate+gas first at t = {_f(p.get('plate_gas_first_t0'), 'g')}"
-            f", last label {p.get('last_label')} held {_f(p.get('held_t0'), 'g')} t0 (hold "
-            f"{_f(p.get('hold_t0'), 'g')} t0); {p.get('analysed_frames')} frames analysed, t = "
-            f"{_f(p.get('analysed_from_t0'), '.4g')} .. {_f(p.get('analysed_to_t0'), '.4g')}.")
-
-
-def _theory_lines(s: dict) -> list[str]:
-    """The fitted parameters of every model, the agreement table, the drag and the per-slab table."""
-    fits = s["fit"].get("fits") or {}
-    lines = ["Each forward model is fitted on its own (md.analysis.analyse_interface) and each "
-             "prediction is drawn with its own parameters. first-order: the paper's solution "
-             "(kramers.analytic); fem: the full equation (kramers.fem, nonlinear in g, gradient "
-             "source a, drag nu) on |q| <= 20; '-vdf' fits P(u_y) and P(u_z) jointly instead of the "
-             "moments; '+drag' frees nu. The Langevin ensemble runs at the (g, nu) of the FEM fit "
-             "with drag; it has no gradient source (a = 0).", "",
-             "| fit | kappa | g | a | psi | nu | chi2/dof (dof) | seconds |",
-             "|---|---|---|---|---|---|---|---|"]
-    for k, f in fits.items():
-        nu = "0 (held)" if f.get("nu_err") is None else f"{_f(f['nu'], '.3g')} +- {_f(f['nu_err'], '.2g')}"
-        lines.append(f"| {k} | {_f(f['kappa'], '.4g')} +- {_f(f['kappa_err'], '.2g')} | "
-                     f"{_f(f['g'], '.3g')} +- {_f(f.get('g_err'), '.2g')} | {_f(f['a'], '.3g')} | "
-                     f"{_f(f['psi'], '.3g')} +- {_f(f['psi_err'], '.2g')} | {nu} | "
-                     f"{_f(f['chi2_dof'])} ({f['dof']}) | {_f(f.get('seconds'))} |")
-    drag = s.get("drag") or {}
-    if drag:
-        lines += [""]
-        for kind, d in drag.items():
-            lines.append(f"Drag, {kind} fit: nu = {_f(d['nu'], '.3g')} +- {_f(d['nu_err'], '.2g')}; "
-                         f"chi2 {_f(d['chi2_without'], '.4g')} ({d['dof_without']} dof) without, "
-                         f"{_f(d['chi2_with'], '.4g')} ({d['dof_with']} dof) with: delta chi2 = "
-                         f"{_f(d['delta_chi2'], '.4g')}.")
-    ag = s["agreement"]
-    names = list(ag.get("predictions") or ("analytic", "fem", "langevin"))
-    lines += ["", "## Agreement (main slab)", "", "| quantity | " + " | ".join(names) + " |",
-              "|" + "---|" * (len(names) + 1)]
-    for axis in ("y", "z"):
-        lines.append(f"| chi2/dof P(u_{axis}) | " + " | ".join(
-            _f(ag["vdf_chi2_per_dof"].get(f"{n}_{axis}")) for n in names) + " |")
-    for n in (2, 3, 4):
-        lines.append(f"| chi2/dof moments order {n} | " + " | ".join(
-            _f(ag["moments_chi2_per_dof"].get(f"{m}_order{n}")) for m in names) + " |")
-    lines += [""] + [f"* {n}: {ag['predictions'][n]}" for n in names if ag.get("predictions")]
-    ps = s.get("per_slab") or []
-    if ps:
-        lines += ["", "## Per slab (s = distance from the interface, > 0 gas)", "",
-                  "chi2/dof of P(u_y), P(u_z) (per used bin) and of the moments of order 2, 3, 4 "
-                  "(full covariance per order). first-order: the paper's model fitted to the slab's "
-                  "moments; fem-vdf+drag: the full equation with drag fitted to the slab's P(u_y), "
-                  "P(u_z); spatial: tracers moving through the measured profiles (one closure for "
-                  "all slabs, no per-slab parameters; langevin.profile).", "",
-                  "| slab | samples | blocks | model | P(u_y) | P(u_z) | mom. 2 | mom. 3 | mom. 4 |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        for row in ps:
-            for m, d in row.get("models", {}).items():
-                lines.append(f"| [{row['slab'][0]:g}, {row['slab'][1]:g}) | {row['samples']} | "
-                             f"{row['blocks']} | {m} | {_f(d.get('P(u_y)'))} | {_f(d.get('P(u_z)'))} | "
-                             f"{_f(d.get('moments2'))} | {_f(d.get('moments3'))} | {_f(d.get('moments4'))} |")
-    return lines
-
-
-def _page(out: Path, summary: dict, files: dict) -> None:
-    s = summary
-    lines = [f"# powdershear report: {s['scene_name']}", "",
-             f"toolkit {s['meta']['toolkit_version']}, seed {s['meta']['seed']}, size {s['size']}, "
-             f"start {s['start']}, "
-             f"total {s['timings']['total_seconds']:.1f} s", "",
-             "## MD", "",
-             f"N = {s['md']['N']}, {s['md']['steps']} sheared steps (t = {s['md']['time']:.1f} t0), "
-             f"{_f(s['md']['atom_steps_per_s'])} atom-steps/s, energy-budget residual "
-             f"{_f(s['md']['energy_budget_residual'], '.2e')}.", "",
-             _protocol_line(s), "",
-             *([f"**Fit refused**: {s['fit_refused']}.", ""] if s.get("fit_refused") else []),
-             f"Phase: **{s['analysis']['phase']}** (agreement over frames "
-             f"{s['analysis']['phase_agreement']:.2f}; {s['analysis']['phase_reason']}).", "",
-             f"![snapshot]({files['snapshot']})", "", f"![profiles]({files['profiles']})", "",
-             "## Tracer model", "", f"Parameters from: {s['fit']['source']}.", ""]
-    lines += _theory_lines(s)
-    lines += ["", f"![vdf]({files['vdf']})", "", f"![moments]({files['moments']})", "",
-              "## Speed against error", "", "| solver | speed | seconds | error | error measure |",
-              "|---|---|---|---|---|"]
-    for r in s["speed_vs_error"]:
-        lines.append(f"| {r['solver']} | {_f(r['speed'])} {r['speed_unit']} | {_f(r['seconds'])} | "
-                     f"{_f(r['error'], '.2e')} | {r['error_kind']} |")
-    fse = s.get("fit_speed_vs_error") or []
-    if fse:
-        lines += ["", "Fits: seconds against the relative parameter uncertainty (this machine, "
-                  "shared):", "", "| fit | seconds | FEM solves | rel. err. kappa | rel. err. g | "
-                  "chi2/dof |", "|---|---|---|---|---|---|"]
-        for r in fse:
-            lines.append(f"| {r['fit']} | {_f(r['seconds'])} | {r['solves']} | "
-                         f"{_f(r['relative_error_kappa'], '.2g')} | {_f(r['relative_error_g'], '.2g')} | "
-                         f"{_f(r['chi2_dof'])} |")
-    md = "\n".join(lines) + "\n"
-    atomic_write_text(out / "report.md", md)
-    body = []
-    for ln in lines:
-        if ln.startswith("# "):
-            body.append(f"<h1>{html.escape(ln[2:])}</h1>")
-        elif ln.startswith("## "):
-            body.append(f"<h2>{html.escape(ln[3:])}</h2>")
-        elif ln.startswith("!["):
-            src = ln[ln.index("(") + 1:-1]
-            body.append(f'<p><img src="{html.escape(src)}" style="max-width:100%"></p>')
-        elif ln.startswith("|---"):
-            continue
-        elif ln.startswith("|"):
-            cells = [html.escape(c.strip()) for c in ln.strip("|").split("|")]
-            body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
-        elif ln:
-            body.append(f"<p>{html.escape(ln).replace('**', '')}</p>")
-    text = "\n".join(body)
-    text = text.replace("</p>\n<tr>", "</p>\n<table border=1 cellpadding=3><tr>")
-    text = _close_tables(text)
-    atomic_write_text(out / "index.html", "<!doctype html><meta charset=utf-8><title>powdershear "
-                      "report</title><body style='font-family:sans-serif;max-width:1100px'>\n"
-                      + text + "\n</body>\n")
-
-
-def _close_tables(text: str) -> str:
-    out, in_table = [], False
-    for ln in text.split("\n"):
-        is_row = ln.startswith("<tr>") or ln.startswith("<table")
-        if is_row and not in_table and not ln.startswith("<table"):
-            ln = "<table border=1 cellpadding=3>" + ln
-        if ln.startswith("<table") or is_row:
-            in_table = True
-        elif in_table:
-            out.append("</table>")
-            in_table = False
-        out.append(ln)
-    if in_table:
-        out.append("</table>")
-    return "\n".join(out)
 
 
 # ------------------------------------------------------------------------------------------
@@ -630,20 +387,24 @@ def report_scene(base: MDScene, size_name: str = "default", start: str = "random
 
 def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick: bool = False,
                scene_name: str = "interface", size_overrides: dict | None = None,
-               show_progress: bool | None = None, start: str = "random") -> dict:
+               show_progress: bool | None = None, start: str = "random",
+               seeds: int | None = None) -> dict:
     """Run the chain and write the report folder; return the summary (also summary.json).
 
-    ``scene`` is run as given (use :func:`report_scene` for the report's sizes; its ``steps``
-    caps the sheared run); ``quick`` selects the quick sizes of the Langevin ensemble, the frame
-    interval and the hold. When the MD ends without a plate+gas stretch to fit, the fit is
-    refused (``fit_refused`` in the summary and a line in the report) and the predictions use
-    the paper's fitted parameters.
+    ``seeds`` independent runs (default: the size's, 3 by default, 2 with ``quick``) with seeds
+    ``seed, seed + 1, ...`` run in parallel; each is measured in its steady window only
+    (md.jobs.ensemble) and the windows are pooled. ``scene`` is run as given (use
+    :func:`report_scene` for the report's sizes; its ``steps`` caps each seed's sheared run).
+    When no seed reaches a steady plate+gas window, the fit is refused (``fit_refused`` in the
+    summary and a line in the report) and the predictions use the paper's fitted parameters.
     """
     t_start = time.perf_counter()
     seed = check_int("seed", seed, 0, 2**31 - 1)
     size_name = "quick" if quick else "default"
     size = dict(SIZES[size_name])
     size.update(size_overrides or {})
+    n_seeds = check_int("seeds", size["seeds"] if seeds is None else seeds, 1, 64)
+    seed_list = [seed + k for k in range(n_seeds)]
     start = check_choice("start", start, STARTS)
     if scene is None:
         scene = report_scene(MDScene.preset("interface"), size_name, start)
@@ -652,17 +413,19 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     timings = {}
     stages = progress(total=5, desc="report", enabled=show_progress)
     t0 = time.perf_counter()
-    frames, md_sum, protocol = _stage_md(scene, seed, size, out, show_progress, start)
+    frames, labels, runs, md_sum, protocol = _stage_md(scene, seed_list, size, out, stages, start)
     timings["md_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
-    ana = _stage_analysis(frames)
-    if protocol["fit_refused"]:  # the decision whether to fit: only a plate+gas stretch
+    ensemble = {"pattern": FIT_PATTERN, "window_t0": float(size["window"]), "rule": RULE.to_dict(),
+                "seeds": seed_list, "seed_table": seed_table(runs)}
+    ana = _stage_analysis(frames, labels)
+    if protocol["fit_refused"]:  # the decision whether to fit: only a steady plate+gas window
         ana["has_interface"] = False
     timings["analysis_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
-    ts, fit_info, analysis = _stage_fit(ana, frames, size, seed)
+    ts, fit_info, analysis = _stage_fit(ana, frames, labels, size, seed)
     if analysis is not None:  # compare in the slabs the fits saw
         ana["vdf"], ana["moments"] = analysis.vdf, analysis.moments
     if protocol["fit_refused"]:
@@ -675,7 +438,9 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     stages.update(1)
     t0 = time.perf_counter()
     cmp = _compare(ana, th)
-    files = _figures(out, frames, ana, cmp)
+    files = figures(out, frames, ana, cmp)
+    files["series"] = series_figure(out, [{"seed": r.seed, "records": r.records, "window": r.window}
+                                          for r in runs])
     timings["report_seconds"] = time.perf_counter() - t0
     stages.update(1)
     stages.close()
@@ -690,10 +455,11 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
         "start": start,
         "model": md_sum["model"],
         "protocol": protocol,
+        "ensemble": ensemble,
         "fit_refused": protocol["fit_refused"],
         "md": {k: md_sum[k] for k in ("N", "steps", "time", "atom_steps_per_s", "neighbor_rebuilds",
                                       "energy_budget_residual", "temperature",
-                                      "potential_energy_per_particle", "shear_stress")},
+                                      "potential_energy_per_particle", "shear_stress", "per_seed")},
         "analysis": {"phase": ana["phase"], "phase_agreement": ana["phase_agreement"],
                      "phase_reason": ana["phase_reason"], "frames": ana["frames"],
                      "has_interface": ana["has_interface"], "reference": ana["reference"],
@@ -714,12 +480,13 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
         "spatial": asum.get("spatial"),
         "fit_speed_vs_error": asum.get("speed_vs_error"),
         "interface_timings": asum.get("timings"),
-        "speed_vs_error": _speed_table(md_sum, th),
+        "speed_vs_error": speed_table(md_sum, th),
         "figures": files,
         "timings": timings,
     }
     summary["meta"] = result_metadata(scene, seed, timings, tracer_scene=ts.to_dict())
+    summary["meta"]["seeds"] = seed_list
     summary = to_jsonable(summary)
     atomic_write_json(out / "summary.json", summary)
-    _page(out, summary, files)
+    page(out, summary, files)
     return summary

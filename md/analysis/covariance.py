@@ -1,0 +1,121 @@
+"""Covariance of averages over correlated frames and independent runs, and chi^2 that uses it.
+
+Histogram bins of one frame are correlated (a fixed number of particles), and so are frames in
+time. The covariance of a pooled mean is therefore taken from **blocks**: each run's steady
+window is cut into contiguous blocks of frames, each block gives one estimate (its mean), and the
+blocks of all runs are the samples. With B blocks of p quantities,
+
+    C_mean = S / B,   S = the sample covariance of the B block estimates,
+
+valid when blocks are longer than the correlation time. With p comparable to or larger than B,
+S is singular; the estimate is shrunk toward its diagonal (Schaefer and Strimmer's target "D":
+the correlations are multiplied by 1 - lambda, lambda estimated from the data and clipped to
+[0, 1]). Every result states B and lambda.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from powdershear import ParameterError
+
+__all__ = ["BlockCovariance", "block_covariance", "chi2", "blocks_of_runs"]
+
+
+@dataclass
+class BlockCovariance:
+    """Mean of the block estimates, the covariance of that mean, the number of blocks and the
+    shrinkage intensity used."""
+
+    mean: np.ndarray
+    cov: np.ndarray
+    blocks: int
+    shrinkage: float
+
+    @property
+    def stderr(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.cov))
+
+    def to_dict(self) -> dict:
+        return {"blocks": self.blocks, "shrinkage": self.shrinkage}
+
+
+def block_covariance(estimates, shrink: bool = True) -> BlockCovariance:
+    """The covariance of the mean of ``estimates`` (B x p: one row per block), shrunk toward its
+    diagonal (module docstring). Columns without scatter keep zero variance."""
+    X = np.asarray(estimates, dtype=float)
+    if X.ndim == 1:
+        X = X[:, None]
+    B, p = X.shape
+    if B < 2:
+        raise ParameterError("blocks", B, ">= 2 block estimates")
+    if not np.all(np.isfinite(X)):
+        raise ParameterError("estimates", "non-finite values", "finite block estimates")
+    mean = X.mean(axis=0)
+    D = X - mean
+    S = D.T @ D / (B - 1)
+    lam = 0.0
+    if shrink and p > 1:
+        sd = np.sqrt(np.diag(S))
+        ok = sd > 0
+        Z = np.zeros_like(D)
+        Z[:, ok] = D[:, ok] / sd[ok]
+        # the correlation matrix and the variance of each of its entries (Schaefer-Strimmer)
+        # (B x p x p products are never formed: sums of z_i z_j and of z_i^2 z_j^2 suffice)
+        Wm = Z.T @ Z / B
+        W2 = (Z * Z).T @ (Z * Z) / B
+        R = Wm * B / (B - 1)
+        varR = (W2 - Wm * Wm) * B * B / (B - 1) ** 3
+        off = ~np.eye(p, dtype=bool) & np.outer(ok, ok)
+        num = float(varR[off].sum())
+        den = float((R[off] ** 2).sum())
+        lam = 1.0 if den <= 0 else min(max(num / den, 0.0), 1.0)
+        Rs = R * (1.0 - lam)
+        np.fill_diagonal(Rs, 1.0)
+        S = Rs * np.outer(sd, sd)
+    return BlockCovariance(mean, S / B, B, float(lam))
+
+
+def blocks_of_runs(per_run: Sequence[np.ndarray], blocks_per_run: int) -> np.ndarray:
+    """Block estimates from each run's per-frame values (frames x p, in time order): each run's
+    frames are cut into ``blocks_per_run`` contiguous blocks (as equal as the count allows) and
+    each block is averaged. Returns (runs * blocks_per_run) x p."""
+    out = []
+    for v in per_run:
+        v = np.asarray(v, dtype=float)
+        if v.ndim == 1:
+            v = v[:, None]
+        if v.shape[0] < blocks_per_run:
+            raise ParameterError("blocks_per_run", blocks_per_run,
+                                 f"<= the frames of each run ({v.shape[0]})")
+        edges = np.linspace(0, v.shape[0], blocks_per_run + 1).astype(int)
+        out.extend(v[a:b].mean(axis=0) for a, b in zip(edges[:-1], edges[1:], strict=True))
+    return np.array(out)
+
+
+def chi2(measured, predicted, cov, use=None) -> tuple[float, int]:
+    """(chi^2, number of points) of a prediction against a measurement with covariance ``cov``,
+    on the points ``use`` (boolean mask; default all finite). Returns (nan, n) with fewer than
+    two points."""
+    m, p = np.asarray(measured, float), np.asarray(predicted, float)
+    C = np.asarray(cov, float)
+    ok = np.isfinite(m) & np.isfinite(p) & (np.diag(C) > 0)
+    if use is not None:
+        ok &= np.asarray(use, bool)
+    n = int(ok.sum())
+    if n < 2:
+        return math.nan, n
+    r = (m - p)[ok]
+    Cs = C[np.ix_(ok, ok)]
+    try:
+        L = np.linalg.cholesky(Cs)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(Cs)
+        w = np.maximum(w, w.max() * 1e-12)
+        return float(r @ (V @ ((V.T @ r) / w))), n
+    y = np.linalg.solve(L, r)
+    return float(y @ y), n

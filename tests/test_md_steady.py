@@ -1,0 +1,170 @@
+"""The steady-window rule and the block covariance, on synthetic series with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from md.analysis.covariance import block_covariance, blocks_of_runs, chi2
+from md.analysis.steady import (
+    SteadyRule,
+    detect_equilibration,
+    statistical_inefficiency,
+    steady_window,
+    trend_t,
+)
+from powdershear import ParameterError
+
+
+def ar1(rng, T, phi, sigma=1.0, shape=()):
+    """Stationary AR(1): x_t = phi x_{t-1} + e_t, var(e) = sigma^2 (1 - phi^2) so var(x) = sigma^2."""
+    e = rng.standard_normal((T, *shape)) * sigma * math.sqrt(1 - phi * phi)
+    x = np.empty_like(e)
+    x[0] = rng.standard_normal(shape) * sigma
+    for t in range(1, T):
+        x[t] = phi * x[t - 1] + e[t]
+    return x
+
+
+def test_statistical_inefficiency_predicts_the_spread_of_means():
+    # AR(1): g = (1 + phi) / (1 - phi) = 4; the variance of the mean is g var / T
+    rng = np.random.default_rng(1)
+    phi, T, R = 0.6, 2000, 200
+    means, pred, gs = [], [], []
+    for _ in range(R):
+        x = ar1(rng, T, phi)
+        g = statistical_inefficiency(x)
+        gs.append(g)
+        means.append(x.mean())
+        pred.append(g * x.var() / T)
+    gs = np.array(gs)
+    exact = (1 + phi) / (1 - phi)
+    assert abs(gs.mean() - exact) < 5 * gs.std(ddof=1) / math.sqrt(R) + 0.05 * exact
+    ratio = np.var(means, ddof=1) / np.mean(pred)
+    assert abs(ratio - 1) < 5 * math.sqrt(2 / (R - 1))
+
+
+def test_constant_and_white_series():
+    assert statistical_inefficiency(np.ones(50)) == 1.0
+    rng = np.random.default_rng(2)
+    g = [statistical_inefficiency(rng.standard_normal(4000)) for _ in range(20)]
+    assert abs(np.mean(g) - 1.0) < 0.1
+
+
+def test_detected_start_removes_the_transient():
+    rng = np.random.default_rng(3)
+    T, tau = 600, 40.0
+    t = np.arange(T)
+    hits_detected, hits_naive = 0, 0
+    R = 40
+    for _ in range(R):
+        x = 10.0 * np.exp(-t / tau) + ar1(rng, T, 0.5)
+        s, g, n = detect_equilibration(x)
+        err = math.sqrt(g / (T - s))  # var(x) = 1
+        hits_detected += abs(x[s:].mean()) < 3 * err
+        hits_naive += abs(x.mean()) < 3 * math.sqrt(3.0 / T)  # g of the noise alone: 3
+        assert n > 0 and s < T - 8
+    # after the detected start the mean is unbiased (>= 90 % within 3 sigma); from 0 it is not
+    assert hits_detected >= 0.9 * R
+    assert hits_naive <= 0.5 * R
+
+
+def test_trend_test_passes_stationary_and_fails_drift():
+    rng = np.random.default_rng(4)
+    R, T = 100, 800
+    fails = 0
+    for _ in range(R):
+        x = ar1(rng, T, 0.5)
+        _, _, tt = trend_t(np.arange(T), x, 8)
+        fails += abs(tt) >= 3
+    # Student t with 6 dof: P(|t| >= 3) = 0.024; 10 of 100 lies 5 sigma above the mean 2.4
+    assert fails <= 10
+    drift = ar1(rng, T, 0.5) + np.linspace(0, 2.0, T)
+    assert abs(trend_t(np.arange(T), drift, 8)[2]) > 3
+
+
+def test_window_starts_after_the_latest_series_and_names_it():
+    rng = np.random.default_rng(5)
+    T = 400
+    t = 0.5 * np.arange(T)
+    fast = 3.0 * np.exp(-t / 2.0) + ar1(rng, T, 0.3)
+    slow = 6.0 * np.exp(-t / 20.0) + ar1(rng, T, 0.3)
+    w = steady_window(t, {"fast": fast, "slow": slow})
+    assert w.steady, w.reason
+    assert w.series["slow"]["start_index"] >= w.series["fast"]["start_index"]
+    assert w.start == w.series["slow"]["start"] and "slow" in w.reason
+    assert w.start > 20.0  # the slow transient (6 e^{-t/20}) is still 1.6 sigma at t = 20
+
+
+def test_drifting_series_is_not_steady():
+    rng = np.random.default_rng(6)
+    T = 400
+    t = np.arange(T, dtype=float)
+    x = ar1(rng, T, 0.3) + 0.02 * t  # a steady ramp: no start of a long window helps
+    w = steady_window(t, {"U/N": x}, SteadyRule(min_length=200))
+    assert not w.steady and "U/N drifts" in w.reason
+    short = steady_window(t[:10], {"x": ar1(rng, 10, 0.3)})
+    assert not short.steady
+    too_short = steady_window(t, {"x": ar1(rng, T, 0.3)}, SteadyRule(min_length=1e4))
+    assert not too_short.steady and "shorter" in too_short.reason
+
+
+def test_window_input_errors():
+    with pytest.raises(ParameterError, match="times"):
+        steady_window([0, 0, 1], {"x": [1, 2, 3]})
+    with pytest.raises(ParameterError, match="series 'x'"):
+        steady_window([0, 1, 2], {"x": [1, np.nan, 3]})
+    with pytest.raises(ParameterError, match="series 'x'"):
+        steady_window([0, 1, 2], {"x": [1, 2]})
+    with pytest.raises(ParameterError, match="max_trend_t"):
+        SteadyRule(max_trend_t=0)
+
+
+def test_block_covariance_of_correlated_vectors_is_right_within_its_error():
+    # p = 4 correlated AR(1) components; the exact covariance of the mean is
+    # Sigma_x (1 + phi) / (1 - phi) / T to O(1/T^2)
+    rng = np.random.default_rng(7)
+    p, T, phi, runs, blocks = 4, 3000, 0.7, 3, 8
+    A = np.array([[1.0, 0, 0, 0], [0.8, 0.6, 0, 0], [0.3, -0.4, 0.87, 0], [0.0, 0.5, 0.5, 0.71]])
+    Sx = A @ A.T
+    exact = Sx * (1 + phi) / (1 - phi) / (runs * T)
+    R = 150
+    diag_est, pulls = [], []
+    for _ in range(R):
+        per_run = [ar1(rng, T, phi, shape=(p,)) @ A.T for _ in range(runs)]
+        bc = block_covariance(blocks_of_runs(per_run, blocks))
+        assert bc.blocks == runs * blocks
+        diag_est.append(np.diag(bc.cov))
+        pulls.append(bc.mean / bc.stderr)
+    diag_est, pulls = np.array(diag_est), np.array(pulls)
+    ratio = diag_est.mean(axis=0) / np.diag(exact)
+    ratio_err = diag_est.std(axis=0, ddof=1) / math.sqrt(R) / np.diag(exact)
+    assert np.all(np.abs(ratio - 1) < 5 * ratio_err + 0.03), (ratio, ratio_err)
+    # the pulls of the means have unit spread (Student t with B - 1 dof: variance (B-1)/(B-3))
+    B = runs * blocks
+    want = (B - 1) / (B - 3)
+    var = pulls.var(axis=0, ddof=1)
+    assert np.all(np.abs(var / want - 1) < 5 * math.sqrt(2 / (R - 1))), var
+
+
+def test_shrinkage_makes_a_wide_covariance_usable():
+    rng = np.random.default_rng(8)
+    X = rng.standard_normal((10, 40))  # p > B: the sample covariance is singular
+    bc = block_covariance(X)
+    assert 0 < bc.shrinkage <= 1
+    assert np.linalg.eigvalsh(bc.cov).min() > 0
+    raw = block_covariance(X, shrink=False)
+    assert np.linalg.matrix_rank(raw.cov) < 40
+    # shrinkage keeps the variances
+    np.testing.assert_allclose(np.diag(bc.cov), np.diag(raw.cov))
+
+
+def test_chi2_with_covariance():
+    r = np.array([1.0, 2.0, -1.0])
+    assert chi2(r, np.zeros(3), np.eye(3)) == (pytest.approx(6.0), 3)
+    C = np.diag([4.0, 1.0, 1.0])
+    assert chi2(r, np.zeros(3), C)[0] == pytest.approx(0.25 + 4 + 1)
+    C2 = np.array([[1.0, 0.5], [0.5, 1.0]])
+    x = np.array([1.0, 1.0])
+    assert chi2(x, np.zeros(2), C2)[0] == pytest.approx(x @ np.linalg.solve(C2, x))
+    assert chi2(r, np.zeros(3), np.eye(3), use=[True, False, False]) == (pytest.approx(math.nan, nan_ok=True), 1)
