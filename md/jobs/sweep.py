@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from md.jobs.settle import check_hold, check_segment, settle_point
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
@@ -436,11 +437,12 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
 
 #: name -> task function; a name (not a function) travels to the workers.
 TASKS: dict[str, Callable[[MDScene, int, Path], dict]] = {"md": run_point, "lammps": lammps_task,
-                                                            "fake": fake_task}
+                                                            "fake": fake_task, "settle": settle_point}
 
 #: task name -> {option name: validator}
 TASK_OPTIONS: dict[str, dict[str, Callable[[Any], Any]]] = {
-    "md": {"checkpoint_every": check_checkpoint_every}, "lammps": {}, "fake": {}}
+    "md": {"checkpoint_every": check_checkpoint_every}, "lammps": {}, "fake": {},
+    "settle": {"hold": check_hold, "segment": check_segment}}
 
 
 def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1000) -> list[dict]:

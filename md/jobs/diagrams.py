@@ -1,0 +1,158 @@
+"""The paper's phase diagrams as named sweeps (Fig. phasediagram, its zoom, App. A's flat walls).
+
+Each sweep is a grid of (n*, gamma-dot*, zeta*) times seeds, run by md.jobs.sweep with the task
+``settle`` (md.jobs.settle: until the pattern has held 200 t0 with steady series, cap 1000 t0),
+under the paper's protocol (random placement, WCA 100 t0, boundary-driven onset) at ``N`` =
+:data:`N` particles. ``python -m md.jobs.diagrams run NAME --out DIR`` runs (or resumes) one;
+``collect`` copies the small per-run records (JSON) into the repository's record folder.
+
+Grid: gamma-dot* = 10^-3 ... 10^0 and zeta* = 10^-2 ... 10^1 in half decades (7 x 7), which holds
+every Table I point but (d) and (f); those two are added to their density's sweep as extra
+points. The zoom at n* = 0.305: gamma-dot* = 10^-0.5 ... 10^-0.1 and zeta* = 10^-0.5 ... 10^0.5 in
+tenths of a decade.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from md.jobs.sweep import SweepGrid, load_result, result_path, run_sweep
+from md.scene import MDScene
+from powdershear import ParameterError, atomic_write_json
+
+__all__ = ["N", "CAP_T0", "SWEEPS", "Sweep", "base_scene", "grids", "run", "collect", "records"]
+
+#: particles per run (chosen for the budget: docs/phases.md)
+N = 1000
+#: cap of a run's sheared time, t0
+CAP_T0 = 1000.0
+SEEDS = (0, 1)
+
+
+def _half_decades(lo: float, hi: float) -> tuple[float, ...]:
+    return tuple(float(10.0**x) for x in np.arange(lo, hi + 1e-9, 0.5))
+
+
+def _tenths(lo: float, hi: float) -> tuple[float, ...]:
+    return tuple(float(10.0 ** round(x, 1)) for x in np.arange(lo, hi + 1e-9, 0.1))
+
+
+SHEAR = _half_decades(-3, 0)
+DISSIPATION = _half_decades(-2, 1)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One diagram: its density, boundary, main grid and extra (gamma-dot*, zeta*) points."""
+
+    density: float
+    boundary: str = "lees-edwards"
+    shear_rates: tuple = SHEAR
+    dissipations: tuple = DISSIPATION
+    extra: tuple = ()
+
+
+SWEEPS = {
+    "le-0.0904": Sweep(0.0904),
+    "le-0.156": Sweep(0.156, extra=((10**-1, 10**-0.75),)),          # Table I (f)
+    "le-0.305": Sweep(0.305, extra=((10**-0.2, 10**0.2),)),          # Table I (d)
+    "le-0.723": Sweep(0.723),
+    "zoom-0.305": Sweep(0.305, shear_rates=_tenths(-0.5, -0.1), dissipations=_tenths(-0.5, 0.5)),
+    "walls-0.305": Sweep(0.305, boundary="walls"),
+}
+
+
+def base_scene(boundary: str = "lees-edwards") -> MDScene:
+    """The scene every run shares: N particles, the cap, the fastest exact list settings."""
+    return MDScene().replace(N=N, steps=int(round(CAP_T0 / MDScene().dt)), boundary=boundary,
+                             skin=0.5, rebuild_rule="adaptive")
+
+
+def grids(name: str) -> list[SweepGrid]:
+    """The product grid of a sweep and one single-point grid per extra point."""
+    if name not in SWEEPS:
+        raise ParameterError("sweep", name, "one of " + ", ".join(SWEEPS))
+    sw = SWEEPS[name]
+    base = base_scene(sw.boundary)
+    out = [SweepGrid((sw.density,), sw.shear_rates, sw.dissipations, SEEDS, base)]
+    out += [SweepGrid((sw.density,), (g,), (z,), SEEDS, base) for g, z in sw.extra]
+    return out
+
+
+def run(name: str, out: Path, workers: int = 2) -> dict:
+    """Run (or resume) one sweep into ``out / name``."""
+    counts = {}
+    for grid in grids(name):
+        res = run_sweep(grid, Path(out) / name, workers=workers, task="settle", show_progress=False)
+        for k, v in res["counts"].items():
+            counts[k] = counts.get(k, 0) + v
+    return counts
+
+
+def records(name: str, root: Path) -> list[dict]:
+    """The complete records of a sweep under ``root / name`` (a sweep folder or a collected
+    record folder, which has the same layout)."""
+    out = []
+    for grid in grids(name):
+        for scene, seed in grid.runs():
+            rec = load_result(result_path(Path(root) / name, scene, seed), scene, seed)
+            if rec is not None:
+                out.append(rec)
+    return out
+
+
+def collect(name: str, out: Path, dest: Path) -> int:
+    """Copy the complete records of ``out / name`` to ``dest / name`` (same layout, JSON only);
+    returns how many were copied or updated."""
+    n = 0
+    for grid in grids(name):
+        for scene, seed in grid.runs():
+            src = result_path(Path(out) / name, scene, seed)
+            rec = load_result(src, scene, seed)
+            if rec is None:
+                continue
+            dst = result_path(Path(dest) / name, scene, seed)
+            if dst.exists() and dst.read_bytes() == src.read_bytes():
+                continue
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+            n += 1
+    atomic_write_json(Path(dest) / name / "sweep.json",
+                      {"sweep": name, "density": SWEEPS[name].density,
+                       "boundary": SWEEPS[name].boundary, "N": N, "cap_t0": CAP_T0,
+                       "seeds": list(SEEDS), "task": "settle"})
+    return n
+
+
+def _main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m md.jobs.diagrams", description=__doc__.split("\n")[0])
+    p.add_argument("action", choices=("run", "collect", "list"))
+    p.add_argument("names", nargs="*", help="sweeps (default: all): " + ", ".join(SWEEPS))
+    p.add_argument("--out", default="sweeps", help="folder of the sweeps' run files")
+    p.add_argument("--dest", default="docs/phases/records", help="record folder (collect)")
+    p.add_argument("--workers", type=int, default=2)
+    a = p.parse_args(argv)
+    names = a.names or list(SWEEPS)
+    try:
+        for name in names:
+            if a.action == "run":
+                print(name, json.dumps(run(name, Path(a.out), a.workers)), flush=True)
+            elif a.action == "collect":
+                print(name, collect(name, Path(a.out), Path(a.dest)), "records copied")
+            else:
+                print(name, sum(len(g.runs()) for g in grids(name)), "runs")
+    except ParameterError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main())

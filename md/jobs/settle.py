@@ -1,0 +1,132 @@
+"""One phase-diagram run that lasts until its pattern has settled (the sweep task ``settle``).
+
+The rule, fixed before the sweeps were run: a frame every ``segment`` t0 of shear is classified
+(md.analysis.phases, the fast single analysis) and its U/N and gas density recorded. The run
+stops at the first segment end where
+
+1. the label is a pattern (not ``unclear``) and has held for at least ``hold`` t0, and
+2. over that held stretch the series are steady by the rule of md.analysis.steady with
+   ``min_length = hold``: U/N always, and the gas density when the pattern has a gas;
+
+or at the cap (the scene's ``steps``). A run that reaches the cap without 1 and 2 is recorded
+with ``settled: false`` and its last label; the phase diagrams draw it as unsettled, never as a
+phase. The record keeps the label history, the series, the steady window, the seed and the wall
+time split into start-up, WCA equilibration, shear and classification.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from md.analysis.phases import classify
+from md.analysis.steady import SteadyRule, steady_window
+from md.engine.driver import RunFiles, RunPlan, run
+from md.jobs.patterns import label_history, stable_since
+from md.scene import MDScene
+from powdershear import check_real, to_jsonable
+
+__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "check_hold", "check_segment"]
+
+#: t0 a label must hold (with steady series) before a run counts as settled
+HOLD = 200.0
+#: t0 of shear between classified frames
+SEGMENT = 5.0
+
+
+def check_hold(value) -> float:
+    return check_real("hold", value, 0.0, 1e6, lo_open=True)
+
+
+def check_segment(value) -> float:
+    return check_real("segment", value, 0.0, 1e4, lo_open=True)
+
+
+def _series_of(label: str) -> tuple[str, ...]:
+    return ("potential_energy_per_particle", "gas_density") if label.endswith("+gas") else \
+        ("potential_energy_per_particle",)
+
+
+def settled_window(records: list, hold: float) -> dict:
+    """The verdict of the rule (module docstring) on the segment records so far: ``settled``,
+    ``label``, ``since`` and the steady window of the held stretch (or the reason)."""
+    times = [r["time"] for r in records]
+    labels = [r["label"] for r in records]
+    out = {"settled": False, "label": labels[-1] if labels else None, "since": None, "window": None}
+    if not labels:
+        out["reason"] = "no frame yet"
+        return out
+    since = stable_since(times, labels)
+    out["since"] = since
+    if labels[-1] == "unclear":
+        out["reason"] = "the label is unclear"
+        return out
+    if times[-1] - since < hold - 1e-9:
+        out["reason"] = f"{labels[-1]} has held {times[-1] - since:g} t0 of {hold:g}"
+        return out
+    sub = [r for r in records if r["time"] >= since - 1e-9]
+    names = _series_of(labels[-1])
+    series = {n: [r.get(n) for r in sub] for n in names}
+    if any(v is None for vals in series.values() for v in vals):
+        out["reason"] = "a series is missing in the held stretch"
+        return out
+    w = steady_window([r["time"] for r in sub], series, SteadyRule(min_length=hold))
+    out["window"] = w.to_dict()
+    out["settled"] = w.steady
+    out["reason"] = w.reason
+    return out
+
+
+def settle_point(scene: MDScene, seed: int, out_dir: Path, hold: float = HOLD,
+                 segment: float = SEGMENT) -> dict:
+    """The sweep task: run ``scene`` (its ``steps`` is the cap) until settled (module docstring)
+    and return ``phase`` (the last label) and the record's ``summary``. Resumable: a killed run
+    continues from its last segment's checkpoint in ``out_dir``."""
+    t_start = time.perf_counter()
+    hold, segment = check_hold(hold), check_segment(segment)
+    every = max(int(round(segment / scene.dt)), 1)
+    cls_seconds = [0.0]
+
+    def on_segment(frame):
+        t0 = time.perf_counter()
+        r = classify(frame, variants=False)
+        cls_seconds[0] += time.perf_counter() - t0
+        return {"label": r.label, "gas_density": r.details.get("gas_density"),
+                "dense_density": r.details.get("dense_density"), "fano": r.details.get("fano")}
+
+    def stop(records):
+        return settled_window(records, hold)["settled"]
+
+    plan = RunPlan(scene, int(seed), steps=scene.steps, out=Path(out_dir), resume=True,
+                   mismatch="restart", segment_every=every, checkpoint_segments=True,
+                   thermo_every=every, files=RunFiles(trajectory=None, final=None),
+                   on_segment=on_segment, stop=stop, threads=1,
+                   log_header={"job": "settle", "hold_t0": hold, "segment_t0": segment})
+    t_run = time.perf_counter()
+    done = run(plan)
+    t_end = time.perf_counter()
+    verdict = settled_window(done.records, hold)
+    final = classify(done.frame, variants=True)
+    times = [r["time"] for r in done.records]
+    labels = [r["label"] for r in done.records]
+    eng = done.summary.get("timings", {})
+    summary = {
+        "settled": verdict["settled"], "reason": verdict["reason"], "since_t0": verdict["since"],
+        "window": verdict["window"], "label": verdict["label"],
+        "final_classification": {"label": final.label, "confidence": final.confidence,
+                                 "reason": final.reason},
+        "history": label_history(times, labels), "times": times, "labels": labels,
+        "gas_density": [r.get("gas_density") for r in done.records],
+        "dense_density": [r.get("dense_density") for r in done.records],
+        "potential_energy_per_particle": [r.get("potential_energy_per_particle") for r in done.records],
+        "N": scene.N, "run_time_t0": done.sim.step * scene.dt, "cap_t0": scene.steps * scene.dt,
+        "hold_t0": hold, "segment_t0": segment, "stopped_early": done.stopped_early,
+        "resumed_from_step": done.resumed_from_step,
+        "atom_steps_per_s": done.summary.get("atom_steps_per_s"),
+        "wall_seconds": {"total": t_end - t_start, "start_up": t_run - t_start,
+                         "setup": eng.get("setup_seconds"),
+                         "equilibration": eng.get("equilibration_seconds"),
+                         "shear": eng.get("run_seconds"), "classification": cls_seconds[0],
+                         "driver_total": done.wall_seconds},
+    }
+    return {"phase": verdict["label"] or "unclear", "summary": to_jsonable(summary)}
