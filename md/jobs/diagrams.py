@@ -23,11 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
+from md.jobs.phase_diagram import UNSETTLED, plot_phase_diagram
+from md.jobs.settle import HOLD
 from md.jobs.sweep import SweepGrid, load_result, result_path, run_sweep
 from md.scene import MDScene
 from powdershear import ParameterError, atomic_write_json
 
-__all__ = ["N", "CAP_T0", "SWEEPS", "Sweep", "base_scene", "grids", "run", "collect", "records"]
+__all__ = ["N", "CAP_T0", "SWEEPS", "Sweep", "base_scene", "grids", "run", "collect", "records",
+           "diagram_points", "plot"]
 
 #: particles per run (chosen for the budget: docs/phases.md)
 N = 1000
@@ -108,6 +111,43 @@ def records(name: str, root: Path) -> list[dict]:
     return out
 
 
+def diagram_points(recs: list[dict]) -> list[dict]:
+    """Per state point: the seeds' labels and a verdict. A point with a run unsettled at its cap
+    is ``unsettled:<its last label>``; else the common label of its seeds, or ``varies`` (a
+    cross) when they disagree."""
+    by = {}
+    for r in recs:
+        key = (r["point"]["density"], r["point"]["shear_rate"], r["point"]["dissipation"])
+        by.setdefault(key, []).append(r)
+    out = []
+    for (n, g, z), rs in sorted(by.items()):
+        done = [r for r in rs if r["status"] == "done"]
+        labels = [r["phase"] for r in done]
+        unsettled = [r for r in done if not (r.get("summary") or {}).get("settled")]
+        if not done:
+            phase = None
+        elif unsettled:
+            phase = UNSETTLED + unsettled[0]["phase"]
+        elif len(set(labels)) == 1:
+            phase = labels[0]
+        else:
+            phase = "varies"
+        out.append({"density": n, "shear_rate": g, "dissipation": z, "phase": phase,
+                    "seeds": {r["seed"]: r["phase"] for r in done},
+                    "settled": {r["seed"]: bool((r.get("summary") or {}).get("settled")) for r in done},
+                    "run_time_t0": {r["seed"]: (r.get("summary") or {}).get("run_time_t0") for r in done}})
+    return out
+
+
+def plot(name: str, root: Path, png: Path) -> list[dict]:
+    """The figure of one sweep from its records under ``root``; returns the points."""
+    pts = diagram_points(records(name, root))
+    sw = SWEEPS[name]
+    plot_phase_diagram(pts, png, title=f"{name}: N = {N}, {len(SEEDS)} seeds, {sw.boundary}, "
+                       f"settled = label held {HOLD:g} t0 with steady series, cap {CAP_T0:g} t0")
+    return pts
+
+
 def collect(name: str, out: Path, dest: Path) -> int:
     """Copy the complete records of ``out / name`` to ``dest / name`` (same layout, JSON only);
     returns how many were copied or updated."""
@@ -133,7 +173,7 @@ def collect(name: str, out: Path, dest: Path) -> int:
 
 def _main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m md.jobs.diagrams", description=__doc__.split("\n")[0])
-    p.add_argument("action", choices=("run", "collect", "list"))
+    p.add_argument("action", choices=("run", "collect", "list", "plot"))
     p.add_argument("names", nargs="*", help="sweeps (default: all): " + ", ".join(SWEEPS))
     p.add_argument("--out", default="sweeps", help="folder of the sweeps' run files")
     p.add_argument("--dest", default="docs/phases/records", help="record folder (collect)")
@@ -144,6 +184,9 @@ def _main(argv=None) -> int:
         for name in names:
             if a.action == "run":
                 print(name, json.dumps(run(name, Path(a.out), a.workers)), flush=True)
+            elif a.action == "plot":
+                pts = plot(name, Path(a.dest), Path(a.dest) / name / "diagram.png")
+                print(name, len(pts), "points drawn")
             elif a.action == "collect":
                 print(name, collect(name, Path(a.out), Path(a.dest)), "records copied")
             else:

@@ -3,7 +3,8 @@
 One panel per density n*, axes log10 gamma-dot* (horizontal) and log10 zeta* (vertical), one
 marker per state point with the paper's symbol for its steady pattern (caption of Fig.
 phasediagram), and a cross where the seeds of one point disagree (the initial-velocity
-dependence of Sec. III A). Points whose runs all failed are drawn as small grey dots.
+dependence of Sec. III A). Points whose runs all failed are drawn as small grey dots; a point
+with a run that reached its cap unsettled is drawn in grey (its last label's marker, hollow).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from powdershear import atomic_write_bytes
 
-__all__ = ["MARKERS", "VARIES", "plot_phase_diagram", "points_from_dir"]
+__all__ = ["MARKERS", "VARIES", "UNSETTLED", "plot_phase_diagram", "points_from_dir"]
 
 #: pattern -> (matplotlib marker, colour, filled), from the caption of Fig. phasediagram.
 #: "black filled triangles" of the inverse droplet is read as upward triangles (the only black
@@ -38,9 +39,17 @@ MARKERS: dict[str, tuple[str, str, bool]] = {
 VARIES = ("x", "black", True)
 
 
+#: prefix of the verdict of a point with a run that reached its cap unsettled (md.jobs.settle);
+#: drawn in grey with the marker of its last label, never as a phase
+UNSETTLED = "unsettled:"
+
+
 def _style(phase: str | None) -> dict:
     if phase is None:
         return dict(marker=".", color="lightgrey", facecolors="lightgrey", s=30)
+    if phase.startswith(UNSETTLED):
+        marker = MARKERS.get(phase[len(UNSETTLED):], MARKERS["unclear"])[0]
+        return dict(marker=marker, edgecolors="darkgrey", facecolors="none", s=45, linewidths=1.0)
     marker, color, filled = VARIES if phase == "varies" else MARKERS.get(phase, MARKERS["unclear"])
     if marker == "x":
         return dict(marker=marker, color=color, s=60, linewidths=1.5)
@@ -88,14 +97,17 @@ def plot_phase_diagram(points: Sequence[Mapping], path: str | os.PathLike | None
         ax.margins(0.15)
     axes[0][0].set_ylabel(r"$\log_{10}\zeta^*$")
     handles = []
-    for name in [*MARKERS, "varies", None]:
+    if any(isinstance(u, str) and u.startswith(UNSETTLED) for u in used):
+        used.add(UNSETTLED + "unclear")
+    for name in [*MARKERS, "varies", UNSETTLED + "unclear", None]:
         if name not in used:
             continue
         st = _style(name)
         marker = st["marker"]
         face = st.get("facecolors", st.get("color"))
         edge = st.get("edgecolors", st.get("color"))
-        label = {"varies": "depends on seed", None: "failed"}.get(name, name)
+        label = {"varies": "depends on seed", None: "failed",
+                 UNSETTLED + "unclear": "unsettled at the cap (grey)"}.get(name, name)
         handles.append(Line2D([], [], linestyle="", marker=marker, markersize=7,
                               markerfacecolor=face, markeredgecolor=edge, color=edge, label=label))
     if handles:

@@ -1,0 +1,86 @@
+"""The settle task of the phase-diagram sweeps (md.jobs.settle) and the diagram verdicts
+(md.jobs.diagrams): a run counts as settled only when its label has held with steady series."""
+
+import math
+
+import numpy as np
+import pytest
+
+from md.jobs.diagrams import SWEEPS, diagram_points, grids
+from md.jobs.phase_diagram import UNSETTLED
+from md.jobs.settle import settle_point, settled_window
+from md.scene import MDScene
+
+
+def _recs(labels, U, gas=None, dt=5.0):
+    return [{"time": dt * (k + 1), "label": lab, "potential_energy_per_particle": U[k],
+             "gas_density": None if gas is None else gas[k]} for k, lab in enumerate(labels)]
+
+
+def test_settled_needs_the_hold_and_steady_series():
+    rng = np.random.default_rng(0)
+    n = 80
+    U = -3.0 + 0.01 * rng.standard_normal(n)
+    gas = 0.08 + 0.002 * rng.standard_normal(n)
+    labels = ["uniform"] * 20 + ["plate+gas"] * 60  # plate+gas from t = 105 to 400
+    v = settled_window(_recs(labels, U, gas), hold=200)
+    assert v["settled"] and v["label"] == "plate+gas" and v["since"] == 105
+    # held only 150 t0 of 200
+    v = settled_window(_recs(labels[:50], U[:50], gas[:50]), hold=200)
+    assert not v["settled"] and "held 145 t0 of 200" in v["reason"]
+    # the gas density still falls: not settled although the label held
+    drift = gas - 0.0005 * np.arange(n)
+    v = settled_window(_recs(labels, U, drift), hold=200)
+    assert not v["settled"] and ("gas_density drifts" in v["reason"] or "shorter than 200" in v["reason"])
+    # an unclear label never settles
+    v = settled_window(_recs(["unclear"] * n, U), hold=50)
+    assert not v["settled"] and "unclear" in v["reason"]
+    # a pattern without gas is judged on U/N alone
+    v = settled_window(_recs(["plate"] * n, U), hold=200)
+    assert v["settled"] and "gas_density" not in v["window"]["series"]
+
+
+def _rec(n, g, z, seed, phase, settled=True):
+    return {"status": "done", "phase": phase, "seed": seed,
+            "point": {"density": n, "shear_rate": g, "dissipation": z},
+            "summary": {"settled": settled, "run_time_t0": 300.0}}
+
+
+def test_diagram_verdicts():
+    recs = [_rec(0.3, 0.1, 0.1, 0, "plate+gas"), _rec(0.3, 0.1, 0.1, 1, "plate+gas"),
+            _rec(0.3, 0.1, 1.0, 0, "plate"), _rec(0.3, 0.1, 1.0, 1, "cylinder"),
+            _rec(0.3, 1.0, 0.1, 0, "uniform"), _rec(0.3, 1.0, 0.1, 1, "uniform", settled=False)]
+    pts = {(p["shear_rate"], p["dissipation"]): p for p in diagram_points(recs)}
+    assert pts[(0.1, 0.1)]["phase"] == "plate+gas"
+    assert pts[(0.1, 1.0)]["phase"] == "varies"
+    assert pts[(1.0, 0.1)]["phase"] == UNSETTLED + "uniform"
+
+
+def test_grids_hold_every_table1_point():
+    table1 = {"a": (0.305, 10**-1, 10**-2), "b": (0.0904, 10**-0.5, 10**0.5),
+              "c": (0.156, 10**-0.5, 10**0), "d": (0.305, 10**-0.2, 10**0.2),
+              "e": (0.0904, 10**-2, 10**-1), "f": (0.156, 10**-1, 10**-0.75),
+              "g": (0.305, 10**-1, 10**-1), "h": (0.723, 10**-2, 10**-1), "i": (0.723, 10**-2, 10**-2)}
+    pts = {(round(n, 6), round(math.log10(g), 6), round(math.log10(z), 6))
+           for name in SWEEPS if name.startswith("le-") for gr in grids(name) for n, g, z in gr.points()}
+    for key, (n, g, z) in table1.items():
+        assert (round(n, 6), round(math.log10(g), 6), round(math.log10(z), 6)) in pts, key
+    for name in SWEEPS:
+        assert all(len(gr.seeds) >= 2 for gr in grids(name))
+    zoom = grids("zoom-0.305")[0]
+    steps = np.diff(np.log10(zoom.shear_rates))
+    assert np.allclose(steps, 0.1)
+
+
+def test_settle_task_runs_and_records(tmp_path):
+    sc = MDScene().replace(N=300, equilibration_time=0.5, steps=2000, skin=0.5)
+    res = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
+    s = res["summary"]
+    assert res["phase"] == s["label"] and len(s["labels"]) == len(s["times"]) == len(s["gas_density"])
+    assert s["run_time_t0"] <= 10.0 + 1e-9 and s["cap_t0"] == pytest.approx(10.0)
+    assert s["settled"] == (s["run_time_t0"] < 10.0 - 1e-9) or s["settled"]
+    w = s["wall_seconds"]
+    assert w["total"] >= w["shear"] > 0 and w["equilibration"] > 0
+    # resumable: the same call finds the finished run and does not run again
+    again = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
+    assert again["summary"]["times"] == s["times"] and again["summary"]["resumed_from_step"] is not None
