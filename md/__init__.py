@@ -8,9 +8,6 @@ Layers (docs/architecture.md), each importing only those above it:
 """
 
 from kramers import __version__
-from md import _aliases
 from md.scene import TABLE1, MDScene
-
-_aliases.install()  # the old module names (md.io, md.report, ...) keep working
 
 __all__ = ["__version__", "MDScene", "TABLE1"]

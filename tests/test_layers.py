@@ -17,8 +17,6 @@ from pathlib import Path
 
 import pytest
 
-from md._aliases import MOVED
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("powdershear", "kramers", "langevin", "md")
 
@@ -29,7 +27,7 @@ LAYERS = [
     ("infrastructure", ("powdershear",), ()),
     ("kramers", ("kramers",), ("infrastructure",)),
     ("langevin", ("langevin",), ("infrastructure", "kramers")),
-    ("md core", ("md", "md.scene", "md.core", "md._aliases"), ("infrastructure", "kramers")),
+    ("md core", ("md", "md.scene", "md.core"), ("infrastructure", "kramers")),
     ("md formats", ("md.formats",), ("infrastructure", "kramers", "md core")),
     ("md engine", ("md.engine",), ("infrastructure", "kramers", "md core", "md formats")),
     ("md analysis", ("md.analysis",), ("infrastructure", "kramers", "langevin", "md core")),  # compute classes only
@@ -59,14 +57,6 @@ def _layer(module: str) -> str:
 _MAY_IMPORT = {name: set(may) | {name} for name, _, may in LAYERS}
 
 
-def _unalias(n: str) -> str:
-    """The module an old name (md.io, md.report, ...) now is (md._aliases.MOVED)."""
-    for old in sorted(MOVED, key=len, reverse=True):
-        if n == old or n.startswith(old + "."):
-            return MOVED[old] + n[len(old):]
-    return n
-
-
 def _modules() -> dict[str, Path]:
     out = {}
     for pkg in PACKAGES:
@@ -94,12 +84,11 @@ def _imports(module: str, path: Path, known: dict) -> set[str]:
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            mod = _unalias(mod)
-            names = [_unalias(f"{mod}.{a.name}") if _unalias(f"{mod}.{a.name}") in known else mod
+            names = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod
                      for a in node.names]
         else:
             continue
-        for n in map(_unalias, names):
+        for n in names:
             if n.split(".")[0] not in PACKAGES:
                 continue
             while n not in known and "." in n:  # import a.b.c where c is an attribute
@@ -154,14 +143,3 @@ def test_no_importorskip_of_the_project(path):
     # an ImportError of our own modules is a failure, never a skip
     own = re.compile(r"importorskip\(\s*['\"](kramers|langevin|md)(\.|['\"])")
     assert not own.search(path.read_text()), path.name
-
-
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_old_module_names_are_the_moved_modules(old):
-    # a user's `import md.io` (or md.report, md._kernels, ...) keeps working after the move, and
-    # gives the very module object of the new name, so patching one patches the other
-    import importlib
-
-    assert importlib.import_module(old) is importlib.import_module(MOVED[old])
-    assert (ROOT / (MOVED[old].replace(".", "/") + ".py")).exists()
-    assert not (ROOT / (old.replace(".", "/") + ".py")).exists()
