@@ -257,6 +257,10 @@ def test_cli_bench_small(cli, tmp_path):
     d = json.loads(r.stdout)
     assert d["ours"]["atom_steps_per_s"] > 0 and d["ratio"] is None and "lammps" in d["lammps_note"]
     assert [c["N"] for c in d["size_curve"]] == [1000]
+    for st in d["states"].values():  # the list build against the naive pair search, same frame
+        lb = st["list_build"]
+        assert lb["same_pairs"] and lb["method"] == "sphere" and lb["pairs"] > 0
+        assert lb["seconds"] > 0 and lb["naive_seconds"] > 0
     assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
 
 

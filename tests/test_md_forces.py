@@ -63,8 +63,8 @@ def ref_pairs(pos, vel, L, delta, gamma, boundary, rc, zeta, eshift=0.0):
     return F, U, vir(fc), vir(fd), diss, power
 
 
-def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True, stencil="sphere"):
-    nl = NeighborList(len(pos), rc, skin, density=1.0, stencil=stencil)
+def run_kernels(pos, vel, box, rc, skin, zeta, eshift=0.0, dashpot=True):
+    nl = NeighborList(len(pos), rc, skin, density=1.0)
     pos = pos.copy()
     perm = nl.build(pos, box)
     if perm is not None:
@@ -95,9 +95,8 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("stencil", ["sphere", "full"])
 @pytest.mark.parametrize("boundary,L,N,rc,skin", CASES)
-def test_forces_match_brute_force(boundary, L, N, rc, skin, stencil):
+def test_forces_match_brute_force(boundary, L, N, rc, skin):
     rng = np.random.default_rng(hash((boundary, N)) % 2**32)
     gamma, zeta = 0.63, 1.58
     pos0 = random_config(N, L, rng)
@@ -106,11 +105,9 @@ def test_forces_match_brute_force(boundary, L, N, rc, skin, stencil):
         box = Box(L, gamma, delta, boundary, rc + skin)
         vel0 = rng.normal(size=(N, 3))
         vel0[:, 1] += gamma * pos0[:, 2]
-        perm, pos, vel, F, a, nl = run_kernels(pos0, vel0, box, rc, skin, zeta, stencil=stencil)
-        nc = nl.cells_for(box)
-        small = min(nc[:2]) < 3 or (boundary != "walls" and nc[2] < 3)
-        sphere = stencil == "sphere" and nl._sphere_grid(box, 0.5 * skin) is not None
-        assert nl.method == ("sphere" if sphere else "all-pairs" if small else "cells")
+        perm, pos, vel, F, a, nl = run_kernels(pos0, vel0, box, rc, skin, zeta)
+        sphere = nl._sphere_grid(box, 0.5 * skin) is not None
+        assert nl.method == ("sphere" if sphere else "all-pairs")
         methods.add(nl.method)
         Fr, U, vir, dvir, diss, power = ref_pairs(pos0, vel0, L, box.offset, gamma, boundary, rc,
                                                   zeta)
@@ -124,11 +121,8 @@ def test_forces_match_brute_force(boundary, L, N, rc, skin, stencil):
         assert np.abs(F.sum(axis=0)).max() < 1e-9 * scale  # Newton's third law
         if boundary == "lees-edwards" and delta != 0.0:
             assert diss > 0 and power != 0.0
-    if stencil == "full":
-        assert methods == ({"all-pairs"} if L < 7 else {"cells"} if L == 8.0
-                           else {"cells", "all-pairs"})
-    else:  # the spherical stencil fits every box but the smallest (then the O(N^2) loop)
-        assert methods == ({"all-pairs"} if L < 7 else {"sphere"})
+    # the spherical stencil fits every box but the smallest (then the O(N^2) loop)
+    assert methods == ({"all-pairs"} if L < 7 else {"sphere"})
 
 
 def test_conservative_kernel_and_wca_shift():
@@ -147,21 +141,17 @@ def test_conservative_kernel_and_wca_shift():
     np.testing.assert_array_equal(a[K.A_DVIR:K.A_DVIR + 7], 0.0)
 
 
-@pytest.mark.parametrize("reach,stencil", [(1, "full"), (2, "full"), (3, "full"), (1, "sphere")])
 @pytest.mark.parametrize("boundary", ["lees-edwards", "walls", "periodic"])
-def test_neighbor_list_has_every_pair(boundary, reach, stencil):
+def test_neighbor_list_has_every_pair(boundary):
     rng = np.random.default_rng(7)
     L, N, rc, skin = 9.0, 400, 1.6, 0.4
     pos0 = random_config(N, L, rng, dmin=0.7)
     box = Box(L, 0.5, 2.9, boundary, rc + skin)
     # too small a capacity on purpose: it regrows
-    nl = NeighborList(N, rc, skin, density=0.05, reach=reach, stencil=stencil)
+    nl = NeighborList(N, rc, skin, density=0.05)
     pos = pos0.copy()
     perm = nl.build(pos, box)
-    if stencil == "full":
-        assert nl.method == "cells" and nl._stencil(box)[1] == reach
-    else:
-        assert nl.method == "sphere"
+    assert nl.method == "sphere"
     np.testing.assert_array_equal(pos, pos0[perm])
     got = {tuple(sorted(p)) for p in nl.pair_array()}
     d, _ = box.minimum_image(pos[:, None, :] - pos[None, :, :])
@@ -172,24 +162,20 @@ def test_neighbor_list_has_every_pair(boundary, reach, stencil):
     assert len(nl.pair_array()) == len(got)  # each pair once
 
 
-@pytest.mark.parametrize("stencil", ["sphere", "full"])
 @pytest.mark.parametrize("boundary", ["lees-edwards", "walls"])
-@pytest.mark.parametrize("L", [9.0, 4.5])  # cells and the O(N^2) loop
-def test_neighbor_list_per_particle_skins(boundary, L, stencil):
+@pytest.mark.parametrize("L", [9.0, 4.5])
+def test_neighbor_list_per_particle_skins(boundary, L):
     """Pairs within rc + sk_i + sk_j, sk the per-particle half skins (carried through the sort)."""
     rng = np.random.default_rng(8)
     N, rc, skin = (400, 1.6, 0.4) if L > 6 else (50, 1.2, 0.3)
     pos = random_config(N, L, rng, dmin=0.7)
     box = Box(L, 0.5, 1.7, boundary, rc + 1.5 * skin)
-    nl = NeighborList(N, rc, skin, density=0.05, stencil=stencil)
+    nl = NeighborList(N, rc, skin, density=0.05)
     nl.sk = rng.uniform(0.5, 1.5, N) * 0.5 * skin
     sk0 = nl.sk.copy()
     p = pos.copy()
     perm = nl.build(p, box)
-    if stencil == "full":
-        assert nl.method == ("cells" if L > 6 else "all-pairs")
-    else:  # the sphere fits this small box too (a grid refined along z)
-        assert nl.method == "sphere"
+    assert nl.method == "sphere"  # it fits the small box too (a grid refined along z)
     if perm is not None:
         np.testing.assert_array_equal(nl.sk, sk0[perm])
     got = {tuple(sorted(q)) for q in nl.pair_array()}
@@ -382,7 +368,7 @@ def test_sphere_stencil_has_every_pair_whatever_the_shift(boundary):
         sk = np.full(N, 0.5 * skin)
         if trial % 2:
             sk = np.clip(0.5 * skin * rng.exponential(1.0, N), 0.5 * skin, 1.5 * skin)
-        nl = NeighborList(N, rc, skin, density=0.05, stencil="sphere")
+        nl = NeighborList(N, rc, skin, density=0.05)
         nl.sk = sk.copy()
         p = pos.copy()
         perm = nl.build(p, box)

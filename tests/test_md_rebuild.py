@@ -109,15 +109,10 @@ STATES = {  # preset, start: plate+gas (Table I (d)), cylinder+gas (c), droplet+
 }
 
 
-#: the list's cell searches and the method each reports
-STENCIL_METHOD = {"sphere": "sphere", "full": "cells"}
-
-
-def _clustered(state, N, rule="adaptive", skin=0.3, seed=0, stencil="sphere"):
+def _clustered(state, N, rule="adaptive", skin=0.3, seed=0):
     preset, start = STATES[state]
     sc = MDScene.preset(preset).replace(N=N, equilibration_time=0.1, skin=skin, rebuild_rule=rule)
     sim = Simulation(sc, seed, threads=1)
-    sim.stencil = stencil
     sim.pos[:] = start(N, sc.box_length, 0.8, seed)
     sim.equilibrate()
     return sim
@@ -175,11 +170,10 @@ def test_tree_pairs_equal_numpy_brute_force():
     np.testing.assert_array_equal(_within_cutoff(sim), np.sort(iu[0][m] * sim.N + iu[1][m]))
 
 
-@pytest.mark.parametrize("stencil", list(STENCIL_METHOD))
 @pytest.mark.parametrize("state", list(STATES))
-def test_list_holds_every_pair_in_clustered_states(state, stencil):
-    sim = _clustered(state, 500, stencil=stencil)
-    assert sim.nlist.method == STENCIL_METHOD[stencil]
+def test_list_holds_every_pair_in_clustered_states(state):
+    sim = _clustered(state, 500)
+    assert sim.nlist.method == "sphere"
     missed, builds = _missed(sim, 200)
     assert missed == 0
     assert builds < 200 / 2  # the list was kept for several steps (the test can see staleness)
@@ -196,28 +190,26 @@ def test_brute_force_check_sees_a_stale_list():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("stencil", list(STENCIL_METHOD))
 @pytest.mark.parametrize("state", list(STATES))
 @pytest.mark.parametrize("rule", ["adaptive", "profile", "affine"])
-def test_list_holds_every_pair_long_runs(state, rule, stencil):
-    sim = _clustered(state, 1000, rule, skin=0.3, seed=2, stencil=stencil)
-    assert sim.nlist.method == STENCIL_METHOD[stencil]
+def test_list_holds_every_pair_long_runs(state, rule):
+    sim = _clustered(state, 1000, rule, skin=0.3, seed=2)
+    assert sim.nlist.method == "sphere"
     missed, builds = _missed(sim, 3000)
     assert missed == 0 and builds < 3000 / 2
 
 
-@pytest.mark.parametrize("rule,stencil", [("profile", "sphere"), ("adaptive", "sphere"),
-                                          ("adaptive", "full")])
-def test_new_rules_bit_identical_for_any_thread_count(rule, stencil):
+@pytest.mark.parametrize("rule", ["profile", "adaptive"])
+def test_new_rules_bit_identical_for_any_thread_count(rule):
     import numba
 
     nmax = numba.config.NUMBA_NUM_THREADS
     frames = []
     for threads in (1, nmax):
-        sim = _clustered("plate", 500, rule, stencil=stencil)
+        sim = _clustered("plate", 500, rule)
         sim.threads = threads
         sim.run(60)
         frames.append(sim.frame())
-    assert sim.nlist.method == STENCIL_METHOD[stencil] and sim.rebuilds > 2
+    assert sim.nlist.method == "sphere" and sim.rebuilds > 2
     np.testing.assert_array_equal(frames[0].positions, frames[1].positions)
     np.testing.assert_array_equal(frames[0].velocities, frames[1].velocities)

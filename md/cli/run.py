@@ -109,9 +109,6 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
                    help="shear time that forms the plate+gas state [t0]")
     p.add_argument("--rules", default="affine,profile,adaptive",
                    help="rebuild rules timed (the scene's rule, affine by default, for the N curve)")
-    p.add_argument("--stencils", default="sphere,full",
-                   help="list builds timed: the first is the engine's, the others baselines "
-                   "(sphere: the per-particle spherical stencil; full: the old 27 full cells)")
     p.add_argument("--classifier-sizes", default="10000,100000",
                    help="N of the phase-classifier timing, compiled vs flood fill ('' skips it)")
     p.add_argument("--no-lammps", action="store_true", help="skip LAMMPS even if installed")
@@ -138,7 +135,6 @@ def _bench(args: argparse.Namespace) -> dict:
                      lammps=not args.no_lammps, seed=args.seed, out=args.out,
                      repeats=check_int("repeats", args.repeats, 1, 100),
                      rules=_names(args.rules), states=_names(args.states),
-                     stencils=_names(args.stencils),
                      plate_time=check_real("plate-time", args.plate_time, 0.0, lo_open=True),
                      lammps_skins=[float(s) for s in str(args.lammps_skins).split(",") if s.strip()],
                      classifier_sizes=[check_int("classifier-sizes", _number("classifier-sizes", s, int),

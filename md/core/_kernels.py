@@ -190,7 +190,7 @@ def cell_sort(pos, L, delta, mode, nc):
 
     Fractional coordinates: s_z = z/L + 1/2, s_y = (y - delta z / L)/L + 1/2 (mod 1),
     s_x = x/L + 1/2: the Lees-Edwards lattice {(L,0,0), (0,L,0), (0,delta,L)} becomes a simple
-    cubic one, so the 27-cell stencil is periodic without special cases.
+    cubic one, so a stencil of cells is periodic without special cases.
     """
     N = pos.shape[0]
     nx, ny, nz = nc[0], nc[1], nc[2]
@@ -223,67 +223,13 @@ def cell_sort(pos, L, delta, mode, nc):
 @njit(cache=True)
 def gather_rows(perm, src, dst):
     """dst[i] = src[perm[i]] for the rows of (N, 3) arrays: the re-sort of the per-particle
-    state at a list build (numpy's fancy indexing of (N, 3) rows took 150 us at N = 10^4,
-    this loop 16 us)."""
+    state at a list build, done at every build (an explicit loop avoids the temporary and
+    the generic indexing machinery of numpy's fancy indexing of rows)."""
     for i in range(perm.shape[0]):
         k = perm[i]
         dst[i, 0] = src[k, 0]
         dst[i, 1] = src[k, 1]
         dst[i, 2] = src[k, 2]
-
-
-@njit(cache=True, parallel=True)
-def build_cells(pos, L, delta, mode, nc, m, cell_start, rc, sk, nl, cnt):
-    """Half Verlet list from cells of already cell-sorted particles: for each i, the j > i
-    within the pair's list radius rc + sk[i] + sk[j] (``sk``: per-particle half skins),
-    searched in the (2m + 1)^3 cells around i's cell (cells
-    at least rl / m wide, at least 2m + 1 of them along each periodic direction). Rows longer
-    than nl.shape[1] are counted, not written; returns the longest row (the caller regrows and
-    rebuilds on overflow)."""
-    N = pos.shape[0]
-    cap = nl.shape[1]
-    nx, ny, nz = nc[0], nc[1], nc[2]
-    tilt = delta / L if mode == MODE_LEES_EDWARDS else 0.0
-    zper = mode != MODE_WALLS
-    for i in prange(N):
-        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-        ri = rc + sk[i]
-        sx = xi / L + 0.5
-        sz = zi / L + 0.5
-        sy = yi / L - tilt * zi / L + 0.5
-        sy -= math.floor(sy)
-        cx = min(max(int(sx * nx), 0), nx - 1)
-        cy = min(max(int(sy * ny), 0), ny - 1)
-        cz = min(max(int(sz * nz), 0), nz - 1)
-        k = 0
-        for oz in range(-m, m + 1):
-            jz = cz + oz
-            if jz < 0 or jz >= nz:  # (no integer modulo: it costs more than the checks)
-                if not zper:
-                    continue
-                jz = jz + nz if jz < 0 else jz - nz
-            for oy in range(-m, m + 1):
-                jy = cy + oy
-                if jy < 0:
-                    jy += ny
-                elif jy >= ny:
-                    jy -= ny
-                for ox in range(-m, m + 1):
-                    jx = cx + ox
-                    if jx < 0:
-                        jx += nx
-                    elif jx >= nx:
-                        jx -= nx
-                    c = (jz * ny + jy) * nx + jx
-                    for j in range(max(cell_start[c], i + 1), cell_start[c + 1]):
-                        dx, dy, dz, _ = minimum_image_inbox(xi - pos[j, 0], yi - pos[j, 1],
-                                                      zi - pos[j, 2], L, delta, mode)
-                        # branch-free append: store always, advance when inside
-                        nl[i, min(k, cap - 1)] = j
-                        rl = ri + sk[j]
-                        k += 1 if dx * dx + dy * dy + dz * dz < rl * rl else 0
-        cnt[i] = k
-    return cnt.max() if N > 0 else 0
 
 
 @njit(cache=True, inline="always")
@@ -345,9 +291,9 @@ _STENCIL_EPS = 1e-9
 def build_sphere(pos, L, delta, mode, nc, cell_start, rc, sk, skmax, nl, cnt):
     """Half Verlet list of cell-sorted particles with a per-particle spherical stencil: for each
     i the j > i within rc + sk[i] + sk[j], searched among the particles whose cells can hold a
-    point within R_i = rc + sk[i] + skmax of i (``skmax`` >= every sk[j]). The same pairs as
-    :func:`build_cells` (the same acceptance test on a superset of the candidates), found among
-    far fewer candidates:
+    point within R_i = rc + sk[i] + skmax of i (``skmax`` >= every sk[j]). The same pairs as a
+    search of the 27 cells around i's cell with cells as wide as the widest pair (the same
+    acceptance test on a superset of the candidates), found among far fewer candidates:
 
     * cells are indexed by the fractional coordinates of the sheared cell (as :func:`cell_sort`),
       sorted with x fastest, so the cells of one (y, z) row that lie within a range of x are

@@ -2,15 +2,12 @@
 
 Cells are built in the fractional coordinates of the sheared cell (a = (L,0,0), b = (0,L,0),
 c = (0, delta, L)), where the Lees-Edwards lattice is simple cubic and a stencil of cells needs
-no special case. Two cell searches, listing the same pairs: ``stencil="sphere"`` (the default)
-scans, for each particle, only the cells of its own search sphere of radius
-r_c + sk_i + max sk_j, among fine cells (:func:`md.core._kernels.build_sphere`, whose docstring
-and docs/md.md prove that no pair is missed); ``stencil="full"`` (the old build, the bench's
-baseline) scans the 27 cells around the home cell, cells as wide as the widest pair (the
-number of cells along y accounts for the tilt: the distance between the planes of constant s_y
-is L^2 / (n_y sqrt(L^2 + delta^2))). When neither fits the box (fewer than 3 cells along a
-periodic direction) the list is built by the O(N^2) loop instead. A build sorts the particles
-by cell (locality); the caller applies the permutation to its arrays.
+no special case. The cell search scans, for each particle, only the cells of its own search
+sphere of radius r_c + sk_i + max sk_j, among fine cells (:func:`md.core._kernels.build_sphere`,
+whose docstring and docs/md.md prove that no pair is missed). When the box is too small for it
+(the search range along a periodic direction would hold a cell twice) the list is built by the
+O(N^2) loop instead. A build sorts the particles by cell (locality); the caller applies the
+permutation to its arrays.
 
 Rebuild rule. At each build a reference flow u(z) e_y is fixed and every particle gets the
 reference velocity u_i = u(z_i(t_b)); d_i = r_i(t) - r_i(t_b) - u_i (t - t_b) e_y (minimum
@@ -44,15 +41,11 @@ from md.core import _kernels as K
 from md.core.box import Box
 from powdershear import check_choice, check_real
 
-__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "STENCILS", "PROFILE_BIN_WIDTH"]
+__all__ = ["NeighborList", "shear_norm", "REBUILD_RULES", "PROFILE_BIN_WIDTH"]
 
 #: reference flows of the rebuild rule: the affine flow gamma-dot z e_y, or the streaming
 #: profile measured at each build
 REBUILD_RULES = ("affine", "profile", "adaptive")
-#: cell searches: ``sphere`` (per-particle spherical stencil over fine cells,
-#: :func:`md.core._kernels.build_sphere`) or ``full`` (the (2 reach + 1)^3 cells around the home
-#: cell, cells as wide as the widest pair; the old build, kept as the bench's baseline)
-STENCILS = ("sphere", "full")
 #: sphere stencil: cells (r_c + skin) / SPHERE_CELLS wide along (x, y, z)
 SPHERE_CELLS = (6, 1, 1)
 #: width of the z bins of the measured profile [sigma] (the bins are L / round(L / width) wide)
@@ -79,11 +72,10 @@ class NeighborList:
     """
 
     def __init__(self, N: int, cutoff: float, skin: float, density: float = 1.0,
-                 reach: int = 1, rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH,
-                 stencil: str = "sphere", fine: tuple = SPHERE_CELLS):
+                 rule: str = "affine", bin_width: float = PROFILE_BIN_WIDTH,
+                 fine: tuple = SPHERE_CELLS):
         self.rule = check_choice("rebuild_rule", rule, REBUILD_RULES)
-        self.stencil = check_choice("stencil", stencil, STENCILS)
-        self.fine = tuple(float(f) for f in fine)  # sphere: cells of (r_c + skin) / fine wide
+        self.fine = tuple(float(f) for f in fine)  # cells of (r_c + skin) / fine wide
         self.bin_width = check_real("bin_width", bin_width, 0.0, lo_open=True)
         self.uref = np.zeros(N)
         self.sk = np.full(N, 0.5 * float(skin))  # per-particle half skins
@@ -92,7 +84,6 @@ class NeighborList:
         self.cutoff = float(cutoff)
         self.skin = float(skin)
         self.radius = self.cutoff + self.skin  # the largest pair radius of the list
-        self.reach = int(reach)  # cells of width >= radius / reach, (2 reach + 1)^3 searched
         est = density * 4.0 / 3.0 * math.pi * self.radius**3
         self.capacity = int(max(16, 1.5 * est + 16))
         self.nl = np.zeros((N, self.capacity), np.int32)
@@ -103,26 +94,9 @@ class NeighborList:
         self.method = ""
         self.ncells = (0, 0, 0)
 
-    def cells_for(self, box: Box, m: int = 1) -> np.ndarray:
-        """Cells per direction when cells are at least radius / m wide (perpendicular)."""
-        L, rl = box.L, self.radius / m
-        tilt = box.offset if box.boundary == "lees-edwards" else 0.0
-        wy = L * L / math.sqrt(L * L + tilt * tilt)
-        return np.array([int(L // rl), int(wy // rl), int(L // rl)], np.int64)
-
-    def _stencil(self, box: Box):
-        """(cells, m) of the finest usable grid, or None for the O(N^2) loop."""
-        periodic = [True, True, box.boundary != "walls"]
-        for m in (self.reach, 1):
-            nc = self.cells_for(box, m)
-            if nc.min() >= 1 and all(n >= 2 * m + 1 for n, p in zip(nc, periodic, strict=True)
-                                     if p):
-                return nc, m
-        return None
-
     def _sphere_grid(self, box: Box, skmax: float):
         """Cells of the spherical stencil, about (r_c + skin) / fine wide, or None (then the
-        full stencil's grid or the O(N^2) loop) if the box is too small for it. The kernel
+        O(N^2) loop) if the box is too small for it. The kernel
         (:func:`md.core._kernels.build_sphere`) scans, along each periodic direction k, an
         index range of at most (2 R / L + w_k) n_k + 2 cells (R = r_c + 2 skmax the widest
         pair, w_y = |delta| / (L n_z) the tilt of a z slab, w_x = w_z = 0, plus the rounding
@@ -159,16 +133,14 @@ class NeighborList:
         self.radius = self.cutoff + 2.0 * skmax
         rc = self.cutoff
         perm = None
-        sph = self._sphere_grid(box, skmax) if self.stencil == "sphere" else None
-        st = self._stencil(box) if sph is None else (sph, 0)
-        if st is None:
+        nc = self._sphere_grid(box, skmax)
+        if nc is None:
             self.method = "all-pairs"
             self.ncells = (1, 1, 1)
             build = lambda: K.build_all_pairs(pos, box.L, box.offset, box.mode, rc, sk, self.nl,
                                               self.cnt)
         else:
-            nc, m = st
-            self.method = "cells"
+            self.method = "sphere"
             self.ncells = tuple(int(n) for n in nc)
             perm, start = K.cell_sort(pos, box.L, box.offset, box.mode, nc)
             scratch = np.empty_like(pos)
@@ -177,13 +149,8 @@ class NeighborList:
             sk = self.sk = np.ascontiguousarray(sk[perm])
             if len(self.uref) == len(pos):
                 self.uref = np.ascontiguousarray(self.uref[perm])
-            if sph is not None:
-                self.method = "sphere"
-                build = lambda: K.build_sphere(pos, box.L, box.offset, box.mode, nc, start, rc, sk,
-                                               skmax, self.nl, self.cnt)
-            else:
-                build = lambda: K.build_cells(pos, box.L, box.offset, box.mode, nc, m, start, rc,
-                                              sk, self.nl, self.cnt)
+            build = lambda: K.build_sphere(pos, box.L, box.offset, box.mode, nc, start, rc, sk,
+                                           skmax, self.nl, self.cnt)
         longest = build()
         if longest > self.capacity:
             self.capacity = int(longest * 1.25) + 8

@@ -27,6 +27,7 @@ Q = int Qdot dt (trapezoid); K + U - W + Q is conserved to O(dt^2).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -38,11 +39,11 @@ from md.core import _kernels as K
 from md.core.box import Box, wrap_offset
 from md.core.errors import BlowUpError
 from md.core.frame import Frame
-from md.core.neighbors import NeighborList
+from md.core.neighbors import REBUILD_RULES, NeighborList
 from md.core.pair import lj_energy
 from md.engine.checkpoint import load_checkpoint, save_checkpoint
 from md.scene import MDScene
-from powdershear import ParameterError, Timer, check_int, check_seed
+from powdershear import ParameterError, Timer, check_choice, check_int, check_real, check_seed
 from powdershear import progress as progress_bar
 
 __all__ = ["Simulation", "simulate", "BlowUpError", "WCA_CUTOFF", "block_average"]
@@ -109,8 +110,6 @@ class Simulation:
         self.last_checkpoint: str | None = None
         self.steps_run = 0
         self.always_rebuild = False  # rebuild the list every step (tests)
-        # the list's cell search (md.core.neighbors.STENCILS; the lists hold the same pairs)
-        self.stencil = "sphere"
         if scene.boundary == "walls":
             self.boundary = "walls"
         elif scene.shear_rate == 0.0:
@@ -238,8 +237,42 @@ class Simulation:
             self.use_dashpot = self.dashpot
             self.g = self.gamma
         self.nlist = NeighborList(self.N, self.rc, sc.skin, density=max(sc.density, 0.9),
-                                  rule=sc.rebuild_rule, stencil=self.stencil)
+                                  rule=sc.rebuild_rule)
         self._rebuild(self.time)
+
+    def set_neighbor_list(self, skin: float | None = None,
+                          rebuild_rule: str | None = None) -> Simulation:
+        """Build a new neighbour list for the sheared stage, optionally with another skin or
+        rebuild rule (written into ``scene``); positions and velocities are unchanged.
+
+        Parameters
+        ----------
+        skin : float, optional
+            The list's skin [sigma].
+        rebuild_rule : str, optional
+            One of :data:`md.core.neighbors.REBUILD_RULES`.
+
+        Returns
+        -------
+        Simulation
+            ``self``.
+
+        Raises
+        ------
+        ParameterError
+            If the run is not in its sheared stage, or on a bad skin or rule.
+        """
+        if self.stage != "sheared":
+            raise ParameterError("stage", self.stage, "a sheared run (after equilibrate())")
+        changes = {}
+        if skin is not None:
+            changes["skin"] = check_real("skin", skin, 0.0, lo_open=True)
+        if rebuild_rule is not None:
+            changes["rebuild_rule"] = check_choice("rebuild_rule", rebuild_rule, REBUILD_RULES)
+        if changes:
+            self.scene = dataclasses.replace(self.scene, **changes)
+        self._configure("shear")
+        return self
 
     def _rebuild(self, t):
         self.nlist.set_reference(self.pos, self.vel, self.box)  # the rebuild rule's flow, skins

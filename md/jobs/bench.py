@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from md.core.neighbors import REBUILD_RULES, STENCILS
+from md.core import _kernels as K
+from md.core.neighbors import REBUILD_RULES, NeighborList
 from md.engine import Simulation
 from md.scene import MDScene
 from powdershear import ParameterError, atomic_write_json, check_choice
@@ -64,29 +65,17 @@ def plate_gas_state(scene: MDScene, seed: int, equilibration_time: float, time_u
                    resume=True, mismatch="restart", checkpoint_every=max(steps // 10, 1),
                    files=files)
     sim = run(plan, progress=progress).sim
-    sim.scene = dataclasses.replace(sim.scene, skin=scene.skin, rebuild_rule=scene.rebuild_rule)
-    sim._configure("shear")  # the scene's own list; the state is unchanged
-    return sim
+    return sim.set_neighbor_list(scene.skin, scene.rebuild_rule)  # the scene's own list
 
 
 def time_ours(start: Simulation, steps: int, skin: float | None = None,
-              rule: str | None = None, stencil: str | None = None) -> dict:
-    """Run ``steps`` sheared steps from a copy of ``start`` (optionally with another skin,
-    rebuild rule or cell search ``stencil``; the state is unchanged, only the list is built
-    anew)."""
+              rule: str | None = None) -> dict:
+    """Run ``steps`` sheared steps from a copy of ``start`` (optionally with another skin or
+    rebuild rule; the state is unchanged, only the list is built anew)."""
     sim = copy.deepcopy(start)
-    changes = {}
-    new_stencil = stencil is not None and stencil != sim.stencil
-    if new_stencil:
-        sim.stencil = check_choice("stencil", stencil, STENCILS)
-    if skin is not None and skin != sim.scene.skin:
-        changes["skin"] = float(skin)
-    if rule is not None and rule != sim.scene.rebuild_rule:
-        changes["rebuild_rule"] = check_choice("rule", rule, REBUILD_RULES)
-    if changes:
-        sim.scene = dataclasses.replace(sim.scene, **changes)
-    if changes or new_stencil:
-        sim._configure("shear")  # a new list (radius r_c + skin, the stencil); the state is unchanged
+    if (skin is not None and skin != sim.scene.skin) or (rule is not None
+                                                          and rule != sim.scene.rebuild_rule):
+        sim.set_neighbor_list(skin, rule)
     sim.rebuilds = 0
     builds = [0, 0.0]  # list builds timed inside the run: count, seconds
     build = sim.nlist.build
@@ -106,13 +95,59 @@ def time_ours(start: Simulation, steps: int, skin: float | None = None,
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     return {"code": "ours", "rule": sim.scene.rebuild_rule, "skin": sim.scene.skin, "N": sim.N,
-            "stencil": sim.stencil, "steps": steps, "seconds": wall, "cpu_seconds": cpu,
+            "steps": steps, "seconds": wall, "cpu_seconds": cpu,
             "build_seconds": builds[1], "seconds_per_build": builds[1] / max(builds[0], 1),
             "atom_steps_per_s": sim.N * steps / wall,
             "neighbor_builds": sim.rebuilds, "steps_per_build": steps / max(sim.rebuilds, 1),
             "builds_per_step": sim.rebuilds / steps, "pairs": sim.nlist.pairs,
             "threads": sim.threads,
             "energy_budget_residual": sim.energy_budget()["relative_residual"]}
+
+
+def list_build_baseline(start: Simulation, repeats: int = 3) -> dict:
+    """One list build of the engine against the naive baseline, the O(N^2) loop over all pairs
+    with the same acceptance test, on the frame of ``start`` at its skin: the best of
+    ``repeats`` wall times of each, and whether both list the same pairs.
+
+    Parameters
+    ----------
+    start : Simulation
+        A sheared state (its positions are copied, not changed).
+    repeats : int
+        Builds timed of each; the fastest counts.
+
+    Returns
+    -------
+    dict
+        ``seconds``, ``naive_seconds``, ``speedup``, ``same_pairs``, ``pairs``, ``method``,
+        ``skin``, ``N``.
+    """
+    box, sc = start.box, start.scene
+    nl = NeighborList(start.N, start.rc, sc.skin, density=max(sc.density, 0.9))
+    best, pos = np.inf, None
+    for _ in range(max(1, repeats)):
+        pos = start.pos.copy()
+        t = time.perf_counter()
+        nl.build(pos, box)
+        best = min(best, time.perf_counter() - t)
+    nl_all = np.zeros((start.N, nl.capacity), np.int32)
+    cnt = np.zeros(start.N, np.int64)
+    naive = np.inf
+    for _ in range(max(1, repeats)):
+        t = time.perf_counter()
+        longest = K.build_all_pairs(pos, box.L, box.offset, box.mode, nl.cutoff, nl.sk, nl_all,
+                                    cnt)
+        naive = min(naive, time.perf_counter() - t)
+    same = longest <= nl.capacity
+    if same:  # both lists hold i < j in the sorted order: compare them as sorted pair codes
+        naive_rows = np.repeat(np.arange(start.N), cnt)
+        naive_cols = np.concatenate([nl_all[i, :c] for i, c in enumerate(cnt)])
+        mine = nl.pair_array()
+        same = np.array_equal(np.sort(mine[:, 0] * start.N + mine[:, 1]),
+                              np.sort(naive_rows * start.N + naive_cols))
+    return {"method": nl.method, "skin": sc.skin, "N": start.N, "pairs": nl.pairs,
+            "seconds": best, "naive_seconds": naive, "speedup": naive / best,
+            "same_pairs": bool(same)}
 
 
 def _lammps_row(scene, frame, steps, seed, skins):
@@ -156,21 +191,13 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
               lammps: bool = True, seed: int = 0, out=None, repeats: int = 1,
               rules=("affine", "profile", "adaptive"), states=STATES, plate_time: float = 150.0,
               lammps_skins=(0.5, 0.8, 1.0, 1.3), classifier_sizes=(10_000, 100_000),
-              stencils=STENCILS, progress=False) -> dict:
+              progress=False) -> dict:
     """The benchmark; returns the result dict (with a text ``table``) and writes bench.png and
-    bench.json (and the cached plate+gas checkpoint) into ``out``. ``stencils``: the list
-    builds timed, the first being the engine's (its rows are named by the rule alone), the
-    others baselines (rows ``rule/stencil``), each rule at each skin."""
+    bench.json (and the cached plate+gas checkpoint) into ``out``. In each state the engine's
+    list build is also timed against the naive O(N^2) pair search on the same frame
+    (:func:`list_build_baseline`)."""
     t_all = time.perf_counter()
     rules = [check_choice("rule", r, REBUILD_RULES) for r in rules]
-    stencils = [check_choice("stencil", x, STENCILS) for x in stencils]
-    if not stencils:
-        raise ParameterError("stencils", stencils, "at least one of " + ", ".join(STENCILS))
-    codes = [(r, x) for x in stencils for r in rules]
-
-    def key(rule, stencil):
-        return rule if stencil == stencils[0] else f"{rule}/{stencil}"
-
     states = [check_choice("state", s, STATES) for s in states]
     if not rules or not states:
         raise ParameterError("rules", rules, "at least one rule and one state")
@@ -185,7 +212,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
             lammps_error = str(e)
     res = {"scene": scene, "seed": seed, "N": scene.N, "steps": steps,
            "equilibration_time": equilibration_time, "plate_time": plate_time,
-           "rules": rules, "stencils": stencils, "states": {}}
+           "rules": rules, "states": {}}
     timings = {}
     for state in states:
         t_state = time.perf_counter()
@@ -196,20 +223,21 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
                                     progress=progress)
         timings[f"{state}_start_seconds"] = time.perf_counter() - t_state
         frame = start.frame()
-        ours = {key(r, x): [] for r, x in codes}
+        ours = {r: [] for r in rules}
         lrows = []
-        for rule, x in codes:  # compile (or load) every kernel the timed runs use, untimed
-            time_ours(start, 2, skins[0], rule, x)
+        for rule in rules:  # compile (or load) every kernel the timed runs use, untimed
+            time_ours(start, 2, skins[0], rule)
         for _ in range(max(1, repeats)):
-            for rule, x in codes:  # our codes and skins, then LAMMPS, alternating per repeat
-                ours[key(rule, x)] += [time_ours(start, steps, s, rule, x) for s in skins]
+            for rule in rules:  # our rules and skins, then LAMMPS, alternating per repeat
+                ours[rule] += [time_ours(start, steps, s, rule) for s in skins]
             if have_lammps:
                 try:
                     lrows.append(_lammps_row(scene, frame, steps, seed, lammps_skins))
                 except Exception as e:  # LAMMPS failing must not hide our numbers
                     lammps_error = f"{type(e).__name__}: {e}"
                     have_lammps = False
-        st = {"time": start.time, "ours": {r: _best(rows) for r, rows in ours.items()}}
+        st = {"time": start.time, "ours": {r: _best(rows) for r, rows in ours.items()},
+              "list_build": list_build_baseline(start)}
         if lrows:
             lm = dict(lrows[0], atom_steps_per_s=float(np.median([r["atom_steps_per_s"]
                                                                   for r in lrows])),
@@ -241,7 +269,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
         sc = dataclasses.replace(scene, N=int(n), skin=best_skin, rebuild_rule=main_rule,
                                  impose_profile=True)
         stn = _start(sc, seed, min(equilibration_time, 1.0))
-        r = time_ours(stn, size_steps, stencil=stencils[0])
+        r = time_ours(stn, size_steps)
         curve.append({"N": int(n), "seconds_per_step": r["seconds"] / size_steps,
                       "atom_steps_per_s": r["atom_steps_per_s"], "threads": r["threads"],
                       "steps_per_build": r["steps_per_build"],
@@ -281,10 +309,6 @@ def _table(res: dict) -> str:
     sc = res["scene"]
     lines = [f"interface scene, N = {res['N']}, {res['steps']} timed steps, dt = {sc.dt:g}; "
              "each engine at its fastest skin"]
-    stencils = res.get("stencils", ["sphere"])
-    if len(stencils) > 1:
-        lines.append(f"list build: ours/RULE = the engine's ({stencils[0]} stencil), ours/RULE/"
-                     + "|".join(stencils[1:]) + " = the old build(s), in the same run")
     head = (f"{'state':<10} {'code':<20} {'skin':>5} {'atom-steps/s':>13} {'builds/step':>12} "
             f"{'ms/build':>9} {'ratio':>6}")
     lines.append(head)
@@ -304,18 +328,12 @@ def _table(res: dict) -> str:
             lines.append(f"{'':<10} ours/{rule} by skin: " + ", ".join(
                 f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['builds_per_step']:.2g}/step, "
                 f"{1e3 * r['seconds_per_build']:.3g} ms/build)" for r in o["by_skin"]))
-        for rule, o in st["ours"].items():  # the new build against each baseline, same skin
-            for x in stencils[1:]:
-                b = st["ours"].get(f"{rule}/{x}")
-                if b is None or "/" in rule:
-                    continue
-                old = {r["skin"]: r for r in b["by_skin"]}
-                pairs = [(r, old[r["skin"]]) for r in o["by_skin"] if r["skin"] in old]
-                lines.append(f"{'':<10} {rule}: {stencils[0]} against {x} stencil by skin, speed "
-                             "ratio (build cost ratio): " + ", ".join(
-                                 f"{r['skin']:g}: {r['atom_steps_per_s'] / q['atom_steps_per_s']:.3g}"
-                                 f" ({q['seconds_per_build'] / r['seconds_per_build']:.3g}x cheaper)"
-                                 for r, q in pairs))
+        lb = st.get("list_build")
+        if lb:
+            lines.append(f"{'':<10} one list build, skin {lb['skin']:g}: {lb['method']} "
+                         f"{1e3 * lb['seconds']:.3g} ms, naive O(N^2) pair search "
+                         f"{1e3 * lb['naive_seconds']:.3g} ms ({lb['speedup']:.3g}x), "
+                         f"same pairs: {lb['same_pairs']}")
         if lm and lm.get("rows"):
             lines.append(f"{'':<10} lammps by skin: " + ", ".join(
                 f"{r['skin']:g}: {r['atom_steps_per_s']:.3g} ({r['steps_per_build']:.2g} steps/build"
