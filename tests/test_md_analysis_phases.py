@@ -10,13 +10,13 @@ from md.analysis import NotComputedError, phases
 from md.analysis.phases import (
     PHASES,
     PhaseClassifier,
-    _components_reference,
     classify,
     components,
     otsu_threshold,
 )
 from md.analysis.synthetic import PATTERN_SHAPES, pattern_frame
 from md.core.frame import Frame
+from md.jobs._bench_classifier import bench_classifier, flood_fill_components
 from powdershear import ParameterError
 
 
@@ -88,7 +88,7 @@ def test_bad_input():
 
 # ---- compiled labelling against the pure-Python flood fill --------------------------------------
 def _same_components(mask, s):
-    new, ref = components(mask, s), _components_reference(mask, s)
+    new, ref = components(mask, s), flood_fill_components(mask, s)
     assert len(new) == len(ref)
     for a, b in zip(new, ref, strict=True):
         assert (a["size"], a["rank"], a["wraps"]) == (b["size"], b["rank"], b["wraps"])
@@ -118,7 +118,7 @@ def test_compiled_classifier_equals_flood_fill_across_corners(pattern, monkeypat
         f = pattern_frame(pattern, L=L, delta=delta, center=center, seed=k, fraction=0.2)
         new = classify(f).to_dict()
         with monkeypatch.context() as mp:
-            mp.setattr(phases, "components", phases._components_reference)
+            mp.setattr(phases, "components", flood_fill_components)
             ref = classify(f).to_dict()
         assert new == ref
         assert new["phase"] == pattern, (delta, center, new["reason"])
@@ -202,3 +202,13 @@ def test_density_mode_of_a_sheared_slab_is_lees_edwards_periodic():
                       box_length=L, shear_offset=delta)
         m2 = phases.density_modes(moved)["amplitudes"]
         assert all(abs(m2[a] - m[a]) < 1e-9 for a in "xyz")
+
+
+def test_classifier_bench_times_the_real_code_against_its_baselines():
+    # the bench calls the library's own functions (nothing is patched) and checks the compiled
+    # components against the flood fill on the frame's grid
+    (row,) = bench_classifier(sizes=(3000,), repeats=1, old_repeats=1)
+    assert row["same"] and row["label"] == "plate+gas"
+    assert row["classify_seconds"] > 0 and row["flood_fill_seconds"] > 0 and row["speedup"] > 0
+    assert row["counts_seconds"] > 0 and row["add_at_seconds"] > 0
+    assert phases.components is not flood_fill_components

@@ -350,8 +350,8 @@ def _table(res: dict) -> str:
     if res.get("classifier"):
         from md.jobs._bench_classifier import table
 
-        lines.append("phase classifier (five variants per frame, synthetic plate+gas): compiled "
-                     "labelling against the pure-Python flood fill, medians per frame:")
+        lines.append("phase classifier (five variants per frame, synthetic plate+gas), and its "
+                     "compiled steps against pure-Python and NumPy baselines, medians per frame:")
         lines.append(table(res["classifier"]))
     return "\n".join(lines)
 
