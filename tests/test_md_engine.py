@@ -267,7 +267,7 @@ def test_cli_bench_small(cli, tmp_path):
 def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
     """The overlap removal gives up with a ParameterError naming the density (here forced by
     allowing only a handful of descent steps at the highest density a scene accepts)."""
-    import md.engine as E
+    import md.engine.simulation as E
 
     monkeypatch.setattr(E, "_OVERLAP_MAX_ITER", 3)
     with pytest.raises(ParameterError, match="density") as e:

@@ -15,7 +15,7 @@ opening a file never runs code from it) with the float64/int64 arrays of the sta
 A truncated, foreign or corrupted file raises :class:`powdershear.ParameterError` naming the
 file. The arrays are stored in the engine's current (cell-sorted) order with the forces of the
 last step; the engine rebuilds its neighbour list when it saves and when it loads, so both runs
-sum forces in the same order afterwards (md/engine/__init__.py).
+sum forces in the same order afterwards (md/engine/simulation.py).
 """
 
 from __future__ import annotations

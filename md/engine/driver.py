@@ -42,6 +42,11 @@ from typing import Any
 
 import numpy as np
 
+from md.engine.checkpoint import load_checkpoint
+from md.engine.initial import SHAPES
+from md.engine.observers import BlowUpGuard, Thermo
+from md.engine.simulation import Simulation, summarize
+from md.formats.io import TrajectoryWriter, rewind_trajectory, write_xyz
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
@@ -55,7 +60,8 @@ from powdershear import (
 )
 from powdershear import progress as progress_bar
 
-__all__ = ["Start", "RunFiles", "RunPlan", "RunResult", "PastPlanError", "run", "PLACEMENTS"]
+__all__ = ["Start", "RunFiles", "RunPlan", "RunResult", "PastPlanError", "run", "simulate",
+           "PLACEMENTS"]
 
 #: how the particles are placed: the paper's random placement, a pre-formed plate or cylinder
 #: plus gas (md/engine/initial.py), or a given configuration (:attr:`Start.positions`)
@@ -105,14 +111,12 @@ class Start:
         return self.name or f"given:{digest.hexdigest()[:12]}"
 
     def apply(self, sim) -> None:
-        """Set the configuration of a freshly placed :class:`md.engine.Simulation`."""
+        """Set the configuration of a freshly placed :class:`md.engine.simulation.Simulation`."""
         if self.kind == "random":
             return
         if self.kind == "given":
             sim.set_configuration(self.positions, self.velocities, name=self.label)
             return
-        from md.engine.initial import SHAPES
-
         pos = SHAPES[self.kind](sim.N, sim.L, self.liquid_density, sim.seed)
         sim.set_configuration(pos, name=self.label)
 
@@ -262,9 +266,6 @@ def _refuse(plan: RunPlan, path: Path, why: str, notes: list):
 def _resume(plan: RunPlan, notes: list):
     """(sim, records, thermo rows, wall seconds before) from the folder's checkpoint, its
     records cut back to the checkpoint's step; None for a fresh start."""
-    from md.engine import Simulation
-    from md.engine.checkpoint import load_checkpoint
-
     ck = plan.checkpoint_path
     if ck is None or not ck.exists():
         return None
@@ -312,8 +313,6 @@ def _resume(plan: RunPlan, notes: list):
             wall = float(rows[-1].get("wall_seconds", 0.0))
     traj = plan.trajectory_path
     if traj is not None:
-        from md.formats.io import rewind_trajectory
-
         rewind_trajectory(traj, step, "lammps-dump" if plan.trajectory_format == "dump" else "xyz")
     sim = Simulation.from_checkpoint(saved, threads=plan.threads)
     sim.scene = plan.scene
@@ -333,9 +332,6 @@ def _write_log(plan: RunPlan, records: list, wall: float) -> None:
 def run(plan: RunPlan, progress=None) -> RunResult:
     """Run ``plan`` (module docstring): set up or resume, advance in chunks between segment and
     checkpoint steps, write records then checkpoints, and the final files."""
-    from md.engine import Simulation, summarize
-    from md.engine.observers import BlowUpGuard, Thermo
-
     if not isinstance(plan, RunPlan):
         raise ParameterError("plan", type(plan).__name__, "an md.engine.driver.RunPlan")
     t0 = time.perf_counter()
@@ -375,8 +371,6 @@ def run(plan: RunPlan, progress=None) -> RunResult:
     writer = None
     traj = plan.trajectory_path
     if traj is not None:
-        from md.formats.io import TrajectoryWriter
-
         writer = TrajectoryWriter(traj, fmt="lammps-dump" if plan.trajectory_format == "dump" else "xyz",
                                   append=not fresh)
         if plan.trajectory_every:
@@ -443,8 +437,6 @@ def run(plan: RunPlan, progress=None) -> RunResult:
                 box_length=np.float64(frame.box_length), shear_offset=np.float64(frame.shear_offset),
                 shear_rate=np.float64(frame.shear_rate), time=np.float64(frame.time),
                 step=np.int64(frame.step), ids=frame.ids))
-            from md.formats.io import write_xyz
-
             files["final_xyz"] = str(write_xyz(plan.path(plan.files.final + ".xyz"), frame))
         if plan.checkpoint_path is not None:
             files["checkpoint"] = str(plan.checkpoint_path)
@@ -468,3 +460,24 @@ def run(plan: RunPlan, progress=None) -> RunResult:
     return RunResult(sim=sim, summary=summary, records=records, frame=frame,
                      resumed_from_step=resumed_from, stopped_early=sim.step < steps,
                      wall_seconds=wall(), files=files)
+
+
+def simulate(scene: MDScene, seed: int = 0, steps: int | None = None, out=None,
+             trajectory_every: int = 0, thermo_every: int = 100, checkpoint_every: int = 0,
+             progress=False, trajectory_format: str = "xyz", threads: int | None = None,
+             resume: bool = False) -> dict:
+    """Set up, equilibrate and run ``steps`` sheared steps (default ``scene.steps``) through
+    the run driver (:func:`md.engine.driver.run`).
+
+    With ``out`` (a folder): thermo.csv / thermo.npz (time series), trajectory.<fmt> every
+    ``trajectory_every`` steps (0: none), checkpoint.npz every ``checkpoint_every`` steps and at
+    the end, final.npz and final.xyz (the last frame), summary.json; result.json is left to the
+    caller (the CLI). With ``resume`` a checkpoint of the same scene and seed in ``out`` is
+    continued (module docstring). Returns the summary dict that ``python -m md run --json`` prints.
+    """
+    plan = RunPlan(scene, seed, steps=steps, out=out, resume=resume,
+                   checkpoint_every=checkpoint_every, trajectory_every=trajectory_every,
+                   trajectory_format=trajectory_format, thermo_every=check_int("thermo_every",
+                                                                               thermo_every, 1),
+                   files=RunFiles(log=None), threads=threads)
+    return run(plan, progress=progress).summary
