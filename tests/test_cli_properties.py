@@ -68,7 +68,7 @@ def choice(*good):
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     from md.analysis.synthetic import plate_frame
-    from md.formats.io import write_lammps_dump, write_xyz
+    from md.formats.writer import write_lammps_dump, write_xyz
 
     d = tmp_path_factory.mktemp("cli_props")
     frames = [plate_frame(L=12.0, n_l=0.8, n_g=0.05, h=3.0, seed=s, shear_rate=0.5)

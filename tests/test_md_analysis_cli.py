@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from md.analysis.synthetic import pattern_frame, plate_frame
-from md.formats.io import write_lammps_dump, write_xyz
+from md.formats.writer import write_lammps_dump, write_xyz
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,7 @@ def test_run_pattern_resume_extends_bit_for_bit(tmp_path):
     # a run stopped after half its segments and resumed from its checkpoint ends in the same
     # state, with the same per-frame log, as the uninterrupted run; a kill between the log and
     # the checkpoint (log one segment ahead) is repaired on resume
-    from md.formats.io import read_xyz
+    from md.formats.xyz import read_xyz
     from md.jobs.patterns import run_pattern
 
     kw = dict(N=400, seed=3, equilibration_time=0.5)

@@ -14,10 +14,10 @@ import pytest
 
 import md.engine.driver as D
 import md.engine.observers as mobs
-import md.formats.io as mio
 from md.engine import Simulation
 from md.engine.driver import PastPlanError, RunPlan, Start, run
-from md.formats.io import read_xyz
+from md.formats.writer import TrajectoryWriter
+from md.formats.xyz import read_xyz
 from md.scene import MDScene
 from powdershear import ParameterError
 
@@ -89,7 +89,7 @@ def _killer(target, n):
 
 def _torn_write(n):
     """TrajectoryWriter.write whose n-th call writes half a frame to the disk and dies."""
-    real = mio.TrajectoryWriter.write
+    real = TrajectoryWriter.write
     calls = {"k": 0}
 
     def write(self, frame):
@@ -122,7 +122,7 @@ def test_kill_anywhere_then_resume_is_bit_identical(whole, tmp_path, monkeypatch
         elif where == "thermo":
             m.setattr(mobs.Thermo, "write", _killer(mobs.Thermo.write, n))
         elif where == "trajectory":
-            m.setattr(mio.TrajectoryWriter, "write", _torn_write(n))
+            m.setattr(TrajectoryWriter, "write", _torn_write(n))
         elif where == "final":
             m.setattr(D, "atomic_savez", _killer(D.atomic_savez, n))
         else:

@@ -185,7 +185,7 @@ def test_block_average_standard_error():
 
 
 def test_simulate_writes_files(tmp_path):
-    from md.formats.io import read_trajectory
+    from md.formats.trajectory import read_trajectory
 
     sc = small_scene(equilibration_time=0.2)
     s = simulate(sc, 5, steps=40, out=tmp_path, thermo_every=10, trajectory_every=20,

@@ -1,4 +1,4 @@
-"""md.formats.io: extended XYZ, LAMMPS dumps, GSD; round trips, a hand-written triclinic dump, faults."""
+"""md.formats (xyz, dump, gsdfile, trajectory, writer): extended XYZ, LAMMPS dumps, GSD; round trips, a hand-written triclinic dump, faults."""
 
 import re
 import warnings
@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from md.core.frame import Frame
-from md.formats import io
+from md.formats.common import TruncatedFrameWarning, guess_format, to_cube
+from md.formats.dump import dump_box_bounds, read_lammps_dump
+from md.formats.gsdfile import gsd_positions
+from md.formats.trajectory import read_trajectory
+from md.formats.writer import TrajectoryWriter, write_gsd, write_lammps_dump, write_xyz
+from md.formats.xyz import iter_xyz, read_xyz, xyz_frame_text
 from powdershear import ParameterError
 
 
@@ -33,8 +38,8 @@ def _same(a: Frame, b: Frame, tol=0.0):
 def test_xyz_round_trip_is_exact(tmp_path):
     """wrap="none" writes the Frame's cube coordinates with Origin (-L/2)^3: exact."""
     frames = [_frame(0), _frame(1, delta=-2.9, step=240), _frame(2, delta=0.0, gdot=0.0)]
-    p = io.write_xyz(tmp_path / "t.xyz", frames, wrap="none")
-    back = io.read_xyz(p)
+    p = write_xyz(tmp_path / "t.xyz", frames, wrap="none")
+    back = read_xyz(p)
     assert len(back) == 3
     for a, b in zip(frames, back, strict=True):
         _same(a, b)
@@ -51,7 +56,7 @@ def test_xyz_default_layout(tmp_path):
     every particle inside the tilted cell; read back within a rounding of L."""
     L, d = 6.0, -2.9
     f = _frame(15, N=200, L=L, delta=d, ids=np.arange(200))
-    p = io.write_xyz(tmp_path / "t.xyz", f)
+    p = write_xyz(tmp_path / "t.xyz", f)
     lines = p.read_text().splitlines()
     assert 'Origin="0.0 0.0 0.0"' in lines[1]
     assert "Properties=species:S:1:pos:R:3:velo:R:3:id:I:1:type_name:S:1" in lines[1]
@@ -67,14 +72,14 @@ def test_xyz_default_layout(tmp_path):
     assert np.abs(shift[:, [0, 2]]).max() <= 1e-15 * L
     assert np.abs(shift[:, 1] / L - np.round(shift[:, 1] / L)).max() <= 1e-15
     assert np.array_equal(np.array([r[4:7] for r in rows], float), f.velocities)
-    _same(f, io.read_xyz(p)[0], tol=1e-15)
+    _same(f, read_xyz(p)[0], tol=1e-15)
 
 
 def test_xyz_origin_is_honoured(tmp_path):
     """A cell whose corner is elsewhere (or absent: ASE writes none, i.e. 0) reads the same."""
     L, d = 6.0, 1.1
     f = _frame(16, N=40, L=L, delta=d)
-    text = io.xyz_frame_text(f, wrap="none").splitlines()
+    text = xyz_frame_text(f, wrap="none").splitlines()
     for corner in (np.array([0.0, 0.0, 0.0]), np.array([2.5, -7.0, 1.0])):
         head = text[1].replace('Origin="-3.0 -3.0 -3.0"',
                                'Origin="{} {} {}"'.format(*corner) if corner.any() else "")
@@ -85,30 +90,30 @@ def test_xyz_origin_is_honoured(tmp_path):
             rows.append(" ".join([t[0], *map(repr, r.tolist()), *t[4:]]))
         p = tmp_path / "o.xyz"
         p.write_text("\n".join([text[0], head] + rows) + "\n")
-        _same(f, io.read_xyz(p)[0], tol=1e-14)
+        _same(f, read_xyz(p)[0], tol=1e-14)
 
 
 @pytest.mark.parametrize("delta,gdot", [(0.0, 0.0), (1.7, 0.4), (-2.2, 0.4)])
 def test_lammps_dump_round_trip(tmp_path, delta, gdot):
     f = _frame(4, delta=delta, gdot=gdot)
-    p = io.write_lammps_dump(tmp_path / "t.dump", [f, f])
+    p = write_lammps_dump(tmp_path / "t.dump", [f, f])
     text = p.read_text()
     assert ("BOX BOUNDS xy xz yz pp pp pp" in text) == (delta != 0 or gdot != 0)
     assert "ITEM: TIME\n" not in text and text.startswith("ITEM: TIMESTEP\n120\n")  # MDAnalysis
-    back = io.read_lammps_dump(p, shear_rate=gdot)
+    back = read_lammps_dump(p, shear_rate=gdot)
     assert len(back) == 2
     _same(f, back[1], tol=1e-15)  # y moved into the cell and back: a rounding of L at most
     assert np.isnan(back[0].time)  # a dump holds steps; time = step * dt with dt given
-    assert io.read_lammps_dump(p, shear_rate=gdot, dt=0.005)[0].time == f.time
-    q = io.write_lammps_dump(tmp_path / "time.dump", f, time=True)  # LAMMPS's dump_modify time yes
+    assert read_lammps_dump(p, shear_rate=gdot, dt=0.005)[0].time == f.time
+    q = write_lammps_dump(tmp_path / "time.dump", f, time=True)  # LAMMPS's dump_modify time yes
     assert q.read_text().startswith(f"ITEM: TIME\n{f.time!r}\nITEM: TIMESTEP\n")
-    assert io.read_lammps_dump(q, shear_rate=gdot)[0].time == f.time
+    assert read_lammps_dump(q, shear_rate=gdot)[0].time == f.time
 
 
 def test_dump_positions_lie_in_the_sheared_cell(tmp_path):
     L, d = 6.0, 2.1
     f = _frame(5, L=L, delta=d)
-    p = io.write_lammps_dump(tmp_path / "t.dump", f)
+    p = write_lammps_dump(tmp_path / "t.dump", f)
     lines = p.read_text().splitlines()
     i = lines.index("ITEM: ATOMS id type x y z vx vy vz")
     xyz = np.array([ln.split()[2:5] for ln in lines[i + 1:]], float)
@@ -119,11 +124,11 @@ def test_dump_positions_lie_in_the_sheared_cell(tmp_path):
 
 def test_bounding_box_convention():
     # LAMMPS: ylo_bound = ylo + min(0, yz), yhi_bound = yhi + max(0, yz); x and z untouched
-    assert io.dump_box_bounds(4.0, 1.5, True) == [(-2.0, 2.0, 0.0), (-2.0, 3.5, 0.0),
+    assert dump_box_bounds(4.0, 1.5, True) == [(-2.0, 2.0, 0.0), (-2.0, 3.5, 0.0),
                                                   (-2.0, 2.0, 1.5)]
-    assert io.dump_box_bounds(4.0, -1.5, True) == [(-2.0, 2.0, 0.0), (-3.5, 2.0, 0.0),
+    assert dump_box_bounds(4.0, -1.5, True) == [(-2.0, 2.0, 0.0), (-3.5, 2.0, 0.0),
                                                    (-2.0, 2.0, -1.5)]
-    assert io.dump_box_bounds(4.0, 0.0, False) == [(-2.0, 2.0)] * 3
+    assert dump_box_bounds(4.0, 0.0, False) == [(-2.0, 2.0)] * 3
 
 
 # ---- a hand-written LAMMPS triclinic dump ---------------------------------------------------
@@ -150,7 +155,7 @@ def test_hand_written_triclinic_dump(tmp_path):
     p = tmp_path / "hand.lammpstrj"
     p.write_text(HAND_DUMP)
     gdot = 0.2
-    f = io.read_lammps_dump(p, shear_rate=gdot, dt=0.005)[0]
+    f = read_lammps_dump(p, shear_rate=gdot, dt=0.005)[0]
     assert f.box_length == 10.0 and f.shear_offset == -2.5 and f.step == 400
     assert f.time == pytest.approx(2.0)
     assert np.array_equal(f.ids, [1, 2, 3])  # sorted by id
@@ -170,7 +175,7 @@ def test_hand_written_orthogonal_dump_with_scaled_coordinates(tmp_path):
     p.write_text("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n"
                  "-1 3\n-1 3\n-1 3\nITEM: ATOMS id type xs ys zs\n1 1 0.5 0.25 0.75\n"
                  "2 1 0 0 0.999\n")
-    f = io.read_lammps_dump(p)[0]
+    f = read_lammps_dump(p)[0]
     assert f.box_length == 4.0 and f.shear_offset == 0.0
     assert np.allclose(f.positions, [[0.0, -1.0, 1.0], [-2.0, -2.0, 1.996]])
     assert f.extra["velocities_missing"] and np.all(f.velocities == 0)
@@ -187,7 +192,7 @@ def _line_of(msg):
 def test_truncated_last_frame(tmp_path, fmt, name):
     frames = [_frame(6, N=10), _frame(7, N=10, step=121)]
     p = tmp_path / name
-    with io.TrajectoryWriter(p) as w:
+    with TrajectoryWriter(p) as w:
         for f in frames:
             w.write(f)
     full = p.read_bytes()
@@ -196,36 +201,36 @@ def test_truncated_last_frame(tmp_path, fmt, name):
         p.write_bytes(full[:cut])
         n_lines = full[:cut].count(b"\n") + 1
         with pytest.raises(ParameterError) as e:
-            io.read_trajectory(p)
+            read_trajectory(p)
         msg = str(e.value)
         assert str(p) in msg and "truncated" in msg
         assert _line_of(msg) is not None and 1 <= _line_of(msg) <= n_lines
-        with pytest.warns(io.TruncatedFrameWarning):
-            back = io.read_trajectory(p, drop_truncated=True, shear_rate=0.4)
+        with pytest.warns(TruncatedFrameWarning):
+            back = read_trajectory(p, drop_truncated=True, shear_rate=0.4)
         assert len(back) == 1
         _same(frames[0], back[0], tol=1e-15)
 
 
 def test_appending_writer_cuts_a_torn_tail(tmp_path):
     p = tmp_path / "t.xyz"
-    io.write_xyz(p, [_frame(8, N=5), _frame(9, N=5)])
+    write_xyz(p, [_frame(8, N=5), _frame(9, N=5)])
     data = p.read_bytes()
     p.write_bytes(data[:-20])  # a crash inside the second frame
-    with pytest.warns(io.TruncatedFrameWarning):
-        w = io.TrajectoryWriter(p, append=True)
+    with pytest.warns(TruncatedFrameWarning):
+        w = TrajectoryWriter(p, append=True)
     w.write(_frame(10, N=5, step=7))
     w.close()
-    back = io.read_xyz(p)
+    back = read_xyz(p)
     assert [f.step for f in back] == [120, 7]
 
 
 def test_malformed_lines_name_file_and_line(tmp_path):
     p = tmp_path / "bad.xyz"
-    io.write_xyz(p, [_frame(11, N=4), _frame(12, N=4)])
+    write_xyz(p, [_frame(11, N=4), _frame(12, N=4)])
     lines = p.read_text().splitlines(keepends=True)
     lines[8] = "Ar 0.1 zero 0.3 0 0 0 A\n"  # line 9: second frame's first atom
     p.write_text("".join(lines))
-    it = io.iter_xyz(p)
+    it = iter_xyz(p)
     next(it)  # streaming: the first frame is read before the bad line is reached
     with pytest.raises(ParameterError) as e:
         next(it)
@@ -233,26 +238,26 @@ def test_malformed_lines_name_file_and_line(tmp_path):
     lines[8] = "Ar 0.1 0.2\n"
     p.write_text("".join(lines))
     with pytest.raises(ParameterError, match=r":9'.*8 columns"):
-        io.read_xyz(p)
+        read_xyz(p)
     q = tmp_path / "bad.dump"
-    io.write_lammps_dump(q, _frame(13, N=3))
+    write_lammps_dump(q, _frame(13, N=3))
     text = q.read_text().replace("ITEM: NUMBER OF ATOMS\n3", "ITEM: NUMBER OF ATOMS\nthree")
     q.write_text(text)
     with pytest.raises(ParameterError, match=r"bad.dump:4'"):
-        io.read_lammps_dump(q)
+        read_lammps_dump(q)
     with pytest.raises(ParameterError, match="existing"):
-        io.read_xyz(tmp_path / "missing.xyz")
+        read_xyz(tmp_path / "missing.xyz")
     r = tmp_path / "foreign.dump"
     r.write_text("hello\n")
     with pytest.raises(ParameterError, match=r"foreign.dump:1'"):
-        io.read_lammps_dump(r)
+        read_lammps_dump(r)
 
 
 def test_non_cubic_box_is_refused(tmp_path):
     p = tmp_path / "nc.xyz"
     p.write_text('1\nLattice="4 0 0 0 5 0 0 0 4" Properties=species:S:1:pos:R:3\nA 0 0 0\n')
     with pytest.raises(ParameterError, match="cubic Lees-Edwards"):
-        io.read_xyz(p)
+        read_xyz(p)
 
 
 # ---- observer use, Lees-Edwards folding, GSD -----------------------------------------------
@@ -267,11 +272,11 @@ class _Sim:
 
 def test_writer_as_observer(tmp_path):
     sim = _Sim()
-    with io.TrajectoryWriter(tmp_path / "o.dump", every=2) as w:
+    with TrajectoryWriter(tmp_path / "o.dump", every=2) as w:
         for _ in range(5):
             w(sim)
     assert w.frames_written == 3
-    assert [f.step for f in io.read_lammps_dump(tmp_path / "o.dump", shear_rate=0.4)] == [1, 2, 3]
+    assert [f.step for f in read_lammps_dump(tmp_path / "o.dump", shear_rate=0.4)] == [1, 2, 3]
 
 
 def test_to_cube_folds_through_the_lees_edwards_boundary():
@@ -284,14 +289,14 @@ def test_to_cube_folds_through_the_lees_edwards_boundary():
     img = r + np.column_stack([m[:, 0] * L, m[:, 1] * L + k * d, k * L])
     vimg = v.copy()
     vimg[:, 1] += k * g * L
-    back, vback = io.to_cube(img, vimg, L, d, g)
+    back, vback = to_cube(img, vimg, L, d, g)
     assert np.allclose(back, r, atol=1e-12) and np.allclose(vback, v, atol=1e-12)
 
 
 def test_gsd_round_trip(tmp_path):
     f = _frame(14, ids=np.arange(1, 31))
-    p = io.write_gsd(tmp_path / "t.gsd", [f, f])
-    back = io.read_trajectory(p)
+    p = write_gsd(tmp_path / "t.gsd", [f, f])
+    back = read_trajectory(p)
     assert len(back) == 2
     _same(f, back[1], tol=1e-6)  # the HOOMD schema stores single precision
     assert back[0].shear_rate == f.shear_rate and np.array_equal(back[0].ids, f.ids)
@@ -299,7 +304,7 @@ def test_gsd_round_trip(tmp_path):
     for cut in (len(data) - 10, 100):  # a torn or foreign GSD file: a clear error, no traceback
         p.write_bytes(data[:cut])
         with pytest.raises(ParameterError, match="GSD file"):
-            io.read_trajectory(p)
+            read_trajectory(p)
 
 
 def test_gsd_positions_lie_in_hoomds_box_at_the_faces():
@@ -314,12 +319,12 @@ def test_gsd_positions_lie_in_hoomds_box_at_the_faces():
             pts += [[edge + e, 0.1, 0.2], [0.3, edge + e, 0.1], [0.2, 0.4, edge + e]]
     pos = np.clip(np.array(pts), -h, np.nextafter(h, 0))
     f = Frame(pos, np.zeros_like(pos), L, shear_offset=d, shear_rate=0.3)
-    r32, box = io._gsd_positions(f)
+    r32, box = gsd_positions(f)
     Lb, t = box[0], box[5]
     x, y, z = (r32[:, k].astype(np.float64) for k in range(3))
     s = np.column_stack([(x + Lb / 2) / Lb, (y - t * z + Lb / 2) / Lb, (z + Lb / 2) / Lb])
     assert ((s >= 0) & (s < 1)).all()
-    back, _ = io.to_cube(r32.astype(np.float64), np.zeros_like(pos), L, d, 0.3)
+    back, _ = to_cube(r32.astype(np.float64), np.zeros_like(pos), L, d, 0.3)
     # a particle on a face may come back as its periodic (Lees-Edwards) image
     dr = back - pos
     k = np.round(dr[:, 2] / L)
@@ -352,7 +357,7 @@ def test_old_files_still_read(name, tol):
         assert b"\nA " in head and b'Origin="-3.0 -3.0 -3.0"' in head
     if name.endswith(".dump"):
         assert head.startswith(b"ITEM: TIME\n0.5\nITEM: TIMESTEP\n100\n")
-    back = io.read_trajectory(OLD / name, shear_rate=frames[0].shear_rate)
+    back = read_trajectory(OLD / name, shear_rate=frames[0].shear_rate)
     assert len(back) == 2
     for a, b in zip(frames, back, strict=True):
         _same(a, b, tol=tol)
@@ -370,16 +375,16 @@ def test_old_gsd_was_outside_hoomds_box():
                   for g in t]
     assert inside == [True, False]  # frame 0: by chance all 12 in the overlap of both cells
     for f in _old_frames():
-        r32, box = io._gsd_positions(f)
+        r32, box = gsd_positions(f)
         assert freud.box.Box.from_box(box).contains(r32).all()
 
 
 def test_unknown_format():
     with pytest.raises(ParameterError, match="format"):
-        io.guess_format("x.pdb")
+        guess_format("x.pdb")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert io.guess_format("x.lammpstrj") == "lammps-dump"
+        assert guess_format("x.lammpstrj") == "lammps-dump"
 
 
 def test_writer_killed_mid_run_leaves_complete_frames(tmp_path):
@@ -395,7 +400,7 @@ def test_writer_killed_mid_run_leaves_complete_frames(tmp_path):
     code = (
         "import numpy as np, sys\n"
         "from md.core.frame import Frame\n"
-        "from md.formats.io import TrajectoryWriter\n"
+        "from md.formats.writer import TrajectoryWriter\n"
         "rng = np.random.default_rng(0)\n"
         "w = TrajectoryWriter(sys.argv[1])\n"
         "k = 0\n"
@@ -412,14 +417,14 @@ def test_writer_killed_mid_run_leaves_complete_frames(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", io.TruncatedFrameWarning)
-        frames = io.read_lammps_dump(p, shear_rate=0.1, drop_truncated=True)
+        warnings.simplefilter("ignore", TruncatedFrameWarning)
+        frames = read_lammps_dump(p, shear_rate=0.1, drop_truncated=True)
     assert len(frames) >= 3
     assert [f.step for f in frames] == list(range(len(frames)))
     assert all(f.N == 3000 for f in frames)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", io.TruncatedFrameWarning)
-        with io.TrajectoryWriter(p, append=True) as w:
+        warnings.simplefilter("ignore", TruncatedFrameWarning)
+        with TrajectoryWriter(p, append=True) as w:
             w.write(frames[0])
-    again = io.read_lammps_dump(p, shear_rate=0.1)  # no torn frame left: reads strictly
+    again = read_lammps_dump(p, shear_rate=0.1)  # no torn frame left: reads strictly
     assert len(again) == len(frames) + 1

@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 
 from md.engine import Simulation
-from md.formats import io
+from md.formats.trajectory import read_trajectory
+from md.formats.writer import write_gsd, write_lammps_dump, write_xyz
+from md.formats.xyz import XYZ_SPECIES, XYZ_TYPE
 from md.scene import MDScene
 
 STEPS = (60, 120)
@@ -31,8 +33,8 @@ def run(tmp_path_factory):
         sim.run(int(k))
         frames.append(sim.frame())
     d = tmp_path_factory.mktemp("readers")
-    files = {"xyz": io.write_xyz(d / "t.xyz", frames), "dump": io.write_lammps_dump(d / "t.dump", frames),
-             "gsd": io.write_gsd(d / "t.gsd", frames)}
+    files = {"xyz": write_xyz(d / "t.xyz", frames), "dump": write_lammps_dump(d / "t.dump", frames),
+             "gsd": write_gsd(d / "t.gsd", frames)}
     return scene, frames, files
 
 
@@ -141,7 +143,7 @@ def test_mdanalysis_reads_positions_of_xyz_and_gsd(run):
     mda = _mda()
     _, frames, files = run
     u = mda.Universe(str(files["xyz"]))
-    assert list(set(u.atoms.names)) == [io.XYZ_SPECIES]
+    assert list(set(u.atoms.names)) == [XYZ_SPECIES]
     for ts, f in zip(u.trajectory, frames, strict=True):
         assert_same_particles(ts.positions, np.zeros(3), f, rtol=1e-6, what="MDAnalysis xyz")
         assert_inside(ts.positions, le_cell(f), np.zeros(3), "MDAnalysis xyz")
@@ -159,7 +161,7 @@ def test_ase_reads_our_xyz(run):
     atoms = ase.io.read(str(files["xyz"]), index=":")
     assert len(atoms) == len(frames)
     for a, f in zip(atoms, frames, strict=True):
-        assert set(a.get_chemical_symbols()) == {io.XYZ_SPECIES}
+        assert set(a.get_chemical_symbols()) == {XYZ_SPECIES}
         assert a.pbc.all()
         assert np.allclose(np.array(a.cell).T, le_cell(f), rtol=0, atol=1e-14 * f.box_length)
         assert_same_particles(a.positions, np.zeros(3), f, rtol=1e-14, what="ASE xyz")
@@ -202,7 +204,7 @@ def test_gsd_is_in_hoomds_convention(run):
             box = np.asarray(g.configuration.box, dtype=np.float64)
             assert np.allclose(box, [L, L, L, 0, 0, d / L], rtol=1e-7, atol=0)
             assert g.configuration.step == f.step and g.configuration.dimensions == 3
-            assert g.particles.N == f.N and list(g.particles.types) == [io.XYZ_TYPE]
+            assert g.particles.N == f.N and list(g.particles.types) == [XYZ_TYPE]
             pos = np.asarray(g.particles.position)
             fbox = freud.box.Box.from_box(g.configuration.box)
             assert fbox.contains(pos).all(), "particles outside HOOMD's box"
@@ -218,7 +220,7 @@ def test_gsd_is_in_hoomds_convention(run):
 def test_our_readers_give_back_the_engine_frames(run):
     scene, frames, files = run
     for kind, tol in (("xyz", 1e-15), ("dump", 1e-15), ("gsd", 3e-7)):
-        back = io.read_trajectory(files[kind], shear_rate=scene.shear_rate)
+        back = read_trajectory(files[kind], shear_rate=scene.shear_rate)
         assert len(back) == len(frames)
         for b, f in zip(back, frames, strict=True):
             L = f.box_length

@@ -26,8 +26,13 @@ import math
 import numpy as np
 import pytest
 
-from md.formats import io
+from md.core.box import wrap_offset
+from md.core.frame import Frame
 from md.formats import lammps as ml
+from md.formats import lammps_input as mli
+from md.formats.common import to_cube
+from md.formats.dump import read_lammps_dump
+from md.formats.writer import write_xyz
 from md.scene import MDScene
 from powdershear import ParameterError
 
@@ -108,7 +113,7 @@ SMALL = MDScene.preset("interface").replace(N=200, equilibration_time=2.0)
 # ---- the deck as text (no LAMMPS needed) ---------------------------------------------------
 def test_deck_maps_the_model_onto_lammps_styles():
     sc = MDScene.preset("interface")
-    deck = ml.lammps_deck(sc, seed=7, data_file="start.data", steps=2000)
+    deck = mli.lammps_deck(sc, seed=7, data_file="start.data", steps=2000)
     for line in ("units           lj", "atom_style      atomic", "comm_modify     vel yes",
                  "read_data       start.data", "timestep        0.005",
                  "fix             integrate all nve", "pair_modify     shift no tail no",
@@ -121,30 +126,30 @@ def test_deck_maps_the_model_onto_lammps_styles():
     assert f"variable        gdot equal {sc.shear_rate!r}" in deck
     assert f"variable        zeta equal {sc.dissipation!r}" in deck
     # only what the scene needs: no dashpot at zeta = 0, no deformation at gamma-dot = 0
-    plain = ml.lammps_deck(sc.replace(dissipation=0.0, shear_rate=0.0), data_file="s.data")
+    plain = mli.lammps_deck(sc.replace(dissipation=0.0, shear_rate=0.0), data_file="s.data")
     assert "dpd/ext/tstat" not in plain and "deform" not in plain and "start 0" not in plain
     # the self-contained deck does the set-up of Sec. II B
-    own = ml.lammps_deck(sc, seed=1)
+    own = mli.lammps_deck(sc, seed=1)
     assert "create_atoms    1 random 10000" in own and "fix             bath all langevin" in own
     assert f"run             {round(sc.equilibration_time / sc.dt)}" in own
     # the paper's start is boundary-driven: no velocity ramp unless the profile is asked for
     assert "velocity        all ramp vy" not in own
-    assert "velocity        all ramp vy" in ml.lammps_deck(sc.replace(impose_profile=True), seed=1)
+    assert "velocity        all ramp vy" in mli.lammps_deck(sc.replace(impose_profile=True), seed=1)
 
 
 def test_deck_refuses_what_it_cannot_express():
     with pytest.raises(ParameterError, match="boundary"):
-        ml.lammps_deck(MDScene.preset("interface").replace(boundary="walls"))
+        mli.lammps_deck(MDScene.preset("interface").replace(boundary="walls"))
     with pytest.raises(ParameterError, match="seed"):
-        ml.lammps_deck(MDScene.preset("interface"), seed=-1)
+        mli.lammps_deck(MDScene.preset("interface"), seed=-1)
 
 
 def test_data_file_layout(tmp_path):
     rng = np.random.default_rng(0)
     L = 7.0
-    f = io.Frame(rng.uniform(-L / 2, L / 2, (5, 3)), rng.normal(size=(5, 3)), L,
+    f = Frame(rng.uniform(-L / 2, L / 2, (5, 3)), rng.normal(size=(5, 3)), L,
                  shear_offset=-1.25, shear_rate=0.3)
-    text = ml.write_lammps_data(f, tmp_path / "s.data").read_text().splitlines()
+    text = mli.write_lammps_data(f, tmp_path / "s.data").read_text().splitlines()
     assert "5 atoms" in text and "0.0 0.0 -1.25 xy xz yz" in text
     assert "-3.5 3.5 zlo zhi" in text
     i = text.index("Atoms # atomic") + 2
@@ -166,11 +171,11 @@ def test_lammps_deck_equals_reference_integrator(exact_start):
     r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps, exact_start=exact_start)
     x, v, obs = ref_run(f0, L, sc.shear_rate, sc.dissipation, sc.dt, steps,
                         "lammps" if exact_start else "deck")
-    x, v = io.to_cube(x, v, L, f0.shear_offset + sc.shear_rate * L * sc.dt * steps, sc.shear_rate)
+    x, v = to_cube(x, v, L, f0.shear_offset + sc.shear_rate * L * sc.dt * steps, sc.shear_rate)
     assert np.abs(r.frame.positions - x).max() < 1e-10 * L
     assert np.abs(r.frame.velocities - v).max() < 1e-9
     assert r.frame.step == steps and r.frame.time == pytest.approx(steps * sc.dt)
-    d_exp = io._wrap_offset(0.7 + sc.shear_rate * L * sc.dt * steps, L)
+    d_exp = wrap_offset(0.7 + sc.shear_rate * L * sc.dt * steps, L)
     assert r.frame.shear_offset == pytest.approx(d_exp, abs=1e-12)
     assert r.thermo["shear_offset"][-1] == pytest.approx(d_exp, abs=1e-12)
     assert list(r.thermo["step"]) == [0, steps]
@@ -190,7 +195,7 @@ def test_reading_a_real_lammps_triclinic_dump(tmp_path):
     steps, L = 20, sc.box_length
     r = ml.run_lammps(sc, f0, steps=steps, threads=1, thermo_every=steps, dump_every=10,
                       workdir=tmp_path, keep=True, exact_start=False)  # the deck as exported
-    frames = io.read_lammps_dump(tmp_path / "traj.lammpstrj", shear_rate=sc.shear_rate)
+    frames = read_lammps_dump(tmp_path / "traj.lammpstrj", shear_rate=sc.shear_rate)
     assert [f.step for f in frames] == [1, 11, 21]  # the deck's clock runs one step ahead
     text = (tmp_path / "traj.lammpstrj").read_text()
     assert "ITEM: BOX BOUNDS xy xz yz pp pp pp" in text and "ITEM: TIME" in text
@@ -200,7 +205,7 @@ def test_reading_a_real_lammps_triclinic_dump(tmp_path):
     assert np.array_equal(first.velocities, f0.velocities)
     # after a step, LAMMPS's box is one step ahead of its atoms (fix deform acts at the end)
     assert last.shear_offset == pytest.approx(
-        io._wrap_offset(r.frame.shear_offset + sc.shear_rate * L * sc.dt, L), abs=1e-12)
+        wrap_offset(r.frame.shear_offset + sc.shear_rate * L * sc.dt, L), abs=1e-12)
     inner = np.abs(r.frame.positions[:, 2]) < L / 2 - 0.5  # no folding through z involved
     assert inner.sum() > 0.5 * sc.N
     assert np.abs(last.positions[inner] - r.frame.positions[inner]).max() < 1e-12 * L
@@ -215,7 +220,7 @@ def test_dashpot_pair_force_two_atoms(tmp_path):
     L = sc.box_length
     pos = np.array([[0.0, 0.0, -0.45], [0.1, 0.05, 0.45]])
     vel = np.array([[0.0, 0.1, 0.8], [0.0, -0.1, -0.8]])
-    f0 = io.Frame(pos, vel, L)
+    f0 = Frame(pos, vel, L)
     r = ml.run_lammps(sc, f0, steps=1, threads=1, thermo_every=1)
     x, v, _ = ref_run(f0, L, 0.0, 1.5, sc.dt, 1, "lammps")
     assert np.abs(r.frame.velocities - v).max() < 1e-12
@@ -230,8 +235,8 @@ def test_temp_deform_uses_the_lower_face(tmp_path):
     gamma-dot (z - zlo) e_y (h_ratelo = 0 for a pure tilt), not our centred profile."""
     sc = SMALL
     f0 = _start(sc)
-    ml.write_lammps_data(f0, tmp_path / "s.data", triclinic=True)
-    deck = ml.lammps_deck(sc, 0, data_file=str(tmp_path / "s.data"), steps=0, thermo_every=1)
+    mli.write_lammps_data(f0, tmp_path / "s.data", triclinic=True)
+    deck = mli.lammps_deck(sc, 0, data_file=str(tmp_path / "s.data"), steps=0, thermo_every=1)
     deck = deck.replace("thermo_style    custom ",
                         "compute         tdef all temp/deform\nthermo_style    custom c_tdef ")
     lmp = ml.import_lammps().lammps(cmdargs=["-screen", "none", "-log", str(tmp_path / "log")])
@@ -263,7 +268,7 @@ def test_engine_equals_reference_of_its_scheme():
     steps = 30
     sim.run(steps)
     x, v, _ = ref_run(f0, sc.box_length, sc.shear_rate, sc.dissipation, sc.dt, steps, "engine")
-    x, v = io.to_cube(x, v, sc.box_length, sim.frame().shear_offset, sc.shear_rate)
+    x, v = to_cube(x, v, sc.box_length, sim.frame().shear_offset, sc.shear_rate)
     f1 = sim.frame()
     assert np.abs(f1.positions - x).max() < 1e-10 * sc.box_length
     assert np.abs(f1.velocities - v).max() < 1e-9
@@ -285,8 +290,8 @@ def test_schemes_converge_to_each_other_at_first_order():
     u = rng.normal(size=(8, 3))
     u /= np.linalg.norm(u, axis=1)[:, None]
     pos = np.concatenate([c + 0.465 * u, c - 0.465 * u])
-    pos, _ = io.to_cube(pos, pos, L, 0.4, 0.0)
-    f0 = io.Frame(pos, rng.normal(0, 0.3, (16, 3)), L, shear_offset=0.4)
+    pos, _ = to_cube(pos, pos, L, 0.4, 0.0)
+    f0 = Frame(pos, rng.normal(0, 0.3, (16, 3)), L, shear_offset=0.4)
     gdot, zeta, T = 10**-0.2, 10**0.2, 0.01
     err = []
     for dt in (0.00025, 0.000125, 0.0000625, 0.00003125):
@@ -438,9 +443,9 @@ def test_export_lammps_from_a_trajectory(cli, tmp_path):
     sc = MDScene.preset("interface").replace(N=100)
     rng = np.random.default_rng(2)
     L = sc.box_length
-    f = io.Frame(rng.uniform(-L / 2, L / 2, (100, 3)), rng.normal(size=(100, 3)), L,
+    f = Frame(rng.uniform(-L / 2, L / 2, (100, 3)), rng.normal(size=(100, 3)), L,
                  shear_offset=1.0, shear_rate=sc.shear_rate, time=3.0, step=600)
-    io.write_xyz(tmp_path / "t.xyz", [f, f])
+    write_xyz(tmp_path / "t.xyz", [f, f])
     out = tmp_path / "deck"
     p = cli("md", "export-lammps", "--scene", "interface", "--N", "100", "--from",
             str(tmp_path / "t.xyz"), "--out", str(out))

@@ -6,7 +6,7 @@ import numpy as np
 
 from md.core.errors import BlowUpError
 from md.core.frame import Frame
-from md.formats.io import read_trajectory
+from md.formats.trajectory import read_trajectory
 from md.scene import TABLE1
 from powdershear import Command, ParameterError, Timer, check_int, check_real, check_seed
 

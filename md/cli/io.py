@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from md.formats.io import iter_trajectory
+from md.formats.trajectory import iter_trajectory
 from md.scene import MDScene
 from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 
@@ -33,7 +33,7 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> dict:
-    from md.formats.lammps import write_lammps_deck
+    from md.formats.lammps_input import write_lammps_deck
 
     if not args.out:
         raise ParameterError("out", None, "a folder for deck.in (--out DIR)")

@@ -46,7 +46,8 @@ from md.engine.checkpoint import load_checkpoint
 from md.engine.initial import SHAPES
 from md.engine.observers import BlowUpGuard, Thermo
 from md.engine.simulation import Simulation, summarize
-from md.formats.io import TrajectoryWriter, rewind_trajectory, write_xyz
+from md.formats.trajectory import rewind_trajectory
+from md.formats.writer import TrajectoryWriter, write_xyz
 from md.scene import MDScene
 from powdershear import (
     ParameterError,

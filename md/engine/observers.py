@@ -7,7 +7,7 @@ kernels know nothing of output.
 * :class:`Thermo` -- the time series of :meth:`Simulation.observables` (peculiar temperature,
   energies, pressure tensor with kinetic, virial and dashpot parts, shear stress, each term of
   the energy budget, neighbour rebuilds, wall time) -> thermo.csv and thermo.npz (atomic).
-* :class:`TrajectoryObserver` -- frames through :class:`md.formats.io.TrajectoryWriter` (extended XYZ
+* :class:`TrajectoryObserver` -- frames through :class:`md.formats.writer.TrajectoryWriter` (extended XYZ
   or LAMMPS dump with velocities and the Lees-Edwards offset as the yz tilt; OVITO opens both).
 * :class:`CheckpointWriter` -- a checkpoint (atomic replace: the last good one survives a crash).
 * :class:`BlowUpGuard` -- NaN or an energy runaway stops the run with a clear message.
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from md.core.errors import BlowUpError
-from md.formats.io import TrajectoryWriter
+from md.formats.writer import TrajectoryWriter
 from powdershear import atomic_savez, atomic_write_text, check_int
 
 __all__ = ["Thermo", "TrajectoryObserver", "CheckpointWriter", "BlowUpGuard", "step_warnings",
@@ -90,7 +90,7 @@ class Thermo:
 
 
 class TrajectoryObserver:
-    """Write ``sim.frame()`` every ``every`` steps with :class:`md.formats.io.TrajectoryWriter`."""
+    """Write ``sim.frame()`` every ``every`` steps with :class:`md.formats.writer.TrajectoryWriter`."""
 
     def __init__(self, every: int, path, fmt: str | None = None, append: bool = False):
         self.every = check_int("trajectory_every", every, 1)

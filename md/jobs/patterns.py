@@ -291,7 +291,7 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
            "history": label_history([f.time for f in frames_kept], [r.label for r in results])}
     if out is not None:
         from md.analysis.render import snapshot
-        from md.formats.io import write_xyz
+        from md.formats.writer import write_xyz
 
         outdir = Path(out)
         outdir.mkdir(parents=True, exist_ok=True)

@@ -413,7 +413,7 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
     Reads ``out_dir/lammps/final.lammpstrj`` (written by the deck's closing ``write_dump``);
     raises if it is missing (the deck has not been run yet) or does not match the scene.
     """
-    from md.formats.io import iter_lammps_dump
+    from md.formats.dump import iter_lammps_dump
 
     dump = Path(out_dir) / Path(LAMMPS_DECK).parent / LAMMPS_FINAL
     if not dump.exists():
@@ -451,7 +451,7 @@ def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1
     it from its folder); ``sweep --from-lammps`` then classifies those frames into the same
     result files. ``out/lammps_decks.txt`` lists the decks, one a line, for a job array.
     """
-    from md.formats.lammps import lammps_deck
+    from md.formats.lammps_input import lammps_deck
 
     out = Path(out).resolve()
     rows = []
