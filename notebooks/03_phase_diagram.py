@@ -33,7 +33,8 @@ import _nbutil as nb
 
 from md.analysis.phases import PHASES
 from md.jobs.phase_diagram import plot_phase_diagram, points_from_dir
-from md.jobs.sweep import SweepGrid, parse_axis, run_sweep
+from md.jobs.sweep import run_sweep
+from md.jobs.sweep_grid import SweepGrid, parse_axis
 from md.scene import MDScene
 
 SMALL = nb.SMALL

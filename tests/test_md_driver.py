@@ -249,7 +249,7 @@ def test_kill_9_of_md_run_then_resume(tmp_path):
 
 def test_every_entry_point_defaults_to_the_boundary_driven_start(capsys):
     from md.__main__ import main
-    from md.jobs.sweep import SweepGrid
+    from md.jobs.sweep_grid import SweepGrid
 
     assert RunPlan(MDScene()).scene.start == "boundary-driven" and RunPlan(MDScene()).start.kind == "random"
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.3,), dissipations=(1.0,), seeds=(0,))

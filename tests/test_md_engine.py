@@ -279,7 +279,7 @@ def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
 def test_engine_and_plans_take_the_clis_seed_range(seed):
     # the engine, the run plan and the sweep refuse what the CLIs refuse: seeds in [0, 2^32 - 1]
     from md.engine.driver import RunPlan
-    from md.jobs.sweep import SweepGrid
+    from md.jobs.sweep_grid import SweepGrid
 
     with pytest.raises(ParameterError, match=r"'seed"):
         Simulation(small_scene(), seed=seed)

@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 import pytest
+from _sweep_doubles import FAKE
 
 import md.__main__ as md_main
 from md.scene import MDScene
@@ -116,7 +117,7 @@ def test_sweep_with_failed_runs_exits_2_after_writing(tmp_path, monkeypatch):
     monkeypatch.setenv("POWDERSHEAR_FAKE_SECONDS", "0.0")
     monkeypatch.setenv("POWDERSHEAR_FAKE_FAIL", "0.1")
     out = tmp_path / "sw"
-    rc, stdout, err = call(md_main.main, ["sweep", "--task", "fake", "--scheduler", "synchronous",
+    rc, stdout, err = call(md_main.main, ["sweep", "--task", FAKE, "--scheduler", "synchronous",
                                           "--N", "500", "--steps", "10", "--shear-rate", "0.01,0.1",
                                           "--dissipation", "1", "--out", str(out), "--no-figure",
                                           "--json"])

@@ -1,8 +1,9 @@
 """Tests of md.jobs.sweep (issue 9): grid parsing, deterministic result files, resumption, failures,
 SIGKILL of a running sweep, the sweep command and the phase-diagram figure.
 
-The resume and fault logic runs with the cheap fake task (``--task fake``); the real engine is
-exercised at a tiny size in a slow test.
+The resume and fault logic runs with the cheap fake task of tests/_sweep_doubles.py (``--task
+_sweep_doubles:fake_task``, imported by the workers: this folder is on their PYTHONPATH); the
+real engine is exercised at a tiny size in a slow test.
 """
 
 from __future__ import annotations
@@ -15,27 +16,25 @@ import sys
 import time
 from pathlib import Path
 
+import _sweep_doubles
 import numpy as np
 import pytest
+from _sweep_doubles import FAKE, fake_phase, worker_env
 
 from md.jobs.phase_diagram import MARKERS, plot_phase_diagram, points_from_dir
-from md.jobs.sweep import (
-    PHASES,
-    TASKS,
-    SweepGrid,
-    _fake_phase,
-    _lock,
-    load_result,
-    parse_axis,
-    point_phases,
-    result_path,
-    run_sweep,
-)
+from md.jobs.sweep import TASKS, _lock, point_phases, resolve_task, run_sweep
+from md.jobs.sweep_grid import PHASES, SweepGrid, load_result, parse_axis, result_path
 from md.scene import MDScene
 from powdershear import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = MDScene(N=500, steps=10)
+
+
+@pytest.fixture(autouse=True)
+def _doubles_on_the_workers_path(monkeypatch):
+    # the processes a test starts (the CLI, the LocalCluster's workers) import the doubles
+    monkeypatch.setenv("PYTHONPATH", worker_env()["PYTHONPATH"])
 
 
 @pytest.fixture
@@ -97,11 +96,11 @@ def test_result_paths_are_deterministic_and_separate_scenes():
 
 def test_load_result_accepts_only_complete_records(tmp_path, fast_fake):
     grid = small_grid(shear_rates=(0.1,), dissipations=(1.0,), seeds=(0,))
-    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="fake")
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task=FAKE)
     path = Path(res["runs"][0]["path"])
     scene = grid.scenes()[0]
     rec = load_result(path, scene, 0)
-    assert rec["status"] == "done" and rec["phase"] == _fake_phase(scene, 0)
+    assert rec["status"] == "done" and rec["phase"] == fake_phase(scene, 0)
     assert rec["scene"] == scene.to_dict() and rec["seed"] == 0
     assert rec["toolkit_version"] and rec["timings"]["run_seconds"] >= 0.01
     assert load_result(path, scene, 1) is None
@@ -116,29 +115,29 @@ def test_load_result_accepts_only_complete_records(tmp_path, fast_fake):
 # ---- sweeps ---------------------------------------------------------------------------------
 def test_sweep_then_resume_skips_every_done_run(tmp_path, fast_fake):
     grid = small_grid()
-    first = run_sweep(grid, tmp_path, scheduler="threads", workers=2, task="fake")
+    first = run_sweep(grid, tmp_path, scheduler="threads", workers=2, task=FAKE)
     n = len(grid.runs())
     assert first["counts"] == {"done": n, "failed": 0, "skipped": 0, "total": n}
     for e in first["runs"]:
         scene = BASE.replace(density=e["density"], shear_rate=e["shear_rate"], dissipation=e["dissipation"])
-        assert e["phase"] == _fake_phase(scene, e["seed"])
+        assert e["phase"] == fake_phase(scene, e["seed"])
         assert load_result(e["path"], scene, e["seed"])["phase"] == e["phase"]
     before = all_files(tmp_path)
     assert len(before) == n
-    again = run_sweep(grid, tmp_path, scheduler="threads", workers=2, task="fake")
+    again = run_sweep(grid, tmp_path, scheduler="threads", workers=2, task=FAKE)
     assert again["counts"] == {"done": 0, "failed": 0, "skipped": n, "total": n}
     assert [e["phase"] for e in again["runs"]] == [e["phase"] for e in first["runs"]]
     assert all_files(tmp_path) == before  # nothing was rewritten
     # a larger grid on the same folder runs only the new points
     bigger = small_grid(dissipations=(0.1, 10.0, 100.0))
-    third = run_sweep(bigger, tmp_path, scheduler="synchronous", task="fake")
+    third = run_sweep(bigger, tmp_path, scheduler="synchronous", task=FAKE)
     assert third["counts"] == {"done": 4, "failed": 0, "skipped": n, "total": n + 4}
 
 
 def test_failures_are_recorded_and_rerun(tmp_path, fast_fake, monkeypatch):
     grid = small_grid()
     monkeypatch.setenv("POWDERSHEAR_FAKE_FAIL", "0.01")  # every run at gamma-dot* = 0.01 blows up
-    res = run_sweep(grid, tmp_path, scheduler="threads", task="fake")
+    res = run_sweep(grid, tmp_path, scheduler="threads", task=FAKE)
     failed = [e for e in res["runs"] if e["status"] == "failed"]
     assert len(failed) == 4 and all(e["shear_rate"] == 0.01 for e in failed)
     assert res["counts"] == {"done": 4, "failed": 4, "skipped": 0, "total": 8}
@@ -148,15 +147,15 @@ def test_failures_are_recorded_and_rerun(tmp_path, fast_fake, monkeypatch):
         assert rec["status"] == "failed" and "RuntimeError: blow-up" in rec["message"]
         assert any("blow-up" in line for line in rec["summary"]["traceback"])
     monkeypatch.setenv("POWDERSHEAR_FAKE_FAIL", "")
-    res2 = run_sweep(grid, tmp_path, scheduler="threads", task="fake")
+    res2 = run_sweep(grid, tmp_path, scheduler="threads", task=FAKE)
     assert res2["counts"] == {"done": 4, "failed": 0, "skipped": 4, "total": 8}
     assert all(load_result(e["path"])["status"] == "done" for e in res2["runs"])
 
 
 def test_synchronous_and_dask_agree(tmp_path, fast_fake):
     grid = small_grid()
-    a = run_sweep(grid, tmp_path / "a", scheduler="synchronous", task="fake")
-    b = run_sweep(grid, tmp_path / "b", scheduler="threads", workers=2, task="fake")
+    a = run_sweep(grid, tmp_path / "a", scheduler="synchronous", task=FAKE)
+    b = run_sweep(grid, tmp_path / "b", scheduler="threads", workers=2, task=FAKE)
     strip = lambda r: [(e["density"], e["shear_rate"], e["dissipation"], e["seed"], e["status"], e["phase"])
                        for e in r["runs"]]
     assert strip(a) == strip(b)
@@ -171,7 +170,7 @@ def test_interrupted_writes_and_garbage_are_not_results(tmp_path, fast_fake):
     tmp = p0.parent / ".seed0.json.abc123.tmp"  # what a kill in atomic_write_json leaves behind
     tmp.write_text('{"status": "done", "phase": "pl')
     p1.write_text('{"status": "done"}')  # a truncated or foreign file
-    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="fake")
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task=FAKE)
     assert res["counts"] == {"done": 2, "failed": 0, "skipped": 0, "total": 2}
     assert not tmp.exists()
     assert load_result(p1, s, 1)["status"] == "done"
@@ -181,17 +180,17 @@ def test_one_sweep_per_folder(tmp_path, fast_fake):
     fh = _lock(tmp_path)
     try:
         with pytest.raises(ParameterError, match="another sweep"):
-            run_sweep(small_grid(), tmp_path, scheduler="synchronous", task="fake")
+            run_sweep(small_grid(), tmp_path, scheduler="synchronous", task=FAKE)
     finally:
         fh.close()
-    assert run_sweep(small_grid(), tmp_path, scheduler="synchronous", task="fake")["counts"]["done"] == 8
+    assert run_sweep(small_grid(), tmp_path, scheduler="synchronous", task=FAKE)["counts"]["done"] == 8
 
 
 def test_missing_dask_is_a_clear_error(tmp_path, fast_fake, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
     with pytest.raises(ParameterError, match="pip install 'powdershear\\[dask\\]'"):
-        run_sweep(small_grid(), tmp_path, scheduler="local", task="fake")
-    assert run_sweep(small_grid(), tmp_path, scheduler="synchronous", task="fake")["counts"]["done"] == 8
+        run_sweep(small_grid(), tmp_path, scheduler="local", task=FAKE)
+    assert run_sweep(small_grid(), tmp_path, scheduler="synchronous", task=FAKE)["counts"]["done"] == 8
 
 
 def test_point_phases_marks_seed_disagreement():
@@ -212,7 +211,6 @@ def test_scheduling_overhead_table():
     assert [r["scheduler"] for r in rows] == ["synchronous", "threads"]
     for r in rows:
         assert r["runs"] == 4 and r["failed"] == 0 and r["wall_seconds"] >= r["ideal_seconds"]
-    assert "POWDERSHEAR_FAKE_SECONDS" not in os.environ or os.environ["POWDERSHEAR_FAKE_SECONDS"] != "0.02"
 
 
 # ---- the figure -----------------------------------------------------------------------------
@@ -226,7 +224,7 @@ def test_markers_follow_the_caption():
 
 def test_figure_from_results(tmp_path, fast_fake):
     grid = small_grid(densities=(0.156, 0.305), dissipations=(0.1, 1.0, 100.0), seeds=(0, 1, 2))
-    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="fake")
+    res = run_sweep(grid, tmp_path, scheduler="synchronous", task=FAKE)
     pts = points_from_dir(tmp_path)
     key = lambda p: (p["density"], p["shear_rate"], p["dissipation"])
     assert sorted((key(p), p["phase"]) for p in pts) == sorted((key(p), p["phase"]) for p in res["points"])
@@ -241,7 +239,7 @@ def test_figure_from_results(tmp_path, fast_fake):
 # ---- the command line -----------------------------------------------------------------------
 def sweep_args(out, *extra):
     return ("sweep", "--density", "0.305", "--shear-rate", "0.1,0.3", "--dissipation", "0.01,0.1",
-            "--seeds", "2", "--N", "500", "--steps", "10", "--out", str(out), "--task", "fake", *extra)
+            "--seeds", "2", "--N", "500", "--steps", "10", "--out", str(out), "--task", FAKE, *extra)
 
 
 def test_cli_on_a_real_local_cluster(tmp_path, cli):
@@ -297,7 +295,7 @@ def test_cli_bad_input_exits_2(tmp_path, capsys, bad):
 
 
 def test_cli_needs_out(cli):
-    r = cli("md", "sweep", "--shear-rate", "0.1", "--task", "fake", "--scheduler", "synchronous")
+    r = cli("md", "sweep", "--shear-rate", "0.1", "--task", FAKE, "--scheduler", "synchronous")
     assert r.returncode == 2 and "out" in r.stderr
 
 
@@ -318,7 +316,7 @@ def _live_in_group(pgid: int) -> list[int]:
 def test_sigkill_mid_sweep_loses_nothing_and_rerun_completes(tmp_path):
     out = tmp_path / "sweep"
     args = ["sweep", "--density", "0.305", "--shear-rate=-2:0:8", "--dissipation", "0.1,10",
-            "--seeds", "2", "--N", "500", "--steps", "10", "--out", str(out), "--task", "fake",
+            "--seeds", "2", "--N", "500", "--steps", "10", "--out", str(out), "--task", FAKE,
             "--scheduler", "local", "--workers", "2", "--json"]
     total = 8 * 2 * 2
     env = dict(os.environ, CI="true", POWDERSHEAR_FAKE_SECONDS="0.4")
@@ -348,7 +346,7 @@ def test_sigkill_mid_sweep_loses_nothing_and_rerun_completes(tmp_path):
         rec = load_result(path)  # every result file parses and is complete
         assert rec is not None and rec["status"] == "done" and rec["phase"] in PHASES
         scene = MDScene.from_dict(rec["scene"])
-        assert rec["phase"] == _fake_phase(scene, rec["seed"])
+        assert rec["phase"] == fake_phase(scene, rec["seed"])
         assert Path(path) == result_path(out, scene, rec["seed"])
     stray = [p for p in out.rglob("*") if p.is_file() and str(p) not in before]
     assert all(p.name.endswith(".tmp") or p.name in ("sweep.json", ".sweep.lock") for p in stray), stray
@@ -520,3 +518,11 @@ def test_real_engine_tiny_sweep(tmp_path):
         assert classify(frame).label == rec["phase"]
     again = run_sweep(grid, tmp_path / "sweep", scheduler="synchronous", task="md")
     assert again["counts"] == {"done": 0, "failed": 0, "skipped": 4, "total": 4}
+
+
+def test_tasks_by_name_or_import_path():
+    assert resolve_task("md") is TASKS["md"] and resolve_task(FAKE) is _sweep_doubles.fake_task
+    assert "fake" not in TASKS  # the doubles live in tests/, not in the library
+    for bad in ("nope", "no_such_module_xyz:f", "_sweep_doubles:nope", "_sweep_doubles:FAKE", "a:b:c"):
+        with pytest.raises(ParameterError, match="task"):
+            resolve_task(bad)

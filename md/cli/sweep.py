@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from md.jobs.sweep import TASKS, SweepGrid, check_checkpoint_every, parse_axis, run_sweep
+from md.jobs.sweep import check_checkpoint_every, run_sweep
+from md.jobs.sweep_grid import SweepGrid, parse_axis
 from md.scene import MDScene
 from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 
@@ -45,7 +46,7 @@ def _add(p: argparse.ArgumentParser) -> None:
                    help="record the runs from the final frames of the LAMMPS runs of exported "
                    "decks instead of running our engine")
     p.add_argument("--no-figure", action="store_true", help="do not draw DIR/phase_diagram.png")
-    p.add_argument("--task", default="md", choices=sorted(TASKS), help=argparse.SUPPRESS)
+    p.add_argument("--task", default="md", help=argparse.SUPPRESS)
 
 
 def _run(args: argparse.Namespace) -> dict:

@@ -50,7 +50,8 @@ def _style(phase: str | None) -> dict:
 
 def points_from_dir(out: str | os.PathLike) -> list[dict]:
     """Per-point verdicts from every complete result file under ``out/runs``."""
-    from md.jobs.sweep import load_result, point_phases
+    from md.jobs.sweep import point_phases
+    from md.jobs.sweep_grid import load_result
 
     entries = []
     for p in sorted(Path(out).glob("runs/*/seed*.json")):

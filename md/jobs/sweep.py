@@ -27,28 +27,28 @@ failed, and the exception's message is recorded. Tasks are looked up by name in 
 (so they travel to remote workers as a name), their options are validated by
 :data:`TASK_OPTIONS`: ``md`` (:func:`run_point`, the real engine and classifier; option
 ``checkpoint_every``) is the default; ``lammps`` (:func:`lammps_task`) classifies the final frames of
-LAMMPS runs of exported decks (:func:`export_lammps`); ``fake`` (:func:`fake_task`) is a cheap
-deterministic stand-in used by the tests of the resume and fault logic.
+LAMMPS runs of exported decks (:func:`export_lammps`); ``sleep`` (:func:`sleep_task`) only
+sleeps, the workload of :func:`scheduling_overhead`. A task may also be named
+``"module:function"`` (:func:`resolve_task`), imported on the worker: the tests run the resume
+and fault logic with such cheap stand-ins.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import errno
 import fcntl
-import hashlib
+import importlib
 import json
-import math
 import os
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from md.jobs.sweep_grid import PHASES, SweepGrid, load_result, make_record, result_path
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
@@ -57,184 +57,25 @@ from powdershear import (
     atomic_write_text,
     check_int,
     check_real,
-    check_seed,
     progress,
     to_jsonable,
     toolkit_version,
 )
 
 __all__ = [
-    "PHASES",
     "TASKS",
-    "SweepGrid",
-    "parse_axis",
-    "point_key",
-    "result_path",
-    "load_result",
+    "resolve_task",
     "run_point",
-    "fake_task",
+    "sleep_task",
     "lammps_task",
     "export_lammps",
     "execute_run",
     "run_sweep",
     "point_phases",
+    "scheduling_overhead",
 ]
 
-#: The nine steady patterns of the paper (Fig. steady (a)-(i)) and "unclear".
-PHASES = ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder", "plate",
-          "inverse-cylinder", "inverse-droplet", "unclear")
-
-#: Keys every complete result file has.
-RESULT_KEYS = ("status", "phase", "point", "seed", "scene", "summary", "message",
-               "toolkit_version", "timings", "created", "complete")
-
 SCHEDULERS = ("local", "threads", "synchronous")
-
-
-# --------------------------------------------------------------------------------------------
-# the grid
-# --------------------------------------------------------------------------------------------
-def parse_axis(name: str, text: str | float | Sequence[float], log_range: bool = True,
-               lo: float = 0.0, hi: float = math.inf, lo_open: bool = False) -> tuple[float, ...]:
-    """Values of one axis of the grid.
-
-    ``"0.1,0.3"`` is a comma list of values; ``"start:stop:count"`` (when ``log_range``) is
-    ``count`` values evenly spaced in log10 from 10^start to 10^stop, as on the paper's axes
-    (``"-2:0:5"`` gives 10^-2, 10^-1.5, ..., 10^0). Each value must lie in [lo, hi].
-    """
-    if isinstance(text, (int, float)) and not isinstance(text, bool):
-        vals = [float(text)]
-    elif isinstance(text, str):
-        s = text.strip()
-        if log_range and s.count(":") == 2:
-            try:
-                a, b, c = s.split(":")
-                start, stop, count = float(a), float(b), int(c)
-            except ValueError:
-                raise ParameterError(name, text, "start:stop:count in log10 (e.g. -2:0:5)") from None
-            check_real(f"{name} start (log10)", start, -20, 20)
-            check_real(f"{name} stop (log10)", stop, -20, 20)
-            check_int(f"{name} count", count, 1, 10000)
-            vals = [float(10.0**x) for x in np.linspace(start, stop, count)]
-        else:
-            try:
-                vals = [float(v) for v in s.split(",") if v.strip()]
-            except ValueError:
-                form = "a comma list of numbers" + (" or start:stop:count in log10" if log_range else "")
-                raise ParameterError(name, text, form) from None
-    else:
-        vals = [float(v) for v in text]
-    if not vals:
-        raise ParameterError(name, text, "at least one value")
-    out = []
-    for v in vals:
-        out.append(check_real(name, v, lo, None if math.isinf(hi) else hi, lo_open=lo_open))
-    if len(set(out)) != len(out):
-        raise ParameterError(name, text, "distinct values", "a value is repeated")
-    return tuple(out)
-
-
-@dataclass(frozen=True)
-class SweepGrid:
-    """The product grid of state points times seeds, on top of a base scene.
-
-    ``densities``, ``shear_rates``, ``dissipations``: the axes (n*, gamma-dot*, zeta*);
-    ``seeds``: the initial-velocity seeds run at every point; ``base``: the MDScene whose other
-    fields (N, steps, dt, boundary, ...) every run shares.
-    """
-
-    densities: tuple[float, ...]
-    shear_rates: tuple[float, ...]
-    dissipations: tuple[float, ...]
-    seeds: tuple[int, ...]
-    base: MDScene = dataclasses.field(default_factory=MDScene)
-
-    def __post_init__(self):
-        for name in ("densities", "shear_rates", "dissipations"):
-            vals = tuple(float(v) for v in getattr(self, name))
-            if not vals:
-                raise ParameterError(name, vals, "at least one value")
-            object.__setattr__(self, name, vals)
-        seeds = tuple(check_seed("seeds", s) for s in self.seeds)
-        if not seeds or len(set(seeds)) != len(seeds):
-            raise ParameterError("seeds", self.seeds, "at least one seed, all distinct")
-        object.__setattr__(self, "seeds", seeds)
-        if not isinstance(self.base, MDScene):
-            raise ParameterError("base", self.base, "an MDScene")
-        self.scenes()  # validates every point (e.g. the minimum-image limit)
-
-    def points(self) -> list[tuple[float, float, float]]:
-        return [(n, g, z) for n in self.densities for g in self.shear_rates for z in self.dissipations]
-
-    def scenes(self) -> list[MDScene]:
-        return [self.base.replace(density=n, shear_rate=g, dissipation=z) for n, g, z in self.points()]
-
-    def runs(self) -> list[tuple[MDScene, int]]:
-        """Every (scene, seed) of the sweep, in a deterministic order."""
-        return [(s, k) for s in self.scenes() for k in self.seeds]
-
-    def to_dict(self) -> dict:
-        return {"densities": list(self.densities), "shear_rates": list(self.shear_rates),
-                "dissipations": list(self.dissipations), "seeds": list(self.seeds),
-                "base": self.base.to_dict()}
-
-
-# --------------------------------------------------------------------------------------------
-# deterministic paths and result files
-# --------------------------------------------------------------------------------------------
-def scene_hash(scene: MDScene) -> str:
-    """First 10 hex digits of the SHA-256 of the scene's canonical JSON."""
-    text = json.dumps(to_jsonable(scene.to_dict()), sort_keys=True, allow_nan=False)
-    return hashlib.sha256(text.encode()).hexdigest()[:10]
-
-
-def point_key(scene: MDScene) -> str:
-    """Folder name of a state point: readable values plus the hash of the whole scene."""
-    return (f"n{scene.density:.6g}_g{scene.shear_rate:.6g}_z{scene.dissipation:.6g}"
-            f"-{scene_hash(scene)}")
-
-
-def result_path(out: str | os.PathLike, scene: MDScene, seed: int) -> Path:
-    """``out/runs/<point_key>/seed<k>.json``; the run's own files go in ``.../seed<k>/``."""
-    return Path(out) / "runs" / point_key(scene) / f"seed{int(seed)}.json"
-
-
-def load_result(path: str | os.PathLike, scene: MDScene | None = None,
-                seed: int | None = None) -> dict | None:
-    """The record in ``path`` if it is complete (and of this scene and seed), else None."""
-    try:
-        rec = json.loads(Path(path).read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(rec, dict) or any(k not in rec for k in RESULT_KEYS) or rec["complete"] is not True:
-        return None
-    if rec["status"] not in ("done", "failed"):
-        return None
-    if scene is not None and rec["scene"] != to_jsonable(scene.to_dict()):
-        return None
-    if seed is not None and rec["seed"] != int(seed):
-        return None
-    return rec
-
-
-def _record(scene: MDScene, seed: int, status: str, phase: str | None, summary: Any,
-            message: str, seconds: float, host: str = "") -> dict:
-    return {
-        "status": status,
-        "phase": phase,
-        "point": {"density": scene.density, "shear_rate": scene.shear_rate,
-                  "dissipation": scene.dissipation},
-        "seed": int(seed),
-        "scene": scene.to_dict(),
-        "summary": summary,
-        "message": message,
-        "toolkit_version": toolkit_version(),
-        "timings": {"run_seconds": seconds},
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "host": host or os.uname().nodename,
-        "pid": os.getpid(),
-        "complete": True,
-    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -368,41 +209,6 @@ def run_point(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int = 
     return {"phase": phase, "summary": to_jsonable(summary)}
 
 
-def _fake_phase(scene: MDScene, seed: int) -> str:
-    """A deterministic pattern map with the paper's features: uniform where shear dominates,
-    coexistence near the line zeta* ~ gamma-dot*, seed-dependent shapes at strong dissipation."""
-    x = math.log10(scene.shear_rate) if scene.shear_rate > 0 else -9.0
-    y = math.log10(scene.dissipation) if scene.dissipation > 0 else -9.0
-    n = scene.density
-    if y < x - 0.5:
-        return "uniform"
-    if n > 0.6:
-        return "inverse-cylinder" if y < x + 1.5 else "inverse-droplet"
-    shape = "droplet" if n < 0.12 else "cylinder" if n < 0.2 else "plate"
-    if y < x + 0.75:
-        return shape + "+gas"
-    if y > x + 1.5:  # far from coexistence: the initial velocities decide
-        return ("plate", "cylinder", "droplet")[seed % 3]
-    return shape
-
-
-def fake_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
-    """A cheap stand-in for :func:`run_point`, for tests of the sweep machinery.
-
-    Sleeps ``POWDERSHEAR_FAKE_SECONDS`` (default 0.2) and returns :func:`_fake_phase`. Raises
-    ``RuntimeError('blow-up ...')`` if the run's shear rate (formatted ``%g``) or ``seed=<k>``
-    is listed in ``POWDERSHEAR_FAKE_FAIL`` (comma separated), to exercise failures; with
-    ``die=<shear rate>`` listed, the worker process exits abruptly instead.
-    """
-    time.sleep(float(os.environ.get("POWDERSHEAR_FAKE_SECONDS", "0.2")))
-    fail = [s.strip() for s in os.environ.get("POWDERSHEAR_FAKE_FAIL", "").split(",") if s.strip()]
-    if f"die={scene.shear_rate:g}" in fail:  # the worker process dies, as on a segfault or OOM
-        os._exit(3)
-    if f"{scene.shear_rate:g}" in fail or f"seed={seed}" in fail:
-        raise RuntimeError(f"blow-up at step 17: kinetic energy is not finite (fake task, seed {seed})")
-    return {"phase": _fake_phase(scene, seed), "summary": {"fake": True, "steps": scene.steps}}
-
-
 LAMMPS_DECK = "lammps/deck.in"  # relative to a run's folder
 LAMMPS_FINAL = "final.lammpstrj"  # written by the deck beside itself, after the run
 
@@ -434,13 +240,40 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
                         "classification": _classification(verdict)}}
 
 
+def sleep_task(scene: MDScene, seed: int, out_dir: Path, seconds: float = 0.2) -> dict:
+    """A run that only sleeps ``seconds`` and returns ``unclear``: the workload with which
+    :func:`scheduling_overhead` measures what the schedulers add to each run."""
+    time.sleep(seconds)
+    return {"phase": "unclear", "summary": {"slept_seconds": seconds}}
+
+
 #: name -> task function; a name (not a function) travels to the workers.
 TASKS: dict[str, Callable[[MDScene, int, Path], dict]] = {"md": run_point, "lammps": lammps_task,
-                                                            "fake": fake_task}
+                                                            "sleep": sleep_task}
 
 #: task name -> {option name: validator}
 TASK_OPTIONS: dict[str, dict[str, Callable[[Any], Any]]] = {
-    "md": {"checkpoint_every": check_checkpoint_every}, "lammps": {}, "fake": {}}
+    "md": {"checkpoint_every": check_checkpoint_every}, "lammps": {},
+    "sleep": {"seconds": lambda v: check_real("seconds", v, 0.0, 60.0)}}
+
+
+def resolve_task(task: str) -> Callable[..., dict]:
+    """The task function of ``task``: a name of :data:`TASKS`, or ``"module:function"``, a
+    function the worker imports (so that a task of one's own, or a test's, runs on the workers
+    whose ``sys.path`` holds its module; it takes no options)."""
+    if isinstance(task, str) and task in TASKS:
+        return TASKS[task]
+    valid = "one of " + ", ".join(TASKS) + " or an importable module:function"
+    if not isinstance(task, str) or task.count(":") != 1:
+        raise ParameterError("task", task, valid)
+    module, name = task.split(":")
+    try:
+        fn = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError) as e:
+        raise ParameterError("task", task, valid, f"{type(e).__name__}: {e}") from None
+    if not callable(fn):
+        raise ParameterError("task", task, valid, "not callable")
+    return fn
 
 
 def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1000) -> list[dict]:
@@ -486,7 +319,7 @@ def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict
     run_dir = p.with_suffix("")
     with Timer() as t:
         try:
-            fn = TASKS[task]
+            fn = resolve_task(task)
             res = dict(fn(scene, int(seed), run_dir, **(options or {})))
             phase = str(res.get("phase", "unclear"))
             if phase not in PHASES:
@@ -496,7 +329,7 @@ def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict
             tb = traceback.format_exc().strip().splitlines()[-6:]
             status, phase, summary = "failed", None, {"traceback": tb}
             message = f"{type(e).__name__}: {e}"
-    rec = _record(scene, seed, status, phase, summary, message, t.seconds)
+    rec = make_record(scene, seed, status, phase, summary, message, t.seconds)
     rec["task"], rec["task_options"] = task, dict(options or {})
     try:
         atomic_write_json(p, rec)
@@ -622,8 +455,7 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
     runs already done in ``out`` before this call. ``task_options``: keyword arguments of the
     task (``{"checkpoint_every": K}`` for ``md``).
     """
-    if task not in TASKS:
-        raise ParameterError("task", task, "one of " + ", ".join(TASKS))
+    resolve_task(task)
     workers = check_int("workers", workers, 1, 100000)
     connect_timeout = check_real("connect_timeout", connect_timeout, 0.0, lo_open=True)
     if not isinstance(scheduler, str) or not (
@@ -671,7 +503,7 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
                         e = by_path[job[3]]
                         if rec is None:  # the task never returned: record why, do not lose it
                             scene = MDScene.from_dict(job[1])
-                            rec = _record(scene, job[2], "failed", None, None,
+                            rec = make_record(scene, job[2], "failed", None, None,
                                           f"{type(err).__name__}: {err}", float("nan"))
                             atomic_write_json(job[3], rec)
                         elif not rec.pop("written_by_worker", False) or not Path(job[3]).exists():
@@ -717,35 +549,27 @@ def point_phases(entries: Sequence[Mapping]) -> list[dict]:
 
 def scheduling_overhead(runs: int = 32, seconds: float = 0.2, workers: int = 2,
                         schedulers: Sequence[str] = ("synchronous", "threads", "local")) -> list[dict]:
-    """Wall time of a sweep of ``runs`` fake tasks of ``seconds`` each per scheduler, side by
+    """Wall time of a sweep of ``runs`` sleep tasks of ``seconds`` each per scheduler, side by
     side in one process, against the ideal ``runs * seconds / workers`` (1 worker if
     synchronous). Prints nothing; see ``python -m md.jobs.sweep``."""
     import tempfile
 
     runs = check_int("runs", runs, 2, 100000)
     seconds = check_real("seconds", seconds, 0.0, 60.0)
-    old = os.environ.get("POWDERSHEAR_FAKE_SECONDS")
-    os.environ["POWDERSHEAR_FAKE_SECONDS"] = repr(seconds)
     rows = []
-    try:
-        grid = SweepGrid(densities=(0.305,), shear_rates=tuple(np.geomspace(0.01, 1.0, runs // 2)),
-                         dissipations=(1.0,), seeds=(0, 1), base=MDScene(N=500, steps=10))
-        for sched in schedulers:
-            with tempfile.TemporaryDirectory() as tmp, Timer() as t:
-                res = run_sweep(grid, tmp, scheduler=sched, workers=workers, task="fake",
-                                show_progress=False)
-            n = res["counts"]["total"]
-            ideal = n * seconds / (1 if sched == "synchronous" else workers)
-            start = res["timings"].get("scheduler_start_seconds", 0.0)
-            rows.append({"scheduler": sched, "runs": n, "failed": res["counts"]["failed"],
-                         "wall_seconds": t.seconds,
-                         "ideal_seconds": ideal, "start_seconds": start,
-                         "overhead_per_run_ms": 1e3 * (t.seconds - start - ideal) / n})
-    finally:
-        if old is None:
-            os.environ.pop("POWDERSHEAR_FAKE_SECONDS", None)
-        else:
-            os.environ["POWDERSHEAR_FAKE_SECONDS"] = old
+    grid = SweepGrid(densities=(0.305,), shear_rates=tuple(np.geomspace(0.01, 1.0, runs // 2)),
+                     dissipations=(1.0,), seeds=(0, 1), base=MDScene(N=500, steps=10))
+    for sched in schedulers:
+        with tempfile.TemporaryDirectory() as tmp, Timer() as t:
+            res = run_sweep(grid, tmp, scheduler=sched, workers=workers, task="sleep",
+                            show_progress=False, task_options={"seconds": seconds})
+        n = res["counts"]["total"]
+        ideal = n * seconds / (1 if sched == "synchronous" else workers)
+        start = res["timings"].get("scheduler_start_seconds", 0.0)
+        rows.append({"scheduler": sched, "runs": n, "failed": res["counts"]["failed"],
+                     "wall_seconds": t.seconds,
+                     "ideal_seconds": ideal, "start_seconds": start,
+                     "overhead_per_run_ms": 1e3 * (t.seconds - start - ideal) / n})
     return rows
 
 
