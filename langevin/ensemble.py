@@ -40,7 +40,9 @@ from langevin.estimators import (
     drift_evidence,
     tail_evidence,
 )
+from langevin.limits import DT_MAX, STEPS_MAX, TRACERS_MAX, check_work
 from langevin.schemes import Scheme, get_scheme, linear_flow
+from langevin.spatial import SpatialTracerScene, integrate_spatial
 from powdershear import ParameterError, check_choice, check_int, check_real, check_seed
 
 __all__ = ["Save", "EnsembleResult", "integrate", "model_params", "large_step_warning",
@@ -181,14 +183,6 @@ def _chunk_bounds(n: int, chunks: int) -> np.ndarray:
     return np.round(np.linspace(0, n, c + 1)).astype(np.int64)
 
 
-#: Ranges of the ensemble's sizes: beyond them the memory (tracers) or the time (steps) needed
-#: is out of reach, and the arithmetic of step counts leaves int64.
-TRACERS_MAX = 10**7
-STEPS_MAX = 10**9
-TRACER_STEPS_MAX = 10**13  # about a day at 1.6e8 tracer-steps/s
-DT_MAX = 100.0
-
-
 def default_burn_in(dt: float) -> int:
     """ceil(20 / dt) steps (20 time units), refused when that is more than STEPS_MAX."""
     burn = math.ceil(20.0 / dt)
@@ -196,12 +190,6 @@ def default_burn_in(dt: float) -> int:
         raise ParameterError("dt", dt, f">= {20.0 / STEPS_MAX:g} (or give burn_in)",
                              f"the default burn-in ceil(20/dt) = {burn:.3g} steps")
     return burn
-
-
-def check_work(tracers: int, steps: int) -> None:
-    if tracers * steps > TRACER_STEPS_MAX:
-        raise ParameterError("steps", steps, f"tracers x (burn_in + steps) <= {TRACER_STEPS_MAX:.0e}",
-                             f"{tracers} x {steps} = {tracers * steps:.3g} tracer-steps")
 
 
 def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: int = 10000,
@@ -217,7 +205,6 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
     :class:`~langevin.spatial.SpatialTracerScene` is dispatched to
     :func:`langevin.spatial.integrate_spatial`.
     """
-    from langevin.spatial import SpatialTracerScene, integrate_spatial
 
     if isinstance(scene_or_params, SpatialTracerScene):
         return integrate_spatial(scene_or_params, tracers=tracers, steps=steps, dt=dt, seed=seed,

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from langevin._profile_kernels import run_profile_tracers
 from powdershear import ParameterError, check_int, check_real
 
 __all__ = ["ProfileTables", "closure_tables", "run_tracers"]
@@ -114,7 +115,6 @@ def run_tracers(tables: ProfileTables, tracers: int = 20000, time_units: float =
     Maxwellian of the closure temperature around the flow. ``dt`` default: 0.1 over the
     largest relaxation rate (mu F0)^2 / (2 D) + gamma of the tables, at most 0.01.
     """
-    from langevin._profile_kernels import run_profile_tracers
 
     tracers = check_int("tracers", tracers, 1, 10**8)
     time_units = check_real("time_units", time_units, 0.0, lo_open=True)

@@ -27,6 +27,7 @@ import numpy as np
 
 from langevin import _kernels
 from langevin._kernels import seed_streams
+from langevin.limits import STEPS_MAX, TRACERS_MAX, check_work
 from langevin.schemes import linear_flow
 from powdershear import ParameterError, Scene, check_int, check_real, check_seed, param
 
@@ -129,8 +130,6 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
     friction there is > 0, else from a Maxwellian of the dense-side temperature."""
     if not isinstance(scene, SpatialTracerScene):
         raise ParameterError("scene", type(scene).__name__, "a SpatialTracerScene")
-    from langevin.ensemble import STEPS_MAX, TRACERS_MAX, check_work
-
     dt = check_real("dt", dt, 0.0, 1e3, lo_open=True)
     n = check_int("tracers", tracers, 1, TRACERS_MAX)
     steps = check_int("steps", steps, 1, STEPS_MAX)

@@ -2,9 +2,7 @@
 langevin, md), which all import it and which it imports none of: validation, scenes, atomic
 files, result metadata and progress, the command-line convention."""
 
-__version__ = "0.1.0"
-
-from powdershear.cli import (  # noqa: E402
+from powdershear.cli import (
     Command,
     add_scene_arguments,
     check_outputs,
@@ -13,16 +11,11 @@ from powdershear.cli import (  # noqa: E402
     scene_command,
     scene_from_args,
 )
-from powdershear.files import (  # noqa: E402
-    atomic_savez,
-    atomic_write_bytes,
-    atomic_write_json,
-    atomic_write_text,
-    to_jsonable,
-)
-from powdershear.runinfo import Timer, progress, result_metadata, set_quiet, toolkit_version  # noqa: E402
-from powdershear.scenes import Scene, param  # noqa: E402
-from powdershear.validation import (  # noqa: E402
+from powdershear.files import atomic_savez, atomic_write_bytes, atomic_write_text
+from powdershear.jsonfiles import atomic_write_json, to_jsonable
+from powdershear.runinfo import Timer, progress, result_metadata, set_quiet
+from powdershear.scenes import Scene, param
+from powdershear.validation import (
     SEED_MAX,
     NumericalError,
     ParameterError,
@@ -34,6 +27,7 @@ from powdershear.validation import (  # noqa: E402
     check_real,
     check_seed,
 )
+from powdershear.version import __version__, toolkit_version
 
 __all__ = [
     "__version__",

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from powdershear.files import atomic_write_json, to_jsonable
-from powdershear.runinfo import result_metadata, set_quiet, toolkit_version
+from powdershear.jsonfiles import atomic_write_json, to_jsonable
+from powdershear.runinfo import result_metadata, set_quiet
 from powdershear.validation import (
     _CREATED_DIRS,
     ParameterError,
@@ -21,6 +21,7 @@ from powdershear.validation import (
     check_output_dir,
     check_output_file,
 )
+from powdershear.version import toolkit_version
 
 __all__ = [
     "Command",

@@ -10,21 +10,15 @@ import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from powdershear.files import to_jsonable
+from powdershear.jsonfiles import to_jsonable
+from powdershear.version import toolkit_version
 
 __all__ = [
     "Timer",
     "progress",
     "result_metadata",
     "set_quiet",
-    "toolkit_version",
 ]
-
-
-def toolkit_version() -> str:
-    from powdershear import __version__  # here: the package imports this module
-
-    return __version__
 
 
 def result_metadata(scene: Any = None, seed: int | None = None,

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from powdershear.files import atomic_write_text
-from powdershear.runinfo import toolkit_version
 from powdershear.validation import ParameterError, _range_text, check_choice, check_int, check_real
+from powdershear.version import toolkit_version
 
 __all__ = [
     "Scene",

@@ -10,7 +10,8 @@ import pytest
 from kramers.analytic import PerturbativeSolution
 from kramers.observables import rotated_moments
 from md.analysis import RotatedMoments
-from md.analysis.fit import fit_tracer, model_cartesian_moments, predicted_vdfs
+from md.analysis.fit import fit_tracer, predicted_vdfs
+from md.analysis.models import model_cartesian_moments
 from md.analysis.synthetic import sample_tracer
 from md.analysis.vdf import rotation_weights
 

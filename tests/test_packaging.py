@@ -36,13 +36,13 @@ def test_citation_names_the_paper_and_the_toolkit():
     paper = cff["preferred-citation"]
     assert paper["title"] == "Simulation of cohesive fine powders under a plane shear"
     assert [a["family-names"] for a in paper["authors"]] == ["Takada", "Saitoh", "Hayakawa"]
-    assert "version" not in cff  # one version source: powdershear.__version__
+    assert "version" not in cff  # one version source: powdershear/version.py
 
 
 def test_one_version_source():
     proj = PYPROJECT["project"]
     assert "version" not in proj and "version" in proj["dynamic"]
-    assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "powdershear.__version__"}
+    assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "powdershear.version.__version__"}
     assert re.fullmatch(r"\d+\.\d+\.\d+", kramers.__version__)
     import langevin
     import md

@@ -369,6 +369,7 @@ def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
     """run_point drives md.engine at a tiny size and hands the final frame to the classifier."""
     import types
 
+    import md.jobs.sweep as sweep
     from md.core.frame import Frame
 
     seen = []
@@ -378,7 +379,7 @@ def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
         seen.append((frame.N, frame.shear_rate, frame.box_length))
         return types.SimpleNamespace(label="plate")
 
-    monkeypatch.setitem(sys.modules, "md.analysis.phases", types.SimpleNamespace(classify=classify))
+    monkeypatch.setattr(sweep, "classify", classify)
     base = MDScene(N=200, steps=40, equilibration_time=0.25)
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0, 1), base=base)
     res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
@@ -399,11 +400,10 @@ def test_real_engine_with_a_stub_classifier(tmp_path, monkeypatch):
 def test_checkpointed_run_continues_after_a_kill(tmp_path, monkeypatch):
     """With checkpoint_every, a run killed mid-way continues from its checkpoint and ends
     bit for bit where an uninterrupted run ends, with the same thermo samples."""
-    import types
-
+    import md.jobs.sweep as sweep
     from md.jobs.sweep import _simulate_resumable
 
-    monkeypatch.setitem(sys.modules, "md.analysis.phases", types.SimpleNamespace(classify=lambda f: "plate"))
+    monkeypatch.setattr(sweep, "classify", lambda f: "plate")
     base = MDScene(N=200, steps=300, equilibration_time=0.25)
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.3,), dissipations=(1.0,), seeds=(5,), base=base)
     scene = grid.scenes()[0]
@@ -431,13 +431,22 @@ def test_checkpointed_run_continues_after_a_kill(tmp_path, monkeypatch):
         run_sweep(grid, tmp_path / "c", scheduler="synchronous", task="md", task_options={"checkpoint_every": 50})
 
 
-def test_missing_classifier_fails_with_its_message(tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "md.analysis.phases", None)
+def test_a_failing_classifier_is_recorded_and_the_md_is_reused(tmp_path, monkeypatch):
+    import md.jobs.sweep as sweep
+
+    def broken(frame):
+        raise RuntimeError("the classifier broke")
+
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0,),
                      base=MDScene(N=200, steps=10, equilibration_time=0.1))
-    res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
+    with monkeypatch.context() as m:
+        m.setattr(sweep, "classify", broken)
+        res = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
     assert res["counts"]["failed"] == 1
-    assert "md.analysis.phases is not available" in res["runs"][0]["message"]
+    assert "the classifier broke" in res["runs"][0]["message"]
+    again = run_sweep(grid, tmp_path, scheduler="synchronous", task="md")
+    assert again["counts"]["done"] == 1
+    assert load_result(again["runs"][0]["path"])["summary"]["reused_engine_output"] is True
 
 
 def test_blow_up_is_recorded(tmp_path):
@@ -456,7 +465,7 @@ def test_lammps_decks_round_trip(tmp_path, monkeypatch, cli):
 
     if not lammps_available():
         pytest.skip("the lammps wheel is not installed")
-    import types
+    import md.jobs.sweep as sweep
 
     args = ["sweep", "--density", "0.305", "--shear-rate", "0.1", "--dissipation", "1", "--seeds", "2",
             "--N", "300", "--steps", "50", "--set", "equilibration_time=0.5", "--out", str(tmp_path)]
@@ -467,8 +476,7 @@ def test_lammps_decks_round_trip(tmp_path, monkeypatch, cli):
     grid = SweepGrid(densities=(0.305,), shear_rates=(0.1,), dissipations=(1.0,), seeds=(0, 1),
                      base=MDScene(N=300, steps=50, equilibration_time=0.5))
     frames = []
-    monkeypatch.setitem(sys.modules, "md.analysis.phases",
-                        types.SimpleNamespace(classify=lambda f: frames.append(f) or "droplet"))
+    monkeypatch.setattr(sweep, "classify", lambda f: frames.append(f) or "droplet")
     res = run_sweep(grid, tmp_path, scheduler="synchronous", task="lammps")  # decks not run yet
     assert res["counts"]["failed"] == 2 and "run the exported deck first" in res["runs"][0]["message"]
     lammps = import_lammps()

@@ -43,54 +43,15 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from kramers.analytic import PerturbativeSolution
+from kramers.fem import solve
+from kramers.observables import marginal, rotated_density
+from md.analysis.models import FirstOrderModel, first_order_moments_q, make_model, model_cartesian_moments
 from md.analysis.vdf import rotation_weights
 from powdershear import ParameterError, check_choice, check_real
 
-__all__ = ["TracerFit", "model_cartesian_moments", "fit_tracer", "fit_model", "vdf_data", "vdf_chi2",
+__all__ = ["TracerFit", "fit_tracer", "fit_model", "vdf_data", "vdf_chi2",
            "predicted_vdfs"]
-
-_NPHI = 64
-_PHI = 2 * np.pi * np.arange(_NPHI) / _NPHI
-
-
-def _radial(order: str, n: int) -> float:
-    from kramers.analytic import radial_moment
-
-    return radial_moment(order, n)
-
-
-def _moments_q(n: int, g: float, a: float, psi: float, psi_grad: float | None,
-               centered: bool) -> np.ndarray:
-    """[M_(n-k, k)], k = 0..n, of the first-order model in q-units (q = kappa p)."""
-    pg = psi if psi_grad is None else psi_grad
-    c, s = np.cos(_PHI), np.sin(_PHI)
-    ang1 = np.sin(_PHI - pg)
-    ang2 = np.sin(2 * (_PHI - psi))
-    r0, r1, r2 = _radial("00", n), _radial("01", n), _radial("10", n)
-    out = np.empty(n + 1)
-    for k in range(n + 1):
-        w = c ** (n - k) * s**k
-        out[k] = r0 * np.mean(w) + a * r1 * np.mean(w * ang1) + g * r2 * np.mean(w * ang2)
-    if centered and n >= 3:
-        # first order: c_ab = M_ab - a mu_y M0_(a-1,b) - b mu_z M0_(a,b-1), M0 isotropic
-        mu_y = a * _radial("01", 1) * np.mean(c * ang1)
-        mu_z = a * _radial("01", 1) * np.mean(s * ang1)
-        r0m = _radial("00", n - 1)
-        for k in range(n + 1):
-            aa, bb = n - k, k
-            m1 = r0m * np.mean(c ** (aa - 1) * s**bb) if aa >= 1 else 0.0
-            m2 = r0m * np.mean(c**aa * s ** (bb - 1)) if bb >= 1 else 0.0
-            out[k] -= aa * mu_y * m1 + bb * mu_z * m2
-    return out
-
-
-def model_cartesian_moments(n: int, kappa: float, D: float, epsA: float, psi: float,
-                            shear_rate: float, psi_grad: float | None = None,
-                            centered: bool = True) -> np.ndarray:
-    """[M_(n-k, k)] for k = 0..n of the first-order model, in physical units (m = 1)."""
-    g = shear_rate / (D * kappa**2) if math.isfinite(D) else 0.0
-    return _moments_q(n, g, epsA / kappa**4, psi, psi_grad, centered) / kappa**n
-
 
 @dataclass
 class TracerFit:
@@ -158,7 +119,6 @@ class TracerFit:
     def marginals(self, edges) -> tuple[np.ndarray, np.ndarray]:
         """Bin averages of P(u_y), P(u_z) (m = 1) over ``edges`` from this fit's own forward
         model (fluctuations about the model's mean when ``centered``)."""
-        from md.analysis.models import FirstOrderModel
 
         fw = self.forward if self.forward is not None else FirstOrderModel()
         if self.psi_grad is not None and fw.name == "fem":
@@ -171,7 +131,6 @@ class TracerFit:
 
     def solution(self):
         """The fitted kramers.analytic.PerturbativeSolution (psi of the shear term)."""
-        from kramers.analytic import PerturbativeSolution
 
         return PerturbativeSolution(g=self.g, a=self.a, psi=self.psi, kappa=self.kappa)
 
@@ -213,7 +172,7 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
 
     def model(p):
         k, g, eA, psi, pg = _unpack(p, shared_psi)
-        parts = {n: _moments_q(n, g, eA / k**4, psi, pg, centered) / k**n for n in ords}
+        parts = {n: first_order_moments_q(n, g, eA / k**4, psi, pg, centered) / k**n for n in ords}
         return np.array([parts[n][kk] for n, kk in labels])
 
     def resid(p):
@@ -287,7 +246,6 @@ def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = 
     measured u are fluctuations about the slab mean). ``fem=True`` adds the FEM solution of
     kramers.fem at the same (g, a), rotated by psi (it has no node angle of its own).
     """
-    from kramers.observables import marginal, rotated_density
 
     if u is None:
         u = vdf.bin_centers if vdf is not None else np.linspace(-5, 5, 101)
@@ -303,8 +261,6 @@ def predicted_vdfs(fit: TracerFit, vdf=None, slab: int = 0, u=None, fem: bool = 
     for ax in ("y", "z"):
         out["analytic"][ax] = sol.marginal_velocity(ax, u + mean[ax])
     if fem:
-        from kramers.fem import solve
-
         fs = solve(g=fit.g, nu=0.0, a=fit.a, tol=fem_tol)
         rot = rotated_density(fs.evaluate, fit.psi)
         out["fem"] = {ax: mk * marginal(rot, ax, mk * (u + mean[ax])) for ax in ("y", "z")}
@@ -432,7 +388,6 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
     from the first-order moment fit. Parameters: (kappa, g >= 0, eps A, psi[, psi_grad][, nu >= 0]).
     ``extra`` records the seconds, the solves of the FEM and the number of model evaluations.
     """
-    from md.analysis.models import make_model
 
     t0 = time.perf_counter()
     gd = check_real("shear_rate", shear_rate)

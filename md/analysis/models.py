@@ -26,10 +26,58 @@ import time
 
 import numpy as np
 
+from kramers.analytic import PerturbativeSolution, radial_moment
+from kramers.fem import AffineSolver
+from kramers.observables import MarginalQuadrature, gauss_legendre_panels, marginal, rotated_density
 from powdershear import ParameterError, check_real
 
-__all__ = ["FirstOrderModel", "FEMModel", "central_moment", "HistogramDensity", "rotated_marginal",
+__all__ = ["FirstOrderModel", "FEMModel", "first_order_moments_q", "model_cartesian_moments",
+           "central_moment", "HistogramDensity", "rotated_marginal",
            "raw_tensor", "rotate_tensor", "central_tensor", "bin_average", "MODELS", "make_model"]
+
+_NPHI = 64
+_PHI = 2 * np.pi * np.arange(_NPHI) / _NPHI
+
+
+def _radial(order: str, n: int) -> float:
+    return radial_moment(order, n)
+
+
+def first_order_moments_q(n: int, g: float, a: float, psi: float, psi_grad: float | None,
+               centered: bool) -> np.ndarray:
+    """[M_(n-k, k)], k = 0..n, of the first-order model in q-units (q = kappa p): the
+    dimensionless shear rate ``g``, activity ``a``, the angle ``psi`` of the activity's flow
+    term and ``psi_grad`` of its gradient term (default ``psi``); ``centered`` gives central
+    moments for n >= 3."""
+    pg = psi if psi_grad is None else psi_grad
+    c, s = np.cos(_PHI), np.sin(_PHI)
+    ang1 = np.sin(_PHI - pg)
+    ang2 = np.sin(2 * (_PHI - psi))
+    r0, r1, r2 = _radial("00", n), _radial("01", n), _radial("10", n)
+    out = np.empty(n + 1)
+    for k in range(n + 1):
+        w = c ** (n - k) * s**k
+        out[k] = r0 * np.mean(w) + a * r1 * np.mean(w * ang1) + g * r2 * np.mean(w * ang2)
+    if centered and n >= 3:
+        # first order: c_ab = M_ab - a mu_y M0_(a-1,b) - b mu_z M0_(a,b-1), M0 isotropic
+        mu_y = a * _radial("01", 1) * np.mean(c * ang1)
+        mu_z = a * _radial("01", 1) * np.mean(s * ang1)
+        r0m = _radial("00", n - 1)
+        for k in range(n + 1):
+            aa, bb = n - k, k
+            m1 = r0m * np.mean(c ** (aa - 1) * s**bb) if aa >= 1 else 0.0
+            m2 = r0m * np.mean(c**aa * s ** (bb - 1)) if bb >= 1 else 0.0
+            out[k] -= aa * mu_y * m1 + bb * mu_z * m2
+    return out
+
+
+def model_cartesian_moments(n: int, kappa: float, D: float, epsA: float, psi: float,
+                            shear_rate: float, psi_grad: float | None = None,
+                            centered: bool = True) -> np.ndarray:
+    """[M_(n-k, k)] for k = 0..n of the first-order model, in physical units (m = 1)."""
+    g = shear_rate / (D * kappa**2) if math.isfinite(D) else 0.0
+    return first_order_moments_q(n, g, epsA / kappa**4, psi, psi_grad, centered) / kappa**n
+
 
 NMAX = 4
 
@@ -127,7 +175,6 @@ def rotated_marginal(sol, axis: str, x, psi: float, extent: float) -> np.ndarray
     """P(q_axis = x) of ``sol`` (anything with ``evaluate(qy, qz)``) rotated counterclockwise by
     psi, for a density supported within |q| <= extent (the cusp-aware rule of
     kramers.observables.marginal)."""
-    from kramers.observables import MarginalQuadrature, marginal, rotated_density
 
     return marginal(rotated_density(sol.evaluate, psi), axis, np.asarray(x, float),
                     MarginalQuadrature(qmax=extent))
@@ -146,25 +193,20 @@ class FirstOrderModel:
         self.evaluations = 0
 
     def moments(self, labels, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True):
-        from md.analysis.fit import _moments_q
-
         self.evaluations += 1
         ords = sorted({n for n, _ in labels})
-        parts = {n: _moments_q(n, g, epsA / kappa**4, psi, psi_grad, centered) / kappa**n
+        parts = {n: first_order_moments_q(n, g, epsA / kappa**4, psi, psi_grad, centered) / kappa**n
                  for n in ords}
         return np.array([parts[n][k] for n, k in labels])
 
     def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0):
         """(<u_y>, <u_z>) of the model (first order)."""
-        from md.analysis.fit import _moments_q
-
-        m1 = _moments_q(1, g, epsA / kappa**4, psi, psi_grad, False) / kappa
+        m1 = first_order_moments_q(1, g, epsA / kappa**4, psi, psi_grad, False) / kappa
         return float(m1[0]), float(m1[1])
 
     def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True):
         """Bin averages of P(u_y), P(u_z) (m = 1) over ``edges`` (fluctuations about the model's
         mean when ``centered``)."""
-        from kramers.analytic import PerturbativeSolution
 
         self.evaluations += 1
         sol = PerturbativeSolution(g=g, a=epsA / kappa**4, psi=_wrap(psi), kappa=kappa)
@@ -197,7 +239,6 @@ class FEMModel:
 
     def __init__(self, radius: float = 20.0, order: int = 3, h_max: float = 1.5, h_min: float = 0.01,
                  grading: float = 0.4, grid_step: float = 0.1, grid_extent: float = 16.0):
-        from kramers.fem import AffineSolver
 
         self.solver = AffineSolver(radius=radius, order=order, h_max=h_max, h_min=h_min,
                                    grading=grading)
@@ -311,7 +352,6 @@ class FEMModel:
         """P(q_axis = x) of the density rotated by psi (q-units)."""
         from scipy.ndimage import map_coordinates
 
-        from kramers.observables import gauss_legendre_panels
 
         key = (panels, points)
         if getattr(self, "_gl", (None,))[0] != key:

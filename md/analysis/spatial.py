@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 
+from langevin.profile import closure_tables, run_tracers
+from md.analysis.fit import vdf_data
 from md.analysis.profiles import reference_coordinates
 from powdershear import ParameterError
 
@@ -125,7 +127,6 @@ def sample_slab_statistics(samples: np.ndarray, slab_edges, hist_edges, groups: 
 
 def md_slab_statistics(vdf, slabs, orders=(2, 3, 4), min_counts: int = 5) -> list[dict]:
     """The same statistics from a :class:`md.analysis.SlabVDF` for the slab indices ``slabs``."""
-    from md.analysis.fit import vdf_data
 
     out = []
     for j in slabs:
@@ -174,7 +175,6 @@ def spatial_prediction(frames, vdf, slabs, relaxation: float = 5.0, tracers: int
                        drag_share: float = 0.0) -> dict:
     """Run the spatial model on the MD's own profiles and return its per-slab statistics at the
     bins of ``vdf`` (a SlabVDF with reference 'interface'), with the tables and timings."""
-    from langevin.profile import closure_tables, run_tracers
 
     prof = profiles if profiles is not None else interface_profiles(frames)
     ok = prof["counts"] > 0

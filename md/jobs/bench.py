@@ -30,9 +30,12 @@ import numpy as np
 
 from md.core import _kernels as K
 from md.core.neighbors import REBUILD_RULES, NeighborList
-from md.engine import Simulation
+from md.engine.driver import RunFiles, RunPlan, run
+from md.engine.simulation import Simulation
+from md.formats.lammps import lammps_available, lammps_bench, run_lammps
+from md.jobs._bench_classifier import bench_classifier, table
 from md.scene import MDScene
-from powdershear import ParameterError, atomic_write_json, check_choice
+from powdershear import ParameterError, atomic_write_bytes, atomic_write_json, check_choice
 
 __all__ = ["run_bench", "time_ours", "plate_gas_state", "STATES"]
 
@@ -54,7 +57,6 @@ def plate_gas_state(scene: MDScene, seed: int, equilibration_time: float, time_u
     through the run driver. With ``cache_dir`` the driver keeps the state there as a checkpoint
     (``plate-gas-N<N>-seed<seed>-t<time>.ckpt.npz``) and a rerun resumes or reuses it; the skin
     and the rebuild rule do not matter for the state and are fixed for it."""
-    from md.engine.driver import RunFiles, RunPlan, run
 
     sc = dataclasses.replace(scene, equilibration_time=equilibration_time, skin=0.5,
                              rebuild_rule="affine")
@@ -151,8 +153,6 @@ def list_build_baseline(start: Simulation, repeats: int = 3) -> dict:
 
 
 def _lammps_row(scene, frame, steps, seed, skins):
-    from md.formats.lammps import lammps_bench
-
     try:
         row = lammps_bench(scene, steps=steps, threads=2, seed=seed, frame=frame, skin=skins)
         row["start"] = "our start frame"
@@ -204,12 +204,7 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
     have_lammps = False
     lammps_error = None
     if lammps:
-        try:
-            from md.formats.lammps import lammps_available
-
-            have_lammps = bool(lammps_available())
-        except ImportError as e:
-            lammps_error = str(e)
+        have_lammps = bool(lammps_available())
     res = {"scene": scene, "seed": seed, "N": scene.N, "steps": steps,
            "equilibration_time": equilibration_time, "plate_time": plate_time,
            "rules": rules, "states": {}}
@@ -276,7 +271,6 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
                       "builds_per_step": r["builds_per_step"]})
     res["size_curve"] = curve
     if classifier_sizes:  # the phase classifier, compiled against the flood-fill baseline
-        from md.jobs._bench_classifier import bench_classifier
 
         res["classifier"] = bench_classifier(tuple(classifier_sizes), "plate+gas")
     res["table"] = _table(res)
@@ -291,7 +285,6 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
 
 def _lammps_plain_start(scene, frame, steps, seed, skins=(0.5, 0.8, 1.0, 1.3)) -> dict:
     """md.formats.lammps.lammps_bench's skin scan with ``run_lammps(..., exact_start=False)``."""
-    from md.formats.lammps import run_lammps
 
     rows = []
     for s in skins:
@@ -348,8 +341,6 @@ def _table(res: dict) -> str:
         lines.append(f"{c['N']:>8} {c['seconds_per_step']:>10.3g} {c['atom_steps_per_s']:>14.4g} "
                      f"{c['builds_per_step']:>12.3g}")
     if res.get("classifier"):
-        from md.jobs._bench_classifier import table
-
         lines.append("phase classifier (five variants per frame, synthetic plate+gas), and its "
                      "compiled steps against pure-Python and NumPy baselines, medians per frame:")
         lines.append(table(res["classifier"]))
@@ -364,7 +355,6 @@ def _plot(res: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from powdershear import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     n = np.array([c["N"] for c in res["size_curve"]])

@@ -15,6 +15,8 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from md.jobs.sweep import point_phases
+from md.jobs.sweep_grid import load_result
 from powdershear import atomic_write_bytes
 
 __all__ = ["MARKERS", "VARIES", "plot_phase_diagram", "points_from_dir"]
@@ -50,8 +52,6 @@ def _style(phase: str | None) -> dict:
 
 def points_from_dir(out: str | os.PathLike) -> list[dict]:
     """Per-point verdicts from every complete result file under ``out/runs``."""
-    from md.jobs.sweep import point_phases
-    from md.jobs.sweep_grid import load_result
 
     entries = []
     for p in sorted(Path(out).glob("runs/*/seed*.json")):

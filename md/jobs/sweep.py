@@ -48,6 +48,11 @@ from typing import Any
 
 import numpy as np
 
+from md.analysis.phases import classify
+from md.core.frame import Frame
+from md.engine.driver import RunFiles, RunPlan, run, simulate
+from md.formats.dump import iter_lammps_dump
+from md.formats.lammps_input import lammps_deck
 from md.jobs.sweep_grid import PHASES, SweepGrid, load_result, make_record, result_path
 from md.scene import MDScene
 from powdershear import (
@@ -83,7 +88,6 @@ SCHEDULERS = ("local", "threads", "synchronous")
 # --------------------------------------------------------------------------------------------
 def _final_frame(summary: Any, out_dir: Path):
     """The final configuration of a run from what ``md.engine.simulate`` gave back."""
-    from md.core.frame import Frame
 
     if isinstance(summary, Mapping):
         for k in ("frame", "final_frame"):
@@ -158,7 +162,6 @@ def _simulate_resumable(scene: MDScene, seed: int, out_dir: Path, checkpoint_eve
     from it (bit for bit, md/engine/driver.py) with the thermo rows saved up to that step; an
     unreadable or foreign checkpoint is replaced by a fresh run. Writes the files of
     ``simulate`` (thermo, checkpoint.npz, final.npz, summary.json)."""
-    from md.engine.driver import RunFiles, RunPlan, run
 
     plan = RunPlan(scene, int(seed), steps=scene.steps, out=Path(out_dir), resume=True,
                    mismatch="restart", checkpoint_every=checkpoint_every, thermo_every=thermo_every,
@@ -175,13 +178,9 @@ def run_point(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int = 
     finished engine run of the same scene and seed (a sweep killed after the MD and before its
     record was written, or a failed classification), the MD is not repeated. With
     ``checkpoint_every`` > 0 the run checkpoints and a run killed mid-way continues from its
-    last checkpoint (:func:`_simulate_resumable`). Raises if the engine or the classifier is
-    missing, on a blow-up, or if no final frame is found.
+    last checkpoint (:func:`_simulate_resumable`). Raises on a blow-up, if the classifier fails,
+    or if no final frame is found.
     """
-    try:
-        from md import engine
-    except ImportError as e:
-        raise RuntimeError(f"md.engine is not available ({e})") from None
     checkpoint_every = check_checkpoint_every(checkpoint_every)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -190,17 +189,12 @@ def run_point(scene: MDScene, seed: int, out_dir: Path, checkpoint_every: int = 
     if summary is None and checkpoint_every:
         summary = _simulate_resumable(scene, int(seed), out_dir, checkpoint_every)
     elif summary is None:
-        summary = engine.simulate(scene, int(seed), steps=scene.steps, out=out_dir,
-                                  thermo_every=THERMO_EVERY)
+        summary = simulate(scene, int(seed), steps=scene.steps, out=out_dir,
+                           thermo_every=THERMO_EVERY)
     frame = _final_frame(summary, out_dir)
     if frame is None:
         raise RuntimeError(f"no final frame from md.engine.simulate in {out_dir}")
-    try:
-        from md.analysis.phases import classify
-    except ImportError as e:
-        raise RuntimeError(f"md.analysis.phases is not available ({e}); the MD output in "
-                           f"{out_dir} is kept and reused by the next sweep") from None
-    verdict = classify(frame)
+    verdict = classify(frame)  # if it raises, the MD output stays in out_dir for the next sweep
     phase = _phase_label(verdict)
     if isinstance(summary, Mapping):
         summary = {k: v for k, v in summary.items() if k not in ("frame", "final_frame", "scene")}
@@ -219,7 +213,6 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
     Reads ``out_dir/lammps/final.lammpstrj`` (written by the deck's closing ``write_dump``);
     raises if it is missing (the deck has not been run yet) or does not match the scene.
     """
-    from md.formats.dump import iter_lammps_dump
 
     dump = Path(out_dir) / Path(LAMMPS_DECK).parent / LAMMPS_FINAL
     if not dump.exists():
@@ -230,10 +223,6 @@ def lammps_task(scene: MDScene, seed: int, out_dir: Path, **_options) -> dict:
     if frame is None or frame.N != scene.N or abs(frame.box_length / scene.box_length - 1) > 1e-9:
         raise RuntimeError(f"{dump} does not hold a final frame of this scene (N = {scene.N}, "
                            f"L = {scene.box_length:.6g})")
-    try:
-        from md.analysis.phases import classify
-    except ImportError as e:
-        raise RuntimeError(f"md.analysis.phases is not available ({e})") from None
     verdict = classify(frame)
     return {"phase": _phase_label(verdict),
             "summary": {"source": "lammps", "dump": str(dump), "step": frame.step, "N": frame.N,
@@ -284,7 +273,6 @@ def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1
     it from its folder); ``sweep --from-lammps`` then classifies those frames into the same
     result files. ``out/lammps_decks.txt`` lists the decks, one a line, for a job array.
     """
-    from md.formats.lammps_input import lammps_deck
 
     out = Path(out).resolve()
     rows = []
