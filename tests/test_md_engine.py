@@ -185,7 +185,7 @@ def test_block_average_standard_error():
 
 
 def test_simulate_writes_files(tmp_path):
-    from md.formats.io import read_trajectory
+    from md.formats.trajectory import read_trajectory
 
     sc = small_scene(equilibration_time=0.2)
     s = simulate(sc, 5, steps=40, out=tmp_path, thermo_every=10, trajectory_every=20,
@@ -257,13 +257,17 @@ def test_cli_bench_small(cli, tmp_path):
     d = json.loads(r.stdout)
     assert d["ours"]["atom_steps_per_s"] > 0 and d["ratio"] is None and "lammps" in d["lammps_note"]
     assert [c["N"] for c in d["size_curve"]] == [1000]
+    for st in d["states"].values():  # the list build against the naive pair search, same frame
+        lb = st["list_build"]
+        assert lb["same_pairs"] and lb["method"] == "sphere" and lb["pairs"] > 0
+        assert lb["seconds"] > 0 and lb["naive_seconds"] > 0
     assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
     """The overlap removal gives up with a ParameterError naming the density (here forced by
     allowing only a handful of descent steps at the highest density a scene accepts)."""
-    import md.engine as E
+    import md.engine.simulation as E
 
     monkeypatch.setattr(E, "_OVERLAP_MAX_ITER", 3)
     with pytest.raises(ParameterError, match="density") as e:
@@ -275,7 +279,7 @@ def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
 def test_engine_and_plans_take_the_clis_seed_range(seed):
     # the engine, the run plan and the sweep refuse what the CLIs refuse: seeds in [0, 2^32 - 1]
     from md.engine.driver import RunPlan
-    from md.jobs.sweep import SweepGrid
+    from md.jobs.sweep_grid import SweepGrid
 
     with pytest.raises(ParameterError, match=r"'seed"):
         Simulation(small_scene(), seed=seed)

@@ -25,7 +25,8 @@ import numpy as np
 
 from md.jobs.phase_diagram import UNSETTLED, plot_phase_diagram
 from md.jobs.settle import HOLD
-from md.jobs.sweep import SweepGrid, load_result, result_path, run_sweep
+from md.jobs.sweep import run_sweep
+from md.jobs.sweep_grid import SweepGrid, load_result, result_path
 from md.scene import MDScene
 from powdershear import ParameterError, atomic_write_json
 

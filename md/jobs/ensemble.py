@@ -34,7 +34,7 @@ from md.analysis.series import SERIES, frame_series
 from md.analysis.steady import RULE, SteadyRule, steady_window
 from md.analysis.vdf import RotatedMoments
 from md.engine.driver import RunPlan, run
-from md.formats.io import read_xyz
+from md.formats.xyz import read_xyz
 from md.scene import MDScene
 from powdershear import ParameterError
 

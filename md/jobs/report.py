@@ -58,7 +58,7 @@ from md.analysis.phases import PhaseClassifier
 from md.analysis.pipeline import fit_digest
 from md.analysis.steady import RULE
 from md.analysis.vdf import rotation_weights
-from md.formats.io import read_xyz
+from md.formats.xyz import read_xyz
 from md.jobs.ensemble import run_seeds, seed_table, window_blocks
 from md.jobs.patterns import label_history
 from md.jobs.report_page import figures, page, series_figure, speed_table
