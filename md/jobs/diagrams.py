@@ -4,7 +4,8 @@ Each sweep is a grid of (n*, gamma-dot*, zeta*) times seeds, run by md.jobs.swee
 ``settle`` (md.jobs.settle: until the pattern has held 200 t0 with steady series, cap 1000 t0),
 under the paper's protocol (random placement, WCA 100 t0, boundary-driven onset) at ``N`` =
 :data:`N` particles. ``python -m md.jobs.diagrams run NAME --out DIR`` runs (or resumes) one;
-``collect`` copies the small per-run records (JSON) into the repository's record folder.
+``collect`` copies the small per-run records (JSON) into the repository's record folder
+(docs/phases/records), from which a sweep on a new machine starts (those runs are skipped).
 
 Grid: gamma-dot* = 10^-3 ... 10^0 and zeta* = 10^-2 ... 10^1 in half decades (7 x 7), which holds
 every Table I point but (d) and (f); those two are added to their density's sweep as extra
@@ -31,7 +32,7 @@ from md.scene import MDScene
 from powdershear import ParameterError, atomic_write_json
 
 __all__ = ["N", "CAP_T0", "SWEEPS", "Sweep", "base_scene", "grids", "run", "collect", "records",
-           "diagram_points", "plot"]
+           "diagram_points", "plot", "seed_from_records"]
 
 #: particles per run (chosen for the budget: docs/phases.md)
 N = 1000
@@ -90,8 +91,26 @@ def grids(name: str) -> list[SweepGrid]:
     return out
 
 
-def run(name: str, out: Path, workers: int = 2) -> dict:
-    """Run (or resume) one sweep into ``out / name``."""
+def seed_from_records(name: str, out: Path, dest: Path) -> int:
+    """Copy the committed records of ``dest / name`` into a sweep folder that lacks them (a new
+    machine), so the sweep skips those runs; returns how many were copied."""
+    n = 0
+    for grid in grids(name):
+        for scene, seed in grid.runs():
+            src = result_path(Path(dest) / name, scene, seed)
+            dst = result_path(Path(out) / name, scene, seed)
+            if load_result(src, scene, seed) is not None and load_result(dst, scene, seed) is None:
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(src, dst)
+                n += 1
+    return n
+
+
+def run(name: str, out: Path, workers: int = 2, dest: Path | None = None) -> dict:
+    """Run (or resume) one sweep into ``out / name``; with ``dest`` the committed records there
+    are taken as done first (:func:`seed_from_records`)."""
+    if dest is not None:
+        seed_from_records(name, out, dest)
     counts = {}
     for grid in grids(name):
         res = run_sweep(grid, Path(out) / name, workers=workers, task="settle", show_progress=False)
@@ -184,7 +203,7 @@ def _main(argv=None) -> int:
     try:
         for name in names:
             if a.action == "run":
-                print(name, json.dumps(run(name, Path(a.out), a.workers)), flush=True)
+                print(name, json.dumps(run(name, Path(a.out), a.workers, Path(a.dest))), flush=True)
             elif a.action == "plot":
                 pts = plot(name, Path(a.dest), Path(a.dest) / name / "diagram.png")
                 print(name, len(pts), "points drawn")
