@@ -24,6 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
+from md.analysis.phases import classify
+from md.analysis.render import snapshot
+from md.engine.driver import RunPlan
+from md.engine.driver import run as run_md
+from md.formats.xyz import read_xyz
+from md.jobs.patterns import label_history
 from md.jobs.phase_diagram import UNSETTLED, plot_phase_diagram
 from md.jobs.settle import HOLD
 from md.jobs.sweep import run_sweep
@@ -191,15 +197,63 @@ def collect(name: str, out: Path, dest: Path) -> int:
     return n
 
 
+#: Fig. dependence: the point, the snapshot times (t0 after the onset) and the run length
+DEPENDENCE = {"density": 0.0904, "shear_rate": 10**-1, "dissipation": 10**0.5,
+              "snapshots": (0.0, 50.0, 100.0, 550.0), "time": 550.0, "N": 10000, "every": 10.0}
+
+
+def dependence_run(out: Path, N: int | None = None, seed: int = 0, threads: int | None = None) -> dict:
+    """Fig. dependence: the paper's protocol at (0.0904, 10^-1, 10^0.5) for 550 t0, a frame
+    classified every 10 t0 (the label history) and written to the trajectory, and snapshots at
+    t* = 0, 50, 100, 550 (md.analysis.render). Resumable; returns the record (also
+    ``out / dependence.json``)."""
+    d = DEPENDENCE
+    N = d["N"] if N is None else N
+    sc = MDScene().replace(N=N, density=d["density"], shear_rate=d["shear_rate"],
+                           dissipation=d["dissipation"], skin=0.5, rebuild_rule="adaptive",
+                           steps=int(round(d["time"] / MDScene().dt)))
+    every = int(round(d["every"] / sc.dt))
+    out = Path(out)
+
+    def on_segment(frame):
+        r = classify(frame, variants=False)
+        return {"label": r.label, "gas_density": r.details.get("gas_density")}
+
+    plan = RunPlan(sc, seed, out=out, resume=True, mismatch="restart", segment_every=every,
+                   checkpoint_segments=True, trajectory_every=every, thermo_every=every,
+                   on_segment=on_segment, threads=threads, log_header={"job": "dependence"})
+    done = run_md(plan)
+    times = [r["time"] for r in done.records]
+    labels = [r["label"] for r in done.records]
+    frames = {round(f.time, 6): f for f in read_xyz(plan.trajectory_path, shear_rate=sc.shear_rate)}
+    snaps = {}
+    for t in d["snapshots"]:
+        f = frames.get(round(t, 6))
+        if f is not None:
+            lab = classify(f).label
+            snaps[f"{t:g}"] = {"file": snapshot(f, out / f"dependence_t{t:g}.png",
+                                                title=f"t* = {t:g}: {lab}").name, "label": lab}
+    rec = {"scene": sc.to_dict(), "seed": seed, "times": times, "labels": labels,
+           "gas_density": [r.get("gas_density") for r in done.records],
+           "history": label_history(times, labels), "snapshots": snaps,
+           "wall_seconds": done.wall_seconds, "atom_steps_per_s": done.summary.get("atom_steps_per_s")}
+    atomic_write_json(out / "dependence.json", rec)
+    return rec
+
+
 def _main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m md.jobs.diagrams", description=__doc__.split("\n")[0])
-    p.add_argument("action", choices=("run", "collect", "list", "plot"))
+    p.add_argument("action", choices=("run", "collect", "list", "plot", "dependence"))
     p.add_argument("names", nargs="*", help="sweeps (default: all): " + ", ".join(SWEEPS))
     p.add_argument("--out", default="sweeps", help="folder of the sweeps' run files")
     p.add_argument("--dest", default="docs/phases/records", help="record folder (collect)")
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args(argv)
     names = a.names or list(SWEEPS)
+    if a.action == "dependence":
+        rec = dependence_run(Path(a.out) / "dependence")
+        print(json.dumps(rec["history"]))
+        return 0
     try:
         for name in names:
             if a.action == "run":
