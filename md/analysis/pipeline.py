@@ -25,6 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from md.analysis.fit import fit_model, fit_tracer, vdf_chi2, vdf_data
+from md.analysis.models import FEMModel
+from md.analysis.profiles import Profiles
+from md.analysis.spatial import md_slab_statistics, slab_chi2, spatial_prediction
+from md.analysis.vdf import RotatedMoments, SlabVDF
 from powdershear import ParameterError
 
 __all__ = ["analyse_interface", "InterfaceAnalysis", "DEFAULTS"]
@@ -100,8 +105,6 @@ def _moment_chi2(fit, vec, cov, labels) -> dict:
 
 
 def _fit_row(fit, vdf, j, orders) -> dict:
-    from md.analysis.fit import vdf_chi2, vdf_data
-
     d = vdf_data(vdf, j)
     py, pz = fit.marginals(vdf.bin_edges)
     c = vdf_chi2(d, py, pz)
@@ -121,9 +124,6 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     ``fem_model``: a
     :class:`md.analysis.models.FEMModel` to reuse (assembled once). Raises ParameterError when
     there is no interface to fit."""
-    from md.analysis import Profiles, RotatedMoments, SlabVDF
-    from md.analysis.fit import fit_model, fit_tracer
-    from md.analysis.models import FEMModel
 
     unknown = set(options) - set(DEFAULTS)
     if unknown:
@@ -212,8 +212,6 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     if opt["spatial"] and "spatial" in opt["per_slab_models"]:
         t0 = time.perf_counter()
         try:
-            from md.analysis.spatial import spatial_prediction
-
             so = opt["spatial_options"]
             spatial = spatial_prediction(frames, vdf, slabs, seed=seed, **so)
             spatial["options"] = dict(so)
@@ -223,8 +221,6 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
         timings["spatial_seconds"] = time.perf_counter() - t0
     res.spatial = spatial
     if opt["per_slab"]:
-        from md.analysis.spatial import md_slab_statistics, slab_chi2
-
         t0 = time.perf_counter()
         mds = md_slab_statistics(vdf, slabs, orders)
         for i, (j, md) in enumerate(zip(slabs, mds, strict=True)):

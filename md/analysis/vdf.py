@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from kramers.observables import moment_key
 from md.analysis._common import (
     Compute,
     check_width,
@@ -40,10 +41,6 @@ from md.analysis.profiles import REFERENCES, reference_coordinates
 from powdershear import ParameterError, check_choice, check_int
 
 __all__ = ["SlabVDF", "RotatedMoments", "rotation_weights", "moment_key"]
-
-
-def moment_key(axis: str, n: int) -> str:
-    return f"{axis}{n}"
 
 
 def _pairs(order: int) -> list[tuple[int, int]]:

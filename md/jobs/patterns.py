@@ -16,7 +16,12 @@ import warnings
 from collections import Counter
 from pathlib import Path
 
+from md.analysis.phases import classify, density_modes, orientation
+from md.analysis.render import montage, snapshot
+from md.engine import Simulation
+from md.engine.driver import PastPlanError, RunFiles, RunPlan, Start, run
 from md.engine.initial import SHAPES, cylinder_start, plate_start
+from md.formats.writer import write_xyz
 from md.scene import TABLE1, MDScene
 from powdershear import ParameterError, atomic_write_json, check_choice, check_int, check_real, to_jsonable
 
@@ -78,8 +83,6 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
     than ``unclear`` has held for ``hold`` t0 (``stopped_early`` in the result);
     ``impose_profile`` overrides the scene's start (default: the paper's boundary-driven start).
     """
-    from md.analysis.phases import classify
-    from md.engine.driver import PastPlanError, RunFiles, RunPlan, run
 
     if preset not in MDScene.PRESETS:
         raise ParameterError("preset", preset, "one of " + ", ".join(MDScene.PRESETS))
@@ -142,8 +145,6 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
            "resumed_from_step": done.resumed_from_step,
            "match": last.label == expected_label(preset)}
     if out is not None:
-        from md.analysis.render import snapshot
-
         outdir = Path(out)
         # the files beside the record, named relative to its folder (the record moves with them)
         res["snapshot"] = snapshot(last_frame, outdir / f"{preset}.png",
@@ -162,7 +163,6 @@ def _finished_run(folder: Path, preset: str):
     blow-up, leaves the record of the shorter run beside a later checkpoint): then a
     RuntimeWarning names both times, and the run is left out rather than shown with a label
     that is not its frame's."""
-    from md.engine import Simulation
 
     jf, ck = folder / f"{preset}.json", folder / f"{preset}.ckpt.npz"
     if not (jf.exists() and ck.exists()):
@@ -181,7 +181,6 @@ def _finished_run(folder: Path, preset: str):
 def montage_from_runs(folder, presets=None, path=None):
     """One PNG of the last frames of the runs in ``folder`` (their checkpoints), titled with the
     paper's pattern and the label found, in the layout of the paper's Fig. steady."""
-    from md.analysis.render import montage
 
     folder = Path(folder)
     presets = presets or sorted(p.name[: -len(".json")] for p in folder.glob("*.json")
@@ -215,8 +214,6 @@ def seed_survey(folders, preset: str, path=None) -> dict:
     counts of each pattern, of each (pattern, orientation) and of each leaning, and writes a
     montage of the last frames to ``path`` (default: ``<preset>-seeds.png`` in the first folder).
     """
-    from md.analysis.phases import classify, density_modes, orientation
-    from md.analysis.render import montage
 
     runs = [(str(f),) + r for f in folders if (r := _finished_run(Path(f), preset)) is not None]
     if not runs:
@@ -257,8 +254,6 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
     (:func:`plate_start`; ``shape="cylinder"``: :func:`cylinder_start`) instead of random
     placement, so that a short run reaches the coexistence state, or shows that it does not
     survive; the WCA stage is kept short (default 0.5 t0)."""
-    from md.analysis.phases import classify
-    from md.engine.driver import RunPlan, Start, run
 
     scene = MDScene.preset(preset).replace(N=check_int("N", N, 2),
                                            equilibration_time=float(equilibration_time))
@@ -290,9 +285,6 @@ def run_from_plate(preset: str = "interface", N: int = 2000, time_units: float =
            "gas_density": [r.details.get("gas_density") for r in results],
            "history": label_history([f.time for f in frames_kept], [r.label for r in results])}
     if out is not None:
-        from md.analysis.render import snapshot
-        from md.formats.writer import write_xyz
-
         outdir = Path(out)
         outdir.mkdir(parents=True, exist_ok=True)
         # named relative to the record's folder, as in run_pattern

@@ -43,9 +43,26 @@ from pathlib import Path
 import numpy as np
 
 from kramers.scene import TracerScene
+from langevin.ensemble import Save, integrate
+from md.analysis import (
+    HistogramDensity,
+    Profiles,
+    RotatedMoments,
+    SlabVDF,
+    analyse_interface,
+    rotated_marginal,
+)
+from md.analysis.fit import paper_fit
+from md.analysis.models import FEMModel, bin_average
+from md.analysis.phases import PhaseClassifier, classify
+from md.analysis.pipeline import _fit_digest
+from md.analysis.vdf import rotation_weights
+from md.engine.driver import RunPlan, run
+from md.jobs.patterns import label_history, stable_since
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
+    atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
     check_choice,
@@ -91,9 +108,6 @@ def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar,
     classified and kept; the run stops once plate+gas has held ``hold`` t0. Returns the frames
     to analyse, the engine summary and the protocol record (labels, when plate+gas formed, how
     long it held, and ``fit_refused`` with the reason when no plate+gas stretch can be fitted)."""
-    from md.analysis.phases import classify
-    from md.engine.driver import RunPlan, run
-    from md.jobs.patterns import label_history, stable_since
 
     steps = scene.steps
     fe = check_int("frame_every", min(size["frame_every"], max(steps // 4, 1)), 1)
@@ -150,9 +164,6 @@ def _stage_md(scene: MDScene, seed: int, size: dict, out: Path, bar,
 
 
 def _stage_analysis(frames: list) -> dict:
-    from md.analysis import Profiles, RotatedMoments, SlabVDF
-    from md.analysis.phases import PhaseClassifier
-
     pc = PhaseClassifier()
     for f in frames:
         pc.compute(f)
@@ -182,7 +193,6 @@ def _stage_analysis(frames: list) -> dict:
 
 def _paper_fits(gdot: float, fem_model) -> dict:
     """The paper's fitted parameters as fits of each forward model (no interface to fit)."""
-    from md.analysis.fit import paper_fit
 
     fits = {}
     base = paper_fit(centered=True)
@@ -197,8 +207,6 @@ def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerSc
     """Fits of every forward model by md.analysis.analyse_interface (or the paper's parameters
     when there is no interface). Returns the tracer scene of the first-order fit, the info block
     and the InterfaceAnalysis (None without an interface)."""
-    from md.analysis import analyse_interface
-    from md.analysis.models import FEMModel
 
     base = TracerScene.preset("interface-tracer")
     gdot = frames[-1].shear_rate
@@ -234,7 +242,6 @@ def _stage_fit(ana: dict, frames: list, size: dict, seed: int) -> tuple[TracerSc
     info["parameters"] = {k: getattr(ts, k) for k in ("kappa", "diffusion", "shear_rate", "eps",
                                                        "gradient", "psi")}
     info["fits_objects"] = _paper_fits(gdot, fem_model)
-    from md.analysis.pipeline import _fit_digest
 
     info["fits"] = {k: _fit_digest(f) for k, f in info["fits_objects"].items()}
     return ts, info, analysis
@@ -249,7 +256,6 @@ PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
 def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -> dict:
     """Each prediction with its own fitted parameters; the Langevin ensemble at the (g, nu) of the
     FEM fit with drag (it cannot carry the gradient source: a = 0)."""
-    from langevin.ensemble import Save, integrate
 
     fits = fit_info["fits_objects"]
     out = {"tracer_scene": ts, "params": ts.dimensionless(), "fits": fits}
@@ -283,8 +289,6 @@ def _chi2(meas, err, pred, min_err=1e-12):
 
 
 def _fit_rotated_moments(fit, thetas) -> dict:
-    from md.analysis.vdf import rotation_weights
-
     out = {}
     for n in (2, 3, 4):
         M = fit.model_moments(n)
@@ -296,8 +300,6 @@ def _fit_rotated_moments(fit, thetas) -> dict:
 def _langevin_predictions(th: dict, thetas: np.ndarray, edges: np.ndarray) -> tuple[dict, dict]:
     """Centred rotated moments and bin-averaged marginals of the Langevin samples, rotated by the
     psi and scaled by the kappa of the fit whose (g, nu) it ran at."""
-    from md.analysis import HistogramDensity, rotated_marginal
-    from md.analysis.models import bin_average
 
     f = th["langevin_fit"]
     k, psi = f.kappa, f.psi
@@ -435,7 +437,6 @@ def _figures(out: Path, frames, ana: dict, cmp: dict) -> dict:
 def _savefig(fig, path: Path) -> str:
     import io
 
-    from powdershear import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.tight_layout()
