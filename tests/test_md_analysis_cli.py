@@ -186,6 +186,7 @@ def test_hold_stops_on_a_held_label_but_never_on_unclear(monkeypatch):
     """``hold``: the run stops after the first segment at which a label has held ``hold`` t0;
     ``unclear`` is no steady pattern and never stops it (scripted labels, tiny MD)."""
     import md.analysis.phases as phases
+    import md.jobs.patterns as patterns
     from md.jobs.patterns import run_pattern
 
     real = phases.classify
@@ -199,7 +200,7 @@ def test_hold_stops_on_a_held_label_but_never_on_unclear(monkeypatch):
                 return r
             return dataclasses.replace(r, label=next(_calls))
 
-        monkeypatch.setattr(phases, "classify", fake)
+        monkeypatch.setattr(patterns, "classify", fake)  # the name run_pattern calls
         kw = dict(N=300, seed=1, equilibration_time=0.1, dt=0.004)
         r = run_pattern("table1-a", time_units=6 * 0.04, frames=6, hold=2 * 0.04 - 1e-12, **kw)
         if stop_at is None:

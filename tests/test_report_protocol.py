@@ -9,6 +9,7 @@ import types
 import pytest
 
 import md.analysis.phases as phases
+import md.jobs.report as report
 from md.jobs.report import SIZES, STARTS, _stage_md, report_scene
 from md.scene import MDScene
 
@@ -26,7 +27,7 @@ def _fake_classifier(monkeypatch, labels):
         calls["k"] += 1
         return types.SimpleNamespace(label=lab, details={}, reason="fake", confidence=1.0)
 
-    monkeypatch.setattr(phases, "classify", classify)
+    monkeypatch.setattr(report, "classify", classify)  # the name the MD stage calls
 
 
 SIZE = dict(SIZES["quick"], frame_every=50, hold=1.0)
