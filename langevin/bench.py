@@ -1,4 +1,4 @@
-"""``python -m langevin bench``: speed against error of the schemes, side by side in one run.
+"""The benchmark of ``python -m langevin bench``: speed against error of the schemes, side by side in one run.
 
 Measured at g = nu = 0, where the truth is exact (<q^2> = 6) and the bias of each scheme's
 stationary <q^2> is known without sampling noise from the exact discrete chain
@@ -14,16 +14,18 @@ baseline), in the same run. The machine is shared: only ratios within one run me
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from powdershear import Command, atomic_write_bytes, check_output_file, check_seed
+from langevin import _kernels
+from langevin.chain import stationary_chain_moments
+from langevin.ensemble import Save, integrate
+from powdershear import atomic_write_bytes
 
-__all__ = ["run_bench", "BENCH_COMMAND"]
+__all__ = ["run_bench", "table"]
 
 TARGET = 1e-3
 
@@ -39,10 +41,6 @@ def _speed(kernel, reps: int = 3) -> float:
 
 def run_bench(quick: bool = False, png: str | Path | None = None, seed: int = 0) -> dict:
     import numba
-
-    from langevin import _kernels
-    from langevin.chain import stationary_chain_moments
-    from langevin.ensemble import Save, integrate
 
     t_start = time.perf_counter()
     n_tr = 20000 if not quick else 4000
@@ -172,7 +170,8 @@ def _plot(rows: list[dict], path: Path) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def _text(res: dict) -> str:
+def table(res: dict) -> str:
+    """The result of :func:`run_bench` as text."""
     lines = ["speed (tracer-steps/s, median of 3; the machine is shared):"]
     for k, v in res["speed_tracer_steps_per_s"].items():
         lines.append(f"  {k:<40} {v:10.3g}")
@@ -197,25 +196,3 @@ def _text(res: dict) -> str:
     if "png" in res:
         lines.append(f"plot: {res['png']}")
     return "\n".join(lines)
-
-
-def _add(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
-    p.add_argument("--png", default=None,
-                   help="where to write the plot (default: OUT/langevin_bench.png, or "
-                        "./langevin_bench.png)")
-    p.add_argument("--seed", type=int, default=0)
-
-
-def _run(args: argparse.Namespace) -> dict:
-    png = args.png or str(Path(args.out or ".") / "langevin_bench.png")
-    check_output_file("png", png)
-    check_seed("seed", args.seed)
-    res = run_bench(quick=args.quick, png=png, seed=args.seed)
-    res["seed"] = args.seed
-    res["timings"] = {"bench_seconds": res["seconds"]}
-    return res
-
-
-BENCH_COMMAND = Command("bench", "speed against error of the schemes (table and PNG)", _add, _run,
-                        _text, out_files=("png",))

@@ -9,6 +9,10 @@ side physics) never imports md's jobs or its command line, and the analysis runs
 Known violations are listed in ``ALLOWED``, one line each with the reason, until the modules
 move. The test fails on any violation not listed, and on a listed one that no longer occurs (so
 the list shrinks as the layout is fixed, and never hides a new one).
+
+Within the packages of ``CHECKED``: no import cycle (through any import, function-local ones
+included), and no function-local import of our own modules except those of ``DEFERRED``, the
+one list of imports a command puts off until it runs, for start-up time.
 """
 
 import ast
@@ -25,6 +29,8 @@ PACKAGES = ("powdershear", "kramers", "langevin", "md")
 # and its submodules), so the bare "md" prefix catches every md module not named elsewhere.
 LAYERS = [
     ("infrastructure", ("powdershear",), ()),
+    ("toolkit command line", ("powdershear.__main__",),
+     ("infrastructure", "kramers", "langevin", "md core", "md command line")),
     ("kramers", ("kramers",), ("infrastructure",)),
     ("langevin", ("langevin",), ("infrastructure", "kramers")),
     ("md core", ("md", "md.scene", "md.core"), ("infrastructure", "kramers")),
@@ -42,6 +48,23 @@ LAYERS = [
 
 # ---- known violations: (importer, imported) -> why it is still there ------------------------------
 ALLOWED: dict[tuple[str, str], str] = {}
+
+# ---- cycles and function-local imports --------------------------------------------------------------
+#: the packages checked for import cycles and function-local imports of our own modules
+CHECKED = ("powdershear", "langevin", "md")
+#: the function-local imports of our own modules that are allowed: importer -> (the module prefixes
+#: it may import inside a function, why). Each is a command that imports the job behind it only
+#: when it runs, so that ``--help`` and the other commands start without loading it.
+DEFERRED: dict[str, tuple[tuple[str, ...], str]] = {
+    "powdershear.__main__": (("kramers", "langevin", "md"), "only the package asked for is loaded"),
+    "md.cli.analysis": (("md.physics", "md.analysis", "md.jobs.patterns", "md.formats"),
+                        "restitution, fcc-energy, analyze, patterns, survey: numba, scipy, matplotlib"),
+    "md.cli.io": (("md.formats", "md.engine"), "export-lammps: the engine and the readers (numba)"),
+    "md.cli.report": (("md.jobs.report",), "report: the whole chain (MD, analysis, FEM, Langevin)"),
+    "md.cli.run": (("md.engine", "md.jobs.bench"), "run, bench: the engine (numba)"),
+    "md.cli.sweep": (("md.jobs.sweep", "md.jobs.phase_diagram"),
+                     "sweep: the engine, the classifier, matplotlib"),
+}
 
 
 def _layer(module: str) -> str:
@@ -68,13 +91,17 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _imports(module: str, path: Path, known: dict) -> set[str]:
+def _imports(module: str, path: Path, known: dict, local_only: bool = False) -> set[str]:
     """Project modules imported anywhere in the file (``from a import b`` counts as a.b when
-    a.b is a module, else as a)."""
+    a.b is a module, else as a); with ``local_only`` those imported inside a function."""
     tree = ast.parse(path.read_text(), filename=str(path))
     is_pkg = path.name == "__init__.py"
     found = set()
-    for node in ast.walk(tree):
+    nodes = ast.walk(tree)
+    if local_only:
+        nodes = (n for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                 for n in ast.walk(f))
+    for node in nodes:
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -106,6 +133,88 @@ def _violations() -> set[tuple[str, str]]:
             if _layer(target) not in _MAY_IMPORT[mine]:
                 bad.add((module, target))
     return bad
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each sorted."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in graph.get(v, ()):
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _checked(module: str) -> bool:
+    return module.split(".")[0] in CHECKED
+
+
+def _import_graph(known: dict) -> dict[str, set[str]]:
+    return {m: {t for t in _imports(m, p, known) if _checked(t) and t != m}
+            for m, p in known.items() if _checked(m)}
+
+
+def _undeclared_local_imports(known: dict) -> tuple[list[str], list[str]]:
+    """(function-local imports of our modules not in DEFERRED, DEFERRED prefixes never used)."""
+    bad, used = [], set()
+    for m, p in sorted(known.items()):
+        if not _checked(m):
+            continue
+        prefixes = DEFERRED.get(m, ((), ""))[0]
+        for t in sorted(_imports(m, p, known, local_only=True)):
+            hit = [q for q in prefixes if t == q or t.startswith(q + ".")]
+            if hit:
+                used.update((m, q) for q in hit)
+            else:
+                bad.append(f"{m} imports {t} inside a function (move it to the top, or declare it "
+                           "in DEFERRED)")
+    unused = [f"DEFERRED entry no longer used, remove it: {m} -> {q}"
+              for m, (qs, _) in DEFERRED.items() for q in qs if (m, q) not in used]
+    return bad, unused
+
+
+def test_no_import_cycles():
+    cycles = _cycles(_import_graph(_modules()))
+    assert not cycles, "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_no_undeclared_function_local_imports():
+    bad, unused = _undeclared_local_imports(_modules())
+    assert not bad and not unused, "\n".join(bad + unused)
+
+
+def test_the_checks_see_a_planted_cycle_and_a_planted_local_import(tmp_path):
+    # two modules that import each other, one of them inside a function: both checks fire
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("from md.fake_b import x\n")
+    b.write_text("def f():\n    from md.fake_a import y\n    return y\n")
+    known = {"md.fake_a": a, "md.fake_b": b}
+    assert _cycles(_import_graph(known)) == [["md.fake_a", "md.fake_b"]]
+    bad, _ = _undeclared_local_imports(known)
+    assert bad == ["md.fake_b imports md.fake_a inside a function (move it to the top, or declare it "
+                   "in DEFERRED)"]
+    assert _cycles({"x": {"y"}, "y": set()}) == []
 
 
 def test_the_layer_map_covers_every_module():

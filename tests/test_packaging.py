@@ -3,6 +3,7 @@
 import contextlib
 import importlib
 import io
+import json
 import re
 import tomllib
 from pathlib import Path
@@ -70,3 +71,21 @@ def test_version_flag(target):
 def test_version_flag_from_the_shell(cli):
     r = cli("md", "--version")
     assert r.returncode == 0 and r.stdout.startswith(f"powdershear {kramers.__version__}")
+
+
+def test_the_console_script_dispatches_to_each_package(cli, capsys):
+    from powdershear.__main__ import main
+
+    assert PYPROJECT["project"]["scripts"] == {"powdershear": "powdershear.__main__:main"}
+    r = cli("powdershear", "--help")
+    assert r.returncode == 0 and all(p in r.stdout for p in ("kramers", "langevin", "md"))
+    for pkg in ("kramers", "langevin", "md"):  # the package's own parser answers
+        with pytest.raises(SystemExit) as e:
+            main([pkg, "--help"])
+        assert e.value.code == 0 and capsys.readouterr().out.startswith(f"usage: {pkg}")
+    assert main(["md", "presets"]) == 0 and "interface" in capsys.readouterr().out
+    r = cli("powdershear", "langevin", "run", "--tracers", "200", "--steps", "20", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["tracers"] == 200
+    r = cli("powdershear", "fem")
+    assert r.returncode == 2 and "invalid choice" in r.stderr

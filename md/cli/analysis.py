@@ -6,9 +6,8 @@ import numpy as np
 
 from md.core.errors import BlowUpError
 from md.core.frame import Frame
-from md.formats.trajectory import read_trajectory
-from md.scene import TABLE1
-from powdershear import Command, ParameterError, Timer, check_int, check_real, check_seed
+from md.scene import TABLE1, MDScene
+from powdershear import Command, ParameterError, Timer, atomic_write_bytes, check_int, check_real, check_seed
 
 __all__ = ["RESTITUTION", "FCC_ENERGY", "ANALYZE", "PATTERNS", "COMMANDS"]
 
@@ -55,8 +54,6 @@ def _plot_fig1(fig1, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from powdershear import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(4.5, 3.4))
     for c, ls in zip(fig1["curves"], ("-", "--"), strict=False):
@@ -184,6 +181,8 @@ def _frames(args):
             raise ParameterError("trajectory", str(path), "an engine final.npz",
                                  f"unreadable: {why}") from None
         return [fr]
+    from md.formats.trajectory import read_trajectory
+
     frames = read_trajectory(path, args.format, shear_rate=args.shear_rate,
                              drop_truncated=args.drop_truncated)
     if not frames:
@@ -349,8 +348,6 @@ def _run_patterns(args):
     from md.jobs.patterns import expected_label, montage_from_runs, run_pattern
 
     presets = args.presets or [f"table1-{k}" for k in TABLE1]
-    from md.scene import MDScene
-
     for p in presets:  # every input is checked before the first point runs
         MDScene.preset(p)
     check_int("N", args.N, 2, 10**7)
@@ -419,7 +416,6 @@ def _add_survey(p):
 
 def _run_survey(args):
     from md.jobs.patterns import seed_survey
-    from md.scene import MDScene
 
     MDScene.preset(args.preset)
     return seed_survey(args.dirs, args.preset, args.png)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from md.formats.trajectory import iter_trajectory
 from md.scene import MDScene
 from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
 
@@ -45,6 +44,8 @@ def _run(args: argparse.Namespace) -> dict:
     frame = None
     source = "deck (create_atoms random + WCA equilibration in LAMMPS)"
     if args.from_file is not None:
+        from md.formats.trajectory import iter_trajectory
+
         for f in iter_trajectory(args.from_file, shear_rate=scene.shear_rate):
             frame = f
         if frame is None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from md.jobs.report import report_scene, run_report
 from md.scene import MDScene
 from powdershear import Command, check_output_dir, check_seed, scene_from_args
 
@@ -22,6 +21,8 @@ def _add(p):
 
 
 def _run(args):
+    from md.jobs.report import report_scene, run_report
+
     size = "quick" if args.quick else "default"
     base = scene_from_args(args, MDScene)
     scene = report_scene(base, size, args.start)

@@ -6,7 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from md.jobs.sweep import check_checkpoint_every, run_sweep
 from md.jobs.sweep_grid import SweepGrid, parse_axis
 from md.scene import MDScene
 from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
@@ -50,6 +49,8 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> dict:
+    from md.jobs.sweep import check_checkpoint_every, export_lammps, run_sweep
+
     if not args.out:
         raise ParameterError("out", None, "a folder for the sweep's results (--out DIR)")
     base = scene_from_args(args, MDScene, N=args.N, steps=args.steps)
@@ -70,8 +71,6 @@ def _run(args: argparse.Namespace) -> dict:
     if total > 10**6:
         raise ParameterError("seeds", seeds, "a grid of at most 10^6 runs", f"{total} runs")
     if args.export_lammps:
-        from md.jobs.sweep import export_lammps
-
         decks = export_lammps(grid, args.out)
         listing = Path(args.out).resolve() / "lammps_decks.txt"
         return {"decks": decks, "count": len(decks), "list": str(listing), "scene": base,

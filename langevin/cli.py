@@ -1,15 +1,31 @@
-"""``python -m langevin run``: one tracer ensemble from the command line (docs/langevin.md)."""
+"""langevin's command line, ``python -m langevin COMMAND`` (docs/langevin.md): the presets and
+scenes, ``run`` (one tracer ensemble), ``spatial`` (tracers crossing an interface) and ``bench``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import warnings
+from pathlib import Path
 
 from kramers.scene import G_MAX, NU_MAX, TracerParams, TracerScene
-from powdershear import Command, atomic_savez, check_finite_result, check_real, scene_from_args
+from langevin.bench import run_bench, table
+from langevin.ensemble import Save, integrate
+from langevin.spatial import SpatialTracerScene, integrate_spatial
+from powdershear import (
+    Command,
+    atomic_savez,
+    check_finite_result,
+    check_output_file,
+    check_real,
+    check_seed,
+    cli_main,
+    presets_command,
+    scene_command,
+    scene_from_args,
+)
 
-__all__ = ["RUN_COMMAND", "SPATIAL_COMMAND"]
+__all__ = ["main", "COMMANDS", "RUN_COMMAND", "SPATIAL_COMMAND", "BENCH_COMMAND"]
 
 
 def _add(p: argparse.ArgumentParser) -> None:
@@ -36,8 +52,6 @@ def _add(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> dict:
-    from langevin.ensemble import Save, integrate
-
     scene = scene_from_args(args, TracerScene)  # default: the preset 'free' (g = nu = a = 0)
     params = scene.dimensionless()
     changes = {}
@@ -62,8 +76,6 @@ def _run(args: argparse.Namespace) -> dict:
         print(f"langevin run: warning: {w}", file=sys.stderr)
     out["params"] = {"g": params.g, "nu": params.nu, "a": params.a}
     if getattr(args, "out", None):
-        from pathlib import Path
-
         path = atomic_savez(Path(args.out) / "histograms.npz", **res.histogram_arrays())
         out["histogram_file"] = str(path)
     out["seed"] = args.seed
@@ -103,8 +115,6 @@ def _add_spatial(p: argparse.ArgumentParser) -> None:
 
 
 def _run_spatial(args: argparse.Namespace) -> dict:
-    from langevin.spatial import SpatialTracerScene, integrate_spatial
-
     scene = scene_from_args(args, SpatialTracerScene)
     res = integrate_spatial(scene, tracers=args.tracers, steps=args.steps, dt=args.dt,
                             seed=args.seed, burn_in=args.burn_in, warn=False)
@@ -118,12 +128,39 @@ def _run_spatial(args: argparse.Namespace) -> dict:
     return out
 
 
-def _scene_class_spatial():
-    from langevin.spatial import SpatialTracerScene
-
-    return SpatialTracerScene
-
-
 SPATIAL_COMMAND = Command("spatial", "tracers with positions crossing a dense/gas interface "
                           "(z-dependent friction and diffusion)", _add_spatial, _run_spatial,
-                          scene_class=_scene_class_spatial())
+                          scene_class=SpatialTracerScene)
+
+
+def _add_bench(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    p.add_argument("--png", default=None,
+                   help="where to write the plot (default: OUT/langevin_bench.png, or "
+                        "./langevin_bench.png)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _run_bench(args: argparse.Namespace) -> dict:
+    png = args.png or str(Path(args.out or ".") / "langevin_bench.png")
+    check_output_file("png", png)
+    check_seed("seed", args.seed)
+    res = run_bench(quick=args.quick, png=png, seed=args.seed)
+    res["seed"] = args.seed
+    res["timings"] = {"bench_seconds": res["seconds"]}
+    return res
+
+
+BENCH_COMMAND = Command("bench", "speed against error of the schemes (table and PNG)", _add_bench,
+                        _run_bench, table, out_files=("png",))
+
+
+COMMANDS = [presets_command(TracerScene, SpatialTracerScene), scene_command(TracerScene),
+            RUN_COMMAND, BENCH_COMMAND, SPATIAL_COMMAND]
+
+
+def main(argv=None) -> int:
+    """Run ``python -m langevin`` with ``argv`` (default: the process's arguments); returns the
+    exit status."""
+    return cli_main("langevin", "Tracer Langevin ensembles with Coulomb friction and shear.",
+                    COMMANDS, argv)
