@@ -25,6 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from md.analysis.fit import fit_model, fit_tracer, vdf_chi2, vdf_data
+from md.analysis.models import FEMModel
+from md.analysis.profiles import Profiles
+from md.analysis.spatial import md_slab_statistics, slab_chi2, spatial_prediction
+from md.analysis.vdf import RotatedMoments, SlabVDF
 from powdershear import ParameterError
 
 __all__ = ["analyse_interface", "InterfaceAnalysis", "DEFAULTS", "fit_digest"]
@@ -100,8 +105,6 @@ def _moment_chi2(fit, vec, cov, labels) -> dict:
 
 
 def _fit_row(fit, vdf, j, orders) -> dict:
-    from md.analysis.fit import vdf_chi2, vdf_data
-
     d = vdf_data(vdf, j)
     py, pz = fit.marginals(vdf.bin_edges)
     c = vdf_chi2(d, py, pz)
@@ -123,9 +126,6 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     there is no interface to fit. ``blocks``: one block label per frame (e.g. ``(seed, k)``);
     the VDF and moment errors and covariances then come from these blocks
     (md.analysis.covariance), which is how independent runs are pooled."""
-    from md.analysis import Profiles, RotatedMoments, SlabVDF
-    from md.analysis.fit import fit_model, fit_tracer
-    from md.analysis.models import FEMModel
 
     unknown = set(options) - set(DEFAULTS)
     if unknown:
@@ -217,8 +217,6 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
     if opt["spatial"] and "spatial" in opt["per_slab_models"]:
         t0 = time.perf_counter()
         try:
-            from md.analysis.spatial import spatial_prediction
-
             so = opt["spatial_options"]
             spatial = spatial_prediction(frames, vdf, slabs, seed=seed, **so)
             spatial["options"] = dict(so)
@@ -228,8 +226,6 @@ def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, s
         timings["spatial_seconds"] = time.perf_counter() - t0
     res.spatial = spatial
     if opt["per_slab"]:
-        from md.analysis.spatial import md_slab_statistics, slab_chi2
-
         t0 = time.perf_counter()
         mds = md_slab_statistics(vdf, slabs, orders)
         for i, (j, md) in enumerate(zip(slabs, mds, strict=True)):
