@@ -346,6 +346,31 @@ class FEMModel:
         f = np.where(inside, np.exp(-r) * u, 0.0)
         return (f * jac).sum(axis=1).reshape(np.shape(x))
 
+    def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0):
+        """f(q) = exp(-|q|) u(q) of the unrotated solution for the source a_z S_z + a_y S_y (q-units,
+        per unit q_y q_z), u from the cubic-spline grid; zero beyond ``grid_extent``."""
+        from scipy.ndimage import map_coordinates
+
+        b, dg, dn = self._at(float(g), float(nu))
+        gr = self._grid(b)
+        U = np.zeros((self._grid_n, self._grid_n))
+        for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
+            U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
+        qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
+        R, h = self.grid_extent, self.grid_step
+        coords = np.vstack([((qy + R) / h).ravel(), ((qz + R) / h).ravel()])
+        u = map_coordinates(U, coords, order=3, mode="nearest", prefilter=False).reshape(qy.shape)
+        r = np.sqrt(qy**2 + qz**2)
+        return np.where(r <= R, np.exp(-r) * u, 0.0)
+
+    def negative_mass_q(self, g, a_z=0.0, a_y=0.0, nu=0.0) -> float:
+        """int max(-f, 0) d^2q of the finite-element density (the solver's quadrature points)."""
+        b, dg, dn = self._at(float(g), float(nu))
+        f = b["fields"]
+        u = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
+                for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
+        return float(np.sum(np.maximum(-self.solver.weights(u), 0.0)))
+
     def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True, psi_grad=None):
         self.evaluations += 1
         az, ay = self._amplitudes(kappa, epsA, psi, psi_grad)
