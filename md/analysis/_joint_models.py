@@ -1,0 +1,418 @@
+"""Forward models of the joint fit (md.analysis.joint): the density P(u_y, u_z) of the fluctuation
+velocity, integrated over square 2D bins, for named hypotheses.
+
+Every model density is shifted to zero mean (the MD histogram is of u = v - slab mean), so in
+velocity units (m = 1) ``f_u(u) = kappa^2 F(kappa u + <q>)`` with F the density in q = kappa p;
+its cusp (q = 0, where exp(-|q|) is not smooth) sits at u = -<q>/kappa.
+
+Bin integrals (:func:`bin_integrals`): tensor Gauss-Legendre in each bin; in the bins around the
+cusp the square is split into the four triangles with apex at the cusp (signed, so the cusp may
+lie outside the bin) and each triangle is mapped to the unit square by the Duffy transform, in
+which exp(-|q|) is smooth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from md.analysis.models import central_tensor, raw_tensor
+from powdershear import ParameterError, check_int
+
+__all__ = ["JointModel", "FirstOrderJoint", "FEMJoint", "JOINT_MODELS", "joint_model", "bin_integrals",
+           "sample_first_order", "first_order_density_q"]
+
+# polar rule of the first-order moments (exact for exp(-q) q^k, k <= 12, and trig degree < 64) and
+# of its negative mass (min(f, 0) is not smooth: a finer rule)
+_QX, _QW = np.polynomial.legendre.leggauss(8)
+
+
+def _polar_rule(qmax: float, panels: int, nphi: int):
+    e = np.linspace(0.0, qmax, panels + 1)
+    half, mid = 0.5 * np.diff(e), 0.5 * (e[1:] + e[:-1])
+    q = (mid[:, None] + half[:, None] * _QX).ravel()
+    wq = (half[:, None] * _QW).ravel()
+    phi = 2 * np.pi * np.arange(nphi) / nphi
+    Q, P = np.meshgrid(q, phi, indexing="ij")
+    W = (wq * q)[:, None] * np.full(nphi, 2 * np.pi / nphi)[None, :]
+    return Q.ravel() * np.cos(P.ravel()), Q.ravel() * np.sin(P.ravel()), W.ravel()
+
+
+_MOM_RULE = _polar_rule(60.0, 40, 64)
+_NEG_RULE = _polar_rule(60.0, 120, 512)
+
+
+# ------------------------------------------------------------------------------------------
+# bin integrals
+# ------------------------------------------------------------------------------------------
+def _duffy_nodes(y0, y1, z0, z1, c, m: int):
+    """Nodes (..., 4 edges, 2 pieces, m, m, 2) and signed weights of the integral over the
+    rectangles [y0, y1] x [z0, z1] (arrays of one shape) as four Duffy triangles with apex c.
+
+    Triangle (c, V_i, V_i+1) is c + s (V_i - c + t (V_i+1 - V_i)), s, t in [0, 1], Jacobian
+    s cross(V_i - c, V_i+1 - V_i): signed, so the four sum to the rectangle wherever c is. The t
+    range is split at the foot of the perpendicular from c, where |q| is not smooth in t."""
+    x, w = np.polynomial.legendre.leggauss(m)
+    s, ws = 0.5 * (x + 1), 0.5 * w
+    y0, y1, z0, z1 = (np.asarray(v, float)[..., None] for v in (y0, y1, z0, z1))
+    V = np.stack([np.stack([y0, z0], -1), np.stack([y1, z0], -1), np.stack([y1, z1], -1),
+                  np.stack([y0, z1], -1)], -2)[..., 0, :, :]  # (..., 4, 2)
+    a = V
+    e = np.roll(V, -1, axis=-2) - V
+    d0 = a - c
+    cross = d0[..., 0] * e[..., 1] - d0[..., 1] * e[..., 0]  # (..., 4)
+    t0 = np.clip(-np.sum(d0 * e, -1) / np.sum(e * e, -1), 0.0, 1.0)
+    ta = np.stack([np.zeros_like(t0), t0], -1)  # (..., 4, 2)
+    tb = np.stack([t0, np.ones_like(t0)], -1)
+    t = ta[..., None] + (tb - ta)[..., None] * s  # (..., 4, 2, m) (t index)
+    wt = (tb - ta)[..., None] * ws
+    d = d0[..., None, None, :] + t[..., None] * e[..., None, None, :]  # (..., 4, 2, m_t, 2)
+    p = c + s[:, None, None] * d[..., None, :, :]  # (..., 4, 2, m_s, m_t, 2)
+    W = (ws * s)[:, None] * wt[..., None, :] * cross[..., None, None, None]
+    return p, W
+
+
+def bin_integrals(f, edges, cusp=None, points: int = 4, near: int = 2, cusp_points: int = 8) -> np.ndarray:
+    """P[i, j] = int over [e_i, e_i+1] x [e_j, e_j+1] of f(u_y, u_z) (f vectorised, broadcasting).
+
+    Tensor Gauss-Legendre with ``points`` per axis and bin; bins within ``near`` of the bin
+    holding ``cusp`` (a point where f is continuous but not smooth) use Duffy triangles with apex
+    at the cusp and ``cusp_points`` per axis (module docstring)."""
+    e = np.asarray(edges, float)
+    B = len(e) - 1
+    x, w = np.polynomial.legendre.leggauss(check_int("points", points, 1, 32))
+    half, mid = 0.5 * np.diff(e), 0.5 * (e[1:] + e[:-1])
+    nodes = (mid[:, None] + half[:, None] * x).ravel()
+    wts = (half[:, None] * w).ravel()
+    F = f(nodes[:, None], nodes[None, :]) * np.outer(wts, wts)
+    n = len(x)
+    P = F.reshape(B, n, B, n).sum(axis=(1, 3))
+    if cusp is None:
+        return P
+    c = np.asarray(cusp, float)
+    iy = int(np.clip(np.searchsorted(e, c[0], side="right") - 1, 0, B - 1))
+    iz = int(np.clip(np.searchsorted(e, c[1], side="right") - 1, 0, B - 1))
+    I = np.arange(max(iy - near, 0), min(iy + near, B - 1) + 1)
+    J = np.arange(max(iz - near, 0), min(iz + near, B - 1) + 1)
+    II, JJ = np.meshgrid(I, J, indexing="ij")
+    p, W = _duffy_nodes(e[II], e[II + 1], e[JJ], e[JJ + 1], c, cusp_points)
+    vals = f(p[..., 0], p[..., 1]) * W
+    P[II, JJ] = vals.reshape(II.shape + (-1,)).sum(-1)
+    return P
+
+
+# ------------------------------------------------------------------------------------------
+# models
+# ------------------------------------------------------------------------------------------
+def first_order_density_q(qy, qz, g, a, psi_shear, psi_grad):
+    """The paper's Eq. (cartesian) in q-units with separate node angles of the shear and the
+    gradient terms (equal angles: kramers.analytic.PerturbativeSolution.evaluate)."""
+    qy, qz = np.asarray(qy, float), np.asarray(qz, float)
+    q = np.sqrt(qy * qy + qz * qz)
+    s2, c2 = math.sin(2 * psi_shear), math.cos(2 * psi_shear)
+    br = (1.0 + a / 3.0 * (3.0 + q + q * q) * (qy * math.sin(psi_grad) - qz * math.cos(psi_grad))
+          + g / 4.0 * ((qy * qy - qz * qz) * s2 - 2.0 * qy * qz * c2))
+    return np.exp(-q) / (2 * np.pi) * br
+
+
+class JointModel:
+    """A named hypothesis for P(u_y, u_z) of one slab.
+
+    ``names`` (parameter order), ``bounds`` {name: (lo, hi)} (None: unbounded), ``periods``
+    {angle: period} (results are wrapped), ``start`` (default starting point), ``description``,
+    ``nests`` {smaller model: constraint that reduces this one to it}. Subclasses provide
+    ``_density(p) -> (f_u, cusp)``, ``_moment_tensor(p)`` (central, q-units) and
+    ``negative_mass(p)``."""
+
+    name = ""
+    names: tuple = ()
+    bounds: dict = {}
+    periods: dict = {}
+    start: dict = {}
+    description = ""
+    nests: dict = {}
+
+    @property
+    def n_params(self) -> int:
+        return len(self.names)
+
+    def params(self, p) -> dict:
+        """Parameters as a dict from a dict or a sequence in the order of ``names``."""
+        if isinstance(p, dict):
+            missing = [k for k in self.names if k not in p]
+            if missing:
+                raise ParameterError("params", sorted(p), f"a value for each of {', '.join(self.names)}")
+            return {k: float(p[k]) for k in self.names}
+        v = [float(x) for x in p]
+        if len(v) != len(self.names):
+            raise ParameterError("params", len(v), f"{len(self.names)} values ({', '.join(self.names)})")
+        return dict(zip(self.names, v, strict=True))
+
+    def density_bins(self, p, edges, points: int = 4) -> np.ndarray:
+        """Probability of each 2D bin (u_y index first) of the zero-mean model density."""
+        f, cusp = self._density(self.params(p))
+        return bin_integrals(f, edges, cusp, points)
+
+    def density(self, p):
+        """The zero-mean density f_u(u_y, u_z) (per unit velocity^2, m = 1), vectorised."""
+        return self._density(self.params(p))[0]
+
+    def predictions(self, p, edges=None) -> dict:
+        """Central Cartesian moments M_ab = <u_y^a u_z^b>, 2 <= a + b <= 4 (key "M_ab"), and with
+        ``edges`` the bin probabilities and the marginal densities P(u_y), P(u_z) over the
+        bins (the 2D bins summed over the other axis, divided by the bin width); the negative
+        mass and ``flagged`` (negative mass > 1e-3)."""
+        p = self.params(p)
+        T = self._moment_tensor(p)
+        k = p["kappa"]
+        out = {f"M_{a}{n - a}": float(T[a, n - a] / k**n) for n in (2, 3, 4) for a in range(n, -1, -1)}
+        neg = self.negative_mass(p)
+        out.update(negative_mass=neg, flagged=bool(neg > 1e-3))
+        if edges is not None:
+            e = np.asarray(edges, float)
+            P = self.density_bins(p, e)
+            du = np.diff(e)
+            out.update(bins=P, marginal_y=P.sum(axis=1) / du, marginal_z=P.sum(axis=0) / du,
+                       bin_edges=e)
+        return out
+
+    def start_from_moments(self, M: dict) -> dict:
+        """A starting point from the central moments of the data (first-order relations:
+        <q^2> = 6, <q_y^2> - <q_z^2> = 15 g sin 2psi, <q_y q_z> = -7.5 g cos 2psi, central
+        <q_y^3> = 522 a sin psi_g, <q_z^3> = -522 a cos psi_g)."""
+        s = dict(self.start)
+        m2 = M.get("M_20", 0) + M.get("M_02", 0)
+        if m2 > 0:
+            k = math.sqrt(6.0 / m2)
+            s["kappa"] = k
+            gs = (M["M_20"] - M["M_02"]) * k * k / 15.0
+            gc = -M["M_11"] * k * k / 7.5
+            ay, az = M["M_30"] * k**3 / 522.0, -M["M_03"] * k**3 / 522.0
+            ps = 0.5 * math.atan2(gs, gc)
+            pg = math.atan2(ay, az)
+            if "g" in s:
+                s["g"] = max(math.hypot(gs, gc), 0.01)
+            if "epsA" in s:
+                s["epsA"] = max(math.hypot(ay, az), 1e-3) * k**4
+            for name, val in (("psi", ps), ("psi_shear", ps), ("psi_grad", pg)):
+                if name in s:
+                    s[name] = val
+            if "psi" in s and "epsA" in s:
+                # one angle for both terms: the odd part fixes it modulo 2 pi, the quadrupole only
+                # modulo pi
+                s["psi"] = pg
+        lo_hi = self.bounds
+        for name, v in s.items():
+            lo, hi = lo_hi.get(name, (None, None))
+            if lo is not None and v <= lo:
+                s[name] = lo + 0.1 * (1 + abs(lo)) if hi is None else lo + 0.01 * (hi - lo)
+            if hi is not None and s[name] >= hi:
+                s[name] = hi - 0.01 * (hi - (lo if lo is not None else hi - 1))
+        return s
+
+    def describe(self) -> dict:
+        return {"model": self.name, "parameters": list(self.names), "description": self.description}
+
+
+class FirstOrderJoint(JointModel):
+    """The paper's first-order solution, one node angle (``first-order``) or separate angles of
+    the shear and gradient terms (``first-order-2psi``). Parameters kappa, g = gamma-dot/(D
+    kappa^2), eps A (a = eps A / kappa^4), the angle(s)."""
+
+    def __init__(self, shared_psi: bool = True):
+        self.shared_psi = bool(shared_psi)
+        if self.shared_psi:
+            self.name = "first-order"
+            self.names = ("kappa", "g", "epsA", "psi")
+            self.periods = {"psi": 2 * math.pi}
+            self.start = {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "psi": 0.7}
+            self.nests = {}
+            self.description = ("paper's first order (Eq. cartesian), one node angle psi; params kappa, g, "
+                                "epsA, psi")
+        else:
+            self.name = "first-order-2psi"
+            self.names = ("kappa", "g", "epsA", "psi_shear", "psi_grad")
+            self.periods = {"psi_shear": math.pi, "psi_grad": 2 * math.pi}
+            self.start = {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "psi_shear": 0.7, "psi_grad": 0.7}
+            self.nests = {"first-order": ("psi_grad = psi_shear", 1, False)}
+            self.description = ("first order with node angles psi_shear (shear term) and psi_grad (gradient "
+                                "term); params kappa, g, epsA, psi_shear, psi_grad")
+        # g >= 0 and eps A >= 0: a sign change of either is a rotation of its angle (by pi/2 and
+        # pi), so free signs would give each fit two equivalent minima
+        self.bounds = {"kappa": (0.05, 20.0), "g": (0.0, 2.0), "epsA": (0.0, None)}
+
+    def _angles(self, p):
+        if self.shared_psi:
+            return p["psi"], p["psi"]
+        return p["psi_shear"], p["psi_grad"]
+
+    def mean_q(self, p) -> tuple[float, float]:
+        """<q> of the first-order density: 27 a (sin psi_g, -cos psi_g) (exact for the truncated form)."""
+        a = p["epsA"] / p["kappa"] ** 4
+        _, pg = self._angles(p)
+        return 27.0 * a * math.sin(pg), -27.0 * a * math.cos(pg)
+
+    def _density(self, p):
+        k, g, a = p["kappa"], p["g"], p["epsA"] / p["kappa"] ** 4
+        ps, pg = self._angles(p)
+        my, mz = self.mean_q(p)
+
+        def f(uy, uz):
+            return k * k * first_order_density_q(k * uy + my, k * uz + mz, g, a, ps, pg)
+
+        return f, (-my / k, -mz / k)
+
+    def _moment_tensor(self, p):
+        qy, qz, w = _MOM_RULE
+        ps, pg = self._angles(p)
+        fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
+        return central_tensor(raw_tensor(np.vstack([qy, qz]), fq * w))
+
+    def negative_mass(self, p) -> float:
+        p = self.params(p)
+        qy, qz, w = _NEG_RULE
+        ps, pg = self._angles(p)
+        fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
+        return float(np.sum(np.maximum(-fq, 0.0) * w))
+
+
+_DRAG_SOURCE_REASON = ("with nu > 0 kramers.fem.AffineSolver builds the gradient source from the nu = 0 base "
+                       "state exp(-q)/2pi, not from the drag's own base state")
+
+
+class FEMJoint(JointModel):
+    """The full equation (md.analysis.models.FEMModel): ``fem`` (nu = 0, gradient source of
+    amplitude eps A along psi, or psi_grad with ``shared_psi=False``), ``fem+drag`` (nu free,
+    no gradient source: the FEM's source is built from the nu = 0 base state, so the combination
+    nu > 0 with a source is refused). At nu = 0 and g > 0 the density depends on the disk radius
+    (no steady state; kramers.fem)."""
+
+    def __init__(self, drag: bool = False, shared_psi: bool = True, gradient: bool | None = None,
+                 fem=None, **fem_kw):
+        self.drag = bool(drag)
+        gradient = (not self.drag) if gradient is None else bool(gradient)
+        if self.drag and gradient:
+            raise ParameterError("gradient", True, "False for fem+drag", _DRAG_SOURCE_REASON)
+        self.gradient = gradient
+        self.shared_psi = bool(shared_psi) or not gradient
+        if fem is None:
+            from md.analysis.models import FEMModel
+
+            fem = FEMModel(**fem_kw)
+        self.fem = fem
+        names = ["kappa", "g"]
+        if gradient:
+            names.append("epsA")
+        if self.drag:
+            names.append("nu")
+        names += ["psi"] if self.shared_psi else ["psi_shear", "psi_grad"]
+        self.names = tuple(names)
+        self.bounds = {"kappa": (0.05, 20.0), "g": (0.0, 2.0), "nu": (0.0, 50.0), "epsA": (0.0, None)}
+        self.periods = ({"psi": 2 * math.pi} if self.shared_psi
+                        else {"psi_shear": math.pi, "psi_grad": 2 * math.pi})
+        self.start = {k: v for k, v in {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "nu": 0.1, "psi": 0.7,
+                                        "psi_shear": 0.7, "psi_grad": 0.7}.items() if k in self.names}
+        if self.drag:
+            self.name = "fem+drag"
+            self.nests = {"fem-even": ("nu = 0", 1, True)}
+            self.description = ("full equation (FEM) with viscous drag nu free and no gradient source "
+                                f"(a = 0: {_DRAG_SOURCE_REASON}); params {', '.join(self.names)}")
+        elif not gradient:
+            self.name = "fem-even"
+            self.nests = {}
+            self.description = ("full equation (FEM) at nu = 0 without gradient source (the nu = 0 limit of "
+                                f"fem+drag); params {', '.join(self.names)}")
+        else:
+            self.name = "fem" if self.shared_psi else "fem-2psi"
+            self.nests = {} if self.shared_psi else {"fem": ("psi_grad = psi_shear", 1, False)}
+            self.description = ("full equation (FEM) at nu = 0 with the gradient source; depends on the disk "
+                                f"radius {self.fem.radius:g} (no steady state at nu = 0, g > 0); params "
+                                f"{', '.join(self.names)}")
+
+    def _unpack(self, p):
+        k = p["kappa"]
+        psi = p["psi"] if self.shared_psi else p["psi_shear"]
+        pg = None if self.shared_psi else p["psi_grad"]
+        epsA = p.get("epsA", 0.0)
+        nu = p.get("nu", 0.0)
+        if nu > 0 and epsA != 0:
+            raise ParameterError("epsA", epsA, "0 when nu > 0", _DRAG_SOURCE_REASON)
+        a = epsA / k**4
+        d = 0.0 if pg is None else pg - psi
+        return k, p["g"], epsA, nu, psi, pg, a * math.cos(d), -a * math.sin(d)
+
+    def _density(self, p):
+        k, g, epsA, nu, psi, pg, az, ay = self._unpack(p)
+        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu)
+        c, s = math.cos(psi), math.sin(psi)
+        fem = self.fem
+
+        def f(uy, uz):
+            qy, qz = k * (uy + my), k * (uz + mz)
+            # the rotated density at q is f(R(-psi) q)
+            return k * k * fem.density_q(c * qy + s * qz, -s * qy + c * qz, g, az, ay, nu)
+
+        return f, (-my, -mz)
+
+    def _moment_tensor(self, p):
+        k, g, epsA, nu, psi, pg, _, _ = self._unpack(p)
+        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True)
+
+    def negative_mass(self, p) -> float:
+        k, g, epsA, nu, psi, pg, az, ay = self._unpack(self.params(p))
+        return self.fem.negative_mass_q(g, az, ay, nu)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["fem"] = self.fem.describe()
+        return d
+
+
+JOINT_MODELS = ("first-order", "first-order-2psi", "fem", "fem-2psi", "fem-even", "fem+drag")
+
+
+def joint_model(name, **kw) -> JointModel:
+    """A joint model by name (``JOINT_MODELS``), or the object itself. FEM models take the
+    FEMModel keywords (or ``fem=`` an existing FEMModel, shared between models)."""
+    if isinstance(name, JointModel):
+        return name
+    if name == "first-order":
+        return FirstOrderJoint(True)
+    if name == "first-order-2psi":
+        return FirstOrderJoint(False)
+    if name == "fem":
+        return FEMJoint(drag=False, **kw)
+    if name == "fem-2psi":
+        return FEMJoint(drag=False, shared_psi=False, **kw)
+    if name == "fem-even":
+        return FEMJoint(drag=False, gradient=False, **kw)
+    if name == "fem+drag":
+        return FEMJoint(drag=True, **kw)
+    raise ParameterError("model", name, ", ".join(JOINT_MODELS) + " or a JointModel")
+
+
+def sample_first_order(n: int, model: FirstOrderJoint, params, rng) -> np.ndarray:
+    """Exact samples (u_y, u_z) of max(f_u, 0) for a first-order joint model (zero-mean density).
+
+    The bracket 1 + B of Eq. (cartesian) obeys |B| <= E(q) - 1, E = 1 + |a|(3q + q^2 + q^3)/3
+    + |g| q^2/4, so q exp(-q) E(q) is a Gamma(2..5) mixture envelope; a proposal is kept with
+    probability max(1 + B, 0)/E."""
+    p = model.params(params)
+    k, g, a = p["kappa"], p["g"], p["epsA"] / p["kappa"] ** 4
+    ps, pg = model._angles(p)
+    my, mz = model.mean_q(p)
+    w = np.array([1.0, 2.0 * abs(a), 6.0 * (abs(a) / 3 + abs(g) / 4), 24.0 * abs(a) / 3])
+    w = w / w.sum()
+    out, need = [], int(n)
+    while need > 0:
+        m = int(need * 1.5) + 100
+        q = rng.gamma(2 + rng.choice(4, size=m, p=w), 1.0)
+        phi = rng.uniform(0, 2 * np.pi, size=m)
+        qy, qz = q * np.cos(phi), q * np.sin(phi)
+        br = first_order_density_q(qy, qz, g, a, ps, pg) * 2 * np.pi * np.exp(q)
+        E = 1 + abs(a) * (3 * q + q**2 + q**3) / 3 + abs(g) * q**2 / 4
+        keep = rng.uniform(size=m) * E < np.maximum(br, 0)
+        out.append(np.column_stack([qy[keep] - my, qz[keep] - mz]) / k)
+        need -= int(keep.sum())
+    return np.concatenate(out)[:n]

@@ -1,0 +1,553 @@
+"""The joint distribution P(u_y, u_z) of a slab and likelihood fits of named models to it (issue 28).
+
+The marginals P(u_y), P(u_z) fix only the pure moments <u_y^n>, <u_z^n>; at first order the
+shear enters them as g sin 2psi and the shear stress (-g cos 2psi, odd in u_z at fixed u_y) drops
+out. The 2D histogram keeps it.
+
+* :class:`JointVDF` -- freud-style compute class: 2D histograms of the fluctuation velocity
+  u = v - (per-frame slab mean) in slabs of the reference coordinate (default 'interface', as in
+  md.analysis.vdf.SlabVDF), square bins over ``range``; per-block counts (``block=(seed, k)``)
+  for a block covariance. Also takes (N, 2) momentum samples (one slab, one block per call).
+* :func:`fit_joint` -- binned multinomial likelihood on all 2D bins plus the cell outside the
+  histogram, minimised with iminuit (Migrad, then Hesse). The result (:class:`JointFit`) says
+  whether it converged and why not, the evaluations, the parameters at their bounds, the
+  correlation matrix, degenerate directions by name, -2 log L, the deviance and its dof.
+* :func:`fit_marginals` -- the same models fitted to the two marginals of the same histogram
+  (a pseudo-likelihood treating them as independent), to show what the marginals cannot fix.
+* :func:`rank_models` -- AIC, BIC and likelihood ratios of nested pairs.
+
+The models (md.analysis._joint_models): ``first-order``, ``first-order-2psi``, ``fem``,
+``fem-2psi``, ``fem-even``, ``fem+drag`` (:func:`joint_model`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from md.analysis._common import Compute, check_width, momenta_array
+from md.analysis._joint_models import (
+    JOINT_MODELS,
+    FEMJoint,
+    FirstOrderJoint,
+    JointModel,
+    bin_integrals,
+    joint_model,
+    sample_first_order,
+)
+from md.analysis.profiles import REFERENCES, reference_coordinates
+from powdershear import ParameterError, check_choice, check_int
+
+__all__ = ["JointVDF", "JointHistogram", "JointFit", "fit_joint", "fit_marginals", "rank_models",
+           "JointModel", "FirstOrderJoint", "FEMJoint", "joint_model", "JOINT_MODELS", "bin_integrals",
+           "sample_first_order", "NEGATIVE_MASS_FLAG", "CORRELATION_DEGENERATE", "EIGEN_DEGENERATE"]
+
+#: a prediction whose negative mass exceeds this is flagged
+NEGATIVE_MASS_FLAG = 1e-3
+#: |corr| above this names the pair as degenerate
+CORRELATION_DEGENERATE = 0.99
+#: an eigenvalue of the correlation matrix below this names its direction as degenerate
+EIGEN_DEGENERATE = 1e-3
+
+
+# ------------------------------------------------------------------------------------------
+# the histogram
+# ------------------------------------------------------------------------------------------
+@dataclass
+class JointHistogram:
+    """Counts of one slab: ``counts[i, j]`` in bin (u_y in [e_i, e_i+1), u_z in [e_j, e_j+1)),
+    ``total`` samples in the slab (inside the histogram or not), and per block the counts
+    (K, B, B) and totals (K,)."""
+
+    counts: np.ndarray
+    edges: np.ndarray
+    total: int
+    block_counts: np.ndarray | None = None
+    block_totals: np.ndarray | None = None
+    labelled: bool = False
+
+    @property
+    def outside(self) -> int:
+        return int(round(self.total - self.counts.sum()))
+
+    def marginal(self, axis: str) -> np.ndarray:
+        """Counts of the u_y ('y') or u_z ('z') bins, summed over the other axis within range."""
+        a = check_choice("axis", axis, ("y", "z"))
+        return self.counts.sum(axis=1 if a == "y" else 0)
+
+    def moments(self) -> dict:
+        """Central Cartesian moments M_ab, 2 <= a + b <= 4, from the bin centres (a starting
+        point for fits; biased by the binning)."""
+        c = 0.5 * (self.edges[1:] + self.edges[:-1])
+        n = self.counts.sum()
+        if n <= 0:
+            return {}
+        Y, Z = np.meshgrid(c, c, indexing="ij")
+        my, mz = (self.counts * Y).sum() / n, (self.counts * Z).sum() / n
+        Y, Z = Y - my, Z - mz
+        return {f"M_{a}{k - a}": float((self.counts * Y**a * Z ** (k - a)).sum() / n)
+                for k in (2, 3, 4) for a in range(k, -1, -1)}
+
+
+class JointVDF(Compute):
+    """2D histograms P(u_y, u_z) of the fluctuation velocity per slab.
+
+    Parameters: ``width``, ``origin`` (slabs tile [-L/2, L/2) from an edge at s = origin, as in
+    SlabVDF), ``bins`` (per axis) and ``range`` of the square bins, ``reference`` (default
+    'interface'), ``comoving``, ``center`` (subtract the slab's per-frame mean velocity; for
+    samples the mean of each compute call), ``mass``."""
+
+    def __init__(self, width: float = 1.0, bins: int = 40, range=(-6.0, 6.0), reference: str = "interface",
+                 comoving: bool = True, center: bool = True, mass: float = 1.0, origin: float = 0.0):
+        super().__init__()
+        self.width = check_width("width", width)
+        self.origin = float(origin)
+        self.bins = check_int("bins", bins, 2, 2000)
+        lo, hi = (float(x) for x in range)
+        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+            raise ParameterError("range", range, "(lo, hi) with lo < hi")
+        self.range = (lo, hi)
+        self.reference = check_choice("reference", reference, REFERENCES)
+        self.comoving = bool(comoving)
+        self.center = bool(center)
+        self.mass = check_width("mass", mass)
+        self._hedges = np.linspace(lo, hi, self.bins + 1)
+        self._reset()
+
+    def _reset(self):
+        self._edges = None
+        self._samples_mode = None
+        self._blocks = {}  # label -> [hist (S, B, B), counts (S,)], in the order first seen
+        self._infos = []
+        self._labels = []
+
+    def _slab_edges(self, L: float) -> np.ndarray:
+        w, o = self.width, self.origin
+        k0 = math.floor((-0.5 * L - o) / w + 1e-9)
+        k1 = math.ceil((0.5 * L - o) / w - 1e-9)
+        return o + w * np.arange(k0, k1 + 1, dtype=float)
+
+    def compute(self, system, reset: bool = False, block=None):
+        """Add one frame (or one set of samples) to the block labelled ``block`` (e.g.
+        ``(seed, k)``; None: the unlabelled block)."""
+        if reset:
+            self.reset()
+        u = momenta_array(system, self.mass)
+        if u is not None:
+            if self._samples_mode is False:
+                raise ParameterError("system", "momenta", "frames, like the earlier compute calls")
+            self._samples_mode = True
+            self._edges = np.array([-np.inf, np.inf])
+            s = np.zeros(len(u))
+            info = {}
+        else:
+            if self._samples_mode:
+                raise ParameterError("system", "frame", "momenta, like the earlier compute calls")
+            self._samples_mode = False
+            s, _, u, info = reference_coordinates(system, self.reference, self.comoving)
+            edges = self._slab_edges(info["box_length"])
+            if self._edges is None:
+                self._edges = edges
+            elif len(edges) != len(self._edges) or np.any(np.abs(edges - self._edges) > 1e-9):
+                raise ParameterError("box_length", info["box_length"], "the box length of the first frame")
+        S = len(self._edges) - 1
+        idx = np.searchsorted(self._edges, s, side="right") - 1
+        keep = (idx >= 0) & (idx < S)
+        idx, uyz = idx[keep], u[keep][:, 1:]
+        counts = np.bincount(idx, minlength=S).astype(float)
+        if self.center:
+            means = np.zeros((S, 2))
+            for a in range(2):
+                means[:, a] = np.bincount(idx, uyz[:, a], minlength=S) / np.maximum(counts, 1)
+            uyz = uyz - means[idx]
+        B = self.bins
+        hb = np.searchsorted(self._hedges, uyz, side="right") - 1
+        ok = np.all((hb >= 0) & (hb < B), axis=1)
+        flat = (idx[ok] * B + hb[ok, 0]) * B + hb[ok, 1]
+        hist = np.bincount(flat, minlength=S * B * B).reshape(S, B, B).astype(float)
+        acc = self._blocks.setdefault(block, [np.zeros((S, B, B)), np.zeros(S)])
+        acc[0] += hist
+        acc[1] += counts
+        self._infos.append(info)
+        self._labels.append(block)
+        self._frames += 1
+        return self
+
+    # ---- results ----------------------------------------------------------------------------
+    @property
+    def slab_edges(self) -> np.ndarray:
+        self._need()
+        return self._edges.copy()
+
+    @property
+    def slab_centers(self) -> np.ndarray:
+        self._need()
+        return 0.5 * (self._edges[1:] + self._edges[:-1])
+
+    @property
+    def bin_edges(self) -> np.ndarray:
+        return self._hedges.copy()
+
+    @property
+    def bin_centers(self) -> np.ndarray:
+        return 0.5 * (self._hedges[1:] + self._hedges[:-1])
+
+    @property
+    def bin_counts(self) -> np.ndarray:
+        """(slabs, bins, bins) counts; the second index is u_y, the third u_z."""
+        self._need()
+        return np.sum([v[0] for v in self._blocks.values()], axis=0)
+
+    @property
+    def slab_counts(self) -> np.ndarray:
+        """Samples in each slab (inside the histogram range or not), summed over frames."""
+        self._need()
+        return np.sum([v[1] for v in self._blocks.values()], axis=0)
+
+    @property
+    def block_labels(self) -> list:
+        self._need()
+        return list(self._blocks)
+
+    @property
+    def block_counts(self) -> np.ndarray:
+        """(blocks, slabs, bins, bins) counts per block label (order of ``block_labels``)."""
+        self._need()
+        return np.array([v[0] for v in self._blocks.values()])
+
+    @property
+    def block_totals(self) -> np.ndarray:
+        """(blocks, slabs) samples per block and slab."""
+        self._need()
+        return np.array([v[1] for v in self._blocks.values()])
+
+    @property
+    def labelled_blocks(self) -> bool:
+        """True when every frame carries a block label and there are >= 2 blocks."""
+        return bool(self._labels) and None not in self._blocks and len(self._blocks) >= 2
+
+    @property
+    def frame_info(self) -> list[dict]:
+        self._need()
+        return list(self._infos)
+
+    def slab_of(self, s: float) -> int:
+        """Index of the slab containing reference coordinate s."""
+        self._need()
+        i = int(np.searchsorted(self._edges, s, side="right") - 1)
+        if not 0 <= i < len(self._edges) - 1:
+            raise ParameterError("s", s, f"within [{self._edges[0]:g}, {self._edges[-1]:g})")
+        return i
+
+    def histogram(self, slab: int = 0) -> JointHistogram:
+        """The :class:`JointHistogram` of one slab (the input of :func:`fit_joint`)."""
+        self._need()
+        slab = check_int("slab", slab, 0, len(self._edges) - 2)
+        return JointHistogram(counts=self.bin_counts[slab], edges=self.bin_edges,
+                              total=int(round(self.slab_counts[slab])),
+                              block_counts=self.block_counts[:, slab],
+                              block_totals=self.block_totals[:, slab],
+                              labelled=self.labelled_blocks)
+
+
+# ------------------------------------------------------------------------------------------
+# fits
+# ------------------------------------------------------------------------------------------
+@dataclass
+class JointFit:
+    """One likelihood fit of a named model (module docstring). ``minus2logL`` is -2 log L of the
+    multinomial (cells: the bins and the outside); ``deviance`` is 2 sum n log(n / mu) over the
+    same cells (saturated model subtracted), with ``dof`` = cells - 1 - free parameters; with many
+    nearly empty cells its expectation is not dof, hence also ``pearson`` over cells with
+    expectation >= 5 (``pearson_dof``)."""
+
+    model: str
+    kind: str
+    names: list
+    values: dict
+    errors: dict
+    fixed: dict
+    converged: bool
+    reason: str
+    evaluations: int
+    at_bounds: list
+    correlation: np.ndarray
+    covariance: np.ndarray
+    degenerate: list
+    minus2logL: float
+    deviance: float
+    dof: int
+    pearson: float
+    pearson_dof: int
+    n_params: int
+    n_samples: int
+    seconds: float
+    negative_mass: float
+    flagged: bool
+    covariance_status: str = ""
+    description: str = ""
+    nests: dict = field(default_factory=dict)
+    predictions: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def free(self) -> list:
+        return [n for n in self.names if n not in self.fixed]
+
+    def error_of(self, fn, step: float = 1e-6) -> tuple[float, float]:
+        """(value, standard error) of fn(values dict) by the delta method with the Hesse
+        covariance of the free parameters."""
+        v0 = float(fn(dict(self.values)))
+        free = self.free
+        J = np.zeros(len(free))
+        for i, n in enumerate(free):
+            h = step * (1.0 + abs(self.values[n]))
+            vp, vm = dict(self.values), dict(self.values)
+            vp[n] += h
+            vm[n] -= h
+            J[i] = (fn(vp) - fn(vm)) / (2 * h)
+        return v0, float(math.sqrt(max(J @ self.covariance @ J, 0.0)))
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("model", "kind", "names", "values", "errors", "fixed", "converged",
+                                           "reason", "evaluations", "at_bounds", "degenerate", "minus2logL",
+                                           "deviance", "dof", "pearson", "pearson_dof", "n_params",
+                                           "n_samples", "seconds", "negative_mass", "flagged",
+                                           "covariance_status", "description")}
+        d["correlation"] = np.asarray(self.correlation).tolist()
+        d["predictions"] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
+                            for k, v in self.predictions.items()}
+        return d
+
+
+def _as_histogram(data) -> JointHistogram:
+    if isinstance(data, JointHistogram):
+        return data
+    if isinstance(data, JointVDF):
+        if len(data.slab_edges) != 2:
+            raise ParameterError("data", "JointVDF with several slabs",
+                                 "a JointHistogram (JointVDF.histogram(slab))")
+        return data.histogram(0)
+    raise ParameterError("data", type(data).__name__, "a JointHistogram or a one-slab JointVDF")
+
+
+def _degenerate(names, corr) -> list:
+    out = []
+    k = len(names)
+    for i in range(k):
+        for j in range(i + 1, k):
+            if abs(corr[i, j]) > CORRELATION_DEGENERATE:
+                out.append(f"{names[i]} ~ {names[j]} (corr {corr[i, j]:+.3f})")
+    if k >= 2 and np.all(np.isfinite(corr)):
+        lam, vec = np.linalg.eigh(corr)
+        for li, v in zip(lam, vec.T, strict=True):
+            if li < EIGEN_DEGENERATE:
+                lead = [names[i] for i in np.argsort(-np.abs(v))[:3] if abs(v[i]) > 0.2]
+                text = " ~ ".join(lead) + f" (eigenvalue {li:.1e} of the correlation matrix)"
+                if not any(" ~ ".join(lead[:2]) in o for o in out):
+                    out.append(text)
+    return out
+
+
+def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samples: int, start, fixed,
+         max_calls: int, strategy: int, edges) -> JointFit:
+    """Minimise -2 log L(p) = -2 sum n log mu(p)/N with iminuit; nll_cells(p) -> expected
+    probabilities of the cells in ``counts_all`` (flattened)."""
+    from iminuit import Minuit
+
+    t0 = time.perf_counter()
+    names = list(model.names)
+    fixed = {k: float(v) for k, v in (fixed or {}).items()}
+    for k in fixed:
+        if k not in names:
+            raise ParameterError("fixed", k, f"one of {', '.join(names)}")
+    n = counts_all.astype(float)
+    N = n.sum()
+    pos = n > 0
+    sat = float(2 * np.sum(n[pos] * np.log(n[pos] / N)))
+    tiny = 1e-300
+
+    def probs(*v):
+        return nll_cells(dict(zip(names, v, strict=True)))
+
+    def cost(*v):
+        p = probs(*v)
+        return float(-2.0 * np.sum(n[pos] * np.log(np.maximum(p[pos], tiny))))
+
+    s = {**start, **fixed}
+    m = Minuit(cost, *[float(s[k]) for k in names], name=names)
+    m.errordef = Minuit.LEAST_SQUARES  # cost is -2 log L: a unit rise is one standard deviation
+    for k in names:
+        lo, hi = model.bounds.get(k, (None, None))
+        if lo is not None or hi is not None:
+            m.limits[k] = (-np.inf if lo is None else lo, np.inf if hi is None else hi)
+        if k in fixed:
+            m.fixed[k] = True
+    m.strategy = strategy
+    m.migrad(ncall=max_calls)
+    fmin = m.fmin
+    reasons = []
+    if fmin.has_reached_call_limit:
+        reasons.append(f"call limit {max_calls} reached")
+    if fmin.is_above_max_edm:
+        reasons.append(f"edm {fmin.edm:.2g} above {fmin.edm_goal:.2g}")
+    if not fmin.is_valid and not reasons:
+        reasons.append("migrad: minimum not valid")
+    converged = bool(fmin.is_valid) and not reasons
+    m.hesse()
+    fmin = m.fmin
+    if fmin.hesse_failed:
+        cstat = "hesse failed"
+    elif fmin.has_made_posdef_covar:
+        cstat = "hessian not positive definite (made positive definite): a flat direction"
+    elif not fmin.has_accurate_covar:
+        cstat = "covariance not accurate"
+    else:
+        cstat = "accurate"
+    free = [k for k in names if k not in fixed]
+    vals = {k: float(m.values[k]) for k in names}
+    errs = {k: (float(m.errors[k]) if k in free else 0.0) for k in names}
+    C = np.array([[m.covariance[a, b] for b in free] for a in free]) if m.covariance is not None \
+        else np.full((len(free), len(free)), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sd = np.sqrt(np.diag(C))
+        corr = C / np.outer(sd, sd)
+    degenerate = _degenerate(free, corr)
+    if cstat.startswith("hessian not positive") and not degenerate:
+        degenerate.append("flat direction (hessian not positive definite)")
+    at_bounds = []
+    for k in free:
+        lo, hi = model.bounds.get(k, (None, None))
+        e = errs[k] if math.isfinite(errs[k]) else 0.0
+        for b in (lo, hi):
+            # a bound that cuts the one-sigma interval makes the error non-Gaussian
+            if b is not None and abs(vals[k] - b) <= max(0.1 * e, 1e-9 * (1 + abs(b))):
+                at_bounds.append(k)
+    for k, per in model.periods.items():
+        half = 0.5 * per
+        vals[k] = (vals[k] + half) % per - half
+    p = probs(*[m.values[k] for k in names])
+    mu = N * p
+    dev = float(m.fval) + sat
+    ok5 = mu >= 5
+    pearson = float(np.sum((n[ok5] - mu[ok5]) ** 2 / mu[ok5]))
+    k_free = len(free)
+    preds = model.predictions(vals, edges)
+    neg = float(preds["negative_mass"])
+    return JointFit(model=model.name, kind=kind, names=names, values=vals, errors=errs, fixed=fixed,
+                    converged=converged, reason="; ".join(reasons) or "converged", evaluations=int(m.nfcn),
+                    at_bounds=at_bounds, correlation=corr, covariance=C, degenerate=degenerate,
+                    minus2logL=float(m.fval), deviance=dev, dof=int(len(n) - 1 - k_free), pearson=pearson,
+                    pearson_dof=int(ok5.sum() - 1 - k_free), n_params=k_free, n_samples=int(N),
+                    seconds=time.perf_counter() - t0, negative_mass=neg, flagged=neg > NEGATIVE_MASS_FLAG,
+                    covariance_status=cstat, description=model.description, nests=dict(model.nests),
+                    predictions=preds)
+
+
+def _start(model, h: JointHistogram, start) -> dict:
+    s = model.start_from_moments(h.moments()) if start is None else {**model.start, **start}
+    return {k: s[k] for k in model.names}
+
+
+def fit_joint(model, data, start: dict | None = None, fixed: dict | None = None, max_calls: int = 5000,
+              strategy: int = 1, points: int = 4) -> JointFit:
+    """Fit ``model`` (a name of JOINT_MODELS or a JointModel) to the 2D histogram ``data``
+    (JointHistogram, or a one-slab JointVDF) by the multinomial likelihood of its bins and the
+    cell outside them. ``start``: starting values (default: from the histogram's moments);
+    ``fixed``: parameters held at given values; ``max_calls``: Migrad's limit, reported as
+    ``converged = False`` when reached."""
+    model = joint_model(model)
+    h = _as_histogram(data)
+    counts = np.append(h.counts.ravel(), h.outside)
+    edges = h.edges
+
+    def cells(p):
+        P = model.density_bins(p, edges, points).ravel()
+        return np.append(P, 1.0 - P.sum())
+
+    return _fit(model, "joint", cells, counts, h.total, _start(model, h, start), fixed,
+                check_int("max_calls", max_calls, 10), strategy, edges)
+
+
+def fit_marginals(model, data, start: dict | None = None, fixed: dict | None = None, max_calls: int = 5000,
+                  strategy: int = 1, points: int = 4) -> JointFit:
+    """Fit ``model`` to the marginals of the same histogram only: the u_y counts and the u_z
+    counts (within the 2D range), each multinomial with its outside cell, treated as independent
+    (their product is a pseudo-likelihood: errors are not calibrated). Shows which directions
+    the marginals leave unconstrained."""
+    model = joint_model(model)
+    h = _as_histogram(data)
+    ny, nz = h.marginal("y"), h.marginal("z")
+    inside = h.counts.sum()
+    counts = np.concatenate([ny, [h.total - inside], nz, [h.total - inside]])
+    edges = h.edges
+
+    def cells(p):
+        P = model.density_bins(p, edges, points)
+        py, pz = P.sum(axis=1), P.sum(axis=0)
+        # the two marginals are two multinomials over the same samples; halving keeps sum(p) = 1
+        return 0.5 * np.concatenate([py, [1.0 - py.sum()], pz, [1.0 - pz.sum()]])
+
+    fit = _fit(model, "marginals", cells, counts, h.total, _start(model, h, start), fixed,
+               check_int("max_calls", max_calls, 10), strategy, edges)
+    return fit
+
+
+# ------------------------------------------------------------------------------------------
+# ranking
+# ------------------------------------------------------------------------------------------
+def rank_models(results) -> dict:
+    """Rank fits of one histogram by AIC = -2 log L + 2 k and BIC = -2 log L + k ln N (k: free
+    parameters, stated), and give the likelihood ratio of each nested pair present (Wilks;
+    for a constraint at a bound, e.g. nu = 0, the p-value of the chi-bar^2 mixture
+    0.5 chi2_0 + 0.5 chi2_1). Fits that did not converge or are flagged are listed but not
+    eligible as the best."""
+    from scipy.stats import chi2
+
+    res = list(results)
+    if not res:
+        raise ParameterError("results", 0, "at least one JointFit")
+    N = {r.n_samples for r in res}
+    kinds = {r.kind for r in res}
+    if len(N) != 1 or len(kinds) != 1:
+        raise ParameterError("results", f"n_samples {sorted(N)}, kinds {sorted(kinds)}",
+                             "fits of one histogram (same samples and kind)")
+    n = N.pop()
+    rows = []
+    for r in res:
+        k = r.n_params
+        rows.append({"model": r.model, "k": k, "minus2logL": r.minus2logL, "aic": r.minus2logL + 2 * k,
+                     "bic": r.minus2logL + k * math.log(n), "deviance": r.deviance, "dof": r.dof,
+                     "pearson_dof": (r.pearson / r.pearson_dof if r.pearson_dof > 0 else math.nan),
+                     "converged": r.converged, "flagged": r.flagged, "degenerate": list(r.degenerate),
+                     "eligible": bool(r.converged and not r.flagged), "seconds": r.seconds})
+    elig = [x for x in rows if x["eligible"]]
+    for key in ("aic", "bic"):
+        best = min((x[key] for x in elig), default=math.nan)
+        for x in rows:
+            x["d" + key] = x[key] - best
+    rows.sort(key=lambda x: x["aic"])
+    by = {r.model: r for r in res}
+    nested = []
+    for big in res:
+        for small, (constraint, df, at_bound) in big.nests.items():
+            if small not in by:
+                continue
+            d = by[small].minus2logL - big.minus2logL
+            p = float(chi2.sf(max(d, 0.0), df))
+            if at_bound:
+                p = 0.5 * p if d > 0 else 1.0
+            nested.append({"small": small, "big": big.model, "constraint": constraint, "df": df,
+                           "delta_minus2logL": d, "p_value": p,
+                           "eligible": bool(big.converged and by[small].converged)})
+    notes = []
+    if "fem" in by and "fem+drag" in by:
+        notes.append("fem is not nested in fem+drag: fem+drag has no gradient source (refused with nu > 0); "
+                     "its nu = 0 limit is fem-even")
+    return {"n_samples": n, "kind": kinds.pop(), "table": rows,
+            "best_aic": min(elig, key=lambda x: x["aic"])["model"] if elig else None,
+            "best_bic": min(elig, key=lambda x: x["bic"])["model"] if elig else None,
+            "nested": nested, "notes": notes}
+
