@@ -1,0 +1,282 @@
+"""The joint fit of P(u_y, u_z) (md.analysis.joint, issue 28): bin integrals against a fine
+reference, the 2D histogram of frames and samples, pulls of the first-order models over repeated
+synthetic draws from their own densities, what the marginals cannot fix and the joint fit does,
+an FEM recovery, the refusal of the drag model with a gradient source, and the ranking."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from kramers.analytic import PerturbativeSolution
+from md.analysis.joint import (
+    NEGATIVE_MASS_FLAG,
+    JointHistogram,
+    JointVDF,
+    bin_integrals,
+    fit_joint,
+    fit_marginals,
+    joint_model,
+    rank_models,
+    sample_first_order,
+)
+from md.analysis.models import FEMModel
+from md.analysis.synthetic import plate_frame
+from powdershear import ParameterError
+
+EDGES = np.linspace(-6.0, 6.0, 41)
+# interface-like parameters (kappa 1.3) with g and a = eps A / kappa^4 small enough that the
+# truncated density's negative mass (< 5e-4) is far below the sampling noise of 3e4 samples
+TRUTH = {
+    "first-order": {"kappa": 1.3, "g": 0.05, "epsA": 0.004 * 1.3**4, "psi": 0.7},
+    "first-order-2psi": {"kappa": 1.3, "g": 0.05, "epsA": 0.004 * 1.3**4, "psi_shear": 0.2, "psi_grad": 0.9},
+}
+N_SAMPLES = 30000
+DRAWS = 30
+
+
+def _wrapped(d, period):
+    return (d + 0.5 * period) % period - 0.5 * period
+
+
+def _histogram(x):
+    return JointVDF(center=False, bins=40, range=(-6, 6)).compute(x).histogram()
+
+
+# ------------------------------------------------------------------------------------------
+# bin integrals and densities
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (0.11, -0.04), (0.15, 0.0)])
+def test_bin_integrals_against_adaptive_reference(shift):
+    # the cusp at a bin corner (0 is an edge), inside a bin off-centre, and on an edge in u_z
+    m = joint_model("first-order")
+    p = dict(TRUTH["first-order"], epsA=0.03)
+    f0, (cy, cz) = m._density(m.params(p))
+
+    def f(uy, uz):  # moves the cusp to the requested place
+        return f0(uy + cy - shift[0], uz + cz - shift[1])
+
+    e = np.linspace(-6.0, 6.0, 41)
+    P = bin_integrals(f, e, shift)
+    plain = bin_integrals(f, e, None)
+    iy, iz = (int(np.searchsorted(e, s, side="right") - 1) for s in shift)
+    worst = 0.0
+    for i in list(range(iy - 3, iy + 4)) + [2, 35]:
+        for j in list(range(iz - 3, iz + 4)) + [5]:
+            ref = integrate.dblquad(lambda z, y: f(y, z), e[i], e[i + 1], e[j], e[j + 1],
+                                    epsabs=1e-14, epsrel=1e-11)[0]
+            worst = max(worst, abs(P[i, j] - ref) / ref)
+    assert worst < 1e-7, worst
+    # without the Duffy treatment the bin at the cusp is off by far more
+    assert abs(plain[iy, iz] - P[iy, iz]) / P[iy, iz] > 100 * worst
+
+
+def test_first_order_density_is_the_papers_and_has_zero_mean():
+    m1, m2 = joint_model("first-order"), joint_model("first-order-2psi")
+    p = {"kappa": 1.3, "g": 0.07, "epsA": 0.02, "psi": 0.6}
+    sol = PerturbativeSolution(g=0.07, a=0.02 / 1.3**4, psi=0.6, kappa=1.3)
+    f = m1.density(p)
+    my, mz = m1.mean_q(m1.params(p))
+    rng = np.random.default_rng(0)
+    qy, qz = rng.normal(scale=3, size=(2, 200))
+    assert np.allclose(f((qy - my) / 1.3, (qz - mz) / 1.3), 1.3**2 * sol.evaluate(qy, qz), rtol=1e-12, atol=0)
+    f2 = m2.density({"kappa": 1.3, "g": 0.07, "epsA": 0.02, "psi_shear": 0.6, "psi_grad": 0.6})
+    assert np.allclose(f2(qy, qz), f(qy, qz), rtol=1e-12, atol=0)
+    # mass and mean over a range that holds all but exp(-30) of it
+    e = np.linspace(-24, 24, 161)
+    P = m1.density_bins(p, e)
+    c = 0.5 * (e[1:] + e[:-1])
+    Y, Z = np.meshgrid(c, c, indexing="ij")
+    assert abs(P.sum() - 1) < 1e-9
+    mean = [(f(Y, Z) * Y).sum() * 0.3**2, (f(Y, Z) * Z).sum() * 0.3**2]  # midpoint rule, 1e-3
+    assert np.allclose(mean, 0.0, atol=2e-3)
+    pr = m1.predictions(p, EDGES)
+    # <q_y q_z> = -7.5 g cos 2 psi raw; central subtracts the product of the first-order means
+    raw = -7.5 * 0.07 * math.cos(1.2) / 1.3**2
+    assert abs(pr["M_11"] - (raw - my * mz / 1.3**2)) < 1e-10
+    assert abs(sol.negative_mass() - m1.negative_mass(p)) < 1e-5
+    assert pr["flagged"] == (pr["negative_mass"] > NEGATIVE_MASS_FLAG)
+    assert np.allclose(pr["marginal_y"] * np.diff(EDGES), pr["bins"].sum(axis=1))
+
+
+# ------------------------------------------------------------------------------------------
+# the histogram
+# ------------------------------------------------------------------------------------------
+def test_joint_vdf_samples_match_histogram2d_and_keep_blocks():
+    rng = np.random.default_rng(1)
+    v = JointVDF(bins=20, range=(-3, 3), center=False)
+    xs = [rng.normal(size=(5000, 2)) for _ in range(3)]
+    for k, x in enumerate(xs):
+        v.compute(x, block=("seed", k))
+    ref = sum(np.histogram2d(x[:, 0], x[:, 1], bins=[v.bin_edges, v.bin_edges])[0] for x in xs)
+    assert np.array_equal(v.bin_counts[0], ref)
+    h = v.histogram(0)
+    assert h.total == 15000 and h.outside == 15000 - ref.sum()
+    assert h.block_counts.shape == (3, 20, 20) and v.labelled_blocks
+    assert np.array_equal(h.block_counts.sum(axis=0), h.counts)
+    assert v.block_labels == [("seed", 0), ("seed", 1), ("seed", 2)]
+
+
+def test_joint_vdf_frames_measure_the_shear_correlation_per_slab():
+    # fluctuations with <u_y u_z> = -0.3 about the slab's streaming velocity
+    C = np.array([[1.2, -0.3], [-0.3, 0.8]])
+    Lc = np.linalg.cholesky(C)
+
+    def vel(rng, n):
+        out = rng.normal(size=(n, 3))
+        out[:, 1:] = out[:, 1:] @ Lc.T
+        return out
+
+    v = JointVDF(width=1.0, bins=30, range=(-5, 5))
+    for k in range(6):
+        f = plate_frame(L=14.0, h=3.5, seed=k, shear_rate=0.2, velocity_fn=vel)
+        v.compute(f, block=(k, 0))
+    i = v.slab_of(0.5)
+    h = v.histogram(i)
+    c = v.bin_centers
+    Y, Z = np.meshgrid(c, c, indexing="ij")
+    n = h.counts.sum()
+    m11 = (h.counts * Y * Z).sum() / n
+    # the interface reference turns the lower interface by pi, which keeps <u_y u_z>; the
+    # streaming gradient across the width-1 slab adds gamma-dot^2/12 only to <u_y^2>
+    assert abs(m11 + 0.3) < 5 * math.sqrt((1.2 * 0.8 + 0.09) / n)
+    assert h.total == int(v.slab_counts[i]) and h.labelled
+    assert v.bin_counts.shape == (len(v.slab_centers), 30, 30)
+
+
+# ------------------------------------------------------------------------------------------
+# pulls over repeated draws
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["first-order", "first-order-2psi"])
+def test_first_order_pulls(name):
+    model = joint_model(name)
+    truth = TRUTH[name]
+    assert model.negative_mass(truth) < 5e-4
+    rng = np.random.default_rng(2024 if name == "first-order" else 2025)
+    pulls = {k: [] for k in model.names}
+    for _ in range(DRAWS):
+        fit = fit_joint(model, _histogram(sample_first_order(N_SAMPLES, model, truth, rng)))
+        assert fit.converged, fit.reason
+        assert not fit.flagged and not fit.at_bounds and not fit.degenerate
+        for k in model.names:
+            d = fit.values[k] - truth[k]
+            if k in model.periods:
+                d = _wrapped(d, model.periods[k])
+            pulls[k].append(d / fit.errors[k])
+    # mean of DRAWS unit normals: sd 1/sqrt(DRAWS); their sd: about 1/sqrt(2 (DRAWS - 1))
+    for k, x in pulls.items():
+        x = np.array(x)
+        assert abs(x.mean()) < 5 / math.sqrt(DRAWS), (k, x.mean())
+        assert abs(x.std(ddof=1) - 1) < 5 / math.sqrt(2 * (DRAWS - 1)), (k, x.std(ddof=1))
+
+
+# ------------------------------------------------------------------------------------------
+# what the marginals cannot fix
+# ------------------------------------------------------------------------------------------
+def test_joint_fit_fixes_the_shear_stress_that_the_marginals_cannot():
+    model = joint_model("first-order-2psi")
+    truth = TRUTH["first-order-2psi"]
+
+    def gcos(p):  # the shear stress term: <q_y q_z> = -7.5 g cos 2 psi_shear
+        return p["g"] * math.cos(2 * p["psi_shear"])
+
+    # the marginals do not depend on g cos 2 psi_shear at fixed g sin 2 psi_shear (over the whole
+    # line: within a finite 2D range, which is not symmetric about q = 0, nearly so)
+    other = dict(truth)
+    s = truth["g"] * math.sin(2 * truth["psi_shear"])
+    other["psi_shear"] = 0.6
+    other["g"] = s / math.sin(1.2)
+    wide = np.linspace(-24.0, 24.0, 161)
+    P1, P2 = model.density_bins(truth, wide), model.density_bins(other, wide)
+    assert np.allclose(P1.sum(axis=0), P2.sum(axis=0), rtol=0, atol=1e-12)
+    assert np.allclose(P1.sum(axis=1), P2.sum(axis=1), rtol=0, atol=1e-12)
+    assert np.abs(P1 - P2).max() > 1e-4
+
+    h = _histogram(sample_first_order(N_SAMPLES, model, truth, np.random.default_rng(7)))
+    mf = fit_marginals(model, h)
+    jf = fit_joint(model, h)
+    v_m, e_m = mf.error_of(gcos)
+    v_j, e_j = jf.error_of(gcos)
+    # marginals: the flat direction is named (and Migrad cannot converge along it)
+    assert any("g" in d and "psi_shear" in d for d in mf.degenerate), mf.degenerate
+    assert e_m > 20 * e_j
+    # joint: converged, g cos 2 psi_shear pinned (> 5 sigma from 0) and right within 5 sigma
+    assert jf.converged and not jf.degenerate
+    assert abs(v_j - gcos(truth)) < 5 * e_j and v_j > 5 * e_j
+    for k in ("g", "psi_shear"):
+        assert abs(jf.values[k] - truth[k]) < 5 * jf.errors[k]
+
+
+# ------------------------------------------------------------------------------------------
+# honesty fields and the ranking
+# ------------------------------------------------------------------------------------------
+def test_call_limit_is_not_a_converged_fit_and_ranking_of_nested_models():
+    truth = TRUTH["first-order-2psi"]
+    m2 = joint_model("first-order-2psi")
+    h = _histogram(sample_first_order(N_SAMPLES, m2, truth, np.random.default_rng(11)))
+    capped = fit_joint(m2, h, max_calls=20)
+    assert not capped.converged and "call limit 20" in capped.reason
+    f1, f2 = fit_joint("first-order", h), fit_joint(m2, h)
+    assert f1.converged and f2.converged
+    r = rank_models([f1, f2, capped])
+    rows = {x["model"]: x for x in r["table"] if x["converged"]}
+    assert rows["first-order"]["k"] == 4 and rows["first-order-2psi"]["k"] == 5
+    assert r["best_aic"] == "first-order-2psi" and r["best_bic"] == "first-order-2psi"
+    assert not [x for x in r["table"] if not x["converged"]][0]["eligible"]
+    lr = [x for x in r["nested"] if x["eligible"]]
+    assert lr and lr[0]["small"] == "first-order" and lr[0]["df"] == 1
+    # the nested minimum cannot be better than the larger model's (up to Migrad's tolerance)
+    assert lr[0]["delta_minus2logL"] > -0.01
+    with pytest.raises(ParameterError):
+        rank_models([f1, fit_marginals("first-order", h)])
+
+
+def test_bad_inputs():
+    with pytest.raises(ParameterError):
+        JointVDF(bins=1)
+    with pytest.raises(ParameterError):
+        JointVDF(range=(1, -1))
+    with pytest.raises(ParameterError):
+        joint_model("second-order")
+    h = JointHistogram(counts=np.ones((4, 4)), edges=np.linspace(-1, 1, 5), total=16)
+    with pytest.raises(ParameterError):
+        fit_joint("first-order", h, fixed={"nu": 0.0})
+    with pytest.raises(ParameterError):
+        joint_model("first-order").params([1.0, 2.0])
+
+
+# ------------------------------------------------------------------------------------------
+# the full equation
+# ------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_fem():
+    # a coarse mesh: the test generates and fits with the same model, so its accuracy is moot
+    return FEMModel(radius=16.0, order=2, h_max=1.5, h_min=0.02, grading=0.5)
+
+
+def test_fem_drag_refuses_a_gradient_source(small_fem):
+    with pytest.raises(ParameterError) as err:
+        joint_model("fem+drag", fem=small_fem, gradient=True)
+    msg = str(err.value)
+    assert "\n" not in msg and "gradient" in msg and "nu = 0 base state" in msg
+    m = joint_model("fem+drag", fem=small_fem)
+    assert "epsA" not in m.names and "nu" in m.names and "a = 0" in m.description
+    assert m.nests == {"fem-even": ("nu = 0", 1, True)}
+
+
+def test_fem_joint_fit_recovers_its_parameters(small_fem):
+    model = joint_model("fem", fem=small_fem)
+    truth = {"kappa": 1.3, "g": 0.05, "epsA": 0.004 * 1.3**4, "psi": 0.7}
+    P = model.density_bins(truth, EDGES).ravel()
+    assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG and abs(P.sum() - 1) < 5e-3
+    # a few tail bins of the coarse FEM are negative at the 1e-6 level (0.05 expected counts)
+    assert P.min() > -1e-5
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(3).multinomial(50000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=50000)
+    fit = fit_joint(model, h)
+    assert fit.converged and not fit.degenerate, (fit.reason, fit.degenerate)
+    for k in model.names:
+        assert abs(_wrapped(fit.values[k] - truth[k], 2 * math.pi)) < 5 * fit.errors[k], (k, fit.values[k])
+    assert fit.predictions["M_11"] < 0  # the sign of the shear stress at psi < pi/4
