@@ -371,6 +371,15 @@ class FEMModel:
                 for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
         return float(np.sum(np.maximum(-self.solver.weights(u), 0.0)))
 
+    def negative_tensor_q(self, g, a_z=0.0, a_y=0.0, nu=0.0) -> np.ndarray:
+        """Raw moment tensor (q-units, unrotated) of min(f, 0): what the negative part of the
+        finite-element density contributes to each moment."""
+        b, dg, dn = self._at(float(g), float(nu))
+        f = b["fields"]
+        u = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
+                for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
+        return raw_tensor(self.solver.qp, np.minimum(self.solver.weights(u), 0.0))
+
     def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True, psi_grad=None):
         self.evaluations += 1
         az, ay = self._amplitudes(kappa, epsA, psi, psi_grad)
