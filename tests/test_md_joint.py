@@ -15,9 +15,11 @@ from md.analysis.joint import (
     JointHistogram,
     JointVDF,
     bin_integrals,
+    block_dispersion,
     fit_joint,
     fit_marginals,
     joint_model,
+    moment_chi2,
     rank_models,
     sample_first_order,
 )
@@ -280,3 +282,75 @@ def test_fem_joint_fit_recovers_its_parameters(small_fem):
     for k in model.names:
         assert abs(_wrapped(fit.values[k] - truth[k], 2 * math.pi)) < 5 * fit.errors[k], (k, fit.values[k])
     assert fit.predictions["M_11"] < 0  # the sign of the shear stress at psi < pi/4
+
+
+@pytest.mark.slow
+def test_fem_drag_fit_recovers_nu_and_names_the_kappa_nu_direction(small_fem):
+    model = joint_model("fem+drag", fem=small_fem)
+    truth = {"kappa": 1.3, "g": 0.3, "nu": 0.3, "psi": 0.7}
+    P = model.density_bins(truth, EDGES).ravel()
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(4).multinomial(50000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=50000)
+    fit = fit_joint(model, h)
+    assert fit.converged, fit.reason
+    for k in model.names:
+        assert abs(_wrapped(fit.values[k] - truth[k], 2 * math.pi)) < 5 * fit.errors[k], (k, fit.values[k])
+    # kappa and nu trade against each other (nu kappa^2 sets the Gaussian tail): strongly
+    # anticorrelated even at 5e4 samples
+    i, j = fit.free.index("kappa"), fit.free.index("nu")
+    assert fit.correlation[i, j] < -0.9
+
+
+# ------------------------------------------------------------------------------------------
+# correlated samples, moments against data
+# ------------------------------------------------------------------------------------------
+def test_block_dispersion_sees_repeated_samples():
+    rng = np.random.default_rng(12)
+    m = joint_model("first-order")
+    truth = TRUTH["first-order"]
+    ind, dup = JointVDF(center=False, bins=20), JointVDF(center=False, bins=20)
+    for k in range(8):
+        x = sample_first_order(5000, m, truth, rng)
+        ind.compute(x, block=k)
+        dup.compute(np.concatenate([x, x]), block=k)  # every sample twice: variances doubled
+    a, b = block_dispersion(ind.histogram()), block_dispersion(dup.histogram())
+    # X^2/dof of independent samples: 1 with sd sqrt(2/dof)
+    assert abs(a["phi"] - 1) < 5 * math.sqrt(2 / a["dof"]), a
+    assert abs(b["phi"] - 2) < 5 * 2 * math.sqrt(2 / b["dof"]), b
+    f1 = fit_joint(m, dup.histogram())
+    f2 = fit_joint(m, dup.histogram(), dispersion="blocks")
+    assert f2.dispersion == pytest.approx(b["phi"])
+    assert f2.errors["g"] == pytest.approx(f1.errors["g"] * math.sqrt(b["phi"]))
+
+
+def test_moment_chi2_and_the_negative_tails_of_the_first_order_density():
+    from md.analysis import RotatedMoments
+
+    m = joint_model("first-order")
+    truth = TRUTH["first-order"]
+    rng = np.random.default_rng(13)
+    x = sample_first_order(N_SAMPLES, m, truth, rng)
+    fit = fit_joint(m, _histogram(x))
+    rm = RotatedMoments(orders=(2, 3, 4))
+    for part in np.array_split(x, 10):
+        rm.compute(part)
+    out = moment_chi2(fit, rm.tensor())
+    assert set(out["moments"]) >= {"M_11", "M_31", "M_13"} and out["all"]["dof"] == 12
+    r = out["robust"]
+    # the fitted parameters come from the same samples, so chi2 is at most a chi2_dof draw
+    assert r["dof"] >= 6 and r["chi2"] < r["dof"] + 5 * math.sqrt(2 * r["dof"]), out
+    assert out["moments"]["M_11"]["model"] < 0 and out["moments"]["M_11"]["data"] < 0
+    # negative mass 5e-4 (not flagged), yet its tails move the fourth moments: the samples (of
+    # max(f, 0)) have the model's moments minus the negative part
+    big = RotatedMoments(orders=(2, 3, 4))
+    for _ in range(10):
+        big.compute(sample_first_order(100000, m, truth, rng))
+    vec, cov, labels = big.tensor()
+    pr = m.predictions(truth)
+    assert not pr["flagged"]
+    for i, (n, k) in enumerate(labels):
+        key = f"M_{n - k}{k}"
+        clipped = (pr[key] - pr["negative_part"][key]) / (1 + pr["negative_mass"])
+        assert abs(clipped - vec[i]) < 5 * math.sqrt(cov[i, i]), (key, clipped, vec[i])
+    assert abs(pr["M_04"] - vec[labels.index((4, 4))]) > 10 * math.sqrt(cov[11, 11])

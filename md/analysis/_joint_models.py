@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from md.analysis.models import central_tensor, raw_tensor
+from md.analysis.models import central_tensor, raw_tensor, rotate_tensor
 from powdershear import ParameterError, check_int
 
 __all__ = ["JointModel", "FirstOrderJoint", "FEMJoint", "JOINT_MODELS", "joint_model", "bin_integrals",
@@ -116,6 +116,17 @@ def first_order_density_q(qy, qz, g, a, psi_shear, psi_grad):
     return np.exp(-q) / (2 * np.pi) * br
 
 
+def _shift_tensor(T: np.ndarray, my: float, mz: float) -> np.ndarray:
+    """Moments about (my, mz) from the raw tensor T (no normalisation)."""
+    nmax = T.shape[0] - 1
+    out = np.zeros_like(T)
+    for a in range(nmax + 1):
+        for b in range(nmax + 1 - a):
+            out[a, b] = sum(math.comb(a, i) * math.comb(b, j) * (-my) ** (a - i) * (-mz) ** (b - j) * T[i, j]
+                            for i in range(a + 1) for j in range(b + 1))
+    return out
+
+
 class JointModel:
     """A named hypothesis for P(u_y, u_z) of one slab.
 
@@ -162,12 +173,17 @@ class JointModel:
         """Central Cartesian moments M_ab = <u_y^a u_z^b>, 2 <= a + b <= 4 (key "M_ab"), and with
         ``edges`` the bin probabilities and the marginal densities P(u_y), P(u_z) over the
         bins (the 2D bins summed over the other axis, divided by the bin width); the negative
-        mass and ``flagged`` (negative mass > 1e-3)."""
+        mass, ``flagged`` (negative mass > 1e-3) and ``negative_part``: what min(f, 0) contributes
+        to each central moment (the higher moments of a truncated density feel its negative
+        tails long before its negative mass reaches the flag)."""
         p = self.params(p)
         T = self._moment_tensor(p)
         k = p["kappa"]
         out = {f"M_{a}{n - a}": float(T[a, n - a] / k**n) for n in (2, 3, 4) for a in range(n, -1, -1)}
         neg = self.negative_mass(p)
+        Tn = self._negative_tensor(p)
+        out["negative_part"] = {f"M_{a}{n - a}": float(Tn[a, n - a] / k**n)
+                                for n in (2, 3, 4) for a in range(n, -1, -1)}
         out.update(negative_mass=neg, flagged=bool(neg > 1e-3))
         if edges is not None:
             e = np.asarray(edges, float)
@@ -269,6 +285,12 @@ class FirstOrderJoint(JointModel):
         fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
         return central_tensor(raw_tensor(np.vstack([qy, qz]), fq * w))
 
+    def _negative_tensor(self, p):
+        qy, qz, w = _NEG_RULE
+        ps, pg = self._angles(p)
+        fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
+        return _shift_tensor(raw_tensor(np.vstack([qy, qz]), np.minimum(fq, 0.0) * w), *self.mean_q(p))
+
     def negative_mass(self, p) -> float:
         p = self.params(p)
         qy, qz, w = _NEG_RULE
@@ -358,6 +380,12 @@ class FEMJoint(JointModel):
     def _moment_tensor(self, p):
         k, g, epsA, nu, psi, pg, _, _ = self._unpack(p)
         return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True)
+
+    def _negative_tensor(self, p):
+        k, g, epsA, nu, psi, pg, az, ay = self._unpack(p)
+        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu)
+        T = rotate_tensor(self.fem.negative_tensor_q(g, az, ay, nu), psi)
+        return _shift_tensor(T, k * my, k * mz)
 
     def negative_mass(self, p) -> float:
         k, g, epsA, nu, psi, pg, az, ay = self._unpack(self.params(p))

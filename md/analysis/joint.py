@@ -42,6 +42,7 @@ from md.analysis.profiles import REFERENCES, reference_coordinates
 from powdershear import ParameterError, check_choice, check_int
 
 __all__ = ["JointVDF", "JointHistogram", "JointFit", "fit_joint", "fit_marginals", "rank_models",
+           "fit_models", "block_dispersion", "moment_chi2",
            "JointModel", "FirstOrderJoint", "FEMJoint", "joint_model", "JOINT_MODELS", "bin_integrals",
            "sample_first_order", "NEGATIVE_MASS_FLAG", "CORRELATION_DEGENERATE", "EIGEN_DEGENERATE"]
 
@@ -253,6 +254,32 @@ class JointVDF(Compute):
                               labelled=self.labelled_blocks)
 
 
+def block_dispersion(h: JointHistogram, min_expected: float = 5.0) -> dict:
+    """Variance inflation of the bin counts from the scatter between blocks, model-free.
+
+    The multinomial likelihood treats samples as independent; MD samples are not (the same
+    particles in successive frames). With blocks k of N_k samples, the homogeneity statistic
+    X^2 = sum_k sum_cells (n_k - N_k n / N)^2 / (N_k n / N) over the cells with expectation >=
+    ``min_expected`` in every block has expectation (K - 1)(cells - 1) for independent samples;
+    phi = X^2 / dof estimates the factor by which every variance is too small (quasi-likelihood:
+    errors times sqrt(phi)). Returns {"phi", "dof", "blocks", "cells"}; needs >= 2 blocks."""
+    if h.block_counts is None or len(h.block_counts) < 2:
+        raise ParameterError("blocks", 0 if h.block_counts is None else len(h.block_counts), ">= 2 blocks")
+    K = len(h.block_counts)
+    nk = np.concatenate([h.block_counts.reshape(K, -1),
+                         (h.block_totals - h.block_counts.reshape(K, -1).sum(axis=1))[:, None]], axis=1)
+    Nk = nk.sum(axis=1)
+    n = nk.sum(axis=0)
+    mu = Nk[:, None] * n[None, :] / n.sum()
+    ok = np.all(mu >= min_expected, axis=0)
+    cells = int(ok.sum())
+    if cells < 2:
+        raise ParameterError("min_expected", min_expected, "a value that leaves >= 2 cells in every block")
+    x2 = float(np.sum((nk[:, ok] - mu[:, ok]) ** 2 / mu[:, ok]))
+    dof = (K - 1) * (cells - 1)
+    return {"phi": x2 / dof, "dof": dof, "blocks": K, "cells": cells}
+
+
 # ------------------------------------------------------------------------------------------
 # fits
 # ------------------------------------------------------------------------------------------
@@ -290,6 +317,7 @@ class JointFit:
     covariance_status: str = ""
     description: str = ""
     nests: dict = field(default_factory=dict)
+    dispersion: float = 1.0
     predictions: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -315,7 +343,7 @@ class JointFit:
                                            "reason", "evaluations", "at_bounds", "degenerate", "minus2logL",
                                            "deviance", "dof", "pearson", "pearson_dof", "n_params",
                                            "n_samples", "seconds", "negative_mass", "flagged",
-                                           "covariance_status", "description")}
+                                           "covariance_status", "description", "dispersion")}
         d["correlation"] = np.asarray(self.correlation).tolist()
         d["predictions"] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
                             for k, v in self.predictions.items()}
@@ -451,15 +479,39 @@ def _start(model, h: JointHistogram, start) -> dict:
     return {k: s[k] for k in model.names}
 
 
+def _dispersion(h: JointHistogram, dispersion) -> float:
+    if dispersion is None:
+        return 1.0
+    if isinstance(dispersion, str):
+        if dispersion != "blocks":
+            raise ParameterError("dispersion", dispersion, "None, 'blocks' or a number >= 1")
+        # phi < 1 is a fluctuation of the estimate, not a gain in information
+        return max(block_dispersion(h)["phi"], 1.0)
+    phi = float(dispersion)
+    if not (math.isfinite(phi) and phi >= 1.0):
+        raise ParameterError("dispersion", dispersion, "None, 'blocks' or a number >= 1")
+    return phi
+
+
+def _scale(fit: JointFit, phi: float) -> JointFit:
+    if phi != 1.0:
+        fit.errors = {k: v * math.sqrt(phi) for k, v in fit.errors.items()}
+        fit.covariance = fit.covariance * phi
+        fit.dispersion = phi
+    return fit
+
+
 def fit_joint(model, data, start: dict | None = None, fixed: dict | None = None, max_calls: int = 5000,
-              strategy: int = 1, points: int = 4) -> JointFit:
+              strategy: int = 1, points: int = 4, dispersion=None) -> JointFit:
     """Fit ``model`` (a name of JOINT_MODELS or a JointModel) to the 2D histogram ``data``
     (JointHistogram, or a one-slab JointVDF) by the multinomial likelihood of its bins and the
     cell outside them. ``start``: starting values (default: from the histogram's moments);
     ``fixed``: parameters held at given values; ``max_calls``: Migrad's limit, reported as
-    ``converged = False`` when reached."""
+    ``converged = False`` when reached; ``dispersion``: None (independent samples), 'blocks'
+    (:func:`block_dispersion`, at least 1) or a number phi >= 1 that multiplies the covariance."""
     model = joint_model(model)
     h = _as_histogram(data)
+    phi = _dispersion(h, dispersion)
     counts = np.append(h.counts.ravel(), h.outside)
     edges = h.edges
 
@@ -467,8 +519,64 @@ def fit_joint(model, data, start: dict | None = None, fixed: dict | None = None,
         P = model.density_bins(p, edges, points).ravel()
         return np.append(P, 1.0 - P.sum())
 
-    return _fit(model, "joint", cells, counts, h.total, _start(model, h, start), fixed,
-                check_int("max_calls", max_calls, 10), strategy, edges)
+    return _scale(_fit(model, "joint", cells, counts, h.total, _start(model, h, start), fixed,
+                       check_int("max_calls", max_calls, 10), strategy, edges), phi)
+
+
+def fit_models(data, models=("first-order", "first-order-2psi"), fem=None, **fit_kw) -> dict:
+    """Fit each named model to one histogram and rank them: {"fits": {name: JointFit},
+    "ranking": rank_models(...)}. ``fem``: one FEMModel shared by the FEM models (built with
+    defaults when needed)."""
+    fits = {}
+    for name in models:
+        kw = {}
+        if isinstance(name, str) and name.startswith("fem"):
+            if fem is None:
+                from md.analysis.models import FEMModel
+
+                fem = FEMModel()
+            kw["fem"] = fem
+        m = joint_model(name, **kw)
+        fits[m.name] = fit_joint(m, data, **fit_kw)
+    return {"fits": fits, "ranking": rank_models(fits.values())}
+
+
+def moment_chi2(fit: JointFit, tensor) -> dict:
+    """The fitted model's central Cartesian moments against measured ones: ``tensor`` = (vector,
+    covariance, labels [(n, k)]) as md.analysis.RotatedMoments.tensor() gives, M_(n-k, k).
+    Returns per moment {"model", "data", "error", "pull", "negative_part", "tail_sensitive"}
+    (tail_sensitive: the negative part of the density contributes more than half the data's
+    error, so the prediction depends on how the truncated density is continued), and chi2 with
+    the full covariance and its dof (the number of moments) for all, for each order and for the
+    moments that are not tail-sensitive ("robust")."""
+    vec, cov, labels = tensor
+    vec, cov = np.asarray(vec, float), np.asarray(cov, float)
+    pred = np.array([fit.predictions[f"M_{n - k}{k}"] for n, k in labels])
+    d = vec - pred
+    err = np.sqrt(np.diag(cov))
+    negp = fit.predictions.get("negative_part", {})
+    out = {"moments": {}}
+    robust = []
+    for i, (n, k) in enumerate(labels):
+        key = f"M_{n - k}{k}"
+        neg = float(negp.get(key, 0.0))
+        sens = bool(abs(neg) > 0.5 * err[i])
+        if not sens:
+            robust.append(i)
+        out["moments"][key] = {"model": float(pred[i]), "data": float(vec[i]), "error": float(err[i]),
+                               "pull": float(d[i] / err[i]) if err[i] > 0 else math.nan,
+                               "negative_part": neg, "tail_sensitive": sens}
+    groups = {"all": list(range(len(labels))), "robust": robust}
+    for n in sorted({n for n, _ in labels}):
+        groups[f"order {n}"] = [i for i, (m, _) in enumerate(labels) if m == n]
+    for key, idx in groups.items():
+        if not idx:
+            out[key] = {"chi2": 0.0, "dof": 0}
+            continue
+        sub = cov[np.ix_(idx, idx)]
+        c2 = float(d[idx] @ np.linalg.solve(sub, d[idx]))
+        out[key] = {"chi2": c2, "dof": len(idx)}
+    return out
 
 
 def fit_marginals(model, data, start: dict | None = None, fixed: dict | None = None, max_calls: int = 5000,
@@ -490,9 +598,8 @@ def fit_marginals(model, data, start: dict | None = None, fixed: dict | None = N
         # the two marginals are two multinomials over the same samples; halving keeps sum(p) = 1
         return 0.5 * np.concatenate([py, [1.0 - py.sum()], pz, [1.0 - pz.sum()]])
 
-    fit = _fit(model, "marginals", cells, counts, h.total, _start(model, h, start), fixed,
-               check_int("max_calls", max_calls, 10), strategy, edges)
-    return fit
+    return _fit(model, "marginals", cells, counts, h.total, _start(model, h, start), fixed,
+                check_int("max_calls", max_calls, 10), strategy, edges)
 
 
 # ------------------------------------------------------------------------------------------
@@ -502,8 +609,9 @@ def rank_models(results) -> dict:
     """Rank fits of one histogram by AIC = -2 log L + 2 k and BIC = -2 log L + k ln N (k: free
     parameters, stated), and give the likelihood ratio of each nested pair present (Wilks;
     for a constraint at a bound, e.g. nu = 0, the p-value of the chi-bar^2 mixture
-    0.5 chi2_0 + 0.5 chi2_1). Fits that did not converge or are flagged are listed but not
-    eligible as the best."""
+    0.5 chi2_0 + 0.5 chi2_1). With a dispersion phi (fit_joint(dispersion=...)), -2 log L is
+    divided by phi (QAIC, quasi-likelihood ratio). Fits that did not converge or are flagged are
+    listed but not eligible as the best."""
     from scipy.stats import chi2
 
     res = list(results)
@@ -515,11 +623,16 @@ def rank_models(results) -> dict:
         raise ParameterError("results", f"n_samples {sorted(N)}, kinds {sorted(kinds)}",
                              "fits of one histogram (same samples and kind)")
     n = N.pop()
+    phis = {r.dispersion for r in res}
+    if len(phis) != 1:
+        raise ParameterError("results", f"dispersions {sorted(phis)}", "fits with one dispersion")
+    phi = phis.pop()
     rows = []
     for r in res:
         k = r.n_params
-        rows.append({"model": r.model, "k": k, "minus2logL": r.minus2logL, "aic": r.minus2logL + 2 * k,
-                     "bic": r.minus2logL + k * math.log(n), "deviance": r.deviance, "dof": r.dof,
+        m2 = r.minus2logL / phi
+        rows.append({"model": r.model, "k": k, "minus2logL": r.minus2logL, "aic": m2 + 2 * k,
+                     "bic": m2 + k * math.log(n), "deviance": r.deviance, "dof": r.dof,
                      "pearson_dof": (r.pearson / r.pearson_dof if r.pearson_dof > 0 else math.nan),
                      "converged": r.converged, "flagged": r.flagged, "degenerate": list(r.degenerate),
                      "eligible": bool(r.converged and not r.flagged), "seconds": r.seconds})
@@ -535,7 +648,7 @@ def rank_models(results) -> dict:
         for small, (constraint, df, at_bound) in big.nests.items():
             if small not in by:
                 continue
-            d = by[small].minus2logL - big.minus2logL
+            d = (by[small].minus2logL - big.minus2logL) / phi
             p = float(chi2.sf(max(d, 0.0), df))
             if at_bound:
                 p = 0.5 * p if d > 0 else 1.0
@@ -546,7 +659,7 @@ def rank_models(results) -> dict:
     if "fem" in by and "fem+drag" in by:
         notes.append("fem is not nested in fem+drag: fem+drag has no gradient source (refused with nu > 0); "
                      "its nu = 0 limit is fem-even")
-    return {"n_samples": n, "kind": kinds.pop(), "table": rows,
+    return {"n_samples": n, "kind": kinds.pop(), "dispersion": phi, "table": rows,
             "best_aic": min(elig, key=lambda x: x["aic"])["model"] if elig else None,
             "best_bic": min(elig, key=lambda x: x["bic"])["model"] if elig else None,
             "nested": nested, "notes": notes}
