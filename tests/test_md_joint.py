@@ -3,6 +3,7 @@ reference, the 2D histogram of frames and samples, pulls of the first-order mode
 synthetic draws from their own densities, what the marginals cannot fix and the joint fit does,
 an FEM recovery, the refusal of the drag model with a gradient source, and the ranking."""
 
+import json
 import math
 
 import numpy as np
@@ -232,6 +233,8 @@ def test_call_limit_is_not_a_converged_fit_and_ranking_of_nested_models():
     assert lr[0]["delta_minus2logL"] > -0.01
     with pytest.raises(ParameterError):
         rank_models([f1, fit_marginals("first-order", h)])
+    d = json.loads(json.dumps(f2.to_dict()))
+    assert d["converged"] and d["names"] == list(m2.names) and len(d["correlation"]) == 5
 
 
 def test_bad_inputs():

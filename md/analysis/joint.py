@@ -345,6 +345,7 @@ class JointFit:
                                            "n_samples", "seconds", "negative_mass", "flagged",
                                            "covariance_status", "description", "dispersion")}
         d["correlation"] = np.asarray(self.correlation).tolist()
+        d["covariance"] = np.asarray(self.covariance).tolist()
         d["predictions"] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
                             for k, v in self.predictions.items()}
         return d
