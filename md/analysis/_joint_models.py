@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from md.analysis.models import central_tensor, raw_tensor, rotate_tensor
+from md.analysis.models import FEMModel, central_tensor, raw_tensor, rotate_tensor
 from powdershear import ParameterError, check_int
 
 __all__ = ["JointModel", "FirstOrderJoint", "FEMJoint", "JOINT_MODELS", "joint_model", "bin_integrals",
@@ -319,7 +319,6 @@ class FEMJoint(JointModel):
         self.gradient = gradient
         self.shared_psi = bool(shared_psi) or not gradient
         if fem is None:
-            from md.analysis.models import FEMModel
 
             fem = FEMModel(**fem_kw)
         self.fem = fem

@@ -38,6 +38,7 @@ from md.analysis._joint_models import (
     joint_model,
     sample_first_order,
 )
+from md.analysis.models import FEMModel
 from md.analysis.profiles import REFERENCES, reference_coordinates
 from powdershear import ParameterError, check_choice, check_int
 
@@ -533,7 +534,6 @@ def fit_models(data, models=("first-order", "first-order-2psi"), fem=None, **fit
         kw = {}
         if isinstance(name, str) and name.startswith("fem"):
             if fem is None:
-                from md.analysis.models import FEMModel
 
                 fem = FEMModel()
             kw["fem"] = fem
