@@ -53,6 +53,7 @@ from md.analysis import (
 )
 from md.analysis.covariance import chi2 as cov_chi2
 from md.analysis.fit import paper_fit
+from md.analysis.joint import JointVDF, fit_models, moment_chi2
 from md.analysis.models import FEMModel, bin_average
 from md.analysis.phases import PhaseClassifier
 from md.analysis.pipeline import fit_digest
@@ -87,11 +88,14 @@ SIZES = {
                     frame_every=250,
                     window=WINDOW_DEFAULT, skin=0.6, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
                     spatial_tracers=10000, spatial_time=20.0,
-                    per_slab_models=("first-order", "fem-vdf+drag", "spatial")),
+                    per_slab_models=("first-order", "fem-vdf+drag", "spatial"),
+                    joint_models=("first-order", "first-order-2psi", "fem", "fem+drag"),
+                    joint_per_slab=("first-order", "first-order-2psi")),
     "quick": dict(N=2000, seeds=2, equilibration_time=5.0, steps=12000, sample_every=100,
                   frame_every=200, window=8.0,
                   skin=0.6, tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
-                  spatial_time=10.0, per_slab_models=("first-order", "spatial")),
+                  spatial_time=10.0, per_slab_models=("first-order", "spatial"),
+                  joint_models=("first-order", "first-order-2psi"), joint_per_slab=()),
 }
 #: How the MD starts: "random" (the paper's protocol: random placement, WCA equilibration,
 #: boundary-driven onset; the default), "plate" (a pre-formed plate plus gas, md/engine/initial.py, with
@@ -248,6 +252,65 @@ def _stage_fit(ana: dict, frames: list, labels: list, size: dict,
 PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
                "fem": ("fem", "FEM full equation, moment fit, nu = 0"),
                "fem_drag": ("fem-vdf+drag", "FEM full equation with drag, P(u_y), P(u_z) fit")}
+
+
+#: the paper's fitted tracer parameters (Sec. III B), beside which the joint fits are shown
+PAPER_PARAMETERS = {"kappa": 1.3, "D": 5.2, "eps": 0.20, "A": 0.088, "psi": 2 * math.pi / 9}
+
+
+def _joint_digest(fit, gdot: float, eps: float) -> dict:
+    """A fit of md.analysis.joint in the paper's parameters: kappa, D = gamma-dot / (g kappa^2),
+    eps A and A = eps A / eps, the angle(s); with the honesty fields."""
+    v, e = fit.values, fit.errors
+    k, g = v["kappa"], v["g"]
+    D, D_err = fit.error_of(lambda p: gdot / (p["g"] * p["kappa"] ** 2)) if g > 0 else (math.nan, math.nan)
+    d = {"model": fit.model, "description": fit.description, "k": fit.n_params,
+         "values": dict(v), "errors": dict(e), "fixed": dict(fit.fixed), "D": D, "D_err": D_err,
+         "A": v.get("epsA", 0.0) / eps if eps else math.nan, "converged": fit.converged,
+         "reason": fit.reason, "evaluations": fit.evaluations, "at_bounds": list(fit.at_bounds),
+         "degenerate": list(fit.degenerate), "correlation": np.asarray(fit.correlation).tolist(),
+         "minus2logL": fit.minus2logL, "deviance": fit.deviance, "dof": fit.dof,
+         "pearson_dof": fit.pearson / fit.pearson_dof if fit.pearson_dof else math.nan,
+         "negative_mass": fit.negative_mass, "flagged": fit.flagged, "seconds": fit.seconds,
+         "dispersion": fit.dispersion}
+    d["kappa"] = k
+    return d
+
+
+def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, eps: float) -> dict:
+    """The joint P(u_y, u_z) of the main slab fitted by each named model (md.analysis.joint;
+    multinomial likelihood, errors inflated by the block dispersion), ranked by AIC and BIC;
+    each fit's moments against the measured ones (block covariance); per slab the first-order
+    models (``joint_per_slab``). Only on a steady interface."""
+    jv = JointVDF(width=1.0, bins=40, range=(-6.0, 6.0), reference="interface")
+    for f, b in zip(frames, labels, strict=True):
+        jv.compute(f, block=b)
+    main = jv.slab_of(0.5)
+    res = fit_models(jv.histogram(main), tuple(size["joint_models"]), fem=FEMModel(),
+                     dispersion="blocks")
+    tensor = moments.tensor()
+    vec, cov, lab = tensor
+    i11 = lab.index((2, 1))
+    stress = {"measured": float(vec[i11]), "error": float(math.sqrt(cov[i11, i11])), "models": {}}
+    out = {"main": {"ranking": res["ranking"], "fits": {}, "moments": {}}, "shear_stress": stress,
+           "per_slab": []}
+    for name, fit in res["fits"].items():
+        out["main"]["fits"][name] = _joint_digest(fit, gdot, eps)
+        out["main"]["moments"][name] = moment_chi2(fit, tensor)
+        m11 = float(fit.predictions["M_11"])
+        stress["models"][name] = {"M_11": m11, "sign_ok": bool(np.sign(m11) == np.sign(vec[i11]))}
+    for k in range(-3, 3) if size["joint_per_slab"] else ():
+        j = jv.slab_of(k + 0.5)
+        h = jv.histogram(j)
+        row = {"slab": [k, k + 1], "samples": int(h.total)}
+        if h.total < 2000:
+            row["note"] = "too few samples"
+        else:
+            r = fit_models(h, tuple(size["joint_per_slab"]), dispersion="blocks")
+            row["ranking"] = r["ranking"]
+            row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
+        out["per_slab"].append(row)
+    return to_jsonable(out)
 
 
 def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -> dict:
@@ -433,6 +496,12 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
         fit_info["source"] = f"not fitted ({protocol['fit_refused']}); " + fit_info["source"]
     timings["fit_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    joint = None
+    if analysis is not None and not protocol["fit_refused"]:
+        joint = _stage_joint(frames, labels, ana["moments"], size, frames[-1].shear_rate,
+                             analysis.interface.eps)
+    timings["joint_fit_seconds"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     th = _stage_theory(ts, fit_info, size, seed, stages)
     timings["theory_seconds"] = time.perf_counter() - t0
     stages.update(1)
@@ -475,6 +544,7 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
                    "fem_moments": th["fem"].summary_moments(),
                    "analytic_moments": th["analytic"].closed_form_summary()},
         "agreement": cmp["agreement"],
+        "joint": joint,
         "drag": asum.get("drag"),
         "per_slab": asum.get("per_slab"),
         "spatial": asum.get("spatial"),

@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from md.analysis.series import SERIES
 from powdershear import atomic_write_bytes, atomic_write_text
 
-__all__ = ["figures", "series_figure", "savefig", "speed_table", "page", "window_lines"]
+__all__ = ["figures", "series_figure", "savefig", "speed_table", "page", "window_lines", "joint_lines"]
 
 
 def _subplots(nrows, ncols, figsize):
@@ -211,6 +211,7 @@ def page(out: Path, summary: dict, files: dict) -> None:
               f"![snapshot]({files['snapshot']})", "", f"![profiles]({files['profiles']})", "",
               "## Tracer model", "", f"Parameters from: {s['fit']['source']}.", ""]
     lines += theory_lines(s)
+    lines += joint_lines(s)
     lines += ["", f"![vdf]({files['vdf']})", "", f"![moments]({files['moments']})", "",
               "## Speed against error", "", "| solver | speed | seconds | error | error measure |",
               "|---|---|---|---|---|"]
@@ -350,4 +351,74 @@ def window_lines(s: dict) -> list[str]:
                   "relative error of the fourth moments: "
                   + ", ".join(f"{k} {100 * v:.1f} %" for k, v in rel.items()) + "."]
     lines += ["", "![series](series.png)", ""]
+    return lines
+
+
+def joint_lines(s: dict) -> list[str]:
+    """The joint P(u_y, u_z) fits: the ranking, the honesty fields, the parameters beside the
+    paper's, each model's shear stress and its moments against the MD."""
+    j = s.get("joint")
+    if not j:
+        return []
+    rk = j["main"]["ranking"]
+    fits = j["main"]["fits"]
+    lines = ["", "## Joint fit of P(u_y, u_z) (main slab)", "",
+             "Each named model is fitted to the 2D histogram of (u_y, u_z) (40 x 40 bins on [-6, 6]^2) "
+             "by the multinomial likelihood (md.analysis.joint), its errors inflated by the block "
+             f"dispersion phi = {_f(rk.get('dispersion'), '.3g')}; ranked by AIC and BIC "
+             f"(k free parameters; {rk.get('n_samples')} samples). Flagged (negative mass > 1e-3) "
+             "or unconverged fits are not eligible as the best.", "",
+             "| model | k | -2 log L | dAIC | dBIC | converged | at bounds | degenerate | negative mass | "
+             "Pearson chi2/dof | seconds |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rk["table"]:
+        f = fits.get(r["model"], {})
+        conv = "yes" if r["converged"] else "no: " + str(f.get("reason"))
+        lines.append(f"| {r['model']} | {r['k']} | {_f(r['minus2logL'], '.6g')} | "
+                     f"{_f(r.get('daic'), '.3g')} | {_f(r.get('dbic'), '.3g')} | {conv} | "
+                     f"{', '.join(f.get('at_bounds') or []) or '-'} | {', '.join(r['degenerate']) or '-'} | "
+                     f"{_f(f.get('negative_mass'), '.2g')}{' (flagged)' if r['flagged'] else ''} | "
+                     f"{_f(r.get('pearson_dof'), '.3g')} | {_f(r.get('seconds'), '.3g')} |")
+    for nd in rk.get("nested", []):
+        lines.append(f"* {nd['small']} within {nd['big']} ({nd['constraint']}): delta(-2 log L) = "
+                     f"{_f(nd['delta_minus2logL'], '.4g')}, p = {_f(nd['p_value'], '.2g')}")
+    lines += [f"* {n}" for n in rk.get("notes", [])]
+    lines += [f"* best by AIC: {rk.get('best_aic')}, by BIC: {rk.get('best_bic')}", "",
+              "Parameters beside the paper's (kappa 1.3, D 5.2, eps 0.20, A 0.088, psi 2 pi / 9 = 0.698):",
+              "", "| model | kappa | D | eps A | A | psi (shear) | psi_grad | nu |",
+              "|---|---|---|---|---|---|---|---|"]
+    for name, f in fits.items():
+        v, e = f["values"], f["errors"]
+
+        def pe(key, v=v, e=e):
+            return "-" if key not in v else f"{v[key]:.4g} +- {_f(e.get(key), '.2g')}"
+        tag = " (flagged: not a result)" if f["flagged"] else ("" if f["converged"] else " (not converged)")
+        lines.append(f"| {name}{tag} | {pe('kappa')} | {_f(f['D'], '.4g')} +- {_f(f['D_err'], '.2g')} | "
+                     f"{pe('epsA')} | {_f(f['A'], '.3g')} | {pe('psi') if 'psi' in v else pe('psi_shear')} | "
+                     f"{pe('psi_grad')} | {pe('nu')} |")
+    st = j["shear_stress"]
+    lines += ["", f"Shear stress <u_y u_z> measured {st['measured']:.4g} +- {st['error']:.2g}; predicted: "
+              + ", ".join(f"{n} {d['M_11']:.4g}" + ("" if d["sign_ok"] else " (wrong sign)")
+                          for n, d in st["models"].items()) + ".", "",
+              "Moments of each fit against the MD (chi^2 / dof with the block covariance; 'robust' "
+              "leaves out the moments that the density's negative part moves by more than half "
+              "their error):", "", "| model | order 2 | order 3 | order 4 | all | robust |",
+              "|---|---|---|---|---|---|"]
+    for name, m in j["main"]["moments"].items():
+        def c(key, m=m):
+            d = m.get(key) or {}
+            return f"{d['chi2'] / d['dof']:.3g} ({d['dof']})" if d.get("dof") else "-"
+        lines.append(f"| {name} | {c('order 2')} | {c('order 3')} | {c('order 4')} | {c('all')} | "
+                     f"{c('robust')} |")
+    ps = [r for r in j.get("per_slab", []) if r.get("ranking")]
+    if ps:
+        lines += ["", "Per slab (first-order models on the joint histogram of each slab; s > 0 gas):", "",
+                  "| slab | samples | best (AIC) | model | kappa | g | Pearson chi2/dof | converged |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in ps:
+            for name, f in r["fits"].items():
+                row = next(x for x in r["ranking"]["table"] if x["model"] == name)
+                lines.append(f"| [{r['slab'][0]}, {r['slab'][1]}) | {r['samples']} | "
+                             f"{r['ranking'].get('best_aic')} | {name} | {f['values']['kappa']:.3g} | "
+                             f"{f['values']['g']:.3g} | {_f(row.get('pearson_dof'), '.3g')} | "
+                             f"{'yes' if f['converged'] else 'no'} |")
     return lines
