@@ -90,8 +90,40 @@ def stationary_chain_moments(dt: float, scheme="strang", k: int = 8, r_max: floa
 
     Computed at grid refinements k and 2k and Richardson-extrapolated (error O(dr^2), dr =
     dt/(2k)); ``*_grid_error`` is the size of that correction. The measurement point is that of
-    the kernels (after the full step). ``cdf_at``: also return ``cdf``, P(|q| <= x) at these
-    points (from the finer grid, linear within cells).
+    the kernels (after the full step).
+
+    Parameters
+    ----------
+    dt : float
+        The scheme's step (dimensionless).
+    scheme : Scheme or str
+        ``"strang"``, ``"lie"`` or ``"em"``.
+    k : int
+        Grid cells per half step of the coarser grid.
+    r_max : float
+        Extent of the radial grid.
+    cdf_at : array_like, optional
+        Also return ``cdf``, P(|q| <= x) at these points (from the finer grid, linear within
+        cells).
+
+    Returns
+    -------
+    dict
+        ``mean_abs_q``, ``mean_q2``, ``mean_q4``, ``atom_at_zero``, each with ``*_grid_error``,
+        and ``dt``, ``scheme``.
+
+    Raises
+    ------
+    powdershear.ParameterError
+        On a bad ``dt``, ``k`` or scheme.
+
+    Examples
+    --------
+    The bias of the Strang splitting in <q^2> (exact: 6) at dt = 0.4, on a coarse grid:
+
+    >>> m = stationary_chain_moments(0.4, k=1)
+    >>> round(m["mean_q2"], 3), m["scheme"]
+    (6.048, 'ExactSplitting')
     """
     dt = check_real("dt", dt, 0.0, lo_open=True)
     k = check_int("k", k, 1)

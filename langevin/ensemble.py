@@ -57,11 +57,31 @@ _OBS = ["mean_abs_q", "mean_q2", "mean_qy_qz", "mean_qy", "mean_qz", "mean_qy2",
 class Save:
     """What to record besides the moments (diffrax ``SaveAt`` style).
 
-    Histograms of (q_y, q_z) on [-q_max, q_max]^2 with ``bins`` bins per axis, the marginals on
-    the same edges, and |q| on [0, q_max] with ``bins`` bins, sampled every ``every`` steps of
-    the averaging window (None: every 0.5 tau, i.e. round(0.5 / dt) steps, at least 1 -- the
-    samples are correlated over ~5 tau anyway, and binning four histograms costs half a step).
-    ``q_max = None``: 12 + 40 |g| capped at 200.
+    Parameters
+    ----------
+    histograms : bool
+        Record histograms of (q_y, q_z) on [-q_max, q_max]^2, the marginals on the same edges and
+        |q| on [0, q_max].
+    bins : int
+        Bins per axis.
+    q_max : float, optional
+        Range of the histograms (default 12 + 40 |g|, at most 200).
+    every : int, optional
+        Sample every ``every`` steps of the averaging window (default every 0.5 tau, i.e.
+        round(0.5 / dt) steps, at least 1: the samples are correlated over ~5 tau anyway, and
+        binning four histograms costs about half a step).
+    batches : int
+        Even number of batches of the stationarity test.
+
+    Raises
+    ------
+    powdershear.ParameterError
+        On a value out of range.
+
+    Examples
+    --------
+    >>> Save(bins=20).bins
+    20
     """
 
     histograms: bool = True
@@ -85,7 +105,13 @@ class Save:
 class EnsembleResult:
     """Moments with standard errors, autocorrelation times, histograms, energy balance and
     stationarity evidence of one ensemble run (all in the dimensionless units of kramers.scene:
-    q = kappa p, tau = D kappa^2 t)."""
+    q = kappa p, tau = D kappa^2 t), as :func:`integrate` returns it.
+
+    ``moments`` maps ``mean_abs_q``, ``mean_q2``, ``mean_qy_qz``, ... to their values, each with
+    its ``*_stderr``; ``statistics`` holds, per moment, the chunk and blocking standard errors
+    and the integrated autocorrelation time; :meth:`summary` is the JSON-able digest that
+    ``python -m langevin run --json`` prints.
+    """
 
     scheme: str
     weak_order: float
@@ -198,12 +224,57 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
               q0: np.ndarray | None = None, warn: bool = True) -> EnsembleResult:
     """Run ``tracers`` independent tracers for ``burn_in + steps`` steps of size ``dt``.
 
-    ``steps`` is the averaging window; ``burn_in`` (default ceil(20 / dt)) steps are discarded
-    first. ``init``: 'exponential' (draw from exp(-|q|)/(2 pi)) or 'zero'; or give ``q0``
-    (shape (tracers, 2)). The same ``seed`` gives bitwise the same result whatever the number
-    of numba threads (per-tracer streams, fixed chunks of tracers). A
-    :class:`~langevin.spatial.SpatialTracerScene` is dispatched to
-    :func:`langevin.spatial.integrate_spatial`.
+    The same ``seed`` gives bitwise the same result whatever the number of numba threads
+    (per-tracer streams, fixed chunks of tracers).
+
+    Parameters
+    ----------
+    scene_or_params : kramers.scene.TracerScene or kramers.scene.TracerParams or SpatialTracerScene
+        The model; a :class:`~langevin.spatial.SpatialTracerScene` is handed to
+        :func:`langevin.spatial.integrate_spatial`.
+    scheme : Scheme or str
+        ``"strang"`` (:class:`~langevin.schemes.ExactSplitting`, default), ``"lie"`` or ``"em"``.
+    tracers : int
+        Number of independent tracers.
+    steps : int
+        Steps of the averaging window.
+    dt : float
+        Step in dimensionless time tau = D kappa^2 t.
+    seed : int
+        Seed of the per-tracer random streams.
+    burn_in : int, optional
+        Steps discarded first (default ceil(20 / dt)).
+    save : Save, optional
+        What to record besides the moments (default :class:`Save`).
+    init : {"exponential", "zero"}
+        Initial law: exp(-|q|)/(2 pi), or q = 0.
+    chunks : int
+        Tracers are split into this many chunks (the standard errors' batches).
+    q0 : numpy.ndarray, optional
+        Initial momenta, shape (tracers, 2); overrides ``init``.
+    warn : bool
+        Emit the run's warnings (step too large, not stationary) as ``RuntimeWarning``.
+
+    Returns
+    -------
+    EnsembleResult
+        Moments with standard errors, histograms, energy balance and stationarity.
+
+    Raises
+    ------
+    powdershear.ParameterError
+        On a value out of range (``dt``, ``tracers``, ``steps``, too much work in total).
+
+    Examples
+    --------
+    The free tracer (g = nu = 0) has <q^2> = 6:
+
+    >>> from kramers.scene import TracerScene
+    >>> r = integrate(TracerScene.preset("free"), tracers=2000, steps=200, dt=0.1, seed=1)
+    >>> abs(r.moments["mean_q2"] - 6.0) < 5 * r.moments["mean_q2_stderr"]
+    True
+    >>> r.stationary
+    True
     """
 
     if isinstance(scene_or_params, SpatialTracerScene):

@@ -36,7 +36,11 @@ __all__ = ["SpatialTracerScene", "SpatialResult", "integrate_spatial"]
 
 @dataclass(frozen=True)
 class SpatialTracerScene(Scene):
-    """A tracer that may cross a dense/gas interface at z = z0 (physical units)."""
+    """A tracer that may cross a dense/gas interface at z = z0 (physical units): Coulomb
+    friction, diffusion and viscous drag that change across the interface over
+    ``interface_width``, in the shear flow ``shear_rate``. Fields and presets as every
+    :class:`powdershear.Scene` (``SpatialTracerScene.preset(name)``, ``.replace(...)``,
+    ``python -m langevin scene``)."""
 
     KIND = "tracer-spatial"
     PRESETS = {
@@ -77,7 +81,10 @@ class SpatialTracerScene(Scene):
 
 @dataclass
 class SpatialResult:
-    """Per-side momentum moments (chunk standard errors), time fractions, crossings, z histogram."""
+    """What :func:`integrate_spatial` returns: per-side (``sides["dense"]``, ``sides["gas"]``)
+    momentum moments with chunk standard errors and time fractions, the crossings per tracer,
+    the z histogram (``z_bin_centers``, ``z_bin_counts``); :meth:`summary` is its JSON-able
+    digest."""
 
     scheme: str
     model: str
@@ -125,9 +132,54 @@ def integrate_spatial(scene: SpatialTracerScene, tracers: int = 10000, steps: in
                       dt: float = 0.01, seed: int = 0, burn_in: int | None = None,
                       chunks: int = 64, z_range: tuple[float, float] | None = None,
                       z_bins: int = 80, warn: bool = True) -> SpatialResult:
-    """Integrate positions and momenta (``dt`` in physical time units). Tracers start at
-    ``scene.z_start`` with p drawn from the local exponential law (kappa = friction / D) when the
-    friction there is > 0, else from a Maxwellian of the dense-side temperature."""
+    """Integrate positions and momenta of tracers that may cross the interface.
+
+    Tracers start at ``scene.z_start`` with p drawn from the local exponential law
+    (kappa = friction / D) when the friction there is > 0, else from a Maxwellian of the
+    dense-side temperature.
+
+    Parameters
+    ----------
+    scene : SpatialTracerScene
+        The z-dependent friction, diffusion and drag (physical units).
+    tracers : int
+        Number of independent tracers.
+    steps : int
+        Steps recorded.
+    dt : float
+        Time step (physical units).
+    seed : int
+        Seed of the per-tracer random streams.
+    burn_in : int, optional
+        Steps discarded first (default 0).
+    chunks : int
+        Tracers are split into this many chunks (the standard errors' batches).
+    z_range : tuple of float, optional
+        Range of the z histogram (default: the scene's).
+    z_bins : int
+        Bins of the z histogram.
+    warn : bool
+        Emit the run's warnings as ``RuntimeWarning``.
+
+    Returns
+    -------
+    SpatialResult
+        Per-side momentum moments, time fractions, crossings and the z histogram.
+
+    Raises
+    ------
+    powdershear.ParameterError
+        If ``scene`` is not a SpatialTracerScene, or on a value out of range.
+
+    Examples
+    --------
+    >>> r = integrate_spatial(SpatialTracerScene.preset("interface-crossing"), tracers=200,
+    ...                       steps=200, dt=0.002, seed=0)
+    >>> sorted(r.sides)
+    ['dense', 'gas']
+    >>> r.crossings_per_tracer > 0
+    True
+    """
     if not isinstance(scene, SpatialTracerScene):
         raise ParameterError("scene", type(scene).__name__, "a SpatialTracerScene")
     dt = check_real("dt", dt, 0.0, 1e3, lo_open=True)

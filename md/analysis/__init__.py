@@ -5,6 +5,19 @@ Compute classes follow freud: parameters in the constructor, ``compute(system, r
 returns self and accumulates, results are read-only properties that raise
 :class:`NotComputedError` until computed. A system is a :class:`md.core.frame.Frame` (or anything
 with ``.frame()``); the VDF classes also take Langevin samples (arrays of momenta).
+
+Examples
+--------
+The pattern of a configuration (paper Fig. steady), the density profile of a plate and its
+interface, on synthetic frames (:mod:`md.analysis.synthetic`):
+
+>>> from md.analysis.phases import classify
+>>> from md.analysis.synthetic import pattern_frame, plate_frame
+>>> classify(pattern_frame("plate+gas", L=16.0, seed=0)).label
+'plate+gas'
+>>> p = Profiles(bin_width=1.0).compute(plate_frame(L=16.0, n_l=0.8, n_g=0.05, h=4.0, seed=1))
+>>> round(p.interface().half_thickness, 1)
+3.9
 """
 
 from md.analysis._common import NotComputedError

@@ -33,7 +33,10 @@ DEFINITIONS = ("slope", "tanh", "10-90")
 
 @dataclass(frozen=True)
 class InterfaceFit:
-    """Fitted plate profile; ``*_err`` are one-sigma standard errors from the fit covariance."""
+    """Fitted plate profile, as :func:`fit_interface` returns it: liquid and gas densities, the
+    half-thickness h and tanh width w, the interface width ``lam`` and ``eps`` = sigma / lambda
+    (by ``definition``), the interface ``positions`` (-h, +h) and the fit's chi^2 per degree of
+    freedom; ``*_err`` are one-sigma standard errors from the fit covariance."""
 
     n_liquid: float
     n_gas: float
@@ -66,7 +69,38 @@ def quick_half_thickness(z_centers: np.ndarray, n: np.ndarray) -> float:
 
 
 def fit_interface(z_centers, density, stderr=None, definition: str = "slope") -> InterfaceFit:
-    """Least-squares tanh fit of a plate profile in the cluster frame (module docstring)."""
+    """Least-squares tanh fit of a plate profile in the cluster frame (module docstring).
+
+    Parameters
+    ----------
+    z_centers : array_like
+        Bin centres (at least 6), in the frame of the plate's centre.
+    density : array_like
+        n(z) at the bin centres.
+    stderr : array_like, optional
+        Standard errors of ``density`` (weights of the fit; non-positive ones are floored).
+    definition : {"slope", "tanh", "10-90"}
+        How the interface width lambda is read off the fitted tanh.
+
+    Returns
+    -------
+    InterfaceFit
+        Liquid and gas densities, half-thickness, width, lambda and eps = sigma / lambda with
+        their standard errors.
+
+    Raises
+    ------
+    powdershear.ParameterError
+        On mismatched or too short arrays, or when there is no plate to fit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> z = np.arange(-7.5, 8.0, 1.0)
+    >>> fit = fit_interface(z, 0.425 + 0.375 * np.tanh((4.0 - np.abs(z)) / 1.0))
+    >>> round(fit.half_thickness, 2), round(fit.n_liquid, 2), round(fit.n_gas, 2)
+    (4.0, 0.8, 0.05)
+    """
     definition = check_choice("definition", definition, DEFINITIONS)
     z = np.asarray(z_centers, float)
     n = np.asarray(density, float)

@@ -86,7 +86,27 @@ NMAX = 4
 # moment tensors
 # ------------------------------------------------------------------------------------------
 def central_moment(raw: dict, n: int) -> np.ndarray:
-    """Central moment of order n of one variable from its raw moments raw[0..n] (arrays)."""
+    """Central moment of order n of one variable from its raw moments.
+
+    Parameters
+    ----------
+    raw : mapping of int to float or numpy.ndarray
+        Raw moments ``raw[0..n]`` (``raw[0]`` the normalisation, 1 for a probability).
+    n : int
+        The order.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        sum_j C(n, j) raw[n - j] (-mu)^j with mu = raw[1].
+
+    Examples
+    --------
+    Mean 2 and second moment 5: the variance is 1.
+
+    >>> float(central_moment({0: 1.0, 1: 2.0, 2: 5.0}, 2))
+    1.0
+    """
     mu = raw[1]
     return sum(math.comb(n, j) * raw[n - j] * (-mu) ** j for j in range(n + 1))
 
@@ -155,7 +175,21 @@ def bin_average(fn, edges: np.ndarray) -> np.ndarray:
 class HistogramDensity:
     """A 2D histogram as a density with ``evaluate(qy, qz)`` (nearest bin, zero outside).
 
-    ``h`` has ``bin_edges`` (edges_y, edges_z) and ``density`` (per unit area)."""
+    Parameters
+    ----------
+    h : object
+        Anything with ``bin_edges`` (edges_y, edges_z) and ``density`` (per unit area), such as
+        ``EnsembleResult.hist2d``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from types import SimpleNamespace
+    >>> h = SimpleNamespace(bin_edges=(np.array([-1.0, 0.0, 1.0]), np.array([-1.0, 1.0])),
+    ...                     density=np.array([[0.2], [0.3]]))
+    >>> HistogramDensity(h).evaluate([-0.5, 0.5, 2.0], 0.0).tolist()
+    [0.2, 0.3, 0.0]
+    """
 
     def __init__(self, h):
         self.ey, self.ez = (np.asarray(e, float) for e in h.bin_edges)
@@ -172,9 +206,27 @@ class HistogramDensity:
 
 
 def rotated_marginal(sol, axis: str, x, psi: float, extent: float) -> np.ndarray:
-    """P(q_axis = x) of ``sol`` (anything with ``evaluate(qy, qz)``) rotated counterclockwise by
-    psi, for a density supported within |q| <= extent (the cusp-aware rule of
-    kramers.observables.marginal)."""
+    """The marginal P(q_axis = x) of a 2D density rotated counterclockwise by psi.
+
+    Parameters
+    ----------
+    sol : object
+        Anything with ``evaluate(qy, qz)`` (a solution of kramers, :class:`HistogramDensity`).
+    axis : {"y", "z"}
+        The axis of the marginal.
+    x : array_like
+        Where to evaluate it.
+    psi : float
+        Rotation angle [rad].
+    extent : float
+        The density vanishes for |q| > extent (the quadrature's range; the cusp-aware rule of
+        :func:`kramers.observables.marginal`).
+
+    Returns
+    -------
+    numpy.ndarray
+        P at ``x``.
+    """
 
     return marginal(rotated_density(sol.evaluate, psi), axis, np.asarray(x, float),
                     MarginalQuadrature(qmax=extent))

@@ -66,12 +66,42 @@ def _frame_half_thickness(z, L, bin_width=0.5):
 def reference_coordinates(frame, reference: str = "cluster", comoving: bool = True):
     """Slab coordinate s, positions and velocities of every particle, and frame info.
 
-    * ``lab``: s = z, velocities as stored (lab frame);
-    * ``cluster``: recentred on the dense cluster (module docstring), s = z - z_c;
-    * ``interface``: as ``cluster``, then s is the distance from the nearer interface of the
-      plate, positive into the gas (s = z - h above the centre, s = -z - h below it, where the
-      velocities are rotated by pi about x: (v_y, v_z) -> (-v_y, -v_z)); h from a tanh fit of
-      this frame's profile.
+    Parameters
+    ----------
+    frame : md.core.frame.Frame
+        The configuration (or anything with ``.frame()``).
+    reference : {"cluster", "lab", "interface"}
+        * ``lab``: s = z, velocities as stored (lab frame);
+        * ``cluster``: recentred on the dense cluster (module docstring), s = z - z_c;
+        * ``interface``: as ``cluster``, then s is the distance from the nearer interface of
+          the plate, positive into the gas (s = z - h above the centre, s = -z - h below it,
+          where the velocities are rotated by pi about x: (v_y, v_z) -> (-v_y, -v_z)); h from a
+          tanh fit of this frame's profile.
+    comoving : bool
+        Subtract the dense cluster's velocity (not with ``lab``).
+
+    Returns
+    -------
+    s : numpy.ndarray
+        Slab coordinate of each particle, shape (N,).
+    positions, velocities : numpy.ndarray
+        Shape (N, 3), in the reference's frame.
+    info : dict
+        ``time``, ``step``, ``box_length`` and, but for ``lab``, ``cluster_center``,
+        ``cluster_contrast`` (and ``cluster_velocity``, ``half_thickness``, ``interfaces``).
+
+    Raises
+    ------
+    powdershear.ParameterError
+        On an unknown reference.
+
+    Examples
+    --------
+    >>> from md.analysis.synthetic import plate_frame
+    >>> f = plate_frame(L=16.0, seed=1)
+    >>> s, r, v, info = reference_coordinates(f)
+    >>> s.shape == (f.N,), "cluster_center" in info
+    (True, True)
     """
     reference = check_choice("reference", reference, REFERENCES)
     f = as_frame(frame)
@@ -101,10 +131,36 @@ def reference_coordinates(frame, reference: str = "cluster", comoving: bool = Tr
 class Profiles(Compute):
     """n(z), v(z) and T(z) (paper Fig. profile), accumulated over frames.
 
-    Parameters: ``bin_width`` (sigma; the actual width is L / round(L / bin_width)),
-    ``reference`` ('cluster' by default, or 'lab'), ``comoving`` (subtract the cluster's
-    velocity), ``mass`` (for T = m <|u|^2> / 3 with u the velocity around the bin mean),
-    ``n_blocks`` for the standard errors.
+    Parameters
+    ----------
+    bin_width : float
+        Bin width [sigma]; the actual width is L / round(L / bin_width).
+    reference : {"cluster", "lab"}
+        Bin in the frame of the dense cluster (default) or the lab's.
+    comoving : bool
+        Subtract the cluster's velocity.
+    mass : float
+        For T = m <|u|^2> / 3, u the velocity around the bin mean.
+    n_blocks : int, optional
+        Blocks of frames for the standard errors.
+
+    Raises
+    ------
+    powdershear.ParameterError
+        On a bad width, reference or mass; :class:`md.analysis.NotComputedError` when a result
+        is read before :meth:`compute`.
+
+    Examples
+    --------
+    A synthetic plate of density 0.8 and half-thickness 4 in a gas of 0.05:
+
+    >>> from md.analysis.synthetic import plate_frame
+    >>> p = Profiles(bin_width=1.0).compute(plate_frame(L=16.0, n_l=0.8, n_g=0.05, h=4.0, seed=1))
+    >>> p.frames, p.bin_centers.shape
+    (1, (16,))
+    >>> fit = p.interface()
+    >>> round(fit.half_thickness, 1), round(fit.n_liquid, 2)
+    (3.9, 0.82)
     """
 
     def __init__(self, bin_width: float = 1.0, reference: str = "cluster", comoving: bool = True,
