@@ -31,7 +31,8 @@ threads there are. The state of tracer ``i`` lives in ``state[i, 0:2]`` (uint64)
 Normals: the 128-layer ziggurat of Marsaglia & Tsang in Doornik's formulation (ZIGNOR, one
 64-bit draw per normal on the fast path, ~99% of draws), :func:`normal_zig`;
 :func:`normal_pair` returns two of them. The Box-Muller transform (:func:`box_muller_pair`) is
-kept as a reference; on this machine it is ~8x slower (sin, cos and log per pair).
+kept as a reference; it costs a sin, a cos and a log per pair, which the ziggurat avoids
+(``python -m langevin bench`` times both).
 
 References: Blackman & Vigna, "Scrambled linear pseudorandom number generators" (2018);
 Steele, Lea & Flood, "Fast splittable pseudorandom number generators" (2014); Marsaglia &
@@ -263,8 +264,8 @@ def run_momentum(state, chunk_start, model, schedule, ranges, out):
 
     Within a chunk, groups of ``GROUP`` tracers advance in lockstep (step-outer, tracer-inner
     loop): one tracer's step is a chain of dependent sqrt/div/normal operations, and
-    interleaving independent tracers lets the CPU overlap them (about 2.5x faster than one
-    tracer at a time). The summation order is fixed by the chunk layout, not by the threads.
+    interleaving independent tracers lets the CPU overlap them, where one tracer at a time
+    would wait on each result. The summation order is fixed by the chunk layout, not by the threads.
     """
     qy, qz, rng = state
     scheme, h, g, nu, lin = model

@@ -18,8 +18,8 @@ import math
 
 from md.core.omp import set_wait_policy
 
-# Threads that wait at a barrier spin about 0.1 ms, then sleep (md/core/omp.py); before the
-# OpenMP runtime starts; a policy the user set wins.
+# Threads that wait at a barrier spin a bounded while, then sleep (md/core/omp.py): set before
+# the OpenMP runtime starts; a policy the user set wins.
 set_wait_policy()
 
 import numpy as np  # noqa: E402

@@ -11,8 +11,8 @@ permutation to its arrays.
 
 Rebuild rule. At each build a reference flow u(z) e_y is fixed and every particle gets the
 reference velocity u_i = u(z_i(t_b)); d_i = r_i(t) - r_i(t_b) - u_i (t - t_b) e_y (minimum
-image) is its displacement relative to that flow. ``rule="affine"`` (the default, fastest
-measured) takes u(z) = gamma-dot z;
+image) is its displacement relative to that flow. ``rule="affine"`` (the default) takes
+u(z) = gamma-dot z;
 ``rule="profile"`` takes the streaming profile measured at the build: the mean
 v_y in z bins, linearly interpolated between bin centres, u(z + L) = u(z) + gamma-dot L (the
 Lees-Edwards image moves with +gamma-dot L). With G the largest slope |du/dz| of u (the largest

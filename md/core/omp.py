@@ -1,12 +1,11 @@
 """How waiting OpenMP threads behave: set once per process, before a runtime starts.
 
-A sheared step opens three parallel regions a few tens of microseconds apart (the drift, the
-forces, their reduction). A thread that sleeps between them has to be woken for each: on the
-2-vCPU machine of docs/md.md an empty region took 70 us with sleeping threads
-(``OMP_WAIT_POLICY=PASSIVE``) and 2 us with spinning ones. Spinning without a bound (``ACTIVE``,
-or libgomp's default of about 3 ms) steals the core a partner needs when other work runs.
-Hence the default here: libgomp's threads spin 10000 times (about 0.1 ms, which covers the gaps
-within a step) and then sleep; the LLVM and Intel runtimes, which have no spin count, sleep at
+A sheared step opens three parallel regions in quick succession (the drift, the forces, their
+reduction). A thread that sleeps between them has to be woken for each, which costs far more
+than an empty region with spinning threads (docs/md.md gives the measured numbers). Spinning
+without a bound (``ACTIVE``, or libgomp's long default) steals the core a partner needs when
+other work runs. Hence the default here: libgomp's threads spin a bounded count (long enough to
+cover the gaps within a step) and then sleep; the LLVM and Intel runtimes, which have no spin count, sleep at
 once (``KMP_BLOCKTIME=0``). A policy the user set wins: ``OMP_WAIT_POLICY=PASSIVE`` on a machine
 shared with other jobs (``.ci/run`` does), ``ACTIVE`` on one you have to yourself.
 """
@@ -17,7 +16,8 @@ import os
 
 __all__ = ["SPINCOUNT", "set_wait_policy"]
 
-#: barrier spins of libgomp before a waiting thread sleeps (about 0.1 ms on this machine)
+#: barrier spins of libgomp before a waiting thread sleeps: covers the gaps between the regions
+#: of one step, not the time between steps
 SPINCOUNT = 10000
 
 
