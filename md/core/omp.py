@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["SPINCOUNT", "set_wait_policy"]
+__all__ = ["SPINCOUNT", "set_wait_policy", "using_threads"]
 
 #: barrier spins of libgomp before a waiting thread sleeps: covers the gaps between the regions
 #: of one step, not the time between steps
@@ -30,3 +30,23 @@ def set_wait_policy() -> None:
         return
     os.environ.setdefault("GOMP_SPINCOUNT", str(SPINCOUNT))
     os.environ.setdefault("KMP_BLOCKTIME", "0")
+
+
+class using_threads:
+    """Run numba kernels with ``n`` threads inside the block, restoring the previous count
+    (numba is imported only here: this module must not start a runtime at import)."""
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def __enter__(self):
+        import numba
+
+        self.prev = numba.get_num_threads()
+        numba.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        import numba
+
+        numba.set_num_threads(self.prev)
+        return False

@@ -45,7 +45,8 @@ import numpy as np
 from md.engine.checkpoint import load_checkpoint
 from md.engine.initial import SHAPES
 from md.engine.observers import BlowUpGuard, Thermo
-from md.engine.simulation import Simulation, summarize
+from md.engine.simulation import Simulation
+from md.engine.summary import summarize
 from md.formats.trajectory import rewind_trajectory
 from md.formats.writer import TrajectoryWriter, write_xyz
 from md.scene import MDScene

@@ -40,14 +40,14 @@ from md.core.box import Box, wrap_offset
 from md.core.errors import BlowUpError
 from md.core.frame import Frame
 from md.core.neighbors import REBUILD_RULES, NeighborList
+from md.core.omp import using_threads
 from md.core.pair import lj_energy
 from md.engine.checkpoint import load_checkpoint, save_checkpoint
-from md.engine.observers import step_warnings
 from md.scene import MDScene
 from powdershear import ParameterError, Timer, check_choice, check_int, check_real, check_seed
 from powdershear import progress as progress_bar
 
-__all__ = ["Simulation", "summarize", "BlowUpError", "WCA_CUTOFF", "block_average"]
+__all__ = ["Simulation", "BlowUpError", "WCA_CUTOFF"]
 
 WCA_CUTOFF = 2.0 ** (1.0 / 6.0)
 #: below this N the kernels run on one thread by default: thread start-up and barriers cost
@@ -56,22 +56,6 @@ SERIAL_BELOW = 3000
 _OVERLAP_DISTANCE = 0.85  # smallest pair distance accepted after overlap removal [sigma]
 _OVERLAP_MAX_ITER = 5000
 _THERMOSTAT_TAU = 0.5  # Berendsen time constant of the equilibration stage [t0]
-
-
-def block_average(x, nblocks: int = 10) -> tuple[float, float]:
-    """Mean and standard error by block averaging (``nblocks`` equal blocks, the remainder at
-    the start dropped). With fewer samples than blocks the error is that of the blocks one can
-    make (NaN with one sample)."""
-    x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
-    if len(x) == 0:
-        return float("nan"), float("nan")
-    nb = min(nblocks, len(x))
-    if nb < 2:
-        return float(x.mean()), float("nan")
-    m = len(x) // nb
-    b = x[len(x) - nb * m:].reshape(nb, m).mean(axis=1)
-    return float(x.mean()), float(b.std(ddof=1) / math.sqrt(nb))
 
 
 class Simulation:
@@ -129,7 +113,7 @@ class Simulation:
         if _restore is not None:
             self._restore(_restore)
             return
-        with Timer() as t, _using_threads(self.threads):
+        with Timer() as t, using_threads(self.threads):
             self._place()
         self.timings["setup_seconds"] = t.seconds
 
@@ -365,7 +349,7 @@ class Simulation:
         sc = self.scene
         nsteps = int(round(sc.equilibration_time / self.dt))
         self.crossings = 0
-        with Timer() as tm, _using_threads(self.threads):
+        with Timer() as tm, using_threads(self.threads):
             self._configure("wca")
             self._compute_forces(self.vel)
             T0 = sc.init_temperature
@@ -442,7 +426,7 @@ class Simulation:
         bar = progress_bar(range(steps), desc="shear", enabled=progress)
         step0 = self.step
         t0 = time.perf_counter()
-        threads = _using_threads(self.threads)
+        threads = using_threads(self.threads)
         threads.__enter__()
         try:
             everys = [getattr(o, "every", 1) for o in observers]
@@ -604,7 +588,7 @@ class Simulation:
         self.pairs0 = int(s["pairs0"])
         self.equilibration_temperature = float(s["equilibration_temperature"])
         self.rng.bit_generator.state = ck["rng"]
-        with _using_threads(self.threads):
+        with using_threads(self.threads):
             self._configure("shear")  # forced rebuild, as in the original run at this step
         self.rebuilds = int(s["rebuilds"])
         self.acc[:] = a["accumulators"]
@@ -613,46 +597,3 @@ class Simulation:
         self.stage = "sheared"
         self.initial = str(ck.get("header", {}).get("initial", "random"))
         self.last_checkpoint = str(ck.get("path"))
-
-
-class _using_threads:
-    """Run numba kernels with ``n`` threads inside the block, restoring the previous count."""
-
-    def __init__(self, n: int):
-        self.n = n
-
-    def __enter__(self):
-        import numba
-
-        self.prev = numba.get_num_threads()
-        numba.set_num_threads(self.n)
-
-    def __exit__(self, *exc):
-        import numba
-
-        numba.set_num_threads(self.prev)
-        return False
-
-
-def summarize(sim: Simulation, thermo) -> dict:
-    """The run summary: speed, rebuilds, energy budget, block-averaged means and errors."""
-    bud = sim.energy_budget()
-    run_s = sim.timings["run_seconds"]
-    rows = thermo.rows
-    res = {
-        "scene": sim.scene, "seed": sim.seed, "model": sim.model,
-        "N": sim.N, "dt": sim.dt, "steps": sim.step, "time": sim.time,
-        "atom_steps_per_s": sim.N * sim.steps_run / run_s if run_s > 0 else float("nan"),
-        "neighbor_rebuilds": sim.rebuilds,
-        "steps_per_rebuild": sim.step / sim.rebuilds if sim.rebuilds else float("nan"),
-        "energy_budget_residual": bud["relative_residual"],
-        "energy_budget": bud,
-        "equilibration_temperature": getattr(sim, "equilibration_temperature", float("nan")),
-        "timings": dict(sim.timings),
-        "samples": len(rows),
-    }
-    res["warnings"] = [w["message"] for w in step_warnings(sim.scene, bud)]
-    for key in ("temperature", "potential_energy_per_particle", "shear_stress"):
-        m, e = block_average([r[key] for r in rows])
-        res[key] = {"mean": m, "sem": e}
-    return res
