@@ -1,12 +1,11 @@
 """How waiting OpenMP threads behave: set once per process, before a runtime starts.
 
-A sheared step opens three parallel regions a few tens of microseconds apart (the drift, the
-forces, their reduction). A thread that sleeps between them has to be woken for each: on the
-2-vCPU machine of docs/md.md an empty region took 70 us with sleeping threads
-(``OMP_WAIT_POLICY=PASSIVE``) and 2 us with spinning ones. Spinning without a bound (``ACTIVE``,
-or libgomp's default of about 3 ms) steals the core a partner needs when other work runs.
-Hence the default here: libgomp's threads spin 10000 times (about 0.1 ms, which covers the gaps
-within a step) and then sleep; the LLVM and Intel runtimes, which have no spin count, sleep at
+A sheared step opens three parallel regions in quick succession (the drift, the forces, their
+reduction). A thread that sleeps between them has to be woken for each, which costs far more
+than an empty region with spinning threads (docs/md.md gives the measured numbers). Spinning
+without a bound (``ACTIVE``, or libgomp's long default) steals the core a partner needs when
+other work runs. Hence the default here: libgomp's threads spin a bounded count (long enough to
+cover the gaps within a step) and then sleep; the LLVM and Intel runtimes, which have no spin count, sleep at
 once (``KMP_BLOCKTIME=0``). A policy the user set wins: ``OMP_WAIT_POLICY=PASSIVE`` on a machine
 shared with other jobs (``.ci/run`` does), ``ACTIVE`` on one you have to yourself.
 """
@@ -15,9 +14,10 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["SPINCOUNT", "set_wait_policy"]
+__all__ = ["SPINCOUNT", "set_wait_policy", "using_threads"]
 
-#: barrier spins of libgomp before a waiting thread sleeps (about 0.1 ms on this machine)
+#: barrier spins of libgomp before a waiting thread sleeps: covers the gaps between the regions
+#: of one step, not the time between steps
 SPINCOUNT = 10000
 
 
@@ -30,3 +30,23 @@ def set_wait_policy() -> None:
         return
     os.environ.setdefault("GOMP_SPINCOUNT", str(SPINCOUNT))
     os.environ.setdefault("KMP_BLOCKTIME", "0")
+
+
+class using_threads:
+    """Run numba kernels with ``n`` threads inside the block, restoring the previous count
+    (numba is imported only here: this module must not start a runtime at import)."""
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def __enter__(self):
+        import numba
+
+        self.prev = numba.get_num_threads()
+        numba.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        import numba
+
+        numba.set_num_threads(self.prev)
+        return False
