@@ -7,7 +7,8 @@ import importlib
 import pytest
 
 MODULES = ["langevin", "langevin.ensemble", "langevin.chain", "langevin.spatial", "langevin.schemes",
-           "md.analysis", "md.analysis.interface", "md.analysis.profiles", "md.analysis.models"]
+           "md.analysis", "md.analysis.interface", "md.analysis.profiles", "md.analysis.models",
+           "md.analysis.vdf", "md.analysis.steady", "md.analysis.covariance"]
 
 
 @pytest.mark.parametrize("name", MODULES)
@@ -22,6 +23,7 @@ def test_the_main_entry_points_have_examples():
     import md.analysis
 
     for fn in (langevin.integrate, langevin.integrate_spatial, langevin.stationary_chain_moments,
-               md.analysis.Profiles, md.analysis.fit_interface):
+               md.analysis.Profiles, md.analysis.fit_interface, md.analysis.SlabVDF,
+               md.analysis.RotatedMoments):
         assert ">>>" in (fn.__doc__ or ""), fn.__qualname__
     assert ">>>" in md.analysis.__doc__ and ">>>" in langevin.__doc__

@@ -46,7 +46,32 @@ class BlockCovariance:
 
 def block_covariance(estimates, shrink: bool = True) -> BlockCovariance:
     """The covariance of the mean of ``estimates`` (B x p: one row per block), shrunk toward its
-    diagonal (module docstring). Columns without scatter keep zero variance."""
+    diagonal (module docstring).
+
+    Parameters
+    ----------
+    estimates : array (B, p)
+        One row per block (B >= 2). Columns without scatter keep zero variance.
+    shrink : bool
+        Shrink the correlations toward 0 (Schaefer-Strimmer); False gives S / B.
+
+    Returns
+    -------
+    BlockCovariance
+        ``mean``, ``cov`` (of the mean), ``blocks``, ``shrinkage``.
+
+    Raises
+    ------
+    ParameterError
+        With fewer than 2 blocks or non-finite estimates.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> bc = block_covariance(np.random.default_rng(0).normal(size=(400, 3)))
+    >>> bc.blocks, [round(float(e) * 20, 1) for e in bc.stderr]
+    (400, [1.0, 1.0, 1.0])
+    """
     X = np.asarray(estimates, dtype=float)
     if X.ndim == 1:
         X = X[:, None]

@@ -34,7 +34,6 @@ reason. The criterion (docs/phases.md), for one frame:
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -151,8 +150,8 @@ def components(mask: np.ndarray, s: float) -> list[dict]:
     """Connected components of a boolean M^3 grid in the Lees-Edwards box (module docstring),
     largest first: {"size", "rank", "wraps" (integer lattice vectors), "cells" (flat indices)}.
 
-    Compiled breadth-first search (md.analysis._kernels.label_components); identical, cell order
-    and wrap vectors included, to the pure-Python :func:`_components_reference`."""
+    Compiled breadth-first search (md.analysis._kernels.label_components); the tests check it,
+    cell order and wrap vectors included, against a pure-Python flood fill."""
     mask = np.ascontiguousarray(mask, dtype=np.bool_)
     if mask.ndim != 3 or len(set(mask.shape)) != 1:
         raise ParameterError("mask", f"shape {mask.shape}", "a boolean M x M x M grid")
@@ -164,60 +163,6 @@ def components(mask: np.ndarray, s: float) -> list[dict]:
         wl = sorted(tuple(int(a) for a in row) for row in w)
         out.append({"size": int(sizes[c]), "rank": _rank([np.array(v) for v in wl]), "wraps": wl[:6],
                     "cells": order[starts[c]:starts[c + 1]]})
-    return out
-
-
-def _components_reference(mask: np.ndarray, s: float) -> list[dict]:
-    """:func:`components` in pure Python (a flood fill with a deque): the reference the compiled
-    kernel is tested against, and the baseline of md.jobs._bench_classifier."""
-    M = mask.shape[0]
-    seen = np.full(mask.shape, False)
-    pos = np.zeros(mask.shape + (3,))
-    out = []
-    flat = np.flatnonzero(mask)
-    for start in flat:
-        i0 = np.unravel_index(start, mask.shape)
-        if seen[i0]:
-            continue
-        seen[i0] = True
-        pos[i0] = i0
-        q = deque([i0])
-        cells = [start]
-        wraps = set()
-        while q:
-            ix, iy, iz = q.popleft()
-            U = pos[ix, iy, iz]
-            for dx, dy, dz in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)):
-                jx, jy, jz = ix + dx, iy + dy, iz + dz
-                extra_y = 0.0
-                if jz == M or jz == -1:
-                    sign = 1 if jz == M else -1
-                    jz = jz % M
-                    t = iy - sign * s  # the cell at y - delta (above) or y + delta (below)
-                    jy = int(round(t))
-                    extra_y = jy - t  # rounding error, carried in the unwrapped position
-                    jy %= M
-                jx %= M
-                jy %= M
-                if not mask[jx, jy, jz]:
-                    continue
-                Unew = U + np.array([dx, dy, dz], float) + np.array([0.0, extra_y, 0.0])
-                if not seen[jx, jy, jz]:
-                    seen[jx, jy, jz] = True
-                    pos[jx, jy, jz] = Unew
-                    q.append((jx, jy, jz))
-                    cells.append(np.ravel_multi_index((jx, jy, jz), mask.shape))
-                else:
-                    W = Unew - pos[jx, jy, jz]
-                    k = round(W[2] / M)
-                    j = round((W[1] - k * s) / M)
-                    i = round(W[0] / M)
-                    if (i, j, k) != (0, 0, 0):
-                        wraps.add((i, j, k))
-        wl = sorted(wraps)
-        out.append({"size": len(cells), "rank": _rank([np.array(w) for w in wl]), "wraps": wl[:6],
-                    "cells": np.array(cells)})
-    out.sort(key=lambda c: -c["size"])
     return out
 
 

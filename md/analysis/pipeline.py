@@ -118,14 +118,38 @@ def _fit_row(fit, vdf, j, orders) -> dict:
 
 def analyse_interface(frames, shear_rate: float | None = None, fem_model=None, seed: int = 0,
                       progress=None, blocks=None, **options) -> InterfaceAnalysis:
-    """Analyse the interface of plate+gas frames (module docstring); ``options`` override
-    :data:`DEFAULTS` (slab, slabs, eps_definition, centered, orders, weights, shared_psi, bins,
-    vrange, profile_bin, per_slab, spatial, spatial_options, models, per_slab_models).
-    ``fem_model``: a
-    :class:`md.analysis.models.FEMModel` to reuse (assembled once). Raises ParameterError when
-    there is no interface to fit. ``blocks``: one block label per frame (e.g. ``(seed, k)``);
-    the VDF and moment errors and covariances then come from these blocks
-    (md.analysis.covariance), which is how independent runs are pooled."""
+    """Analyse the interface of plate+gas frames (module docstring).
+
+    Parameters
+    ----------
+    frames : sequence of md.core.frame.Frame
+        Frames of a plate+gas run (a steady window; md.analysis.steady).
+    shear_rate : float, optional
+        gamma-dot* (default: the last frame's).
+    fem_model : md.analysis.models.FEMModel, optional
+        A forward model to reuse (assembled once).
+    seed : int
+        Seed of the spatially resolved model's tracers.
+    progress : callable, optional
+        ``progress(done, total)`` after each slab.
+    blocks : sequence, optional
+        One block label per frame (e.g. ``(seed, k)``); the VDF and moment errors and
+        covariances then come from these blocks (md.analysis.covariance), which is how
+        independent runs are pooled.
+    **options
+        Override :data:`DEFAULTS` (slab, slabs, eps_definition, centered, orders, weights,
+        shared_psi, bins, vrange, profile_bin, per_slab, spatial, spatial_options, models,
+        per_slab_models).
+
+    Returns
+    -------
+    InterfaceAnalysis
+
+    Raises
+    ------
+    ParameterError
+        When there is no interface to fit, on unknown options or mismatched block labels.
+    """
 
     unknown = set(options) - set(DEFAULTS)
     if unknown:

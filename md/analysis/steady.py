@@ -159,9 +159,39 @@ class SteadyWindow:
 
 def steady_window(times: Sequence[float], series: Mapping[str, Sequence[float]],
                   rule: SteadyRule = RULE) -> SteadyWindow:
-    """The steady window of series sampled at ``times`` (module docstring). Non-finite values
-    are not allowed: a series that is undefined in some frames (no gas) is not steady there and
-    the caller must say so."""
+    """The steady window of series sampled at ``times`` (module docstring).
+
+    Parameters
+    ----------
+    times : sequence of float
+        Strictly increasing sample times.
+    series : mapping of name to sequence of float
+        One value per time each; non-finite values are refused (a series undefined in some
+        frames, e.g. no gas, is not steady there and the caller must say so).
+    rule : SteadyRule
+        The constants of the rule (default :data:`RULE`).
+
+    Returns
+    -------
+    SteadyWindow
+        ``start``, ``end``, ``steady``, ``reason`` and per series its start, g, N_eff and trend.
+
+    Raises
+    ------
+    ParameterError
+        On bad times or series.
+
+    Examples
+    --------
+    A relaxation e^{-t/10} on top of white noise: the window starts after it.
+
+    >>> import numpy as np
+    >>> t = np.arange(400.0)
+    >>> x = 5 * np.exp(-t / 10) + np.random.default_rng(0).normal(0, 0.1, 400)
+    >>> w = steady_window(t, {"x": x}, SteadyRule(min_length=100))
+    >>> w.steady, 40 < w.start < 150
+    (True, True)
+    """
     t = np.asarray(times, dtype=float)
     if t.ndim != 1 or t.size == 0:
         raise ParameterError("times", f"shape {t.shape}", "a non-empty 1-D sequence")

@@ -341,13 +341,34 @@ class _SlabAccumulator(Compute):
 class SlabVDF(_SlabAccumulator):
     """Binwise VDFs in slabs of ``width`` (sigma) spanning L in x and y (Fig. binwise).
 
-    Parameters: ``width`` (slab width; slabs tile [-L/2, L/2) from an edge at s = ``origin``
-    in the reference coordinate, so with ``reference='interface'`` and origin 0 the slab
-    [0, width) lies just outside the interface on the gas side, with origin -width/2 a slab is
-    centred on the interface), ``bins`` and ``range`` of the velocity histograms,
-    ``reference`` ('lab', 'cluster' or 'interface'; see
-    :func:`md.analysis.profiles.reference_coordinates`), ``comoving``, ``center``, ``mass``,
-    ``n_blocks``.
+    Parameters
+    ----------
+    width : float
+        Slab width; slabs tile [-L/2, L/2) from an edge at s = ``origin`` in the reference
+        coordinate (with ``reference='interface'`` and origin 0 the slab [0, width) lies just
+        outside the interface on the gas side).
+    bins, range : int, (float, float)
+        The velocity histograms.
+    reference : {'lab', 'cluster', 'interface'}
+        See :func:`md.analysis.profiles.reference_coordinates`.
+    comoving, center, mass, n_blocks, origin
+        As the names say; ``n_blocks`` contiguous blocks of frames give the errors unless the
+        frames carry block labels (``compute(frame, block=...)``).
+
+    Raises
+    ------
+    ParameterError
+        On a bad parameter, or a frame of another box length than the first.
+
+    Examples
+    --------
+    Langevin-like samples form one slab; the pdf of u_y integrates to the share inside the range:
+
+    >>> import numpy as np
+    >>> v = SlabVDF(bins=40, range=(-6, 6)).compute(np.random.default_rng(0).normal(size=(20000, 2)))
+    >>> pdf, err = v.pdf()
+    >>> round(float(pdf[0, 1].sum() * (v.bin_edges[1] - v.bin_edges[0])), 3)
+    1.0
     """
 
     def __init__(self, width: float = 1.0, bins: int = 80, range=(-6.0, 6.0),
@@ -375,11 +396,32 @@ class SlabVDF(_SlabAccumulator):
 class RotatedMoments(_SlabAccumulator):
     """<u_y'^n>(theta), <u_z'^n>(theta) for n in ``orders`` in one slab (Fig. moment).
 
-    Parameters: ``slab`` = (lo, hi) in the reference coordinate (default (-0.5, 0.5): the
-    slab of width sigma centred on the interface, where n = n0, the point the perturbative
-    solution of App. D expands about), ``thetas`` (default 0..2 pi in 5 degree steps),
-    ``orders`` (default (2, 3, 4)), ``reference`` (default 'interface'), ``comoving``,
-    ``center``, ``mass``, ``n_blocks``. Langevin samples (momenta arrays) ignore ``slab``.
+    Parameters
+    ----------
+    slab : (float, float)
+        (lo, hi) in the reference coordinate (default (-0.5, 0.5): the slab of width sigma
+        centred on the interface, where n = n0, the point the perturbative solution of App. D
+        expands about). Langevin samples (momenta arrays) ignore it.
+    thetas : array
+        Rotation angles (default 0..2 pi in 5 degree steps).
+    orders : tuple of int
+        Moment orders (default (2, 3, 4)).
+    reference, comoving, center, mass, n_blocks
+        As for :class:`SlabVDF` (default reference 'interface').
+
+    Raises
+    ------
+    ParameterError
+        On a bad parameter.
+
+    Examples
+    --------
+    An isotropic Gaussian of unit variance: <u_y'^2> = 1 and <u_y'^4> = 3 at every angle:
+
+    >>> import numpy as np
+    >>> rm = RotatedMoments().compute(np.random.default_rng(1).normal(size=(200000, 2)))
+    >>> [round(float(x), 1) for x in (rm.moments["y2"][0], rm.moments["y2"][9], rm.moments["y4"][0])]
+    [1.0, 1.0, 3.0]
     """
 
     def __init__(self, slab=(-0.5, 0.5), thetas=None, orders=(2, 3, 4), reference: str = "interface",
