@@ -83,6 +83,18 @@ def test_trend_test_passes_stationary_and_fails_drift():
     assert abs(trend_t(np.arange(T), drift, 8)[2]) > 3
 
 
+def test_slowly_correlated_stationary_series_keeps_a_long_window():
+    # a stationary series correlated over 40 samples (15 correlation times in all): the
+    # inefficiency of a short tail is biased low, so an unrestricted search puts the start in
+    # the second half for 26 of these 60 series; the rule searches the first half only and
+    # keeps a steady window of at least half the series
+    rng = np.random.default_rng(9)
+    T, phi = 600, math.exp(-1 / 40)
+    t = np.arange(T, dtype=float)
+    ws = [steady_window(t, {"x": ar1(rng, T, phi)}) for _ in range(60)]
+    assert sum(w.steady and w.end - w.start >= T / 2 for w in ws) >= 50
+
+
 def test_window_starts_after_the_latest_series_and_names_it():
     rng = np.random.default_rng(5)
     T = 400

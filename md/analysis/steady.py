@@ -8,12 +8,13 @@ after the window that :func:`steady_window` returns for the run's series, by thi
 1. **Start of each series** (automated equilibration detection): the start ``t_s`` that
    maximises the number of uncorrelated samples after it, ``N_eff(t_s) = (T - t_s) / g(t_s)``,
    with ``g`` the statistical inefficiency of the rest of the series
-   (:func:`statistical_inefficiency`; the method of pymbar's ``detect_equilibration``).
-   Candidate starts leave at least ``min_samples`` points.
+   (:func:`statistical_inefficiency`; the method of pymbar's ``detect_equilibration``),
+   searched in the first half of the series (a short tail's inefficiency is biased low).
 2. **Start of the window**: the latest of the series' starts (all series must have settled).
-3. **No drift inside the window**: the window is cut into ``blocks`` equal blocks; for each
-   series the slope of the block means against time, divided by its standard error from the
-   scatter of the block means about the line, must be below ``max_trend_t`` in magnitude. If a
+3. **No drift inside the window**: for each series the slope of its block means (``blocks``
+   equal blocks) against time, divided by its standard error, must be below ``max_trend_t`` in
+   magnitude; the error is the larger of the one from the scatter of the block means and the
+   one of the whole series' slope with its residuals' statistical inefficiency. If a
    series drifts (a slow tail the detection left in), the start moves on by one block (of the
    samples after the detected start) at a time, at most half of them and never below
    ``min_length``, until none drifts. Without ``min_length`` the rule can accept the last part
@@ -115,8 +116,14 @@ def block_means(t, x, blocks: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def trend_t(t, x, blocks: int) -> tuple[float, float, float]:
-    """(slope, its standard error, slope / error) of the block means against time (rule step 3).
-    A series without scatter about its line gives t = 0 if the slope is 0, else infinity."""
+    """(slope, its standard error, slope / error) of the series against time (rule step 3).
+
+    The slope is that of the least-squares line through the block means; its error is the
+    larger of the error from the scatter of the block means about the line and the error of
+    the slope of the whole series with its residuals' statistical inefficiency (so that block
+    means correlated over times longer than a block do not pass for independent ones). A
+    series without scatter about its line gives t = 0 if the slope is 0, else infinity."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
     tc, xm = block_means(t, x, blocks)
     A = np.vstack([np.ones_like(tc), tc - tc.mean()]).T
     coef, *_ = np.linalg.lstsq(A, xm, rcond=None)
@@ -128,6 +135,14 @@ def trend_t(t, x, blocks: int) -> tuple[float, float, float]:
     if sxx <= 0.0:
         return slope, math.inf, 0.0
     se = math.sqrt(s2 / sxx)
+    # the whole series: residuals about its own line, inflated by their inefficiency
+    dt = t - t.mean()
+    Sxx = float(dt @ dt)
+    if Sxx > 0 and t.size > 3:
+        b = float(dt @ (x - x.mean())) / Sxx
+        r = x - x.mean() - b * dt
+        g = statistical_inefficiency(r)
+        se = max(se, math.sqrt(g * float(r @ r) / (t.size - 2) / Sxx))
     if se == 0.0:
         return slope, 0.0, 0.0 if slope == 0.0 else math.inf
     return slope, se, slope / se
@@ -211,7 +226,12 @@ def steady_window(times: Sequence[float], series: Mapping[str, Sequence[float]],
     per = {}
     start = 0
     for name, x in data.items():
-        s, g, n = detect_equilibration(x, rule.min_samples)
+        # starts in the first half only: the inefficiency of a short tail is biased low, which
+        # would make a late start look best on a series correlated over long times
+        head = x[: max(t.size // 2 + rule.min_samples, rule.min_samples)]
+        s, _, _ = detect_equilibration(head, rule.min_samples)
+        g = statistical_inefficiency(x[s:])
+        n = (t.size - s) / g
         per[name] = {"start_index": int(s), "start": float(t[s]), "g": float(g), "n_eff": float(n)}
         start = max(start, int(s))
     first = start
