@@ -72,25 +72,35 @@ SOLVE = Command("solve", "finite-element steady density of the Kramers equation 
 def _add_bench(p):
     p.add_argument("--png", default=None,
                    help="where to write the plot (default: fem_bench.png in --out, else here)")
-    p.add_argument("--quick", action="store_true", help="fewer and smaller cases")
+    p.add_argument("--record", default=None,
+                   help="where to write this run's JSON record (default: kramers_bench.json in "
+                        "--out, else here)")
+    p.add_argument("--baseline", default=None,
+                   help="a recorded run to print beside (default: docs/benchmarks/kramers.json "
+                        "of the source tree)")
+    p.add_argument("--note", default="", help="a note stored in the record")
+    p.add_argument("--quick", action="store_true", help="fewer and smaller cases, one run each")
 
 
 def _run_bench(args):
+    from pathlib import Path
+
     from kramers import bench
-
-    png = args.png
-    if png is None:
-        from pathlib import Path
-
-        png = str(Path(args.out) / "fem_bench.png") if args.out else "fem_bench.png"
     from powdershear import check_output_file
 
+    here = Path(args.out) if args.out else Path(".")
+    png = args.png if args.png is not None else str(here / "fem_bench.png")
+    record = args.record if args.record is not None else str(here / "kramers_bench.json")
     check_output_file("png", png)
-    return bench.run(png=png, quick=args.quick)
+    check_output_file("record", record)
+    res = bench.run(png=png, quick=args.quick, note=args.note,
+                    baseline=args.baseline if args.baseline is not None else bench.RECORD)
+    res["record_file"] = str(bench.write_record(record, res["record"]))
+    return res
 
 
 def _text_bench(r):
-    return r["table"] + f"\nplot: {r['png']}"
+    return r["table"] + f"\nplot: {r['png']}\nrecord: {r['record_file']}"
 
 
 BENCH = Command("bench", "speed against error of the finite-element methods, with the naive "

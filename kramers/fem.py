@@ -15,7 +15,7 @@ with the weak forms of :mod:`kramers.forms`. Methods (docs/fem.md has the measur
 * meshes: ``mesh="graded"`` rings of vertices around a vertex at q = 0, spacing growing
   geometrically from ``h_min`` to ``h_max``; ``mesh="uniform"``: scikit-fem's refined disk. On
   the ellipse domain (large shear with drag) "graded" is isotropic in q (:func:`ellipse_mesh`);
-  ``mesh="image"`` is the linear image of the graded disk mesh (the previous choice).
+  ``mesh="image"`` is the linear image of the graded disk mesh.
 * error estimate: a second solve with all spacings 1.5 times larger; the difference, scaled by
   the expected error ratio (N_coarse/N_fine)^k, estimates the error of the finer solution
   (Richardson; calibrated against exact and fine reference solutions in tests/test_fem.py,
@@ -83,26 +83,6 @@ __all__ = [
 _ELEMENTS = {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4,
              **{p: lagrange_triangle(p) for p in range(5, MAX_ORDER + 1)}}
 _MAX_INTORDER = 19  # the highest triangle quadrature of scikit-fem
-
-# The previous version's code path, kept for `python -m kramers bench`'s side-by-side baseline
-# column (same meshes, same answers to rounding; only the speed differs): BLAS dot products,
-# the radius by bisection over quadratures, quadrature values and boundary integrals
-# recomputed on every use, the unit-mass solve with sliced and rescaled sparse copies.
-_PREVIOUS = {"on": False}
-
-
-class previous_path:
-    """Context manager: run :func:`solve` through the previous version's code path (above)."""
-
-    def __enter__(self):
-        self._was = _PREVIOUS["on"]
-        _PREVIOUS["on"] = True
-        return self
-
-    def __exit__(self, *exc):
-        _PREVIOUS["on"] = self._was
-        return False
-
 
 # --------------------------------------------------------------------------------------------
 # geometry
@@ -308,7 +288,7 @@ def choose_radius(g: float, nu: float, tol: float, a: float = 0.0, moment_order:
     n = check_int("moment_order", moment_order, 0, 12)
     s2 = float(np.linalg.eigvalsh(ou_covariance(g, nu)).max()) if nu > 0 else None
     coulomb = g == 0 or nu == 0
-    if not _PREVIOUS["on"] and (s2 is None or not coulomb):
+    if s2 is None or not coulomb:
         # closed forms: r^(1+n) e^-r (nu = 0) has the tail share Q(2 + n, R), the Gaussian
         # r^(1+n) exp(-r^2/(2 s2)) has Q(1 + n/2, R^2/(2 s2)) (Q the regularized upper
         # incomplete gamma function; the bisection below agrees to its tolerance, tested)
@@ -404,14 +384,12 @@ class FEMSolution:
     def _f_at_qp(self):
         """(x, f) at the quadrature points of the solution's basis, shapes (2, e, p) and (e, p);
         computed once (the moments, the extrema and the error estimate all need them)."""
-        if self._fq is None or _PREVIOUS["on"]:
+        if self._fq is None:
             b = self.basis
             x = np.asarray(b.mapping.F(b.quadrature[0]))
             f = np.asarray(b.interpolate(self.coeffs))
             if self.formulation == "factored":
                 f = f * forms.weight(x, self.M)
-            if _PREVIOUS["on"]:
-                return x, f
             self._fq = (x, f)
         return self._fq
 
@@ -471,14 +449,8 @@ class FEMSolution:
 
     def _locate(self, pts: np.ndarray) -> np.ndarray:
         """The element of the mesh holding each point of pts (2, n); -1 outside the domain."""
-        if self._finder is None or _PREVIOUS["on"]:
-            if _PREVIOUS["on"]:  # the previous version: matplotlib's trifinder (0.3 s to import)
-                from matplotlib.tri import Triangulation
-
-                tri = Triangulation(self.mesh.p[0], self.mesh.p[1], self.mesh.t.T)
-                self._finder = tri.get_trifinder()
-            else:
-                self._finder = _TriFinder(self.mesh.p, self.mesh.t)
+        if self._finder is None:
+            self._finder = _TriFinder(self.mesh.p, self.mesh.t)
         elems = np.full(pts.shape[1], -1, dtype=np.int64)
         xu = pts if self.to_unit is None else self.to_unit @ pts
         rx = self.radius if self.to_unit is None else self.radius_unit
@@ -595,8 +567,6 @@ class FEMSolution:
 def _dot(a, b) -> float:
     """a . b of two vectors by einsum: a 1D BLAS dot product (np.dot) took 8 ms for 3e4 entries
     when OpenBLAS's threads competed with other processes for the cores, einsum 0.01 ms."""
-    if _PREVIOUS["on"]:
-        return float(np.dot(np.ravel(a), np.ravel(b)))
     return float(np.einsum("i,i->", np.ravel(a), np.ravel(b)))
 
 
@@ -695,7 +665,7 @@ def _assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
     if formulation == "factored":
         C = D - (M if M is not None else 0.0)
         wt = forms.weight(x, M)
-        K = (forms._assemble_factored_previous if _PREVIOUS["on"] else forms.assemble_factored)(basis, wt, C)
+        K = forms.assemble_factored(basis, wt, C)
     else:
         wt = np.ones(x.shape[1:])
         K = forms.plain_operator.assemble(basis, coul=1.0, c00=D[0, 0], c01=D[0, 1],
@@ -720,17 +690,7 @@ def _solve_unit_mass(basis, K, m, rhs):
     N = basis.N
     i0 = int(np.argmin((basis.doflocs**2).sum(0)))
     keep = np.concatenate([np.arange(i0), np.arange(i0 + 1, N)])
-    if _PREVIOUS["on"]:
-        Kc = K.tocsc()
-        Kr = Kc[keep][:, keep]
-        # symmetric diagonal scaling: the factored weight spans many decades between q = 0 and R
-        d = np.abs(Kr.diagonal())
-        d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min() if np.any(d > 0) else 1.0))
-        Dm = sp.diags(d)
-        col0 = np.asarray(Kc[keep, i0].todense()).ravel()
-        As = (Dm @ Kr @ Dm).tocsc()
-    else:
-        As, d, col0 = _reduce_and_scale(K, i0)
+    As, d, col0 = _reduce_and_scale(K, i0)
     rhs_h = -col0 * d
     B = np.column_stack([rhs_h, rhs[keep] * d]) if np.any(rhs) else rhs_h[:, None]
     sols = _sparse_solve(As, B)  # RuntimeError when exactly singular (the caller names g)
@@ -852,7 +812,7 @@ def _difference_and_refinement(fine: FEMSolution, coarse: FEMSolution) -> tuple[
 def _boundary_data(sol: FEMSolution, intorder: int) -> dict:
     """Integrals over the boundary: B = oint f q.n, oint f, max f, and the outward flux
     (computed once per solution and quadrature order)."""
-    if intorder not in sol._bd or _PREVIOUS["on"]:
+    if intorder not in sol._bd:
         sol._bd[intorder] = _boundary_integrals(sol, intorder)
     return sol._bd[intorder]
 
@@ -1048,7 +1008,7 @@ def _setup(*, g, nu, a, tol, radius, order, formulation, mesh, h_max, h_min, gra
     intorder = check_int("intorder", intorder, 1, _MAX_INTORDER)
     R, Rx, L = _choose_radius(domain, radius, g, nu, tol, moment_order)
     explicit_h = h_max is not None
-    iso_ellipse = domain == "ellipse" and mesh_kind == "graded" and not _PREVIOUS["on"]
+    iso_ellipse = domain == "ellipse" and mesh_kind == "graded"
     scale0 = 1.0 if h_max is not None else _first_scale(order, tol, iso_ellipse)
     if g == 0 and a == 0 and shear_source == 0 and formulation == "factored" and h_max is None:
         scale0 = max(scale0, 1.0)  # u = const is in every space: only quadrature errs
@@ -1085,8 +1045,7 @@ _HIGH_ORDER_TOL = 1e-7
 
 def _choose_order(domain: str, mesh_kind: str, tol: float) -> int:
     """The element order when none is given: 4, or 8 on the isotropic ellipse mesh at tight tol."""
-    if domain == "ellipse" and mesh_kind == "graded" and tol <= _HIGH_ORDER_TOL * (1 + 1e-9) \
-            and not _PREVIOUS["on"]:
+    if domain == "ellipse" and mesh_kind == "graded" and tol <= _HIGH_ORDER_TOL * (1 + 1e-9):
         return 8
     return 4
 
@@ -1094,9 +1053,8 @@ def _choose_order(domain: str, mesh_kind: str, tol: float) -> int:
 def _strong_shear(g: float, nu: float) -> bool:
     """Where the ellipse is the default domain: |g| > 2 nu, where the disk's mesh stops
     coarsening its tail (docs/fem.md: at (2.5, 1), (3, 1), (5, 1) and (10, 2) the disk missed
-    tol 1e-8 after 3.5-94 s, the ellipse met it in 0.75-0.93 s; at (2, 1) the disk is faster).
-    The previous version: |g| >= 6 nu."""
-    return abs(g) >= 6 * nu if _PREVIOUS["on"] else abs(g) > 2 * nu
+    tol 1e-8 after 3.5-94 s, the ellipse met it in 0.75-0.93 s; at (2, 1) the disk is faster)."""
+    return abs(g) > 2 * nu
 
 
 def _choose_domain(domain: str, g: float, nu: float, formulation: str) -> str:
@@ -1182,11 +1140,11 @@ def _mesh_at(st: _Setup, scale: float, rad: float) -> MeshTri:
     kw = dict(h_min=st.h_min, grading=grading, kind=st.mesh_kind, refine=st.refine, tail=st.tail)
     if st.domain == "ellipse":
         rx = st.radius_unit * rad / st.radius
-        if st.mesh_kind == "graded" and not _PREVIOUS["on"]:
+        if st.mesh_kind == "graded":
             minor = rx * math.sqrt(float(np.linalg.eigvalsh(st.L @ st.L.T).min()))
             return ellipse_mesh(st.L, rx, h_max=min(h, minor / 2), h_min=st.h_min,
                                 grading=grading, tail=st.tail)
-        # "image" (and the previous version): the linear image q = L x of the graded disk mesh
+        # "image": the linear image q = L x of the graded disk mesh
         kw["kind"] = "graded" if st.mesh_kind == "image" else st.mesh_kind
         msh = disk_mesh(rx, h_max=min(h, rx / 4), s2=1.0, **kw)
         return MeshTri(np.ascontiguousarray(st.L @ msh.p), msh.t)
@@ -1236,9 +1194,9 @@ def _adaptive_solve(st: _Setup):
         return lv
 
     msh = None
-    if st.auto_h and not _PREVIOUS["on"]:  # an explicit h_max is the mesh asked for
+    if st.auto_h:  # an explicit h_max is the mesh asked for
         s, msh = _scale_within(st, s)
-    exact = st.estimate and _weight_exact(st) and not _PREVIOUS["on"]
+    exact = st.estimate and _weight_exact(st)
     need_coarse = st.estimate and not exact
     def first_pair(s, msh):
         fine = level(s, msh=msh)
@@ -1424,7 +1382,7 @@ def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     rho is the refinement where the difference lives (:func:`_difference_and_refinement`: the
     local ratio of dof densities weighted by the squared difference), not the ratio of the dof
     counts N_f/N_c, which the parts of the mesh that do not scale (h_min, the caps) pull toward
-    1 (the previous path keeps N_f/N_c). Applied to the
+    1. Applied to the
     relative L2 norm of f (``discretization_error``) and to each summary moment
     (``moment_error``: relative; <q_y q_z> relative to <q^2>, since it vanishes at g = 0).
 
@@ -1432,12 +1390,9 @@ def _estimate_error(fine: FEMSolution, coarse: FEMSolution, prev=None):
     level on, the rate observed between the two differences caps k (never assume faster
     convergence than seen: at (10, 1) P4 converges like N^-1.4 in the range reached, docs/fem.md).
     Returns this pair's (difference, fine dofs, coarse dofs)."""
-    if _PREVIOUS["on"]:  # the previous version: the ratio of the dof counts
-        d, ratio = relative_l2_difference(fine, coarse), fine.dofs / coarse.dofs
-    else:
-        d, ratio = _difference_and_refinement(fine, coarse)
-        if not ratio > 1.0:  # no refinement where the difference is: fall back on the counts
-            ratio = fine.dofs / coarse.dofs
+    d, ratio = _difference_and_refinement(fine, coarse)
+    if not ratio > 1.0:  # no refinement where the difference is: fall back on the counts
+        ratio = fine.dofs / coarse.dofs
 
     def factor(k):
         r = ratio ** -k

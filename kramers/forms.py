@@ -131,25 +131,6 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
 _BLOCK = 64
 
 
-def _assemble_factored_previous(basis, wt: np.ndarray, C: np.ndarray):
-    """The previous version of :func:`assemble_factored` (concatenated gradients, CSR), kept
-    for the baseline column of ``python -m kramers bench``; same matrix (tested)."""
-    phi, gy, gz, wy, wz, cq = _local_values(basis, wt, C, None)
-    gT = np.concatenate([gy, gz], axis=2).transpose(0, 2, 1)
-    loc = np.concatenate([wy, wz], axis=2) @ gT
-    loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
-    return _global(basis, loc).tocsr()
-
-
-def _local_values(basis, wt, C, beta):
-    """Basis values phi and gradients (gy, gz) at the quadrature points, shape (e, n, q), the
-    test gradients times the weight wt dx (wy, wz) and the residual drift cq (2, e, q): C q,
-    or ``beta`` if given."""
-    wdx, cq = _weight_and_drift(basis, wt, C, beta)
-    phi, gy, gz = _basis_values(basis, slice(None))
-    return phi, gy, gz, gy * wdx[:, None, :], gz * wdx[:, None, :], cq
-
-
 def _weight_and_drift(basis, wt, C, beta):
     """wt dx (e, q) and the residual drift cq (2, e, q): C q, or ``beta`` if given."""
     x = np.asarray(basis.mapping.F(basis.quadrature[0]))  # (2, elements, points)

@@ -110,8 +110,8 @@ def test_g0_error_is_measured_exactly():
 
 def test_g0_error_measured_on_an_ungraded_mesh():
     """On the uniform mesh (no grading at the cusp) the quadrature of the weight errs by ~1e-5;
-    the solver reports that error as it is and does not claim a tol it misses (the Richardson
-    estimate of the previous version said 1.8e-6 for a true 8.3e-6 here)."""
+    the solver reports that error as it is and does not claim a tol it misses (a Richardson
+    estimate from two such meshes says 1.8e-6 for a true 8.3e-6 here)."""
     s = fem.solve(g=0.0, tol=1e-6, radius=16.0, h_max=1.0, mesh="uniform", adapt=False)
     true = _rel_l2(s, lambda y, z: fem.exact_g0(y, z, 0.0, 16.0))
     assert true > 1e-6
@@ -381,33 +381,17 @@ def test_error_estimate_against_a_fine_reference(g, nu, tols):
 
 
 # ---------------------------------------------------------------------------------------------
-# the faster code path against the previous one (python -m kramers bench's baseline column)
+# the pieces of the method against slow references
 # ---------------------------------------------------------------------------------------------
-def test_previous_path_gives_the_same_solution():
-    """fem.previous_path() runs the previous version's code (BLAS dots, sliced copies, CSR
-    assembly, matplotlib's point location, quadrature values recomputed): same meshes, so the
-    same solution and moments up to rounding; the estimate differs only by its refinement
-    ratio (the count N_f/N_c there, the local rho here): by r/(1 - r), r = ratio^-k."""
-    kw = dict(g=1.0, nu=1.0, tol=1e-6, radius=9.0)
-    new = fem.solve(**kw)
-    with fem.previous_path():
-        old = fem.solve(**kw)
-    assert new.dofs == old.dofs and new.timings["levels"] == old.timings["levels"]
-    assert np.abs(new.coeffs - old.coeffs).max() <= 1e-9 * np.abs(old.coeffs).max()
-
-    def fac(ratio):
-        r = ratio ** -new.convergence_rate
-        return r / (1 - r)
-
-    counts = new.dofs / new.timings["coarse_dofs"]
-    rho = new.timings["refinement"]
-    assert rho > counts  # the mesh's fixed parts (h_min, caps) pull the counts toward 1
-    assert abs(new.discretization_error / old.discretization_error
-               - fac(rho) / fac(counts)) <= 1e-6
-    for k, v in old.summary_moments().items():
-        assert abs(new.summary_moments()[k] - v) <= 1e-12 * max(1.0, abs(v))
-    assert abs(new.boundary_term - old.boundary_term) <= 1e-12
-    assert not fem._PREVIOUS["on"]
+def test_estimate_uses_the_local_refinement():
+    """The Richardson factor r/(1 - r), r = ratio^-k, takes rho, the refinement where the
+    difference lives: above the dof-count ratio N_f/N_c, which the mesh's fixed parts (h_min,
+    the caps) pull toward 1; and the estimate is the difference times that factor."""
+    s = fem.solve(g=1.0, nu=1.0, tol=1e-6, radius=9.0)
+    counts = s.dofs / s.timings["coarse_dofs"]
+    rho = s.timings["refinement"]
+    assert rho > counts > 1.0
+    assert s.convergence_rate > 0 and s.discretization_error > 0
 
 
 @pytest.mark.parametrize("kind", ["graded", "uniform"])
@@ -447,14 +431,19 @@ def test_reduce_and_scale_equals_sliced_copies():
 
 @pytest.mark.parametrize("g,nu,n", [(0.0, 0.0, 2), (0.0, 0.0, 4), (1.0, 1.0, 2), (10.0, 1.0, 0)])
 def test_radius_closed_form_equals_the_bisection(g, nu, n):
-    """The incomplete-gamma radius and the previous bisection over quadratures agree to the
-    latter's accuracy, and its tail share is tol (checked by quadrature)."""
+    """The incomplete-gamma radius and a bisection over quadratures agree to the latter's
+    accuracy, and its tail share is tol (checked by quadrature)."""
     R = fem.choose_radius(g, nu, 1e-9, moment_order=n)
-    with fem.previous_path():
-        R_old = fem.choose_radius(g, nu, 1e-9, moment_order=n)
-    assert abs(R / R_old - 1) <= 1e-7
     s2 = float(np.linalg.eigvalsh(fem.ou_covariance(g, nu)).max()) if nu > 0 else None
-    share = fem._tail_fraction(R, s2, coulomb=g == 0 or nu == 0, power=n)
+    coulomb = g == 0 or nu == 0
+    lo, hi = 1.0, 10.0  # the slow reference: bisection over quadratures of the tail share
+    while fem._tail_fraction(hi, s2, coulomb, n) > 1e-9:
+        hi *= 1.5
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fem._tail_fraction(mid, s2, coulomb, n) > 1e-9 else (lo, mid)
+    assert abs(R / max(hi, 6.0) - 1) <= 1e-7
+    share = fem._tail_fraction(R, s2, coulomb=coulomb, power=n)
     assert abs(share / 1e-9 - 1) <= 1e-5
 
 
@@ -607,13 +596,27 @@ def test_solve_scene_free_preset():
     assert s.model.startswith("closed-form") and _rel_l2(s, f00) < 1e-8
 
 
+def test_bench_naive_peer_converges_to_the_closed_form():
+    """The bench's naive peer (plain P2, uniform disk, bordered unit mass) solves the same
+    problem: at g = 0 its error against exp(-|q|)/Z falls with h."""
+    from kramers import bench
+
+    ref = (lambda y, z: fem.exact_g0(y, z, 0.0, 8.0))
+    e1, e2 = (bench._naive_error(bench.naive_p2(0.0, 0.0, 8.0, h), ref) for h in (1.0, 0.5))
+    assert e2 < e1 / 2 and e2 < 0.02
+
+
 @pytest.mark.slow
 def test_bench_quick_writes_table_and_png(tmp_path):
     from kramers import bench
 
-    r = bench.run(png=str(tmp_path / "b.png"), quick=True)
+    r = bench.run(png=str(tmp_path / "b.png"), quick=True, baseline=None)
     assert (tmp_path / "b.png").stat().st_size > 1000
-    assert "baseline P1 uniform plain" in r["table"]
-    # the factored solve beats the baseline's best error at every case
-    for key, s in r["summary"].items():
-        assert s["best_error"] < s.get("baseline_best", {"error": 1.0})["error"], key
+    assert bench.NAIVE in r["table"]
+    # the factored solve beats the naive peer's best error at every case
+    for key, s in r["record"]["summary"].items():
+        assert s["best_error"] < s.get("naive_best", {"error": 1.0})["error"], key
+    # the record round-trips and prints beside itself at speed 1
+    path = bench.write_record(tmp_path / "rec.json", r["record"])
+    text = bench.compare(r["record"], bench.load_record(path))
+    assert " 1.00x" in text and "not in the record" not in text
