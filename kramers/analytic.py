@@ -35,14 +35,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.special import kve
 
 from kramers.observables import (
     DensityObservables,
     MarginalQuadrature,
     PolarQuadrature,
     moment_key,
+    summary_moments,
 )
-from kramers.scene import TracerParams, TracerScene
+from kramers.scene import A_MAX, G_MAX, TracerParams, TracerScene
 from powdershear import ParameterError, check_choice, check_int, check_real
 
 __all__ = [
@@ -139,9 +142,35 @@ class NegativeRegion:
 class PerturbativeSolution(DensityObservables):
     """f = f00 + a f1_01 sin(phi - psi) + g f2_10 sin 2(phi - psi), in q-units (module docstring).
 
-    ``g`` = gamma-dot/(D kappa^2), ``a`` = eps A / kappa^4, ``psi`` the node angle [rad].
-    ``kappa`` and ``mass`` are only used by the conversions to physical units
-    (``density_p``, ``moment_p``, ``marginal_momentum``, ``marginal_velocity``).
+    Parameters
+    ----------
+    g : float
+        Shear g = gamma-dot / (D kappa^2), |g| <= 1e4.
+    a : float
+        Gradient a = eps A / kappa^4, |a| <= 1e4.
+    psi : float
+        Node angle in radians, |psi| <= 2 pi.
+    kappa, mass : float
+        Only used by the conversions to physical units (``density_p``, ``moment_p``,
+        ``marginal_momentum``, ``marginal_velocity``), in [1e-6, 1e6].
+    polar_quadrature, marginal_quadrature
+        The quadratures of the moments and marginals computed numerically.
+
+    Raises
+    ------
+    ParameterError
+        A parameter outside its range.
+
+    Examples
+    --------
+    >>> from kramers.analytic import PerturbativeSolution
+    >>> s = PerturbativeSolution(g=0.1, a=0.05)
+    >>> {k: round(v, 6) for k, v in s.summary_moments().items()}
+    {'mean_abs_q': 2.0, 'mean_q2': 6.0, 'mean_qy_qz': -0.75, 'mass': 1.0}
+    >>> round(float(s.closed_form_moment(2, 0.0, "y")), 6)
+    3.0
+    >>> round(s.negative_region().q_neg_min, 3)
+    3.212
     """
 
     g: float = 0.0
@@ -155,8 +184,6 @@ class PerturbativeSolution(DensityObservables):
     units = UNITS
 
     def __post_init__(self):
-        from kramers.scene import A_MAX, G_MAX
-
         object.__setattr__(self, "g", check_real("g", self.g, -G_MAX, G_MAX))
         object.__setattr__(self, "a", check_real("a", self.a, -A_MAX, A_MAX))
         object.__setattr__(self, "psi", check_real("psi", self.psi, -2 * math.pi, 2 * math.pi))
@@ -166,6 +193,26 @@ class PerturbativeSolution(DensityObservables):
     # ---- construction ---------------------------------------------------------------------
     @classmethod
     def from_params(cls, params: TracerParams, mass: float = 1.0, **kw) -> PerturbativeSolution:
+        """From the dimensionless parameters.
+
+        Parameters
+        ----------
+        params : TracerParams
+            g, a, psi and the momentum unit 1/kappa; nu must be 0.
+        mass : float
+            The tracer's mass (physical conversions only).
+        **kw
+            Further fields (the quadratures).
+
+        Returns
+        -------
+        PerturbativeSolution
+
+        Raises
+        ------
+        ParameterError
+            nu != 0: the paper's expansion has no viscous drag.
+        """
         if params.nu != 0:
             raise ParameterError("nu", params.nu, "0 for the perturbative solution",
                                  "the paper's expansion has no viscous drag; use the FEM solver")
@@ -174,7 +221,24 @@ class PerturbativeSolution(DensityObservables):
 
     @classmethod
     def from_scene(cls, scene: TracerScene, **kw) -> PerturbativeSolution:
-        """From physical inputs: g = gamma-dot/(D kappa^2), a = eps A / kappa^4 (docs/units.md)."""
+        """From physical inputs: g = gamma-dot/(D kappa^2), a = eps A / kappa^4 (docs/units.md).
+
+        Parameters
+        ----------
+        scene : TracerScene
+            Physical inputs; ``viscous_drag`` must be 0.
+        **kw
+            Further fields (the quadratures).
+
+        Returns
+        -------
+        PerturbativeSolution
+
+        Raises
+        ------
+        ParameterError
+            A viscous drag: the paper's expansion has none.
+        """
         if scene.viscous_drag != 0:
             raise ParameterError("viscous_drag", scene.viscous_drag, "0 for the perturbative solution",
                                  "the paper's expansion has no viscous drag; use the FEM solver")
@@ -188,13 +252,35 @@ class PerturbativeSolution(DensityObservables):
 
     # ---- the density ----------------------------------------------------------------------
     def evaluate_polar(self, q, phi):
-        """f(q, phi) from the polar form, Eq. (f_per) with phi -> phi - psi."""
+        """f(q, phi) from the polar form, Eq. (f_per) with phi -> phi - psi.
+
+        Parameters
+        ----------
+        q, phi : array_like
+            Radius and angle of q, broadcasting.
+
+        Returns
+        -------
+        numpy.ndarray
+            The density per unit q_y q_z.
+        """
         q, phi = np.asarray(q, float), np.asarray(phi, float)
         d = phi - self.psi
         return f00(q) + self.a * f1_01(q) * np.sin(d) + self.g * f2_10(q) * np.sin(2 * d)
 
     def evaluate(self, qy, qz):
-        """f(q_y, q_z) from the Cartesian form, Eq. (cartesian) (= Eq. (f_pypz)), broadcasting."""
+        """f(q_y, q_z) from the Cartesian form, Eq. (cartesian) (= Eq. (f_pypz)).
+
+        Parameters
+        ----------
+        qy, qz : array_like
+            Components of q, broadcasting.
+
+        Returns
+        -------
+        numpy.ndarray
+            The density per unit q_y q_z.
+        """
         qy, qz = np.asarray(qy, float), np.asarray(qz, float)
         q = np.hypot(qy, qz)
         s, c = math.sin(self.psi), math.cos(self.psi)
@@ -217,6 +303,25 @@ class PerturbativeSolution(DensityObservables):
         R1 = -(3 (n+2)! + (n+3)! + (n+4)!)/3, R2 = -(n+3)!/4 (:func:`radial_moment`). For n = 2,
         3, 4 this is 3 (1 -+ (5/2) g sin 2delta), -765 a sin(delta) / -765 a cos(delta),
         45 (1 -+ 7 g sin 2delta).
+
+        Parameters
+        ----------
+        n : int
+            Order, 0..64.
+        theta : float or array_like
+            Rotation angle(s) of the frame in radians.
+        axis : {"y", "z"}
+            Which rotated component.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The moment, shaped like ``theta``.
+
+        Raises
+        ------
+        ParameterError
+            n out of range, an unknown axis or a non-finite angle.
         """
         n = check_int("n", n, 0, 64)
         axis = check_choice("axis", axis, ("y", "z"))
@@ -248,9 +353,24 @@ class PerturbativeSolution(DensityObservables):
 
             P_y = [J_0 + (a/3) x sin(psi) (3J_0 + J_1 + J_2) + (g/4) sin(2psi) (2x^2 J_0 - J_2)] / (2 pi)
             P_z = [J_0 - (a/3) x cos(psi) (3J_0 + J_1 + J_2) + (g/4) sin(2psi) (J_2 - 2x^2 J_0)] / (2 pi)
-        """
-        from scipy.special import kve
 
+        Parameters
+        ----------
+        axis : {"y", "z"}
+            The marginal's component.
+        x : array_like
+            Its values (finite).
+
+        Returns
+        -------
+        numpy.ndarray
+            The marginal density per unit q.
+
+        Raises
+        ------
+        ParameterError
+            An unknown axis or a non-finite x.
+        """
         axis = check_choice("axis", axis, ("y", "z"))
         x = np.asarray(x, dtype=float)
         if not np.all(np.isfinite(x)):
@@ -288,6 +408,19 @@ class PerturbativeSolution(DensityObservables):
 
         f < 0 exactly where the cubic 1 + c1 q + c2 q^2 + c3 q^3 (see ``_bracket_coefficients``)
         is negative; its positive real roots are found per ray.
+
+        Parameters
+        ----------
+        phi : array_like or None
+            The rays' angles; default ``nphi`` rays spaced evenly.
+        nphi : int
+            Number of rays when ``phi`` is None, >= 1.
+
+        Returns
+        -------
+        NegativeRegion
+            Per ray the first radius where f < 0 (inf: never) and where it turns positive
+            again, and the minimum over all angles.
         """
         if phi is None:
             nphi = check_int("nphi", nphi, 1)
@@ -304,8 +437,6 @@ class PerturbativeSolution(DensityObservables):
         """min over phi of q_neg(phi): a 720-ray scan refined by a bounded scalar minimisation."""
         if self.a == 0 and self.g == 0:
             return math.inf
-        from scipy.optimize import minimize_scalar
-
         def qn(ph):
             return _first_negative_interval(*self._bracket_coefficients(ph))[0]
 
@@ -325,8 +456,6 @@ class PerturbativeSolution(DensityObservables):
 
     def negative_mass(self) -> float:
         """-int min(f, 0): the weight of the negative tails (polar quadrature)."""
-        from kramers.observables import summary_moments
-
         return -summary_moments(lambda q, p: np.minimum(self.evaluate_polar(q, p), 0.0),
                                 self.polar_quadrature)["mass"]
 

@@ -39,8 +39,11 @@ Sources (paper App. A, Eqs. (f01_1) and (f10_2) in q-units, kappa = 1):
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from skfem import BilinearForm, Functional, LinearForm
 from skfem.helpers import dot, grad
+
+from kramers.analytic import f00, f1_01, f2_10
 
 __all__ = [
     "drift_matrix",
@@ -102,14 +105,13 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
 
     skfem evaluates a BilinearForm once per pair of local basis functions (225 for P4), each
     time over all quadrature points; here the local matrices are two einsums over the basis
-    values as batched matrix products (4-10x less time for P4, measured),
+    values as batched matrix products,
     ``K_ij = sum wt grad phi_j . grad phi_i + phi_j (wt C q) . grad phi_i``.
 
     In blocks of elements (``_BLOCK``), so that the (elements, basis, points) arrays stay small:
     for P8 (45 functions, 73 points) the whole arrays are ~50 MB each, and their first touch
-    in a fresh process cost more than the products (a cold solve at (10, 1), tol 1e-8, took
-    2.5 s against 1.4-1.7 s warm; blocked 1.4 s cold, 1.25 s warm). Each element's matrix is the
-    same product either way (the same matrix bit for bit, measured)."""
+    in a fresh process costs more than the products. Each element's matrix is the same
+    product either way (the same matrix bit for bit)."""
     wdx, cq = _weight_and_drift(basis, wt, C, beta)
     ne, n = wdx.shape[0], len(basis.basis)
     loc = np.empty((ne, n, n))
@@ -126,8 +128,8 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     return _global(basis, loc).tocsc()
 
 
-# elements per block of assemble_factored (P8 at (10, 1): 0.17 s against 0.36 s unblocked and
-# 0.22 s with 256; P4 the same for 64 ... 512)
+# elements per block of assemble_factored: small enough to stay in cache for P8, and P4 is
+# indifferent between 64 and 512
 _BLOCK = 64
 
 
@@ -147,8 +149,6 @@ def _basis_values(basis, elements: slice):
 
 def _global(basis, loc):
     """The global COO matrix of the local matrices ``loc`` (e, n_test, n_trial)."""
-    import scipy.sparse as sp
-
     dofs = basis.element_dofs.T  # (e, n)
     rows = np.broadcast_to(dofs[:, :, None], loc.shape).ravel()
     cols = np.broadcast_to(dofs[:, None, :], loc.shape).ravel()
@@ -177,23 +177,6 @@ def weighted_mass(v, w):
 def source_load(v, w):
     """Right-hand side of (W): ``-S v`` with S given at the quadrature points as ``s``."""
     return -w.s * v
-
-
-def f00(r):
-    """``exp(-q)/(2 pi)``: the steady density without shear, gradient and drag."""
-    return np.exp(-r) / (2 * np.pi)
-
-
-def f1_01(r):
-    """Radial factor of the order-eps solution (paper Eq. (f_2nd) block, q-units):
-    ``-q (3 + q + q^2) exp(-q) / (6 pi)``, multiplied by ``a sin(theta)``."""
-    return -r * (3 + r + r**2) * np.exp(-r) / (6 * np.pi)
-
-
-def f2_10(r):
-    """Radial factor of the order-shear solution (paper Eq. (f_2nd), q-units):
-    ``-q^2 exp(-q) / (8 pi)``, multiplied by ``g sin(2 theta)``."""
-    return -(r**2) * np.exp(-r) / (8 * np.pi)
 
 
 def source_eps(x: np.ndarray, a: float) -> np.ndarray:
