@@ -81,7 +81,8 @@ _BASE_GRADING = 0.3
 
 
 def _solve(g, nu, tol=1e-8, **kw) -> fem.FEMSolution:
-    return fem.solve(g=g, nu=nu, tol=tol, **kw)
+    """fem.solve with the given SolveOptions fields; no time budget (the bench measures)."""
+    return fem.solve(g, nu, tol=tol, options=fem.SolveOptions(**{"max_seconds": 1e9, **kw}))
 
 
 def _kwargs(method_kw: dict, scale: float) -> dict:
@@ -263,7 +264,7 @@ def run(png: str = "fem_bench.png", quick: bool = False, baseline: str | Path | 
         for g, nu in CASES + TOL_ONLY_CASES:
             # factored methods use the solver's own domain choice (the ellipse at |g| > 2 nu);
             # the plain ones the disk; both truncate below 1e-12 of the mass and of <q^2>
-            domain = "ellipse" if (nu > 0 and fem._strong_shear(g, nu)) else "disk"
+            domain = "ellipse" if (nu > 0 and fem.strong_shear(g, nu)) else "disk"
             R = fem.choose_radius(g, nu, 1e-12, moment_order=2)
             ref, ref_moments, ref_acc, ref_name = _reference(g, nu, R, domain)
             summary[f"{g:g},{nu:g}"] = {"radius": R, "reference": ref_name,

@@ -75,7 +75,8 @@ def fem_solve(g, nu, **kw):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         with Timer() as t:
-            s = fem.solve(g=g, nu=nu, **{**FEM_KW, **kw})
+            o = {**FEM_KW, **kw}
+            s = fem.solve(g, nu, tol=o.pop("tol"), options=fem.SolveOptions(**o))
     timings["fem"] += t.seconds
     return s
 
@@ -304,7 +305,8 @@ for g in (G_NU0[0], G_RUNAWAY):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         with Timer() as t:
-            study[g] = fem.radius_study(g, 0.0, radii=RADII, order=FEM_KW0["order"], tol=FEM_KW0["tol"])
+            study[g] = fem.radius_study(g, 0.0, radii=RADII, tol=FEM_KW0["tol"],
+                                            options=fem.SolveOptions(order=FEM_KW0["order"]))
     timings["fem"] += t.seconds
 fig, ax = plt.subplots(figsize=(4.6, 3.4))
 for g, rs in study.items():

@@ -6,6 +6,8 @@ from skfem import Basis, ElementTriP2, ElementTriP3, ElementTriP4, MeshTri
 
 from kramers import fem
 from kramers.elements import MAX_ORDER, lagrange_triangle
+from kramers.fem import linear
+from powdershear import ParameterError
 
 
 @pytest.mark.parametrize("p,skfem_element", [(2, ElementTriP2), (3, ElementTriP3), (4, ElementTriP4)])
@@ -48,16 +50,17 @@ def test_polynomials_of_degree_p_are_reproduced_on_a_mesh(p):
 def test_order_out_of_range_is_one_clear_error():
     with pytest.raises(ValueError, match="1 <= p <= 8"):
         lagrange_triangle(MAX_ORDER + 1)
-    with pytest.raises(fem.ParameterError, match="order"):
-        fem.solve(g=1.0, nu=1.0, order=9)
+    with pytest.raises(ParameterError, match="order"):
+        fem.solve(g=1.0, nu=1.0, options=fem.SolveOptions(order=9))
 
 
 def test_high_order_solve_agrees_with_p4():
     """At (1, 1) on one mesh, P6 and P8 agree with a fine P4 solve to far below P4's own
     error on that mesh (P4: ~1e-8 here), and P8 is closer than P6."""
-    kw = dict(g=1.0, nu=1.0, radius=9.0, adapt=False, estimate=False, study_radius=False)
-    ref = fem.solve(order=4, h_max=0.25, grading=0.1, **kw)
-    e = {p: fem.relative_l2_difference(fem.solve(order=p, h_max=1.0, **kw), ref) for p in (4, 6, 8)}
+    o = fem.SolveOptions(radius=9.0, adapt=False, estimate=False, study_radius=False)
+    ref = fem.solve(1.0, 1.0, options=o.replace(order=4, h_max=0.25, grading=0.1))
+    e = {p: fem.relative_l2_difference(fem.solve(1.0, 1.0, options=o.replace(order=p, h_max=1.0)),
+                                       ref) for p in (4, 6, 8)}
     assert e[8] < e[6] < e[4] / 10, e
 
 
@@ -65,17 +68,17 @@ def test_an_unresolved_level_is_refused():
     """A level whose dropped conservation equation keeps a residual above the threshold is not
     used: with the threshold below every real residual, no level is resolved, and solve says so
     in one ParameterError on g instead of returning an estimate built on it."""
-    old = fem._UNRESOLVED_MULTIPLIER
+    old = linear.UNRESOLVED_MULTIPLIER
     try:
-        fem._UNRESOLVED_MULTIPLIER = -1.0
-        with pytest.raises(fem.ParameterError, match="conservation equation"):
-            fem.solve(g=1.0, nu=1.0, tol=1e-4, max_dofs=20_000)
-        with pytest.raises(fem.ParameterError, match="conservation equation"):
-            fem.solve(g=1.0, nu=1.0, h_max=1.0, adapt=False)
+        linear.UNRESOLVED_MULTIPLIER = -1.0
+        with pytest.raises(ParameterError, match="conservation equation"):
+            fem.solve(g=1.0, nu=1.0, tol=1e-4, options=fem.SolveOptions(max_dofs=20_000))
+        with pytest.raises(ParameterError, match="conservation equation"):
+            fem.solve(g=1.0, nu=1.0, options=fem.SolveOptions(h_max=1.0, adapt=False))
     finally:
-        fem._UNRESOLVED_MULTIPLIER = old
+        linear.UNRESOLVED_MULTIPLIER = old
     s = fem.solve(g=1.0, nu=1.0, tol=1e-4)
-    assert s.multiplier < fem._UNRESOLVED_MULTIPLIER
+    assert s.multiplier < linear.UNRESOLVED_MULTIPLIER
 
 
 @pytest.mark.slow
@@ -84,9 +87,9 @@ def test_p8_at_large_shear_meets_tol_1e8():
     a finer P8 solve (itself checked against a second one) below tol, the estimate within 3x;
     and (20, 1) at tol 1e-7, whose first P8 meshes are unresolved, converges from finer ones."""
     R = fem.choose_radius(10.0, 1.0, 1e-12, moment_order=2)
-    kw = dict(radius=R, adapt=False, estimate=False, study_radius=False, domain="ellipse",
-              order=8, max_dofs=10**6)
-    ref, ref2 = fem.solve(g=10.0, nu=1.0, h_max=0.7, **kw), fem.solve(g=10.0, nu=1.0, h_max=0.9, **kw)
+    o = fem.SolveOptions(radius=R, adapt=False, estimate=False, study_radius=False,
+                         domain="ellipse", order=8, max_dofs=10**6, max_seconds=1e4)
+    ref, ref2 = (fem.solve(10.0, 1.0, options=o.replace(h_max=h)) for h in (0.7, 0.9))
     acc = fem.relative_l2_difference(ref2, ref)
     s = fem.solve(g=10.0, nu=1.0, tol=1e-8)
     err = fem.relative_l2_difference(s, ref)

@@ -14,6 +14,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from scipy.special import k1
 
 from kramers import analytic, fem, forms
+from kramers.fem import adaptive, domain, estimate, linear, locate, mesh, setup
 from powdershear import ParameterError
 
 
@@ -112,7 +113,7 @@ def test_g0_error_measured_on_an_ungraded_mesh():
     """On the uniform mesh (no grading at the cusp) the quadrature of the weight errs by ~1e-5;
     the solver reports that error as it is and does not claim a tol it misses (a Richardson
     estimate from two such meshes says 1.8e-6 for a true 8.3e-6 here)."""
-    s = fem.solve(g=0.0, tol=1e-6, radius=16.0, h_max=1.0, mesh="uniform", adapt=False)
+    s = fem.solve(g=0.0, tol=1e-6, options=fem.SolveOptions(radius=16.0, h_max=1.0, mesh="uniform", adapt=False))
     true = _rel_l2(s, lambda y, z: fem.exact_g0(y, z, 0.0, 16.0))
     assert true > 1e-6
     assert abs(s.discretization_error - true) <= 0.01 * true
@@ -126,11 +127,11 @@ def test_not_converged_says_how_many_dofs_would_do():
     named."""
     import re
 
-    s = fem.solve(g=1.0, nu=1.0, tol=1e-9, max_dofs=12000)
+    s = fem.solve(g=1.0, nu=1.0, tol=1e-9, options=fem.SolveOptions(max_dofs=12000))
     assert not s.converged
     need = float(re.search(r"about ([0-9.e+]+) dofs would meet it", s.message).group(1))
     assert need > s.dofs
-    s2 = fem.solve(g=1.0, nu=1.0, tol=1e-9, max_dofs=int(2 * need))
+    s2 = fem.solve(g=1.0, nu=1.0, tol=1e-9, options=fem.SolveOptions(max_dofs=int(2 * need)))
     assert s2.converged and need / 2 <= s2.dofs <= 2 * need
 
 
@@ -168,7 +169,7 @@ def test_ou_covariance_solves_lyapunov():
 def test_shear_source_gives_f2_10():
     """S_g = b q_y q_z f00/q at g = 0: f = f00 + b f_2^(1,0) sin 2 theta (u is a quadratic)."""
     b = 0.01
-    s = fem.solve(shear_source=b, radius=30.0, order=4, adapt=False)
+    s = fem.solve(options=fem.SolveOptions(shear_source=b, radius=30.0, order=4, adapt=False))
     assert _rel_l2(s, lambda y, z: f00(y, z) + b * f2_sin2(y, z)) < 1e-9
     # sign check: without the source term the answer is different by the perturbation itself
     assert _rel_l2(s, f00) > 1e-3
@@ -176,7 +177,7 @@ def test_shear_source_gives_f2_10():
 
 def test_eps_source_gives_f1_01():
     a = 0.01
-    s = fem.solve(a=a, radius=30.0, order=4, adapt=False)
+    s = fem.solve(a=a, options=fem.SolveOptions(radius=30.0, order=4, adapt=False))
     # u = 1/(2 pi) - a q_z (3 + |q| + q^2)/(6 pi) has a |q| q_z term: not a polynomial
     assert _rel_l2(s, lambda y, z: f00(y, z) + a * f1_sin(y, z)) < 1e-7
     assert _rel_l2(s, f00) > 1e-3
@@ -193,7 +194,7 @@ def test_small_g_limit_and_rate():
     devs, mom = [], []
     th = np.array([math.pi / 4, 3 * math.pi / 4])
     for g in gs:
-        s = fem.solve(g=g, radius=16.0, order=4, adapt=False, study_radius=False)
+        s = fem.solve(g=g, options=fem.SolveOptions(radius=16.0, order=4, adapt=False, study_radius=False))
         assert not s.steady  # nu = 0: truncation dependent by construction
         b = s.basis
         x = b.mapping.F(b.quadrature[0])
@@ -213,7 +214,7 @@ def test_small_g_limit_and_rate():
 # ---------------------------------------------------------------------------------------------
 def test_second_moment_identity_with_boundary_term():
     """nu = 0, g = 0.3 on R = 12: the boundary term is large and the identity still holds."""
-    s = fem.solve(g=0.3, radius=12.0, order=3, adapt=False, study_radius=False)
+    s = fem.solve(g=0.3, options=fem.SolveOptions(radius=12.0, order=3, adapt=False, study_radius=False))
     assert s.boundary_term > 1e-3
     assert abs(s.identity_residual) < 1e-9
     m = s.summary_moments()
@@ -228,16 +229,15 @@ def test_identity_p1_converges_at_order_two():
     res = []
     hs = [1.0, 0.5, 0.25]
     for h in hs:
-        s = fem.solve(g=0.3, nu=0.5, radius=8.0, order=1, formulation="plain", mesh="uniform",
-                      h_max=h, adapt=False, estimate=False)
+        s = fem.solve(g=0.3, nu=0.5, options=fem.SolveOptions(radius=8.0, order=1, formulation="plain", mesh="uniform", h_max=h, adapt=False, estimate=False))
         res.append(abs(s.identity_residual))
     slope = np.polyfit(np.log(hs), np.log(res), 1)[0]
     assert 1.6 < slope < 2.6
 
 
 def test_mirror_negative_g():
-    kw = dict(nu=0.5, order=4, adapt=False, radius=10.0)
-    s1, s2 = fem.solve(g=0.7, **kw), fem.solve(g=-0.7, **kw)
+    opts = fem.SolveOptions(order=4, adapt=False, radius=10.0)
+    s1, s2 = fem.solve(0.7, 0.5, options=opts), fem.solve(-0.7, 0.5, options=opts)
     d = _rel_l2(s2, lambda y, z: s1.evaluate(-y, z))
     assert d < 5 * max(s1.discretization_error, s2.discretization_error)
     m1, m2 = s1.summary_moments(), s2.summary_moments()
@@ -250,8 +250,7 @@ def test_convergence_order_plain_uniform():
     hs = [1.0, 0.5, 0.25]
     for p in (1, 2):
         for h in hs[: 3 if p == 1 else 2]:
-            s = fem.solve(g=0.0, radius=10.0, order=p, formulation="plain", mesh="uniform",
-                          h_max=h, adapt=False, estimate=False)
+            s = fem.solve(g=0.0, options=fem.SolveOptions(radius=10.0, order=p, formulation="plain", mesh="uniform", h_max=h, adapt=False, estimate=False))
             errs[p].append(_rel_l2(s, lambda y, z: fem.exact_g0(y, z, 0.0, 10.0)))
     s1 = np.polyfit(np.log(hs), np.log(errs[1]), 1)[0]
     s2 = np.polyfit(np.log(hs[:2]), np.log(errs[2]), 1)[0]
@@ -263,11 +262,10 @@ def test_convergence_order_plain_uniform():
 def test_convergence_factored_graded():
     """Factored P3 at (g, nu) = (1, 1): error against a fine P4 solve falls like h^p or faster
     when all spacings are scaled together."""
-    ref = fem.solve(g=1.0, nu=1.0, order=4, h_max=0.25, grading=0.1, adapt=False, estimate=False)
+    ref = fem.solve(g=1.0, nu=1.0, options=fem.SolveOptions(order=4, h_max=0.25, grading=0.1, adapt=False, estimate=False))
     errs, scales = [], [1.0, 0.5, 0.25]
     for c in scales:
-        s = fem.solve(g=1.0, nu=1.0, order=2, h_max=1.0 * c, grading=0.4 * c, adapt=False,
-                      estimate=False, tail=0.0, radius=ref.radius)
+        s = fem.solve(g=1.0, nu=1.0, options=fem.SolveOptions(order=2, h_max=1.0 * c, grading=0.4 * c, adapt=False, estimate=False, tail=0.0, radius=ref.radius))
         errs.append(_rel_l2(s, ref))
     slope = np.polyfit(np.log(scales), np.log(errs), 1)[0]
     assert slope > 2.5
@@ -286,7 +284,7 @@ def test_error_estimate_within_factor_3_of_the_exact_error(a):
     contains |q| q_z (not a polynomial): the FEM error is real and known. The estimate of
     the returned solution (from the 1.5x coarser solve) is within a factor 3 of it."""
     for tol in (1e-6, 1e-7):
-        s = fem.solve(a=a, radius=30.0, tol=tol)
+        s = fem.solve(a=a, tol=tol, options=fem.SolveOptions(radius=30.0))
         err = _rel_l2(s, _exact_eps(a))
         assert s.converged and err <= tol
         assert err / 3 <= s.discretization_error <= 3 * err, (tol, s.discretization_error, err)
@@ -298,7 +296,7 @@ def test_moments_meet_tol_at_g0():
     tol = 1e-9
     s = fem.solve(g=0.0, tol=tol)
     assert abs(s.summary_moments()["mean_q2"] - 6.0) / 6.0 <= tol
-    s4 = fem.solve(g=0.0, tol=tol, moment_order=4)
+    s4 = fem.solve(g=0.0, tol=tol, options=fem.SolveOptions(moment_order=4))
     q4 = s4.raw_moment(4, 0) + 2 * s4.raw_moment(2, 2) + s4.raw_moment(0, 4)
     assert abs(q4 - 120.0) / 120.0 <= tol
     assert abs(s4.summary_moments()["mean_q2"] - 6.0) / 6.0 <= tol
@@ -312,7 +310,7 @@ def test_moments_meet_tol_at_g0():
 def test_ellipse_radius_is_the_gaussian_moment_tail(n):
     from scipy.integrate import quad
 
-    rx = fem._ellipse_radius(1e-9, n)
+    rx = domain.ellipse_radius(1e-9, n)
     share = quad(lambda x: x ** (n + 1) * math.exp(-x * x / 2), rx, np.inf)[0] / \
         quad(lambda x: x ** (n + 1) * math.exp(-x * x / 2), 0, np.inf)[0]
     assert abs(share - 1e-9) < 1e-12
@@ -334,12 +332,10 @@ def test_vectorised_assembly_equals_the_weak_form(order):
 
 
 def _level_on(m, g=1.0, nu=1.0):
-    st = fem._setup(g=g, nu=nu, a=0.0, tol=1e-6, radius=6.0, order=4, formulation="factored",
-                    mesh="graded", h_max=1.0, h_min=2e-3, grading=0.3, intorder=None,
-                    weight="auto", estimate=True, adapt=False, max_dofs=10**6,
-                    study_radius=False, refine=0, shear_source=0.0, tail=None, domain="disk",
-                    moment_order=2)
-    return fem._level(st, 1.0, msh=m)
+    st = setup.make_setup(g, nu, 0.0, 1e-6, fem.SolveOptions(
+        radius=6.0, order=4, h_max=1.0, adapt=False, max_dofs=10**6, study_radius=False,
+        domain="disk"))
+    return adaptive._level(st, 1.0, msh=m)
 
 
 def test_refinement_where_the_difference_lives():
@@ -348,7 +344,7 @@ def test_refinement_where_the_difference_lives():
     point, so rho = 4 to rounding; and d is relative_l2_difference."""
     m = fem.disk_mesh(6.0, h_max=1.5, grading=0.6, tail=0.0)
     coarse, fine = _level_on(m), _level_on(m.refined())
-    d, rho = fem._difference_and_refinement(fine, coarse)
+    d, rho = estimate.difference_and_refinement(fine, coarse)
     assert abs(d / fem.relative_l2_difference(fine, coarse) - 1) <= 1e-12
     assert abs(rho - 4.0) <= 1e-10
 
@@ -359,13 +355,11 @@ def test_refinement_where_the_difference_lives():
 def test_error_estimate_against_a_fine_reference(g, nu, tols):
     """solve(tol) as users call it: estimate within 3x of the error against a much finer P4
     solve on a larger domain (its own accuracy checked against a second fine solve)."""
-    ell = fem._strong_shear(g, nu)
+    ell = fem.strong_shear(g, nu)
     R = None if ell else fem.choose_radius(g, nu, 1e-12, moment_order=2)
     h1, h2 = (0.35, 0.5) if ell else (0.25, 0.35)  # on the ellipse: isotropic spacing in q
-    ref = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h1, grading=0.1, adapt=False,
-                    estimate=False, max_dofs=10**6)
-    ref2 = fem.solve(g=g, nu=nu, radius=R, tol=1e-12, h_max=h2, grading=0.14, adapt=False,
-                     estimate=False, max_dofs=10**6)
+    ref = fem.solve(g=g, nu=nu, tol=1e-12, options=fem.SolveOptions(radius=R, h_max=h1, grading=0.1, adapt=False, estimate=False, max_dofs=10**6))
+    ref2 = fem.solve(g=g, nu=nu, tol=1e-12, options=fem.SolveOptions(radius=R, h_max=h2, grading=0.14, adapt=False, estimate=False, max_dofs=10**6))
     ref_acc = _rel_l2(ref2, ref)
     for tol in tols:
         s = fem.solve(g=g, nu=nu, tol=tol)
@@ -387,7 +381,7 @@ def test_estimate_uses_the_local_refinement():
     """The Richardson factor r/(1 - r), r = ratio^-k, takes rho, the refinement where the
     difference lives: above the dof-count ratio N_f/N_c, which the mesh's fixed parts (h_min,
     the caps) pull toward 1; and the estimate is the difference times that factor."""
-    s = fem.solve(g=1.0, nu=1.0, tol=1e-6, radius=9.0)
+    s = fem.solve(g=1.0, nu=1.0, tol=1e-6, options=fem.SolveOptions(radius=9.0))
     counts = s.dofs / s.timings["coarse_dofs"]
     rho = s.timings["refinement"]
     assert rho > counts > 1.0
@@ -407,7 +401,7 @@ def test_trifinder_matches_matplotlib(kind):
     th = 2 * np.pi * rng.random(r.size)
     x, y = r * np.cos(th), r * np.sin(th)
     x[:200], y[:200] = m.p[0, :200], m.p[1, :200]  # vertices: on edges of several triangles
-    mine = fem._TriFinder(m.p, m.t)(x, y)
+    mine = locate.TriFinder(m.p, m.t)(x, y)
     ref = np.asarray(Triangulation(m.p[0], m.p[1], m.t.T).get_trifinder()(x, y))
     assert np.array_equal(mine < 0, ref < 0) and (ref < 0).sum() > 50
     for i in np.flatnonzero(mine != ref):
@@ -421,7 +415,7 @@ def test_reduce_and_scale_equals_sliced_copies():
 
     K = (sp.random(60, 60, density=0.15, random_state=4) + 5 * sp.eye(60)).tocsr()
     for i0 in (0, 23, 59):
-        As, d, col0 = fem._reduce_and_scale(K, i0)
+        As, d, col0 = linear.reduce_and_scale(K, i0)
         keep = np.delete(np.arange(60), i0)
         Kr = K.toarray()[np.ix_(keep, keep)]
         dd = 1 / np.sqrt(np.abs(np.diag(Kr)))
@@ -437,13 +431,13 @@ def test_radius_closed_form_equals_the_bisection(g, nu, n):
     s2 = float(np.linalg.eigvalsh(fem.ou_covariance(g, nu)).max()) if nu > 0 else None
     coulomb = g == 0 or nu == 0
     lo, hi = 1.0, 10.0  # the slow reference: bisection over quadratures of the tail share
-    while fem._tail_fraction(hi, s2, coulomb, n) > 1e-9:
+    while domain.tail_fraction(hi, s2, coulomb, n) > 1e-9:
         hi *= 1.5
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if fem._tail_fraction(mid, s2, coulomb, n) > 1e-9 else (lo, mid)
+        lo, hi = (mid, hi) if domain.tail_fraction(mid, s2, coulomb, n) > 1e-9 else (lo, mid)
     assert abs(R / max(hi, 6.0) - 1) <= 1e-7
-    share = fem._tail_fraction(R, s2, coulomb=coulomb, power=n)
+    share = domain.tail_fraction(R, s2, coulomb=coulomb, power=n)
     assert abs(share / 1e-9 - 1) <= 1e-5
 
 
@@ -463,7 +457,7 @@ def test_marginal_and_moments_at_g0():
 
 
 def test_nu0_positive_g_flags_truncation():
-    s = fem.solve(g=0.3, radius=10.0, order=3, adapt=False)
+    s = fem.solve(g=0.3, options=fem.SolveOptions(radius=10.0, order=3, adapt=False))
     assert not s.steady and "no steady state" in s.steady_reason
     assert len(s.radius_study) == 2
     assert s.radius_study[1]["mean_q2"] > s.radius_study[0]["mean_q2"]
@@ -473,22 +467,51 @@ def test_nu0_positive_g_flags_truncation():
 # input validation and the command line
 # ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kw", [dict(g=math.nan), dict(nu=-1.0), dict(tol=0.0), dict(tol=-1e-3),
-                                dict(order=9), dict(order=0), dict(radius=0.5), dict(formulation="x")])
+                                dict(g=201.0), dict(nu=1e5), dict(a=2e4)])
 def test_bad_input(kw):
-    with pytest.raises(ParameterError):
+    with pytest.raises(ParameterError) as e:
         fem.solve(**kw)
+    name = next(iter(kw))
+    assert f"parameter '{name}'" in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("kw", [dict(order=9), dict(order=0), dict(radius=0.5),
+                                dict(formulation="x"), dict(mesh="y"), dict(h_max=0.0),
+                                dict(h_min=-1.0), dict(grading=0.0), dict(intorder=20),
+                                dict(weight="z"), dict(max_dofs=99), dict(max_seconds=0.0),
+                                dict(refine=5), dict(tail=3.0), dict(domain="square"),
+                                dict(moment_order=13), dict(adapt=1), dict(progress="yes"),
+                                dict(shear_source=math.inf)])
+def test_solve_options_refuse_each_bad_field(kw):
+    """Each SolveOptions field is checked where it is made: one line naming the field, the
+    value and the valid range."""
+    name, value = next(iter(kw.items()))
+    with pytest.raises(ParameterError) as e:
+        fem.SolveOptions(**kw)
+    msg = str(e.value)
+    assert f"parameter '{name}'" in msg and repr(value) in msg and "valid" in msg
+    assert "\n" not in msg
+    with pytest.raises(ParameterError, match="options"):
+        fem.solve(1.0, 1.0, options=kw)
+
+
+def test_solve_options_are_frozen():
+    o = fem.SolveOptions(order=3)
+    with pytest.raises(AttributeError):
+        o.order = 4
+    assert o.replace(order=5).order == 5 and o.order == 3
 
 
 def test_too_coarse_mesh():
     with pytest.raises(ParameterError):
         fem.disk_mesh(2.0, h_max=1.5)
     with pytest.raises(ParameterError, match="too coarse"):
-        fem.solve(g=0.5, nu=1.0, radius=10.0, h_max=6.0)
+        fem.solve(g=0.5, nu=1.0, options=fem.SolveOptions(radius=10.0, h_max=6.0))
 
 
 def test_unreachable_tolerance_says_what_to_change():
     with pytest.warns(RuntimeWarning, match="max_dofs"):
-        s = fem.solve(g=1.0, nu=1.0, tol=1e-9, order=2, max_dofs=3000)
+        s = fem.solve(g=1.0, nu=1.0, tol=1e-9, options=fem.SolveOptions(order=2, max_dofs=3000))
     assert not s.converged and "max_dofs" in s.message
 
 
@@ -511,11 +534,101 @@ def test_cli_bad_input(cli):
 
 
 # ---------------------------------------------------------------------------------------------
+# the budgets, and the ends of the ranges
+# ---------------------------------------------------------------------------------------------
+def test_strong_shear_without_drag_returns_within_a_small_budget():
+    """nu = 0, g = 20: no steady state, and a drift the meshes hardly resolve. With a budget of
+    3 s the solve ends soon after it, with steady False, or refuses in one line naming the
+    budget (where f only oscillates); it never runs on silently."""
+    import time
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            s = fem.solve(20.0, 0.0, tol=0.1, options=fem.SolveOptions(max_seconds=3.0))
+        except ParameterError as e:
+            assert ("max_seconds" in str(e) or "max_dofs" in str(e)) and "\n" not in str(e)
+        else:
+            assert s.steady is False and not s.converged
+    assert time.perf_counter() - t0 < 20.0
+
+
+def test_the_budget_predicts_from_the_levels_seen():
+    """t ~ N^k with k from the two largest levels (at least 1.5): a level whose time grew
+    steeply predicts a steep next one."""
+    st = setup.make_setup(1.0, 1.0, 0.0, 1e-6, fem.SolveOptions(max_seconds=10.0))
+    b = adaptive._Budget(st, t_start=0.0)
+    assert b.predict(1000) == 0.0
+    b.record(1000, 1.0)
+    assert abs(b.predict(4000) - 8.0) < 1e-12  # k = 1.5
+    b.record(2000, 16.0)  # k = 4 between the two
+    assert abs(b.predict(4000) - 16.0 * 2.0**4) < 1e-9
+
+
+def test_strong_drag_at_the_top_of_its_range():
+    """nu = 1e4 (the top of nu's range), g = 0: the Gaussian is 0.01 wide; the radius follows
+    it (30 standard deviations) and the answer is the closed form's."""
+    from scipy.integrate import quad
+
+    nu = 1e4
+    s = fem.solve(0.0, nu, tol=1e-6)
+    z = quad(lambda r: r * math.exp(-r - nu * r * r / 2), 0, 1, epsabs=0, epsrel=1e-13)[0]
+    q2 = quad(lambda r: r**3 * math.exp(-r - nu * r * r / 2), 0, 1, epsabs=0, epsrel=1e-13)[0] / z
+    assert s.converged and s.radius < 1.0 and abs(s.mass - 1) < 1e-10
+    assert abs(s.summary_moments()["mean_q2"] / q2 - 1) < 1e-6
+    s = fem.solve(200.0, nu, tol=1e-6)
+    assert s.converged and abs(s.summary_moments()["mean_q2"] / q2 - 1) < 1e-3
+
+
+def test_cli_json_keeps_native_output_off_stdout(capfd):
+    """Under --json whatever native code writes to file descriptor 1 goes to stderr."""
+    import os
+
+    from kramers import cli
+
+    with cli._stdout_to_stderr(True):
+        os.write(1, b"native text\n")
+    out, err = capfd.readouterr()
+    assert out == "" and "native text" in err
+
+
+def test_cli_strong_drag_json_is_one_object(cli):
+    r = cli("kramers", "solve", "--nu", "1e4", "--tol", "1e-6", "--json")
+    assert r.returncode == 0, r.stderr
+    assert len(r.stdout.strip().splitlines()) == 1 and json.loads(r.stdout)["converged"] is True
+
+
+@pytest.mark.slow
+def test_cli_top_of_the_drag_range_at_the_default_tol(cli):
+    """``kramers solve --nu 1e4 --json``: an answer (the moments meet 1e-7, not the default 1e-8:
+    the cone at q = 0 is 5 h_min wide) and nothing but the JSON object on stdout."""
+    r = cli("kramers", "solve", "--nu", "1e4", "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert len(r.stdout.strip().splitlines()) == 1 and abs(d["mass"] - 1) < 1e-10
+    assert d["error_estimate"] < 1e-8 and "'g'" not in r.stderr
+
+
+def test_cli_strong_shear_without_drag_within_its_budget(cli):
+    """``kramers solve --g 200 --tol 0.1`` with a 5 s budget: an answer with steady false (or a
+    one-line refusal naming the budget) soon after the budget, never a silent run."""
+    r = cli("kramers", "solve", "--g", "200", "--tol", "0.1", "--max-seconds", "5", "--json",
+            timeout=60)
+    if r.returncode == 0:
+        d = json.loads(r.stdout)
+        assert d["steady"] is False and d["seconds"] < 20
+    else:
+        assert r.returncode == 2 and ("max_seconds" in r.stderr or "max_dofs" in r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+# ---------------------------------------------------------------------------------------------
 # large shear with drag, and the analytic module
 # ---------------------------------------------------------------------------------------------
 def test_large_g_with_drag_positive_and_identity():
     """g = 10, nu = 1: ellipse domain aligned with the sheared tail; no oscillations."""
-    s = fem.solve(g=10.0, nu=1.0, h_max=1.0, grading=0.3, adapt=False, estimate=False)
+    s = fem.solve(g=10.0, nu=1.0, options=fem.SolveOptions(h_max=1.0, grading=0.3, adapt=False, estimate=False))
     assert s.domain == "ellipse" and s.steady
     assert s.min_f >= -1e-10 * s.max_f
     assert abs(s.identity_residual) < 1e-8 and abs(s.mass - 1) < 1e-12
@@ -538,7 +651,7 @@ def test_ellipse_mesh_covers_the_ellipse_isotropically():
     assert r.max() <= rx * (1 + 1e-12)
     b = m.boundary_nodes()
     assert np.allclose(r[b], rx, rtol=1e-12)
-    area = np.abs(fem._areas(m.p, m.t))  # (skfem sorts the vertices of each triangle)
+    area = mesh.triangle_areas(m)  # (skfem sorts the vertices of each triangle)
     assert area.min() > 1e-8
     exact = math.pi * rx**2 * math.sqrt(np.linalg.det(Sig))
     assert 0 < 1 - area.sum() / exact < 1e-2
@@ -554,19 +667,18 @@ def test_ellipse_mesh_covers_the_ellipse_isotropically():
 def test_first_mesh_fits_max_dofs_unless_h_max_is_given():
     """An automatic first mesh is coarsened until its dofs (counted from the mesh before
     assembling) fit max_dofs; an explicit h_max is the mesh asked for, whatever max_dofs."""
-    kw = dict(g=1.0, nu=1.0, radius=10.0, adapt=False, estimate=False)
-    big = fem.solve(h_max=0.7, max_dofs=10**6, **kw)
-    assert fem.solve(h_max=0.7, max_dofs=2000, **kw).dofs == big.dofs > 2000
-    auto = fem.solve(tol=1e-8, max_dofs=6000, **kw)
-    assert 3000 < auto.dofs <= 6000 < fem.solve(tol=1e-8, **kw).dofs
+    o = fem.SolveOptions(radius=10.0, adapt=False, estimate=False)
+    big = fem.solve(1.0, 1.0, options=o.replace(h_max=0.7, max_dofs=10**6))
+    assert fem.solve(1.0, 1.0, options=o.replace(h_max=0.7, max_dofs=2000)).dofs == big.dofs > 2000
+    auto = fem.solve(1.0, 1.0, tol=1e-8, options=o.replace(max_dofs=6000))
+    assert 3000 < auto.dofs <= 6000 < fem.solve(1.0, 1.0, tol=1e-8, options=o).dofs
 
 
 def test_error_estimate_at_large_shear_on_the_isotropic_ellipse_mesh():
     """(g, nu) = (10, 1), tol 1e-3: the estimate from the 1.5x coarser solve is within 3x of
     the difference to a solve with > 6x the dofs (whose own error is > 100x smaller, e ~ N^-2.7)."""
     s = fem.solve(g=10.0, nu=1.0, tol=1e-3)
-    fine = fem.solve(g=10.0, nu=1.0, radius=s.radius, h_max=0.5, grading=0.15, adapt=False,
-                     estimate=False)
+    fine = fem.solve(g=10.0, nu=1.0, options=fem.SolveOptions(radius=s.radius, h_max=0.5, grading=0.15, adapt=False, estimate=False))
     assert fine.dofs > 6 * s.dofs and s.domain == fine.domain == "ellipse"
     err = fem.relative_l2_difference(s, fine)
     assert s.converged and err <= 1e-3
@@ -579,7 +691,7 @@ def test_against_perturbative_solution():
     eps = [0.02, 0.01]
     th = np.linspace(0.1, math.pi - 0.1, 7)
     for e in eps:
-        s = fem.solve(g=e, a=e, radius=16.0, order=4, adapt=False, study_radius=False)
+        s = fem.solve(g=e, a=e, options=fem.SolveOptions(radius=16.0, order=4, adapt=False, study_radius=False))
         p = analytic.PerturbativeSolution(g=e, a=e)
         diffs.append(_rel_l2(s, p.evaluate))
         mdiffs.append(np.abs(s.moment(3, th, "y") - p.closed_form_moment(3, th, "y")).max())
@@ -620,3 +732,80 @@ def test_bench_quick_writes_table_and_png(tmp_path):
     path = bench.write_record(tmp_path / "rec.json", r["record"])
     text = bench.compare(r["record"], bench.load_record(path))
     assert " 1.00x" in text and "not in the record" not in text
+
+
+# ---------------------------------------------------------------------------------------------
+# the layout of the package: kramers.fem in the order of the method, no cycles, no hidden imports
+# ---------------------------------------------------------------------------------------------
+FEM_ORDER = ("mesh", "domain", "locate", "linear", "solution", "estimate", "options", "setup",
+             "adaptive", "affine")
+
+
+def _kramers_imports() -> dict:
+    """module -> [(imported kramers module, is it function-local)] for every kramers module."""
+    import ast
+    from pathlib import Path
+
+    root = Path(fem.__file__).resolve().parents[2]
+    mods = {}
+    for path in sorted((root / "kramers").rglob("*.py")):
+        parts = list(path.relative_to(root).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = path
+    out = {}
+    for name, path in mods.items():
+        tree = ast.parse(path.read_text())
+        top = {id(n) for n in tree.body}
+        found = []
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Import):
+                targets = [a.name for a in n.names]
+            elif isinstance(n, ast.ImportFrom) and n.module:
+                targets = [f"{n.module}.{a.name}" if f"{n.module}.{a.name}" in mods else n.module
+                           for a in n.names]
+            else:
+                continue
+            found += [(t, id(n) not in top) for t in targets if t.split(".")[0] == "kramers"]
+        out[name] = found
+    return out
+
+
+def test_no_function_local_imports_of_kramers_modules_but_the_declared_ones():
+    from kramers import cli
+
+    local = {(m, t) for m, found in _kramers_imports().items() for t, loc in found if loc}
+    assert local == {("kramers.cli", t) for t in cli.DEFERRED_IMPORTS}, local
+
+
+def test_kramers_has_no_import_cycles():
+    graph = {m: {t for t, _ in found if t != m} for m, found in _kramers_imports().items()}
+    graph = {m: {t for t in ts if t in graph and not m.startswith(t + ".") and t != "kramers"}
+             for m, ts in graph.items()}  # a package's __init__ is not an edge of its submodule
+    state = {}
+
+    def visit(m, path):
+        state[m] = 1
+        for t in graph[m]:
+            assert state.get(t) != 1, " -> ".join([*path, m, t])
+            if t not in state:
+                visit(t, [*path, m])
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m, [])
+
+
+def test_fem_modules_import_only_those_before_them():
+    imports = _kramers_imports()
+    assert set(FEM_ORDER) == {m.split(".")[-1] for m in imports if m.startswith("kramers.fem.")}
+    for i, name in enumerate(FEM_ORDER):
+        used = {t.split(".")[2] for t, _ in imports[f"kramers.fem.{name}"]
+                if t.startswith("kramers.fem.")}
+        assert used <= set(FEM_ORDER[:i]), (name, used - set(FEM_ORDER[:i]))
+    # the package's __init__ only re-exports
+    import ast
+    tree = ast.parse(open(fem.__file__).read())
+    assert all(isinstance(n, (ast.Expr, ast.ImportFrom, ast.Assign)) for n in tree.body)
+    assert [n.targets[0].id for n in tree.body if isinstance(n, ast.Assign)] == ["__all__"]

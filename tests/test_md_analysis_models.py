@@ -35,8 +35,7 @@ def test_affine_solver_matches_solve_and_its_derivatives():
     g, nu, a = 0.3, 0.4, 0.02
     # the reference: kramers.fem.solve's own assembly, same weight exp(-|q|), finer P4 mesh
     # (tail=0: its default tail coarsening, tuned for a = 0, moves <q_z> by 1e-4 relative)
-    ref = fem.solve(g=g, nu=nu, a=a, radius=16.0, order=4, h_max=0.8, weight="none", adapt=False,
-                    estimate=False, tail=0.0)
+    ref = fem.solve(g=g, nu=nu, a=a, options=fem.SolveOptions(radius=16.0, order=4, h_max=0.8, weight="none", adapt=False, estimate=False, tail=0.0))
     sol = S.solution(g, nu, a)
     assert sol.mass == pytest.approx(1.0, abs=1e-12)
     assert fem.relative_l2_difference(ref, sol) < 1e-4

@@ -76,17 +76,17 @@ def test_check_finite_result_walks_nested_values():
 def test_fem_non_finite_solution_is_an_error_not_converged(monkeypatch):
     from kramers import fem
 
-    orig = fem._assemble_and_solve
+    orig = fem.adaptive.assemble_and_solve
 
     def broken(*args, **kwargs):
         basis, u, lam, tm = orig(*args, **kwargs)
         return basis, u * np.nan, lam, tm
 
-    monkeypatch.setattr(fem, "_assemble_and_solve", broken)
+    monkeypatch.setattr(fem.adaptive, "assemble_and_solve", broken)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with pytest.raises(NumericalError, match="mass or the moments is not finite"):
-            fem.solve(g=0.0, tol=1e-2, order=1, estimate=False, adapt=False)
+            fem.solve(g=0.0, tol=1e-2, options=fem.SolveOptions(order=1, estimate=False, adapt=False))
 
 
 def test_fem_refuses_a_tail_no_mesh_resolves():

@@ -1,0 +1,205 @@
+"""Repeated solves on one mesh with the matrices assembled once (the forward model of the fits)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from skfem import Basis
+
+from kramers import forms
+from kramers.elements import MAX_ORDER
+from kramers.fem.linear import ELEMENTS, MAX_INTORDER, dot
+from kramers.fem.mesh import disk_mesh
+from kramers.fem.solution import FEMSolution, model_name
+from powdershear import check_int, check_real
+
+__all__ = ["AffineSolver"]
+
+
+class AffineSolver:
+    """Solves the factored problem for many (g, nu) on one mesh with matrices assembled once.
+
+    With the weight ``exp(-|q|)`` (M = 0) the operator of (W) is affine in the parameters,
+    ``K(g, nu) = K_0 + g K_g + nu K_nu`` (``K_0``: ``int wt grad u . grad v``, ``K_g``:
+    ``int wt u q_z dv/dq_y``, ``K_nu``: ``int wt u q . grad v``), and the gradient source is linear
+    in its amplitude, so each term is assembled once (:meth:`__init__`) and every call of
+    :meth:`solve` costs one sparse LU of the combined matrix. One LU gives three fields: the
+    unit-mass homogeneous solution ``u_h`` and the zero-mass responses ``w_z``, ``w_y`` to the
+    sources ``(|q| - 2) q_z f00`` and ``(|q| - 2) q_y f00`` (the order-eps source of App. A along
+    sin(theta) and cos(theta)); f = wt (u_h + a_z w_z + a_y w_y) is the solution for the source
+    ``a_z S_z + a_y S_y``. Exact derivatives in g and nu come from the same LU:
+    ``du/dg = -K^-1 K_g u`` (projected onto zero mass).
+
+    The radius is fixed: at nu = 0 and g != 0 the untruncated problem has no steady state and the
+    answer depends on it (module docstring); with nu > 0 choose it from :func:`choose_radius`.
+
+    Parameters
+    ----------
+    radius : float
+        Radius of the disk, in [2, 2000].
+    order : int
+        Element order 1..8.
+    h_max, h_min, grading : float
+        The graded disk mesh (:func:`disk_mesh`).
+    intorder : int or None
+        Quadrature order 1..19 (default max(2 order, 6) + 4).
+
+    Raises
+    ------
+    ParameterError
+        A parameter out of range.
+    """
+
+    def __init__(self, radius: float = 20.0, order: int = 3, h_max: float = 1.0, h_min: float = 2e-3,
+                 grading: float = 0.3, intorder: int | None = None):
+        t0 = time.perf_counter()
+        self.radius = check_real("radius", radius, 2.0, 2000.0)
+        self.order = check_int("order", order, 1, MAX_ORDER)
+        intorder = (min(max(2 * order, 6) + 4, MAX_INTORDER) if intorder is None
+                    else check_int("intorder", intorder, 1, MAX_INTORDER))
+        self.mesh = disk_mesh(self.radius, h_max=h_max, h_min=h_min, grading=grading)
+        self.basis = Basis(self.mesh, ELEMENTS[self.order](), intorder=intorder)
+        x = np.asarray(self.basis.global_coordinates())
+        wt = forms.weight(x, None)
+        zero = dict(c00=0.0, c01=0.0, c10=0.0, c11=0.0)
+        K0 = forms.factored_operator.assemble(self.basis, wt=wt, **zero).tocsr()
+        Kg = forms.factored_operator.assemble(self.basis, wt=wt, **{**zero, "c01": 1.0}).tocsr() - K0
+        Kn = forms.factored_operator.assemble(self.basis, wt=wt, **{**zero, "c00": 1.0, "c11": 1.0}
+                                              ).tocsr() - K0
+        self.K0, self.Kg, self.Kn = K0, Kg, Kn
+        self.m = forms.weighted_mass.assemble(self.basis, wt=wt)
+        r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+        sz = (r - 2.0) * x[1] * forms.f00(r)
+        sy = (r - 2.0) * x[0] * forms.f00(r)
+        self.loads = np.column_stack([forms.source_load.assemble(self.basis, s=sz),
+                                      forms.source_load.assemble(self.basis, s=sy)])
+        N = self.basis.N
+        self.i0 = int(np.argmin((self.basis.doflocs**2).sum(0)))
+        self.keep = np.concatenate([np.arange(self.i0), np.arange(self.i0 + 1, N)])
+        xq = self.basis.mapping.F(self.basis.quadrature[0])
+        self.qp = xq.reshape(2, -1)
+        # f dx at the quadrature points for coefficients u: (wt * interp(u) * dx).ravel()
+        self._wdx = (forms.weight(xq, None) * self.basis.dx).ravel()
+        self.solves = 0
+        self.solve_seconds = 0.0
+        self.setup_seconds = time.perf_counter() - t0
+
+    @property
+    def dofs(self) -> int:
+        return self.basis.N
+
+    def matrix(self, g: float, nu: float):
+        return self.K0 + g * self.Kg + nu * self.Kn
+
+    def solve(self, g: float, nu: float = 0.0, derivatives: bool = False) -> dict:
+        """The three fields at (g, nu) from one LU.
+
+        Parameters
+        ----------
+        g : float
+            Shear.
+        nu : float
+            Drag, >= 0.
+        derivatives : bool
+            Also the derivatives in g and nu.
+
+        Returns
+        -------
+        dict
+            Coefficient vectors "u_h" (unit mass), "w_z", "w_y" (zero mass); with
+            ``derivatives`` also "d_g" and "d_nu", dicts of the same keys.
+
+        Raises
+        ------
+        ParameterError
+            g not finite or nu < 0.
+        """
+        t0 = time.perf_counter()
+        g = check_real("g", g)
+        nu = check_real("nu", nu, 0.0)
+        K = self.matrix(g, nu).tocsc()
+        keep, i0 = self.keep, self.i0
+        Kr = K[keep][:, keep]
+        d = np.abs(Kr.diagonal())
+        d = 1.0 / np.sqrt(np.where(d > 0, d, d[d > 0].min()))
+        Dm = sp.diags(d)
+        As = (Dm @ Kr @ Dm).tocsc()
+        lu = spla.splu(As, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                       options={"SymmetricMode": True})
+
+        def sol(B):  # solve K[keep, keep] x = B with refinement
+            Bs = B * d[:, None]
+            X = lu.solve(Bs)
+            X += lu.solve(Bs - As @ X)
+            return X * d[:, None]
+
+        N = self.basis.N
+        col0 = np.asarray(K[keep, i0].todense()).ravel()
+        X = sol(np.column_stack([-col0, self.loads[keep]]))
+        U = np.zeros((N, 3))
+        U[keep] = X
+        U[i0, 0] = 1.0
+        def mdot(v):
+            return dot(self.m, v)
+
+        uh = U[:, 0] / mdot(U[:, 0])
+        out = {"u_h": uh}
+        for j, key in ((1, "w_z"), (2, "w_y")):
+            out[key] = U[:, j] - mdot(U[:, j]) * uh
+
+        def deriv(Kp):  # K du = -Kp u, du with zero mass; the dropped row is redundant
+            R = -np.column_stack([Kp @ out[k] for k in ("u_h", "w_z", "w_y")])
+            Y = np.zeros((N, 3))
+            Y[keep] = sol(R[keep])
+            # homogeneous part: add the multiple of u_h that makes the mass zero
+            return {k: Y[:, j] - mdot(Y[:, j]) * uh
+                    for j, k in enumerate(("u_h", "w_z", "w_y"))}
+
+        if derivatives:
+            out["d_g"] = deriv(self.Kg)
+            out["d_nu"] = deriv(self.Kn)
+        self.solves += 1
+        self.solve_seconds += time.perf_counter() - t0
+        return out
+
+    def weights(self, u: np.ndarray) -> np.ndarray:
+        """f dx at the quadrature points (``self.qp``).
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            Coefficients (a field of :meth:`solve` or a combination).
+
+        Returns
+        -------
+        numpy.ndarray
+            One weight per quadrature point.
+        """
+        return np.asarray(self.basis.interpolate(u)).ravel() * self._wdx
+
+    def solution(self, g: float, nu: float = 0.0, a: float = 0.0) -> FEMSolution:
+        """A :class:`FEMSolution` for the source a S_z (the order-eps source of :func:`solve`).
+
+        Parameters
+        ----------
+        g, nu, a : float
+            Shear, drag and source strength.
+
+        Returns
+        -------
+        FEMSolution
+            Without error estimates (one fixed mesh).
+        """
+        s = self.solve(g, nu)
+        u = s["u_h"] + a * s["w_z"]
+        return FEMSolution(g=g, nu=nu, a=a, radius=self.radius, order=self.order,
+                           formulation="factored", mesh=self.mesh, basis=self.basis, coeffs=u, M=None,
+                           dofs=self.basis.N, model=model_name(g, nu, a),
+                           steady=not (nu == 0 and g != 0),
+                           steady_reason=("nu > 0: well posed" if nu > 0 else
+                                          "g = 0: normalizable" if g == 0 else
+                                          "nu = 0 and g != 0: no steady state; truncated at "
+                                          f"R = {self.radius:g}"))
