@@ -61,7 +61,17 @@ UNITS = "dimensionless: q = kappa p, densities per unit q_y q_z, moments <q^n> =
 
 
 def f00(q):
-    """Zeroth order exp(-q) / (2 pi) (Eq. (f_00) with C1 = kappa^2/(2 pi), C2 = 0), q-units."""
+    """Zeroth order exp(-q) / (2 pi) (Eq. (f_00) with C1 = kappa^2/(2 pi), C2 = 0), q-units.
+
+    Parameters
+    ----------
+    q : array_like
+        |q|.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     q = np.asarray(q, dtype=float)
     return np.exp(-q) / (2 * np.pi)
 
@@ -72,6 +82,15 @@ def f1_01(q):
     Solves (d^2/dq^2 + (1 + 1/q) d/dq + 1/q - 1/q^2) h = (q^2 - 2 q) exp(-q) / (2 pi),
     Eq. (f01_1) in q-units. The paper's physical f_1^(0,1)(p) relates to it by
     eps f_1^(0,1)(p) = kappa^2 a f1_01(kappa p).
+
+    Parameters
+    ----------
+    q : array_like
+        |q|.
+
+    Returns
+    -------
+    numpy.ndarray
     """
     q = np.asarray(q, dtype=float)
     return -q * (3 + q + q * q) * np.exp(-q) / (6 * np.pi)
@@ -81,13 +100,39 @@ def f2_10(q):
     """First order in the shear, per unit g: -q^2 exp(-q) / (8 pi) (Eq. (f_2nd) in q-units).
 
     Solves (d^2/dq^2 + (1 + 1/q) d/dq + 1/q - 4/q^2) h = q exp(-q) / (4 pi), Eq. (f10_2).
+
+    Parameters
+    ----------
+    q : array_like
+        |q|.
+
+    Returns
+    -------
+    numpy.ndarray
     """
     q = np.asarray(q, dtype=float)
     return -q * q * np.exp(-q) / (8 * np.pi)
 
 
 def radial_moment(order: str, k: int) -> float:
-    """2 pi int_0^inf q^(k+1) F(q) dq for F = f00 ("00"), f1_01 ("01") or f2_10 ("10"), exact."""
+    """2 pi int_0^inf q^(k+1) F(q) dq for F = f00 ("00"), f1_01 ("01") or f2_10 ("10"), exact.
+
+    Parameters
+    ----------
+    order : {"00", "01", "10"}
+        Which radial factor.
+    k : int
+        Power of q, >= 0.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ParameterError
+        An unknown order or k < 0.
+    """
     order = check_choice("order", order, ("00", "01", "10"))
     k = check_int("k", k, 0)
     fact = math.factorial
@@ -336,6 +381,20 @@ class PerturbativeSolution(DensityObservables):
         return r0 * c_n + self.a * r1 * c_n1 * np.cos(d) + self.g * r2 * (c_n - 2 * c_n2) * np.sin(2 * d)
 
     def closed_form_rotated_moments(self, theta, orders: Sequence[int] = (2, 3, 4)) -> dict:
+        """The closed-form rotated moments of each order at the angles theta.
+
+        Parameters
+        ----------
+        theta : float or array_like
+            Rotation angle(s) in radians.
+        orders : sequence of int
+            The moments' orders.
+
+        Returns
+        -------
+        dict
+            {"y2": <q_y'^2>, "z2": <q_z'^2>, ...}.
+        """
         return {moment_key(ax, n): self.closed_form_moment(n, theta, ax)
                 for n in orders for ax in ("y", "z")}
 
@@ -451,7 +510,17 @@ class PerturbativeSolution(DensityObservables):
         return float(min(res.fun, vals[k]))
 
     def negative_mask(self, qy, qz):
-        """Boolean mask: True where the first-order density is negative (broadcasting)."""
+        """Boolean mask: True where the first-order density is negative (broadcasting).
+
+        Parameters
+        ----------
+        qy, qz : array_like
+            Components of q.
+
+        Returns
+        -------
+        numpy.ndarray of bool
+        """
         return self.evaluate(qy, qz) < 0
 
     def negative_mass(self) -> float:
@@ -461,23 +530,72 @@ class PerturbativeSolution(DensityObservables):
 
     # ---- physical units (docs/units.md) ---------------------------------------------------
     def density_p(self, py, pz):
-        """Density per unit p_y p_z: kappa^2 f(kappa p_y, kappa p_z)."""
+        """Density per unit p_y p_z: kappa^2 f(kappa p_y, kappa p_z).
+
+        Parameters
+        ----------
+        py, pz : array_like
+            Components of the momentum.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
         k = self.kappa
         return k * k * self.evaluate(k * np.asarray(py, float), k * np.asarray(pz, float))
 
     def moment_p(self, n: int, theta, axis: str = "y", closed_form: bool = True):
-        """<p_y'^n> or <p_z'^n> = kappa^-n times the q-moment."""
+        """<p_y'^n> or <p_z'^n> = kappa^-n times the q-moment.
+
+        Parameters
+        ----------
+        n : int
+            Order.
+        theta : float or array_like
+            Rotation angle(s) in radians.
+        axis : {"y", "z"}
+            Which rotated component.
+        closed_form : bool
+            The closed form (else the polar quadrature).
+
+        Returns
+        -------
+        float or numpy.ndarray
+        """
         m = self.closed_form_moment(n, theta, axis) if closed_form else self.moment(n, theta, axis)
         return m / self.kappa**n
 
     def marginal_momentum(self, axis: str, p):
-        """P(p_y = p) (per unit momentum) = kappa P_q(kappa p)."""
+        """P(p_y = p) (per unit momentum) = kappa P_q(kappa p).
+
+        Parameters
+        ----------
+        axis : {"y", "z"}
+            The component.
+        p : array_like
+            Its values.
+
+        Returns
+        -------
+        numpy.ndarray
+        """
         return self.kappa * self.marginal(axis, self.kappa * np.asarray(p, float))
 
     def marginal_velocity(self, axis: str, u):
         """P(u_y = u) (per unit velocity, u = p/m) = m kappa P_q(m kappa u).
 
         The paper's Eqs. (VDF_y), (VDF_z) miss one factor m (docs/errata.md).
+
+        Parameters
+        ----------
+        axis : {"y", "z"}
+            The component.
+        u : array_like
+            Its values.
+
+        Returns
+        -------
+        numpy.ndarray
         """
         mk = self.mass * self.kappa
         return mk * self.marginal(axis, mk * np.asarray(u, float))

@@ -288,12 +288,34 @@ def run(png: str = "fem_bench.png", quick: bool = False, baseline: str | Path | 
 
 
 def write_record(path: str | Path, record: dict) -> Path:
-    """Write a bench record as JSON (atomic: a reader never sees half a file)."""
+    """Write a bench record as JSON (atomic: a reader never sees half a file).
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+    record : dict
+        ``run(...)["record"]``.
+
+    Returns
+    -------
+    Path
+    """
     return atomic_write_json(path, record)
 
 
 def load_record(path: str | Path) -> dict | None:
-    """A record written by :func:`write_record`, or None if there is no such file."""
+    """A record written by :func:`write_record`, or None if there is no such file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+
+    Returns
+    -------
+    dict or None
+    """
     p = Path(path)
     if not p.is_file():
         return None
@@ -302,7 +324,22 @@ def load_record(path: str | Path) -> dict | None:
 
 def compare(record: dict, base: dict, name: str = "the recorded run") -> str:
     """The solve(tol) and fresh-process rows of ``record`` beside the same rows of ``base``:
-    seconds (and this run's speed relative to the recorded one), dofs, true error."""
+    seconds (and this run's speed relative to the recorded one), dofs, true error.
+
+    Parameters
+    ----------
+    record : dict
+        This run's record.
+    base : dict
+        The recorded run's.
+    name : str
+        How to call the recorded run.
+
+    Returns
+    -------
+    str
+        The table.
+    """
     def key(r):
         return (r["g"], r["nu"], r.get("tol"))
 

@@ -66,12 +66,35 @@ _N = np.array([[0.0, 1.0], [0.0, 0.0]])
 
 
 def drift_matrix(g: float, nu: float) -> np.ndarray:
-    """The linear part of the drift, ``nu I + g N``: b = q/|q| + (nu I + g N) q."""
+    """The linear part of the drift, ``nu I + g N``: b = q/|q| + (nu I + g N) q.
+
+    Parameters
+    ----------
+    g, nu : float
+        Shear and drag.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2, 2)
+    """
     return nu * np.eye(2) + g * _N
 
 
 def grad_phi(x: np.ndarray, M) -> np.ndarray:
-    """``grad phi = q/|q| + M q`` of the weight exp(-phi) (M = None: M = 0)."""
+    """``grad phi = q/|q| + M q`` of the weight exp(-phi) (M = None: M = 0).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    M : numpy.ndarray or None
+        The symmetric 2x2 matrix of the weight (None: 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shaped like x.
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     r = np.where(r > 0, r, 1.0)
     g = np.array([x[0] / r, x[1] / r])
@@ -81,7 +104,20 @@ def grad_phi(x: np.ndarray, M) -> np.ndarray:
 
 
 def weight(x: np.ndarray, M) -> np.ndarray:
-    """``exp(-phi)`` with ``phi = |q| + q.M q/2`` at points ``x`` of shape (2, ...)."""
+    """``exp(-phi)`` with ``phi = |q| + q.M q/2`` at points ``x`` of shape (2, ...).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    M : numpy.ndarray or None
+        The symmetric 2x2 matrix of the weight (None: 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape x.shape[1:].
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     phi = r
     if M is not None:
@@ -111,7 +147,23 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     In blocks of elements (``_BLOCK``), so that the (elements, basis, points) arrays stay small:
     for P8 (45 functions, 73 points) the whole arrays are ~50 MB each, and their first touch
     in a fresh process costs more than the products. Each element's matrix is the same
-    product either way (the same matrix bit for bit)."""
+    product either way (the same matrix bit for bit).
+
+    Parameters
+    ----------
+    basis : skfem.Basis
+        The element basis on the mesh.
+    wt : numpy.ndarray
+        The weight at the quadrature points, (elements, points).
+    C : numpy.ndarray or None
+        The residual drift matrix C = nu I + g N - M.
+    beta : numpy.ndarray or None
+        The residual drift at the quadrature points, instead of C q.
+
+    Returns
+    -------
+    scipy.sparse.csc_matrix
+    """
     wdx, cq = _weight_and_drift(basis, wt, C, beta)
     ne, n = wdx.shape[0], len(basis.basis)
     loc = np.empty((ne, n, n))
@@ -180,13 +232,37 @@ def source_load(v, w):
 
 
 def source_eps(x: np.ndarray, a: float) -> np.ndarray:
-    """``S_a = a (q^2 - 2 q) sin(theta) f00(q) = a (q - 2) q_z f00(q)`` (paper Eq. (f01_1))."""
+    """``S_a = a (q^2 - 2 q) sin(theta) f00(q) = a (q - 2) q_z f00(q)`` (paper Eq. (f01_1)).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    a : float
+        The source's strength.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     return a * (r - 2.0) * x[1] * f00(r)
 
 
 def source_shear(x: np.ndarray, g: float) -> np.ndarray:
-    """``S_g = g q_y q_z f00(q) / q``: ``-div(g q_z e_y f00)`` (paper Eq. (f10_2))."""
+    """``S_g = g q_y q_z f00(q) / q``: ``-div(g q_z e_y f00)`` (paper Eq. (f10_2)).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    g : float
+        The source's strength b.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     r = np.where(r > 0, r, 1.0)
     return g * x[0] * x[1] * f00(r) / r

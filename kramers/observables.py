@@ -57,7 +57,20 @@ DensityCart = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def gauss_legendre_panels(a: float, b: float, panels: int, order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights of the composite Gauss-Legendre rule on [a, b] (equal panels)."""
+    """Nodes and weights of the composite Gauss-Legendre rule on [a, b] (equal panels).
+
+    Parameters
+    ----------
+    a, b : float
+        The interval.
+    panels, order : int
+        Number of equal panels and Gauss points per panel.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Nodes and weights.
+    """
     x, w = np.polynomial.legendre.leggauss(order)
     edges = np.linspace(a, b, panels + 1)
     half = 0.5 * np.diff(edges)
@@ -74,6 +87,20 @@ class PolarQuadrature:
     The defaults integrate exp(-q) times polynomials up to q^12 to ~1e-13 relative accuracy
     (the tail beyond q = 60 is below 1e-14 of the moment for orders n <= 4) and every angular
     harmonic below 64 exactly. A finite-element density uses qmax = its disk radius.
+
+    Parameters
+    ----------
+    qmax : float
+        Outer radius (> 0).
+    panels, order : int
+        Gauss-Legendre panels in q (>= 1) and points per panel (2..200).
+    nphi : int
+        Points in phi (>= 4).
+
+    Raises
+    ------
+    ParameterError
+        A field out of range.
     """
 
     qmax: float = 60.0
@@ -102,6 +129,20 @@ class MarginalQuadrature:
     ``tail``: the integration stops where sqrt(x^2 + t^2) - |x| = tail (the density decays like
     exp(-|q|); 45 leaves < 1e-15 relative). ``qmax``: for a density with compact support (a
     finite-element disk), stop at |q| = qmax instead.
+
+    Parameters
+    ----------
+    panels, order : int
+        Gauss-Legendre panels in s and points per panel.
+    tail : float
+        Where the integration stops, as sqrt(x^2 + t^2) - |x|.
+    qmax : float or None
+        The support's radius of a compactly supported density.
+
+    Raises
+    ------
+    ParameterError
+        A field out of range.
     """
 
     panels: int = 48
@@ -133,7 +174,19 @@ def _theta(theta) -> np.ndarray:
 
 
 def moment_key(axis: str, n: int) -> str:
-    """The key of ``rotated_moments``: "y2", "z3", ..."""
+    """The key of ``rotated_moments``: "y2", "z3", ...
+
+    Parameters
+    ----------
+    axis : {"y", "z"}
+        The rotated component.
+    n : int
+        The order.
+
+    Returns
+    -------
+    str
+    """
     return f"{axis}{n}"
 
 
@@ -157,6 +210,29 @@ def polar_moment(density: DensityPolar, n: int, theta, axis: str = "y",
     """<q_y'^n> (axis "y") or <q_z'^n> (axis "z") in the frame rotated by theta (App. E).
 
     ``density(q, phi)`` must broadcast; theta may be an array (the result has its shape).
+
+    Parameters
+    ----------
+    density : callable
+        f(q, phi) in polar form (DensityPolar).
+    n : int
+        Order, 0..64.
+    theta : float or array_like
+        Rotation angle(s) in radians.
+    axis : {"y", "z"}
+        Which rotated component.
+    quad : PolarQuadrature or None
+        The quadrature (default: PolarQuadrature()).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Shaped like ``theta``.
+
+    Raises
+    ------
+    ParameterError
+        n out of range, an unknown axis or a non-finite angle.
     """
     n, axis, theta = _order(n), _axis(axis), _theta(theta)
     q, phi, W = _polar_values(density, quad or PolarQuadrature())
@@ -165,7 +241,23 @@ def polar_moment(density: DensityPolar, n: int, theta, axis: str = "y",
 
 def rotated_moments(density: DensityPolar, theta, orders: Sequence[int] = (2, 3, 4),
                     quad: PolarQuadrature | None = None) -> dict[str, np.ndarray]:
-    """{"y2": <q_y'^2>(theta), "z2": ..., "y3": ...} with one evaluation of the density."""
+    """{"y2": <q_y'^2>(theta), "z2": ..., "y3": ...} with one evaluation of the density.
+
+    Parameters
+    ----------
+    density : callable
+        f(q, phi) in polar form (DensityPolar).
+    theta : float or array_like
+        Rotation angle(s) in radians.
+    orders : sequence of int
+        The orders.
+    quad : PolarQuadrature or None
+        The quadrature.
+
+    Returns
+    -------
+    dict
+    """
     theta = _theta(theta)
     orders = [_order(n) for n in orders]
     q, phi, W = _polar_values(density, quad or PolarQuadrature())
@@ -177,7 +269,19 @@ def rotated_moments(density: DensityPolar, theta, orders: Sequence[int] = (2, 3,
 
 
 def summary_moments(density: DensityPolar, quad: PolarQuadrature | None = None) -> dict[str, float]:
-    """{"mean_abs_q": <|q|>, "mean_q2": <q^2>, "mean_qy_qz": <q_y q_z>, "mass": int f}."""
+    """{"mean_abs_q": <|q|>, "mean_q2": <q^2>, "mean_qy_qz": <q_y q_z>, "mass": int f}.
+
+    Parameters
+    ----------
+    density : callable
+        f(q, phi) in polar form (DensityPolar).
+    quad : PolarQuadrature or None
+        The quadrature.
+
+    Returns
+    -------
+    dict of float
+    """
     q, phi, W = _polar_values(density, quad or PolarQuadrature())
     qq = q[:, None]
     return {
@@ -190,7 +294,20 @@ def summary_moments(density: DensityPolar, quad: PolarQuadrature | None = None) 
 
 def rotated_density(density: DensityCart, psi: float) -> DensityCart:
     """``density`` rotated counterclockwise by ``psi``: f_psi(q) = f(R(-psi) q) (the paper's node
-    angle, Sec. III B, applied to a density that has none of its own)."""
+    angle, Sec. III B, applied to a density that has none of its own).
+
+    Parameters
+    ----------
+    density : callable
+        f(qy, qz).
+    psi : float
+        Angle in radians.
+
+    Returns
+    -------
+    callable
+        f_psi(qy, qz).
+    """
     c, s = math.cos(psi), math.sin(psi)
 
     def f(qy, qz):
@@ -205,6 +322,26 @@ def marginal(density: DensityCart, axis: str, x, quad: MarginalQuadrature | None
 
     int_{-inf}^{inf} f dt = int_0^inf [f(t) + f(-t)] dt with t = c sinh(s), c = |x| (or 1 at
     x = 0), on [0, asinh(t_max / c)] by ``quad.panels`` Gauss-Legendre panels (App. F).
+
+    Parameters
+    ----------
+    density : callable
+        f(qy, qz), vectorised.
+    axis : {"y", "z"}
+        The marginal's component.
+    x : array_like
+        Its values.
+    quad : MarginalQuadrature or None
+        The quadrature along the other component.
+
+    Returns
+    -------
+    numpy.ndarray
+
+    Raises
+    ------
+    ParameterError
+        An unknown axis or a non-finite x.
     """
     axis = _axis(axis)
     quad = quad or MarginalQuadrature()

@@ -34,7 +34,25 @@ NU_MAX = 1e4
 
 def kappa_from_temperature(temperature: float, mass: float = 1.0) -> float:
     """kappa = sqrt(3 / (m T)): the fluctuation-dissipation relation D = mu F0 sqrt(m T/(d+1))
-    of the paper with d = 2, i.e. T = <p_y^2>/m = <p_z^2>/m of exp(-kappa |p|)."""
+    of the paper with d = 2, i.e. T = <p_y^2>/m = <p_z^2>/m of exp(-kappa |p|).
+
+    Parameters
+    ----------
+    temperature : float
+        T > 0 (energy units).
+    mass : float
+        m, in [1e-6, 1e6].
+
+    Returns
+    -------
+    float
+        kappa, in [1e-6, 1e6].
+
+    Raises
+    ------
+    ParameterError
+        A value out of range, or a kappa outside [1e-6, 1e6].
+    """
     t = check_real("temperature", temperature, 0.0, lo_open=True)
     m = check_real("mass", mass, 1e-6, 1e6)
     k = math.sqrt(3.0 / (m * t)) if m * t > 0 else math.inf
@@ -45,6 +63,19 @@ def kappa_from_temperature(temperature: float, mass: float = 1.0) -> float:
 
 
 def temperature_from_kappa(kappa: float, mass: float = 1.0) -> float:
+    """T = 3 / (m kappa^2), the inverse of :func:`kappa_from_temperature`.
+
+    Parameters
+    ----------
+    kappa : float
+        The friction's momentum scale.
+    mass : float
+        m.
+
+    Returns
+    -------
+    float
+    """
     return 3.0 / (mass * kappa**2)
 
 
@@ -63,6 +94,18 @@ class TracerParams:
 
     momentum_unit = 1/kappa, time_unit = 1/(D kappa^2), density_unit = kappa^2 (a density in
     q is multiplied by kappa^2 to become a density in p).
+
+    Parameters
+    ----------
+    g, a, nu, psi : float
+        Shear, gradient, drag and node angle (dimensionless, docs/units.md).
+    momentum_unit, time_unit : float
+        1/kappa and 1/(D kappa^2).
+
+    Raises
+    ------
+    ParameterError
+        A value out of range.
     """
 
     g: float = 0.0
