@@ -196,10 +196,9 @@ class PerturbativeSolution(DensityObservables):
     psi : float
         Node angle in radians, |psi| <= 2 pi.
     kappa, mass : float
-        Only used by the conversions to physical units (``density_p``, ``moment_p``,
-        ``marginal_momentum``, ``marginal_velocity``), in [1e-6, 1e6].
+        For the conversions to physical units only (``density_p`` ...), in [1e-6, 1e6].
     polar_quadrature, marginal_quadrature
-        The quadratures of the moments and marginals computed numerically.
+        The quadratures of the numerical moments and marginals.
 
     Raises
     ------
