@@ -111,7 +111,7 @@ def _level(st: Setup, scale: float, rad: float | None = None, msh: MeshTri | Non
         raise ParameterError("h_max", st.h_max * scale, f"< {rad / 2:g}",
                              "mesh too coarse to mean anything")
     basis, u, lam, tm = assemble_and_solve(msh, st.order, st.g, st.nu, st.a, st.formulation,
-                                            st.M, st.intorder, st.shear_source)
+                                            st.M, st.intorder, st.shear_source, st.colamd)
     tm["mesh"] = t_mesh
     s = FEMSolution(g=st.g, nu=st.nu, a=st.a, radius=rad, order=st.order,
                     formulation=st.formulation, mesh=msh, basis=basis, coeffs=u, M=st.M,
@@ -199,6 +199,8 @@ def _adaptive_solve(st: Setup, t_start: float):
             lv = _level(st, scale, rad, msh)
         finally:
             budget.record(n, time.perf_counter() - t0)
+        if lv.timings.get("fallback") and st.nu == 0:  # no drag: the next ones will need it too
+            st.colamd = True
         for k, v in lv.timings.items():
             tsum[k] = tsum.get(k, 0.0) + v
         tsum["levels"] = tsum.get("levels", 0) + 1

@@ -39,14 +39,16 @@ def dot(a, b) -> float:
     return float(np.einsum("i,i->", np.ravel(a), np.ravel(b)))
 
 
-def assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
-    """Assemble (W) and solve it with unit mass. Returns (basis, u, multiplier, timings)."""
+def assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0,
+                       colamd=False):
+    """Assemble (W) and solve it with unit mass. Returns (basis, u, multiplier, timings);
+    ``timings["fallback"]`` is 1 where the LU fell back on COLAMD (``colamd``: use it at once)."""
     t0 = time.perf_counter()
     basis, K, m, rhs = assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear)
     t1 = time.perf_counter()
     why = ""
     try:
-        u, lam = solve_unit_mass(basis, K, m, rhs)
+        u, lam, fell_back = solve_unit_mass(basis, K, m, rhs, colamd)
         if lam > UNRESOLVED_MULTIPLIER:
             why = f"the dropped conservation equation is left with a residual of {lam:.1e}"
     except RuntimeError as e:  # singular: the shear is what the mesh does not resolve
@@ -59,7 +61,8 @@ def assemble_and_solve(mesh, order, g, nu, a, formulation, M, intorder, s_shear=
         raise Unresolved("nu", nu, "a drag whose Gaussian the finite-element mesh resolves "
                          "(lower h_max or nu)", f"singular system with {basis.N} dofs: {why}"
                          ) from None
-    return basis, u, lam, {"assemble": t1 - t0, "solve": time.perf_counter() - t1}
+    return basis, u, lam, {"assemble": t1 - t0, "solve": time.perf_counter() - t1,
+                           "fallback": float(fell_back)}
 
 
 def assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
@@ -85,7 +88,7 @@ def assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
     return basis, K, m, rhs
 
 
-def solve_unit_mass(basis, K, m, rhs):
+def solve_unit_mass(basis, K, m, rhs, colamd=False):
     """Solve K u = rhs with m . u = 1 without densifying (returns u and the multiplier).
 
     The columns of K sum to zero (conservation), so one equation is redundant. Drop the row and
@@ -98,7 +101,7 @@ def solve_unit_mass(basis, K, m, rhs):
     As, d, col0 = reduce_and_scale(K, i0)
     rhs_h = -col0 * d
     B = np.column_stack([rhs_h, rhs[keep] * d]) if np.any(rhs) else rhs_h[:, None]
-    sols = sparse_solve(As, B)  # RuntimeError when exactly singular (the caller names g)
+    sols, fell_back = sparse_solve(As, B, colamd)  # RuntimeError when singular (caller names g)
     uh = np.empty(N)
     uh[keep] = sols[:, 0] * d
     uh[i0] = 1.0
@@ -109,7 +112,7 @@ def solve_unit_mass(basis, K, m, rhs):
         u = u + us - dot(m, us) * u
     # the dropped equation holds when the others do (conservation): report its residual
     r = K @ u - rhs
-    return u, float(abs(r[i0]) / max(np.abs(K).max(), 1e-300))
+    return u, float(abs(r[i0]) / max(np.abs(K).max(), 1e-300)), fell_back
 
 
 def reduce_and_scale(K, i0: int):
@@ -137,30 +140,36 @@ def reduce_and_scale(K, i0: int):
     return As, d, col0
 
 
-def sparse_solve(A, B):
+def sparse_solve(A, B, colamd=False):
     """SuperLU with a minimum-degree ordering of A + A^T and diagonal-preferring pivoting
     (far less fill than the default COLAMD on these meshes, docs/fem.md), one step
     of iterative refinement (two when the residual is in [1e-10, 1e-8): if the second gains less
     than 2x the residual is rounding); falls back to COLAMD with partial pivoting if the
-    residual is not small. Out of memory in SuperLU (a singular system) is a RuntimeError."""
-    try:
-        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
-                       options={"SymmetricMode": True})
-    except MemoryError:  # SuperLU's fill exploded: a singular system (pivots refused)
-        raise RuntimeError("SuperLU ran out of memory (a singular system)") from None
-    X = lu.solve(B)
-    X += lu.solve(B - A @ X)  # one step of iterative refinement
-    bmax = max(np.abs(B).max(), 1e-300)
-    res = np.abs(A @ X - B).max() / bmax
-    if 1e-10 <= res < 1e-8:  # a second step: if it gains nothing, the residual is rounding
-        X2 = X + lu.solve(B - A @ X)  # (P5 ... P8 stall at 3e-10 ... 6e-10, docs/fem.md)
-        res2 = np.abs(A @ X2 - B).max() / bmax
-        X, res = X2, (0.0 if res2 > 0.5 * res else res2)
+    residual is not small, and takes COLAMD at once with ``colamd`` (where the fallback was
+    needed before: under a drift the mesh does not resolve the diagonal pivots are refused and
+    the symmetric ordering's fill explodes). Returns (X, whether COLAMD was used). Out of
+    memory in SuperLU (a singular system) is a RuntimeError."""
+    res = np.inf
+    if not colamd:
+        try:
+            lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                           options={"SymmetricMode": True})
+        except MemoryError:  # SuperLU's fill exploded: a singular system (pivots refused)
+            raise RuntimeError("SuperLU ran out of memory (a singular system)") from None
+        X = lu.solve(B)
+        X += lu.solve(B - A @ X)  # one step of iterative refinement
+        bmax = max(np.abs(B).max(), 1e-300)
+        res = np.abs(A @ X - B).max() / bmax
+        if 1e-10 <= res < 1e-8:  # a second step: if it gains nothing, the residual is rounding
+            X2 = X + lu.solve(B - A @ X)  # (P5 ... P8 stall at 3e-10 ... 6e-10, docs/fem.md)
+            res2 = np.abs(A @ X2 - B).max() / bmax
+            X, res = X2, (0.0 if res2 > 0.5 * res else res2)
     if not res < 1e-10:
         lu = spla.splu(A, permc_spec="COLAMD")
         X = lu.solve(B)
         X += lu.solve(B - A @ X)
-    return X
+        return X, True
+    return X, False
 
 
 #: the residual of the equation dropped for the unit mass (conservation; ``multiplier``) above

@@ -59,6 +59,7 @@ class Setup:
     auto_h: bool = True  # h_max chosen by the solver (not given)
     bar: Any = None  # the progress bar of the levels
     stopped: str = ""  # which budget stopped the adaptive loop, and where
+    colamd: bool = False  # the LU takes COLAMD at once (linear.sparse_solve)
 
 
 
