@@ -39,8 +39,11 @@ Sources (paper App. A, Eqs. (f01_1) and (f10_2) in q-units, kappa = 1):
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from skfem import BilinearForm, Functional, LinearForm
 from skfem.helpers import dot, grad
+
+from kramers.analytic import f00, f1_01, f2_10
 
 __all__ = [
     "drift_matrix",
@@ -63,12 +66,35 @@ _N = np.array([[0.0, 1.0], [0.0, 0.0]])
 
 
 def drift_matrix(g: float, nu: float) -> np.ndarray:
-    """The linear part of the drift, ``nu I + g N``: b = q/|q| + (nu I + g N) q."""
+    """The linear part of the drift, ``nu I + g N``: b = q/|q| + (nu I + g N) q.
+
+    Parameters
+    ----------
+    g, nu : float
+        Shear and drag.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2, 2)
+    """
     return nu * np.eye(2) + g * _N
 
 
 def grad_phi(x: np.ndarray, M) -> np.ndarray:
-    """``grad phi = q/|q| + M q`` of the weight exp(-phi) (M = None: M = 0)."""
+    """``grad phi = q/|q| + M q`` of the weight exp(-phi) (M = None: M = 0).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    M : numpy.ndarray or None
+        The symmetric 2x2 matrix of the weight (None: 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shaped like x.
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     r = np.where(r > 0, r, 1.0)
     g = np.array([x[0] / r, x[1] / r])
@@ -78,7 +104,20 @@ def grad_phi(x: np.ndarray, M) -> np.ndarray:
 
 
 def weight(x: np.ndarray, M) -> np.ndarray:
-    """``exp(-phi)`` with ``phi = |q| + q.M q/2`` at points ``x`` of shape (2, ...)."""
+    """``exp(-phi)`` with ``phi = |q| + q.M q/2`` at points ``x`` of shape (2, ...).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    M : numpy.ndarray or None
+        The symmetric 2x2 matrix of the weight (None: 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape x.shape[1:].
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     phi = r
     if M is not None:
@@ -102,14 +141,29 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
 
     skfem evaluates a BilinearForm once per pair of local basis functions (225 for P4), each
     time over all quadrature points; here the local matrices are two einsums over the basis
-    values as batched matrix products (4-10x less time for P4, measured),
+    values as batched matrix products,
     ``K_ij = sum wt grad phi_j . grad phi_i + phi_j (wt C q) . grad phi_i``.
 
     In blocks of elements (``_BLOCK``), so that the (elements, basis, points) arrays stay small:
     for P8 (45 functions, 73 points) the whole arrays are ~50 MB each, and their first touch
-    in a fresh process cost more than the products (a cold solve at (10, 1), tol 1e-8, took
-    2.5 s against 1.4-1.7 s warm; blocked 1.4 s cold, 1.25 s warm). Each element's matrix is the
-    same product either way (the same matrix bit for bit, measured)."""
+    in a fresh process costs more than the products. Each element's matrix is the same
+    product either way (the same matrix bit for bit).
+
+    Parameters
+    ----------
+    basis : skfem.Basis
+        The element basis on the mesh.
+    wt : numpy.ndarray
+        The weight at the quadrature points, (elements, points).
+    C : numpy.ndarray or None
+        The residual drift matrix C = nu I + g N - M.
+    beta : numpy.ndarray or None
+        The residual drift at the quadrature points, instead of C q.
+
+    Returns
+    -------
+    scipy.sparse.csc_matrix
+    """
     wdx, cq = _weight_and_drift(basis, wt, C, beta)
     ne, n = wdx.shape[0], len(basis.basis)
     loc = np.empty((ne, n, n))
@@ -126,28 +180,9 @@ def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndar
     return _global(basis, loc).tocsc()
 
 
-# elements per block of assemble_factored (P8 at (10, 1): 0.17 s against 0.36 s unblocked and
-# 0.22 s with 256; P4 the same for 64 ... 512)
+# elements per block of assemble_factored: small enough to stay in cache for P8, and P4 is
+# indifferent between 64 and 512
 _BLOCK = 64
-
-
-def _assemble_factored_previous(basis, wt: np.ndarray, C: np.ndarray):
-    """The previous version of :func:`assemble_factored` (concatenated gradients, CSR), kept
-    for the baseline column of ``python -m kramers bench``; same matrix (tested)."""
-    phi, gy, gz, wy, wz, cq = _local_values(basis, wt, C, None)
-    gT = np.concatenate([gy, gz], axis=2).transpose(0, 2, 1)
-    loc = np.concatenate([wy, wz], axis=2) @ gT
-    loc += (wy * cq[0][:, None, :] + wz * cq[1][:, None, :]) @ phi.transpose(0, 2, 1)
-    return _global(basis, loc).tocsr()
-
-
-def _local_values(basis, wt, C, beta):
-    """Basis values phi and gradients (gy, gz) at the quadrature points, shape (e, n, q), the
-    test gradients times the weight wt dx (wy, wz) and the residual drift cq (2, e, q): C q,
-    or ``beta`` if given."""
-    wdx, cq = _weight_and_drift(basis, wt, C, beta)
-    phi, gy, gz = _basis_values(basis, slice(None))
-    return phi, gy, gz, gy * wdx[:, None, :], gz * wdx[:, None, :], cq
 
 
 def _weight_and_drift(basis, wt, C, beta):
@@ -166,8 +201,6 @@ def _basis_values(basis, elements: slice):
 
 def _global(basis, loc):
     """The global COO matrix of the local matrices ``loc`` (e, n_test, n_trial)."""
-    import scipy.sparse as sp
-
     dofs = basis.element_dofs.T  # (e, n)
     rows = np.broadcast_to(dofs[:, :, None], loc.shape).ravel()
     cols = np.broadcast_to(dofs[:, None, :], loc.shape).ravel()
@@ -198,31 +231,38 @@ def source_load(v, w):
     return -w.s * v
 
 
-def f00(r):
-    """``exp(-q)/(2 pi)``: the steady density without shear, gradient and drag."""
-    return np.exp(-r) / (2 * np.pi)
-
-
-def f1_01(r):
-    """Radial factor of the order-eps solution (paper Eq. (f_2nd) block, q-units):
-    ``-q (3 + q + q^2) exp(-q) / (6 pi)``, multiplied by ``a sin(theta)``."""
-    return -r * (3 + r + r**2) * np.exp(-r) / (6 * np.pi)
-
-
-def f2_10(r):
-    """Radial factor of the order-shear solution (paper Eq. (f_2nd), q-units):
-    ``-q^2 exp(-q) / (8 pi)``, multiplied by ``g sin(2 theta)``."""
-    return -(r**2) * np.exp(-r) / (8 * np.pi)
-
-
 def source_eps(x: np.ndarray, a: float) -> np.ndarray:
-    """``S_a = a (q^2 - 2 q) sin(theta) f00(q) = a (q - 2) q_z f00(q)`` (paper Eq. (f01_1))."""
+    """``S_a = a (q^2 - 2 q) sin(theta) f00(q) = a (q - 2) q_z f00(q)`` (paper Eq. (f01_1)).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    a : float
+        The source's strength.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     return a * (r - 2.0) * x[1] * f00(r)
 
 
 def source_shear(x: np.ndarray, g: float) -> np.ndarray:
-    """``S_g = g q_y q_z f00(q) / q``: ``-div(g q_z e_y f00)`` (paper Eq. (f10_2))."""
+    """``S_g = g q_y q_z f00(q) / q``: ``-div(g q_z e_y f00)`` (paper Eq. (f10_2)).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    g : float
+        The source's strength b.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     r = np.where(r > 0, r, 1.0)
     return g * x[0] * x[1] * f00(r) / r

@@ -51,12 +51,14 @@ ALLOWED: dict[tuple[str, str], str] = {}
 
 # ---- cycles and function-local imports --------------------------------------------------------------
 #: the packages checked for import cycles and function-local imports of our own modules
-CHECKED = ("powdershear", "langevin", "md")
+CHECKED = ("powdershear", "kramers", "langevin", "md")
 #: the function-local imports of our own modules that are allowed: importer -> (the module prefixes
 #: it may import inside a function, why). Each is a command that imports the job behind it only
 #: when it runs, so that ``--help`` and the other commands start without loading it.
 DEFERRED: dict[str, tuple[tuple[str, ...], str]] = {
     "powdershear.__main__": (("kramers", "langevin", "md"), "only the package asked for is loaded"),
+    "kramers.cli": (("kramers.fem", "kramers.bench"), "solve, bench: scikit-fem and matplotlib "
+                    "(kramers.cli.DEFERRED_IMPORTS)"),
     "md.cli.analysis": (("md.physics", "md.analysis", "md.jobs.patterns", "md.formats"),
                         "restitution, fcc-energy, analyze, patterns, survey: numba, scipy, matplotlib"),
     "md.cli.io": (("md.formats", "md.engine"), "export-lammps: the engine and the readers (numba)"),
@@ -252,3 +254,25 @@ def test_no_importorskip_of_the_project(path):
     # an ImportError of our own modules is a failure, never a skip
     own = re.compile(r"importorskip\(\s*['\"](kramers|langevin|md)(\.|['\"])")
     assert not own.search(path.read_text()), path.name
+
+
+#: kramers.fem in the order of the method: each module may import only those before it
+FEM_ORDER = ("mesh", "domain", "locate", "linear", "options", "solution", "estimate", "setup",
+             "adaptive", "affine")
+
+
+def test_kramers_fem_modules_follow_the_method():
+    import ast
+    import pathlib
+
+    import kramers.fem
+
+    root = pathlib.Path(kramers.fem.__file__).parent
+    found = {p.stem for p in root.glob("*.py")} - {"__init__"}
+    assert found == set(FEM_ORDER), f"kramers/fem holds {sorted(found)}; add new modules to FEM_ORDER"
+    for i, name in enumerate(FEM_ORDER):
+        tree = ast.parse((root / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("kramers.fem."):
+                dep = node.module.split(".")[2]
+                assert dep in FEM_ORDER[:i], f"kramers.fem.{name} imports kramers.fem.{dep}, which comes later"
