@@ -373,9 +373,9 @@ def _finish(st: Setup, sol: FEMSolution, target: float, big: FEMSolution | None)
     fv = sol._nodal_and_qp_values()
     fmax, fmin = float(fv.max()), float(fv.min())
     floor = max(1e-10, 0.1 * st.tol)  # negative values below the accuracy asked for are noise
-    if st.nu == 0 and st.g != 0 and fmin < -0.01 * fmax:  # no answer, only oscillations
-        name, value = (("max_seconds", st.max_seconds) if "max_seconds" in st.stopped
-                       else ("max_dofs", st.max_dofs))
+    if st.stopped and st.nu == 0 and st.g != 0 and fmin < -0.01 * fmax:
+        # the budget stopped the refinement at a mesh that gives no answer, only oscillations
+        name, value = "max_seconds", st.max_seconds
         raise ParameterError(name, value, f"a budget in which a mesh resolves g = {st.g:g} at nu = 0 "
                              f"(raise {name}, or add a drag nu > 0)",
                              f"the finest mesh solved, {sol.dofs} dofs, leaves f oscillating down "
