@@ -258,6 +258,11 @@ PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
 PAPER_PARAMETERS = {"kappa": 1.3, "D": 5.2, "eps": 0.20, "A": 0.088, "psi": 2 * math.pi / 9}
 
 
+#: the FEM forward model of the joint fits: the 2D bins reach |q| ~ 12, so a P2 mesh on R = 16
+#: suffices (tests/test_md_joint.py recovers known parameters with it)
+JOINT_FEM = dict(radius=16.0, order=2, h_max=1.5, h_min=0.02, grading=0.5)
+
+
 def _joint_digest(fit, gdot: float, eps: float) -> dict:
     """A fit of md.analysis.joint in the paper's parameters: kappa, D = gamma-dot / (g kappa^2),
     eps A and A = eps A / eps, the angle(s); with the honesty fields."""
@@ -286,7 +291,7 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
     for f, b in zip(frames, labels, strict=True):
         jv.compute(f, block=b)
     main = jv.slab_of(0.5)
-    res = fit_models(jv.histogram(main), tuple(size["joint_models"]), fem=FEMModel(),
+    res = fit_models(jv.histogram(main), tuple(size["joint_models"]), fem=FEMModel(**JOINT_FEM),
                      dispersion="blocks")
     tensor = moments.tensor()
     vec, cov, lab = tensor

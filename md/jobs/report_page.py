@@ -124,7 +124,8 @@ def protocol_line(s: dict) -> str:
                      + (" (stopped when steady)" if d.get("stopped_early") else " (cap)")
                      for d in seeds)
     return (f"Protocol: {p.get('placement')} placement, WCA {_f(p.get('equilibration_time_t0'), 'g')}"
-            f" t0, {p.get('onset')} onset, a frame every {_f(p.get('frame_every_t0'), 'g')} t0, cap "
+            f" t0, {p.get('onset')} onset, a frame sampled every {_f(p.get('sample_every_t0'), 'g')} t0 "
+            f"(written every {_f(p.get('frame_every_t0'), 'g')} t0), cap "
             f"{_f(p.get('max_time_t0'), 'g')} t0; {runs}; {p.get('analysed_frames')} frames analysed "
             f"from {p.get('steady_seeds')} steady seed(s).")
 
