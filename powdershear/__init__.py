@@ -4,6 +4,10 @@ files, result metadata and progress, the command-line convention."""
 
 __version__ = "0.1.0"
 
+from powdershear.environment import quarantine as _quarantine  # noqa: E402
+
+_quarantine()  # before any package imports numba (powdershear/environment.py)
+
 from powdershear.cli import (  # noqa: E402
     Command,
     add_scene_arguments,

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from powdershear.environment import pending_error
 from powdershear.files import atomic_write_json, to_jsonable
 from powdershear.runinfo import result_metadata, set_quiet, toolkit_version
 from powdershear.validation import (
@@ -27,6 +30,7 @@ __all__ = [
     "add_scene_arguments",
     "check_outputs",
     "cli_main",
+    "os_error_text",
     "presets_command",
     "scene_command",
     "scene_from_args",
@@ -119,18 +123,31 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
         parser.print_help()
         return 2
     cmd = by_name[args.command]
+    env_error = pending_error()
+    if env_error:
+        print(f"{prog} {cmd.name}: error: {env_error}", file=sys.stderr)
+        return 2
     set_quiet(bool(args.json))
+    _ignore_sigxfsz()
     t0 = time.perf_counter()
     _CREATED_DIRS.clear()
     try:
-        if args.json:  # keep stdout clean: anything printed by libraries goes to stderr
-            real_stdout, sys.stdout = sys.stdout, sys.stderr
-        try:
+        # under --json stdout carries one JSON object: Python's and native libraries' output
+        # (BLAS, SuperLU) go to stderr while the command runs
+        with _stdout_to_stderr(bool(args.json)):
             check_outputs(args, cmd)  # before any work: a bad path must not cost a run
             result = dict(cmd.run(args))
-        finally:
-            if args.json:
-                sys.stdout = real_stdout
+            status = int(result.pop("exit_status", 0) or 0)
+            failure = result.pop("failure", None)
+            timings = dict(result.pop("timings", {}) or {})
+            timings.setdefault("total_seconds", time.perf_counter() - t0)
+            meta = result_metadata(result.pop("scene", None), result.pop("seed", None), timings,
+                                   command=f"{prog} {' '.join(sys.argv[1:] if argv is None else argv)}")
+            result["meta"] = meta
+            out = getattr(args, "out", None)
+            if out:
+                path = atomic_write_json(Path(out) / "result.json", result)
+                result.setdefault("result_file", str(path))
     except ParameterError as e:
         _remove_created_dirs()
         print(f"{prog} {cmd.name}: error: {e}", file=sys.stderr)
@@ -146,18 +163,12 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
         print(f"{prog} {cmd.name}: interrupted; files already written are complete",
               file=sys.stderr)
         return 130
+    except OSError as e:  # a full disk, a file too large, a read-only place, a name too long
+        _remove_created_dirs()
+        print(f"{prog} {cmd.name}: error: {os_error_text(e, _output_paths(args, cmd))}",
+              file=sys.stderr)
+        return 2
     _CREATED_DIRS.clear()
-    status = int(result.pop("exit_status", 0) or 0)
-    failure = result.pop("failure", None)
-    timings = dict(result.pop("timings", {}) or {})
-    timings.setdefault("total_seconds", time.perf_counter() - t0)
-    meta = result_metadata(result.pop("scene", None), result.pop("seed", None), timings,
-                           command=f"{prog} {' '.join(sys.argv[1:] if argv is None else argv)}")
-    result["meta"] = meta
-    out = getattr(args, "out", None)
-    if out:
-        path = atomic_write_json(Path(out) / "result.json", result)
-        result.setdefault("result_file", str(path))
     if args.json:
         sys.stdout.write(json.dumps(to_jsonable(result), allow_nan=False) + "\n")
     else:
@@ -166,6 +177,83 @@ def cli_main(prog: str, description: str, commands: Sequence[Command],
     if status:
         print(f"{prog} {cmd.name}: error: {failure or 'failed'}", file=sys.stderr)
     return status
+
+
+def os_error_text(e: OSError, paths: Sequence[str] = ()) -> str:
+    """One line for an OS error on output: the path (the error's, else the command's output
+    paths), the reason and its errno name; what to do for the common ones."""
+    import errno as _errno
+
+    code = _errno.errorcode.get(e.errno or 0, "")
+    where = e.filename if e.filename is not None else (", ".join(map(str, paths)) or "output")
+    where = str(where)
+    if len(where) > 200:
+        where = where[:80] + f"...({len(where)} characters)..." + where[-40:]
+    reason = (e.strerror or str(e) or type(e).__name__).splitlines()[0] if (e.strerror or str(e)) \
+        else type(e).__name__
+    hint = {"ENOSPC": "free space there and rerun (with --resume where the command has it)",
+            "EFBIG": "the file size limit (ulimit -f) is reached; raise it or write elsewhere",
+            "EDQUOT": "the disk quota is used up; free space or write elsewhere",
+            "ENAMETOOLONG": "use a shorter path",
+            "EACCES": "choose a folder you can write in", "EPERM": "choose a folder you can write in",
+            "EROFS": "the file system is read-only; choose another folder"}.get(code, "")
+    text = f"cannot write {where}: {reason}" + (f" ({code})" if code else "")
+    return text + (f"; {hint}" if hint else "")
+
+
+def _output_paths(args: argparse.Namespace, cmd: Command) -> list[str]:
+    names = (["out"] if cmd.saves else []) + list(cmd.out_dirs) + list(cmd.out_files)
+    return [str(getattr(args, n)) for n in names if getattr(args, n, None) is not None]
+
+
+def _ignore_sigxfsz() -> None:
+    """A file size limit (ulimit -f) then fails the write with EFBIG, reported in one line,
+    instead of killing the process."""
+    import signal
+
+    if hasattr(signal, "SIGXFSZ"):
+        try:
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        except (ValueError, OSError):  # not the main thread
+            pass
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr(enabled: bool):
+    """Point file descriptor 1 (and ``sys.stdout``) at stderr while the block runs; restored
+    after, so that only what the caller prints then reaches stdout."""
+    if not enabled:
+        yield
+        return
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+        os.dup2(2, 1)
+    except OSError:  # no descriptor 1 or 2 (a daemon): Python's stdout is redirected still
+        saved = None
+    real_stdout, sys.stdout = sys.stdout, sys.stderr
+    try:
+        yield
+    finally:
+        sys.stdout = real_stdout
+        try:
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        if saved is not None:
+            _flush_c_stdio()
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def _flush_c_stdio() -> None:
+    """Flush the C library's stdout buffer (native code's printf) before fd 1 is restored."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError, TypeError):
+        pass
 
 
 def check_outputs(args: argparse.Namespace, cmd: Command) -> None:

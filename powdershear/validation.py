@@ -165,9 +165,12 @@ def check_output_dir(name: str, path: str | os.PathLike) -> Path:
     if isinstance(path, str) and not path.strip():
         raise ParameterError(name, path, valid, "empty path")
     p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise ParameterError(name, str(path), valid, "an existing file, not a folder")
-    _make_dir(p, name, path, valid)
+    try:
+        if p.exists() and not p.is_dir():
+            raise ParameterError(name, str(path), valid, "an existing file, not a folder")
+        _make_dir(p, name, path, valid)
+    except OSError as e:  # a name too long, a folder that cannot be searched
+        raise ParameterError(name, short_path(path), valid, e.strerror or str(e)) from None
     return p
 
 
@@ -177,12 +180,30 @@ def check_output_file(name: str, path: str | os.PathLike) -> Path:
     if isinstance(path, str) and not path.strip():
         raise ParameterError(name, path, valid, "empty path")
     p = Path(path)
-    if p.is_dir():
-        raise ParameterError(name, str(path), valid, "an existing folder, not a file")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise ParameterError(name, str(path), valid, "an existing file that cannot be written")
-    _make_dir(p.parent if str(p.parent) else Path("."), name, path, valid)
+    try:
+        if p.is_dir():
+            raise ParameterError(name, str(path), valid, "an existing folder, not a file")
+        if p.exists() and not os.access(p, os.W_OK):
+            raise ParameterError(name, str(path), valid, "an existing file that cannot be written")
+        if len(p.name.encode()) > _NAME_MAX:
+            raise ParameterError(name, short_path(path), valid,
+                                 f"a file name of {len(p.name.encode())} bytes; at most {_NAME_MAX}")
+        _make_dir(p.parent if str(p.parent) else Path("."), name, path, valid)
+    except OSError as e:  # a name too long, a folder that cannot be searched
+        raise ParameterError(name, short_path(path), valid, e.strerror or str(e)) from None
     return p
+
+
+#: the longest file name most file systems take (bytes)
+_NAME_MAX = 255
+
+
+def short_path(path, limit: int = 200) -> str:
+    """``path`` as text, its middle elided beyond ``limit`` characters (messages stay readable)."""
+    s = str(path)
+    if len(s) <= limit:
+        return s
+    return f"{s[:limit // 2]}...({len(s)} characters)...{s[-limit // 4:]}"
 
 
 def _remove_created_dirs() -> None:

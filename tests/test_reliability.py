@@ -1,0 +1,165 @@
+"""No lost or mixed runs (docs/reliability.md): OS errors on output and bad start-up variables
+are one line with exit status 2 on every command, and under --json only the JSON object reaches
+stdout, whatever native code writes to file descriptor 1."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from powdershear import Command, ParameterError, check_output_dir, check_output_file, cli_main
+from powdershear.environment import THREADS_MAX, environment_error
+
+# ---- start-up variables --------------------------------------------------------------------
+
+
+@given(st.text(max_size=12))
+@settings(max_examples=200, deadline=None)
+def test_numba_num_threads_is_an_integer_in_range_or_refused(value):
+    msg = environment_error({"NUMBA_NUM_THREADS": value})
+    try:
+        n = int(value.strip())
+    except ValueError:
+        n = None
+    if value.strip() == "" or (n is not None and 1 <= n <= THREADS_MAX):
+        assert msg is None
+    else:
+        assert msg is not None and "NUMBA_NUM_THREADS" in msg and repr(value) in msg
+        assert "\n" not in msg
+
+
+def test_threading_layer_is_checked():
+    assert environment_error({"NUMBA_THREADING_LAYER": "omp"}) is None
+    assert "NUMBA_THREADING_LAYER" in environment_error({"NUMBA_THREADING_LAYER": "bogus"})
+
+
+@pytest.mark.parametrize("package,command", [("md", "run"), ("langevin", "run"),
+                                             ("kramers", "solve")])
+@pytest.mark.parametrize("value", ["0", "abc", "-3"])
+def test_bad_numba_num_threads_is_one_line_and_exit_2(cli, tmp_path, package, command, value):
+    r = cli(package, command, "--out", str(tmp_path / "o"), "--json", timeout=120,
+            env={"NUMBA_NUM_THREADS": value})
+    assert r.returncode == 2, r.stderr
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "NUMBA_NUM_THREADS" in lines[0] and repr(value) in lines[0]
+    assert not (tmp_path / "o").exists()  # refused before any work
+
+
+# ---- OS errors on output -------------------------------------------------------------------
+
+def _command(run, **kw):
+    return Command("go", "a test command", lambda p: None, run, **kw)
+
+
+_ERRNOS = [errno.ENOSPC, errno.EFBIG, errno.ENAMETOOLONG, errno.EACCES, errno.EROFS, errno.EDQUOT,
+           errno.EIO, errno.EPERM]
+
+
+@given(st.sampled_from(_ERRNOS), st.booleans(), st.booleans())
+@settings(max_examples=40, deadline=None)
+def test_every_os_error_is_one_line_naming_the_path(tmp_path_factory, code, named, as_json):
+    out = tmp_path_factory.mktemp("o")
+    target = out / "trajectory.xyz"
+
+    def run(args):
+        if named:
+            raise OSError(code, os.strerror(code), str(target))
+        raise OSError(code, os.strerror(code))  # a write() on a full disk names no file
+
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()) as o:
+        rc = cli_main("tool", "", [_command(run)], ["go", "--out", str(out)]
+                      + (["--json"] if as_json else []))
+    assert rc == 2
+    lines = err.getvalue().strip().splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("tool go: error: cannot write ")
+    assert str(target if named else out) in lines[0]
+    assert errno.errorcode[code] in lines[0]
+    assert o.getvalue() == ""
+
+
+def test_result_json_on_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
+    import powdershear.cli as pcli
+
+    def full(path, obj):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(pcli, "atomic_write_json", full)
+    rc = cli_main("tool", "", [_command(lambda a: {"x": 1})], ["go", "--out", str(tmp_path)])
+    cap = capsys.readouterr()
+    assert rc == 2 and cap.out == ""
+    assert cap.err.count("\n") == 1 and "result.json" in cap.err and "ENOSPC" in cap.err
+
+
+def test_atomic_write_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    from powdershear import atomic_write_bytes
+
+    def fail(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fsync", fail)
+    (tmp_path / "r.json").write_text("old")
+    with pytest.raises(OSError) as e:
+        atomic_write_bytes(tmp_path / "r.json", b"new")
+    assert e.value.filename == str(tmp_path / "r.json") and e.value.errno == errno.ENOSPC
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+    assert (tmp_path / "r.json").read_text() == "old"  # the last complete file survives
+
+
+@given(st.integers(256, 6000), st.booleans())
+@settings(max_examples=25, deadline=None)
+def test_too_long_paths_are_refused_not_raised(tmp_path_factory, n, nested):
+    """A component beyond 255 bytes, or a whole path beyond PATH_MAX (4096) of short ones."""
+    base = tmp_path_factory.mktemp("long")
+    name = ("a/" * ((n + 4200) // 2)) if nested else "d" * n
+    for check in (check_output_dir, check_output_file):
+        with pytest.raises(ParameterError) as e:
+            check(check.__name__, base / name)
+        assert "\n" not in str(e.value) and len(str(e.value)) < 600
+    assert list(base.iterdir()) == []  # nothing left behind
+
+
+def test_kramers_solve_with_a_300_character_out_is_one_line(cli, tmp_path):
+    r = cli("kramers", "solve", "--tol", "1e-4", "--out", str(tmp_path / ("x" * 300)), "--json",
+            timeout=120)
+    assert r.returncode == 2 and r.stdout == ""
+    assert len(r.stderr.strip().splitlines()) == 1 and "'out'" in r.stderr
+
+
+# ---- stdout under --json -------------------------------------------------------------------
+
+def test_native_output_to_fd_1_goes_to_stderr_under_json(capfd):
+    def run(args):
+        os.write(1, b"** On entry to DTRSV parameter number 6 had an illegal value\n")
+        print("python noise")
+        return {"x": 1.5}
+
+    rc = cli_main("tool", "", [_command(run, saves=False)], ["go", "--json"])
+    cap = capfd.readouterr()
+    assert rc == 0
+    assert json.loads(cap.out)["x"] == 1.5 and cap.out.count("\n") == 1
+    assert "DTRSV" in cap.err and "python noise" in cap.err
+    os.write(1, b"after\n")  # fd 1 is back where it was
+    assert capfd.readouterr().out == "after\n"
+
+
+def test_fd_1_is_restored_after_a_failure(capfd):
+    def run(args):
+        os.write(1, b"native\n")
+        raise ParameterError("x", 1, "2")
+
+    assert cli_main("tool", "", [_command(run, saves=False)], ["go", "--json"]) == 2
+    cap = capfd.readouterr()
+    assert cap.out == "" and "native" in cap.err
+    os.write(1, b"back\n")
+    assert capfd.readouterr().out == "back\n"
