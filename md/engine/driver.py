@@ -330,19 +330,38 @@ def _write_log(plan: RunPlan, records: list, wall: float) -> None:
          "log": _columns(records), "wall_seconds": wall}))
 
 
+def lock_name(plan: RunPlan) -> str:
+    """The lock file of the plan's run in its folder: ``.run.lock`` for the default files, else
+    one per checkpoint name (several named runs may share a folder)."""
+    ck = plan.files.checkpoint
+    return ".run.lock" if ck in (None, RunFiles.checkpoint) else f".{ck}.lock"
+
+
 def run(plan: RunPlan, progress=None) -> RunResult:
     """Run ``plan`` (module docstring): set up or resume, advance in chunks between segment and
-    checkpoint steps, write records then checkpoints, and the final files."""
+    checkpoint steps, write records then checkpoints, and the final files.
+
+    The run owns its folder while it runs (:class:`powdershear.lock.FolderLock` on
+    :func:`lock_name`): a second run into it is refused with a ParameterError naming ``out`` and
+    the holder's pid; a lock left by a dead process is taken over and said so on stderr."""
+    if not isinstance(plan, RunPlan):
+        raise ParameterError("plan", type(plan).__name__, "an md.engine.driver.RunPlan")
+    if plan.out is None:
+        return _run(plan, progress, [])
+    from powdershear.lock import FolderLock
+
+    plan.out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(plan.out, lock_name(plan), what="md run") as lock:
+        return _run(plan, progress, lock.notes)
+
+
+def _run(plan: RunPlan, progress, notes: list) -> RunResult:
     from md.engine import Simulation, summarize
     from md.engine.observers import BlowUpGuard, Thermo
 
-    if not isinstance(plan, RunPlan):
-        raise ParameterError("plan", type(plan).__name__, "an md.engine.driver.RunPlan")
     t0 = time.perf_counter()
     out = plan.out
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    notes: list[str] = []  # checkpoints not used (mismatch="restart"), reported in the summary
+    # notes: checkpoints not used (mismatch="restart") and locks taken over, in the summary
     state = _resume(plan, notes) if (plan.resume and out is not None) else None
     resumed_from = None
     if state is None:

@@ -34,8 +34,6 @@ deterministic stand-in used by the tests of the resume and fault logic.
 from __future__ import annotations
 
 import dataclasses
-import errno
-import fcntl
 import hashlib
 import json
 import math
@@ -583,17 +581,12 @@ class _Dask:
 # the sweep
 # --------------------------------------------------------------------------------------------
 def _lock(out: Path):
-    """An exclusive lock on ``out/.sweep.lock``; released by the OS if the process dies."""
-    fh = open(out / ".sweep.lock", "w")  # noqa: SIM115 -- held for the whole sweep
-    try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as e:
-        if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-            return fh  # a file system without flock (some parallel ones): go on unlocked
-        fh.close()
-        raise ParameterError("out", str(out), "a folder no other sweep is running on",
-                             "locked by another sweep") from None
-    return fh
+    """The sweep's exclusive lock on ``out/.sweep.lock`` (powdershear/lock.py): a live holder
+    refuses this sweep with one line; a lock left by a dead sweep is taken over, said on stderr;
+    released by the OS if the process dies."""
+    from powdershear.lock import FolderLock
+
+    return FolderLock(out, ".sweep.lock", what="sweep").acquire()
 
 
 def _clean_temporaries(out: Path) -> int:
@@ -686,7 +679,7 @@ def run_sweep(grid: SweepGrid, out: str | os.PathLike, scheduler: str = "local",
                     backend.close()
         timings["sweep_seconds"] = t_all.seconds
     finally:
-        lock.close()
+        lock.release()
     counts = {"done": sum(e["status"] == "done" and not e["skipped"] for e in entries),
               "failed": sum(e["status"] == "failed" for e in entries),
               "skipped": sum(e["skipped"] for e in entries),
