@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from md.scene import MDScene
 from powdershear import Command, ParameterError, check_int, check_real, check_seed, scene_from_args
@@ -62,6 +63,11 @@ def _run(args: argparse.Namespace) -> dict:
                    trajectory_format=args.trajectory_format,
                    thermo_every=args.thermo_every,
                    files=RunFiles(log=None), threads=args.threads)
+    # the folder's result.json describes a finished command: a run that fails from here on
+    # must not leave one of an earlier run beside its new files
+    stale = Path(args.out) / "result.json"
+    if stale.exists():
+        stale.unlink()
     res = run(plan, progress=None).summary
     for w in res.get("warnings", []):
         print(f"md run: warning: {w}", file=sys.stderr)

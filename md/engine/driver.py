@@ -12,9 +12,11 @@ Resume rules (``resume=True`` and a checkpoint in ``out``):
   bit; the thermo series, the segment log and the trajectory are cut back to the checkpoint's
   step first (records written after it, by a run killed between its records and its checkpoint,
   are dropped and written again);
-* a checkpoint of another scene, seed or start, an unreadable one, or one whose records are
-  missing is refused with a one-line :class:`~powdershear.ParameterError`
-  (``mismatch="restart"``: ignored, and the run starts afresh);
+* a checkpoint of another scene, seed or start, an unreadable one, or one whose records up to
+  its step are missing, cut or of another run (every thermo row, trajectory frame and segment
+  record is checked, md/engine/records.py) is refused with a one-line
+  :class:`~powdershear.ParameterError` (``mismatch="restart"``: ignored, and the run starts
+  afresh); a thermo.csv missing or longer than thermo.npz is written again from it (exact);
 * a checkpoint already past the plan's ``steps`` is always refused (:class:`PastPlanError`);
 * a plan longer than the checkpoint extends the run.
 
@@ -32,7 +34,6 @@ checkpoint steps are the same, which the plan fixes.
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -256,7 +257,7 @@ def _refuse(plan: RunPlan, path: Path, why: str, notes: list):
         warnings.warn(note, RuntimeWarning, stacklevel=3)
         return None
     raise ParameterError("checkpoint", str(path), "a checkpoint of this run's scene, seed and start "
-                         "(or start over without resuming)", why)
+                         "with all its records (or start over without resuming)", why)
 
 
 def _resume(plan: RunPlan, notes: list):
@@ -287,37 +288,27 @@ def _resume(plan: RunPlan, notes: list):
     step = saved["step"]
     if step > plan.steps:
         raise PastPlanError(plan.steps, step, str(ck))
-    records, rows, wall = [], [], 0.0
-    lp = plan.log_path
-    if lp is not None:
-        try:
-            log = json.loads(lp.read_text())
-            cols = log["log"]
-        except (OSError, ValueError, KeyError, TypeError):
-            return _refuse(plan, ck, f"its segment log {lp} is missing or unreadable", notes)
-        n = sum(1 for st in cols.get("step", []) if st <= step)
-        records = [{k: v[i] for k, v in cols.items()} for i in range(n)]
-        wall = float(log.get("wall_seconds", 0.0))
-    tp = plan.thermo_path
-    if tp is not None:
-        try:
-            with np.load(tp / "thermo.npz", allow_pickle=False) as d:
-                cols = {k: d[k] for k in d.files}
-            keep = np.flatnonzero(cols["step"] <= step)
-        except (OSError, KeyError, ValueError):
-            return _refuse(plan, ck, f"its thermo series {tp / 'thermo.npz'} is missing or unreadable",
-                           notes)
-        rows = [{k: v[i].item() for k, v in cols.items()} for i in keep]
-        if lp is None and rows:
-            wall = float(rows[-1].get("wall_seconds", 0.0))
-    traj = plan.trajectory_path
-    if traj is not None:
-        from md.formats.io import rewind_trajectory
+    from md.engine.records import RecordMismatch, resume_records
 
-        rewind_trajectory(traj, step, "lammps-dump" if plan.trajectory_format == "dump" else "xyz")
+    try:
+        records, rows, wall, repaired = resume_records(plan, step)
+    except RecordMismatch as e:
+        return _refuse(plan, ck, str(e), notes)
+    notes.extend(repaired)
     sim = Simulation.from_checkpoint(saved, threads=plan.threads)
     sim.scene = plan.scene
     return sim, records, rows, wall
+
+
+def _own_files(plan: RunPlan) -> list[Path]:
+    """The files the plan's run writes besides the trajectory (which a fresh run truncates)."""
+    names = [plan.files.checkpoint, plan.files.log if plan.segment_every else None,
+             plan.files.summary]
+    if plan.files.final is not None:
+        names += [plan.files.final + ".npz", plan.files.final + ".xyz"]
+    if plan.thermo_path is not None:
+        names += ["thermo.csv", "thermo.npz"]
+    return [plan.path(n) for n in names if n is not None]
 
 
 def _save_checkpoint(sim, path: Path) -> None:
@@ -365,9 +356,9 @@ def _run(plan: RunPlan, progress, notes: list) -> RunResult:
     state = _resume(plan, notes) if (plan.resume and out is not None) else None
     resumed_from = None
     if state is None:
-        if out is not None:  # a fresh run: no stale checkpoint or log can be mistaken for ours
-            for p in (plan.checkpoint_path, plan.log_path):
-                if p is not None and p.exists():
+        if out is not None:  # a fresh run: no stale file can be mistaken for one of ours
+            for p in _own_files(plan):
+                if p.exists():
                     p.unlink()
         sim = Simulation(plan.scene, plan.seed, threads=plan.threads)
         plan.start.apply(sim)

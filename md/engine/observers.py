@@ -27,7 +27,7 @@ from md.formats.io import TrajectoryWriter
 from powdershear import atomic_savez, atomic_write_text, check_int
 
 __all__ = ["Thermo", "TrajectoryObserver", "CheckpointWriter", "BlowUpGuard", "step_warnings",
-           "RESIDUAL_WARN", "DASHPOT_WARN"]
+           "RESIDUAL_WARN", "DASHPOT_WARN", "thermo_csv_text"]
 
 #: Thresholds of :func:`step_warnings`, chosen from measured runs (docs/md.md, "Is the step fine
 #: enough?"): N = 1000, 2000 sheared steps of the interface scene at several zeta* and dt.
@@ -79,14 +79,21 @@ class Thermo:
         cols = self.columns()
         if not cols:
             return
-        names = list(cols)
-        buf = io.StringIO()
-        buf.write(",".join(names) + "\n")
-        for r in self.rows:
-            buf.write(",".join(repr(float(r[k])) if isinstance(r[k], float) else str(r[k])
-                               for k in names) + "\n")
-        atomic_write_text(self.path / "thermo.csv", buf.getvalue())
+        atomic_write_text(self.path / "thermo.csv", thermo_csv_text(self.rows))
         atomic_savez(self.path / "thermo.npz", **cols)
+
+
+def thermo_csv_text(rows: list[dict]) -> str:
+    """thermo.csv of ``rows``: a header of the first row's keys, floats as ``repr`` (exact)."""
+    if not rows:
+        return ""
+    names = list(rows[0])
+    buf = io.StringIO()
+    buf.write(",".join(names) + "\n")
+    for r in rows:
+        buf.write(",".join(repr(float(r[k])) if isinstance(r[k], float) else str(r[k])
+                           for k in names) + "\n")
+    return buf.getvalue()
 
 
 class TrajectoryObserver:
