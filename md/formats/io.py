@@ -970,12 +970,15 @@ class TrajectoryWriter:
             raise ParameterError("writer", str(self.path), "an open TrajectoryWriter", "closed")
         if not isinstance(frame, Frame):
             raise ParameterError("frame", type(frame).__name__, "an md.core.frame.Frame")
-        if self.format == "gsd":
-            self._fh.append(_gsd_frame(self._hoomd, frame))
-            self._fh.flush()
-        else:
-            self._fh.write(self._text(frame).encode())
-            self.flush()
+        try:
+            if self.format == "gsd":
+                self._fh.append(_gsd_frame(self._hoomd, frame))
+                self._fh.flush()
+            else:
+                self._fh.write(self._text(frame).encode())
+                self.flush()
+        except OSError as e:  # a full disk: name the file (a torn last frame is cut on resume)
+            raise OSError(e.errno, e.strerror, str(self.path)) from e
         self.frames_written += 1
 
     def __call__(self, obj, *args, **kwargs) -> None:
@@ -987,15 +990,27 @@ class TrajectoryWriter:
     def flush(self) -> None:
         if self._fh is None:
             return
-        self._fh.flush()
-        if self.format != "gsd" and self.fsync:
-            os.fsync(self._fh.fileno())
+        try:
+            self._fh.flush()
+            if self.format != "gsd" and self.fsync:
+                os.fsync(self._fh.fileno())
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, str(self.path)) from e
 
     def close(self) -> None:
         if self._fh is not None:
-            self.flush()
-            self._fh.close()
-            self._fh = None
+            fh, self._fh = self._fh, None
+            try:
+                fh.flush()
+                if self.format != "gsd" and self.fsync:
+                    os.fsync(fh.fileno())
+            except OSError as e:
+                raise OSError(e.errno, e.strerror, str(self.path)) from e
+            finally:
+                try:
+                    fh.close()
+                except OSError:
+                    pass
 
     def __enter__(self):
         return self
