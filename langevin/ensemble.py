@@ -110,6 +110,7 @@ class EnsembleResult:
     histograms: dict[str, Histogram] = field(default_factory=dict, repr=False)
     final_q: np.ndarray | None = field(default=None, repr=False)
     units: str = "dimensionless: q = kappa p, tau = D kappa^2 t"
+    resolution: dict[str, Any] = field(default_factory=dict)
 
     @property
     def hist2d(self) -> Histogram:
@@ -126,8 +127,8 @@ class EnsembleResult:
         """JSON-able summary (no histograms)."""
         keys = ["scheme", "weak_order", "model", "g", "nu", "dt", "tracers", "steps", "burn_in",
                 "chunks", "moments", "autocorrelation_times", "energy_balance", "stationary",
-                "steady_state_exists", "drift", "tail", "tracer_steps_per_s", "seconds",
-                "warnings", "units"]
+                "steady_state_exists", "resolution", "drift", "tail", "tracer_steps_per_s",
+                "seconds", "warnings", "units"]
         return {k: getattr(self, k) for k in keys}
 
     def histogram_arrays(self) -> dict[str, np.ndarray]:
@@ -165,6 +166,40 @@ def large_step_warning(dt: float, nu: float = 0.0) -> str | None:
                 "at q = 0 is resolved poorly and the bias grows quickly (docs/langevin.md); use "
                 f"dtau <= {limit:.2g}")
     return None
+
+
+#: The ensemble resolves the state when the r.m.s. momentum sqrt(<q^2>) is at least this many
+#: friction kicks dtau (Coulomb friction moves |q| by dtau per step: a state narrower than one
+#: kick is the step's artefact, e.g. every tracer pinned at q = 0 at large nu dtau) ...
+RESOLVE_KICKS = 1.0
+#: ... and the relative standard errors of <|q|> and <q^2> are finite and at most this
+#: (exactly 0 +- 0 has none)
+RELATIVE_STDERR_MAX = 0.5
+
+
+def resolution(moments: dict[str, float], dt: float) -> dict[str, Any]:
+    """Whether the ensemble resolved the state (docs/langevin.md, "What stationary means"):
+    ``resolved``, the r.m.s. momentum against the friction kick, the relative standard errors,
+    and ``reason`` (empty when resolved)."""
+    q2 = float(moments.get("mean_q2", float("nan")))
+    rms = math.sqrt(q2) if math.isfinite(q2) and q2 > 0 else 0.0
+    rel = {}
+    for k in ("mean_abs_q", "mean_q2"):
+        m, se = float(moments.get(k, float("nan"))), float(moments.get(k + "_stderr", float("nan")))
+        rel[k] = abs(se / m) if (m != 0 and math.isfinite(m) and math.isfinite(se)) else float("nan")
+    reasons = []
+    bad = [k for k, r in rel.items() if not (math.isfinite(r) and r <= RELATIVE_STDERR_MAX)]
+    if bad:
+        reasons.append("no usable standard error of " + ", ".join(
+            f"{k} = {moments.get(k, float('nan')):.3g} +- {moments.get(k + '_stderr', float('nan')):.2g}"
+            for k in bad))
+    if rms < RESOLVE_KICKS * dt:
+        reasons.append(f"the r.m.s. momentum sqrt(<q^2>) = {rms:.3g} is below the friction kick "
+                       f"dtau = {dt:g} of one step: the step does not resolve the state; use "
+                       "a smaller dt")
+    return {"resolved": not reasons, "rms_q": rms, "friction_kick": float(dt),
+            "kicks_needed": RESOLVE_KICKS, "relative_stderr": rel,
+            "relative_stderr_max": RELATIVE_STDERR_MAX, "reason": "; ".join(reasons)}
 
 
 def _n_batches(steps: int, wanted: int) -> int:
@@ -344,7 +379,12 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
                      f"{drift['max_abs_z']:.3g} > {Z_DRIFT:g}): the averages are not steady")
         if warn:
             warnings.warn(notes[-1], UserWarning, stacklevel=2)
-    stationary = bool(no_drift and steady)
+    resolved = resolution(moments, dt)
+    if not resolved["resolved"]:
+        notes.append(f"not resolved, so stationary is false: {resolved['reason']}")
+        if warn:
+            warnings.warn(notes[-1], UserWarning, stacklevel=2)
+    stationary = bool(no_drift and steady and resolved["resolved"])
 
     hists = {}
     if save.histograms:
@@ -364,7 +404,7 @@ def integrate(scene_or_params: Any, scheme: Scheme | str = "strang", tracers: in
         moments=moments, statistics=stats, autocorrelation_times=taus, energy_balance=energy,
         stationary=stationary, steady_state_exists=steady, drift=drift, tail=tail,
         tracer_steps_per_s=rate, seconds=seconds, warnings=notes, histograms=hists,
-        final_q=np.stack([qy, qz], axis=1))
+        final_q=np.stack([qy, qz], axis=1), resolution=resolved)
 
 
 _WARM: set[int] = set()

@@ -163,3 +163,45 @@ def test_fd_1_is_restored_after_a_failure(capfd):
     assert cap.out == "" and "native" in cap.err
     os.write(1, b"back\n")
     assert capfd.readouterr().out == "back\n"
+
+
+# ---- degenerate ensembles are not stationary -----------------------------------------------
+
+@given(st.floats(-1e3, 1e3), st.floats(0.0, 1e6), st.floats(0.0, 1e6),
+       st.floats(1e-4, 100.0))
+@settings(max_examples=200, deadline=None)
+def test_resolution_needs_a_standard_error_and_a_state_wider_than_a_kick(m, se, q2, dt):
+    from langevin.ensemble import RELATIVE_STDERR_MAX, resolution
+
+    r = resolution({"mean_abs_q": m, "mean_abs_q_stderr": se, "mean_q2": q2,
+                    "mean_q2_stderr": se}, dt)
+    ok = (m != 0 and q2 != 0 and se / abs(m) <= RELATIVE_STDERR_MAX
+          and se / q2 <= RELATIVE_STDERR_MAX and q2 ** 0.5 >= dt)
+    assert r["resolved"] == ok
+    assert (r["reason"] == "") == ok
+
+
+@given(st.sampled_from([1.0, 30.0, 1e3, 1e4]), st.sampled_from([0.0, 1.0, 1e4]),
+       st.sampled_from([0.02, 0.1, 0.5, 3.0]))
+@settings(max_examples=12, deadline=None)
+def test_stationary_means_the_ensemble_resolved_the_state(nu, g, dt):
+    import math
+
+    from langevin.ensemble import integrate
+
+    r = integrate({"g": g, "nu": nu}, tracers=500, steps=100, dt=dt, burn_in=100, warn=False)
+    m = r.moments
+    if r.stationary:
+        assert math.sqrt(m["mean_q2"]) >= dt and m["mean_q2_stderr"] > 0
+        assert r.resolution["resolved"]
+    if m["mean_q2"] == 0 or math.sqrt(m["mean_q2"]) < dt:
+        assert not r.stationary and r.resolution["reason"]
+
+
+def test_langevin_run_at_nu_1e4_is_not_stationary(cli):
+    for extra in (["--nu", "1e4"], ["--nu", "1e4", "--tracers", "100", "--steps", "100"]):
+        r = cli("langevin", "run", *extra, "--json", timeout=120)
+        assert r.returncode == 0, r.stderr
+        d = json.loads(r.stdout)
+        assert d["stationary"] is False and d["resolution"]["resolved"] is False
+        assert "friction kick" in d["resolution"]["reason"]
