@@ -205,3 +205,28 @@ def test_langevin_run_at_nu_1e4_is_not_stationary(cli):
         d = json.loads(r.stdout)
         assert d["stationary"] is False and d["resolution"]["resolved"] is False
         assert "friction kick" in d["resolution"]["reason"]
+
+
+# ---- borderline inputs ---------------------------------------------------------------------
+
+@given(st.floats(1e-12, 0.03))
+@settings(max_examples=8, deadline=None)
+def test_a_skin_too_small_for_the_step_names_skin(skin):
+    from md.core.errors import SkinTooSmallError
+    from md.engine import Simulation
+    from md.scene import MDScene
+
+    sim = Simulation(MDScene(N=200, density=0.305, equilibration_time=0.2, steps=10, skin=skin), 0)
+    with pytest.raises(SkinTooSmallError) as e:
+        sim.equilibrate()
+    assert e.value.name == "skin" and "parameter 'skin'" in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_md_run_with_skin_1e_9_is_refused_naming_skin(cli, tmp_path):
+    r = cli("md", "run", "--N", "200", "--steps", "20", "--set", "equilibration_time=0.2",
+            "--set", "skin=1e-9", "--out", str(tmp_path / "o"), "--json", timeout=300)
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "parameter 'skin': got 1e-09" in lines[0]
+    assert "parameter 'dt'" not in lines[0]

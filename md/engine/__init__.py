@@ -36,7 +36,7 @@ import numpy as np
 
 from md.core import _kernels as K
 from md.core.box import Box, wrap_offset
-from md.core.errors import BlowUpError
+from md.core.errors import BlowUpError, displacement_error
 from md.core.frame import Frame
 from md.core.neighbors import NeighborList
 from md.core.pair import lj_energy
@@ -309,11 +309,8 @@ class Simulation:
         d = self.dacc
         dstep = float(d[:, K.D_STEP].max())
         if check and not (dstep <= 0.5 * self.scene.skin):
-            raise BlowUpError(self.dt, self.step + 1,
-                              f"a particle moved {dstep:.3g} sigma (non-affine) in one step, more "
-                              f"than half the skin ({0.5 * self.scene.skin:g})"
-                              if math.isfinite(dstep) else "NaN in positions or velocities",
-                              self.last_checkpoint)
+            raise displacement_error(self.scene.skin, self.dt, self.step + 1, dstep,
+                                     " (non-affine)", self.last_checkpoint)
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
         if self.always_rebuild or nl.needs_rebuild(b12[-1], b12[-2], nrm):
             self._rebuild(t_new)
@@ -364,8 +361,7 @@ class Simulation:
         d = self.dacc
         dstep = float(d[:, K.D_STEP].max())
         if not (dstep <= 0.5 * self.scene.skin):
-            raise BlowUpError(self.dt, 0, f"a particle moved {dstep:.3g} sigma in one step of the "
-                              "WCA equilibration")
+            raise displacement_error(self.scene.skin, self.dt, 0, dstep, " of the WCA equilibration")
         b12 = np.sort(np.concatenate([d[:, K.D_BUILD1], d[:, K.D_BUILD2]]))
         if nl.needs_rebuild(b12[-1], b12[-2], nrm):
             self._rebuild(tloc)
