@@ -142,7 +142,7 @@ def test_interleaved_trajectory_is_refused(runs, tmp_path):
     index = trajectory_index(t)
     first = raw[:index[0][1]]
     t.write_bytes(raw[:index[1][1]] + first + raw[index[1][1]:])  # 0, 50, 0, 100, ...
-    _refused(out, "trajectory.xyz", "record 3 is at step 0, expected 100")
+    _refused(out, "trajectory.xyz", "5 missing from step 100")
 
 
 def test_missing_thermo_csv_is_written_again_exactly(runs, tmp_path):

@@ -5,8 +5,9 @@ there, in order and of this run:
 
 * thermo.npz: a row at every multiple of the plan's ``thermo_every`` in [0, S], nothing else;
 * thermo.csv: the same rows, as thermo.npz would write them;
-* the trajectory: a frame at every multiple of ``trajectory_every`` in [0, S] (or at every
-  segment end up to S with ``trajectory_segments``), steps strictly increasing;
+* the trajectory: its leading run of frames with increasing steps up to S holds a frame at
+  every multiple of ``trajectory_every`` in [0, S] (or at every segment end up to S with
+  ``trajectory_segments``) and nothing else;
 * the segment log: the plan's seed, and a record at every multiple of ``segment_every`` in
   (0, S], steps strictly increasing.
 
@@ -166,8 +167,8 @@ def _trajectory(plan, step: int, records: list) -> None:
         return
     if want is not None:
         have = [s for s, _ in trajectory_index(traj, fmt)]
-        n = 0
-        while n < len(have) and have[n] <= step:
+        n = 0  # the leading run of increasing steps up to the checkpoint's (what rewind keeps)
+        while n < len(have) and have[n] <= step and (n == 0 or have[n] > have[n - 1]):
             n += 1
         if have[:n] != want:
             raise RecordMismatch(f"its trajectory {traj} holds frames at steps "
