@@ -16,6 +16,9 @@ def plate_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("plate")
     frames = [plate_frame(L=16.0, z0=0.4 * s, delta=3.0, seed=s, shear_rate=0.5, h=4.0, w=1.2)
               for s in range(4)]
+    n = min(f.N for f in frames)  # one set of particles: the readers refuse a changing count
+    frames = [dataclasses.replace(f, positions=f.positions[:n], velocities=f.velocities[:n])
+              for f in frames]
     return write_xyz(d / "plate.xyz", frames), write_lammps_dump(d / "plate.dump", frames), frames
 
 

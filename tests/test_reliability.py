@@ -230,3 +230,43 @@ def test_md_run_with_skin_1e_9_is_refused_naming_skin(cli, tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "parameter 'skin': got 1e-09" in lines[0]
     assert "parameter 'dt'" not in lines[0]
+
+
+def _frame(n, step, L=10.0, seed=0):
+    import numpy as np
+
+    from md.core.frame import Frame
+
+    rng = np.random.default_rng(seed + n)
+    return Frame(rng.uniform(-L / 2, L / 2, (n, 3)), rng.normal(size=(n, 3)), L, step=step,
+                 time=0.005 * step)
+
+
+@given(st.lists(st.integers(1, 12), min_size=2, max_size=4), st.sampled_from(["dump", "xyz"]))
+@settings(max_examples=30, deadline=None)
+def test_a_trajectory_whose_atom_count_changes_is_refused(tmp_path_factory, counts, fmt):
+    from md.formats.io import read_trajectory, write_lammps_dump, write_xyz
+
+    path = tmp_path_factory.mktemp("n") / f"t.{fmt}"
+    frames = [_frame(n, 10 * i) for i, n in enumerate(counts)]
+    (write_lammps_dump if fmt == "dump" else write_xyz)(path, frames)
+    if len(set(counts)) == 1:
+        assert [f.N for f in read_trajectory(path)] == counts
+        return
+    k = next(i for i, n in enumerate(counts) if n != counts[0])
+    with pytest.raises(ParameterError) as e:
+        read_trajectory(path)
+    msg = str(e.value)
+    assert "\n" not in msg and f"frame {k + 1} (step {10 * k}) has {counts[k]} atoms" in msg
+    assert f"frame 1 has {counts[0]}" in msg
+
+
+def test_md_analyze_of_a_dump_with_a_changing_atom_count_is_one_line(cli, tmp_path):
+    from md.formats.io import write_lammps_dump
+
+    path = tmp_path / "t.dump"
+    write_lammps_dump(path, [_frame(50, 0), _frame(49, 10)])
+    r = cli("md", "analyze", str(path), "--json", timeout=300)
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "frame 2 (step 10) has 49 atoms" in lines[0]

@@ -95,13 +95,23 @@ def _bad(path, lineno: int | None, valid: str, detail: str = "") -> ParameterErr
 
 def _reader_errors(valid: str):
     """Decorate a frame reader (a generator taking the path first): a folder, an unreadable
-    file, binary or non-UTF-8 bytes become one ParameterError naming the file."""
+    file, binary or non-UTF-8 bytes become one ParameterError naming the file, and so does a
+    frame whose atom count differs from the first frame's (every analysis here follows one set
+    of particles)."""
 
     def deco(fn):
         @functools.wraps(fn)
         def wrapper(path, *args, **kwargs):
             try:
-                yield from fn(path, *args, **kwargs)
+                n0 = None
+                for k, frame in enumerate(fn(path, *args, **kwargs), 1):
+                    if n0 is None:
+                        n0 = frame.N
+                    elif frame.N != n0:
+                        raise _bad(path, None, f"{valid} with the same atoms in every frame",
+                                   f"frame {k} (step {frame.step}) has {frame.N} atoms, frame 1 "
+                                   f"has {n0}")
+                    yield frame
             except ParameterError:
                 raise
             except IsADirectoryError:
