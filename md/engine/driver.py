@@ -387,8 +387,9 @@ def _run(plan: RunPlan, progress, notes: list) -> RunResult:
     if traj is not None:
         from md.formats.io import TrajectoryWriter
 
+        # the engine's dumps carry time and shear rate (md analyze reads them back)
         writer = TrajectoryWriter(traj, fmt="lammps-dump" if plan.trajectory_format == "dump" else "xyz",
-                                  append=not fresh)
+                                  append=not fresh, meta=True)
         if plan.trajectory_every:
             if fresh:
                 writer.write(sim.frame())

@@ -465,11 +465,14 @@ def dump_box_bounds(L: float, delta: float, triclinic: bool) -> list[tuple[float
 
 
 def lammps_dump_frame_text(frame: Frame, triclinic: bool | None = None, wrap: str = "cell",
-                           atom_type: int = 1, time: bool = False) -> str:
+                           atom_type: int = 1, time: bool = False, meta: bool = False) -> str:
     """One ``dump custom`` frame: TIMESTEP, NUMBER OF ATOMS, BOX BOUNDS, ATOMS.
 
     ``time=True`` puts LAMMPS's ``ITEM: TIME`` block (``dump_modify time yes``) first, as LAMMPS
     does; MDAnalysis cannot read such a file (it expects exactly nine header lines).
+    ``meta=True`` appends the frame's time and shear rate to the TIMESTEP item line
+    (``ITEM: TIMESTEP time=T shear_rate=G``), which OVITO, MDAnalysis and ASE read past and
+    LAMMPS's own dump reader (``rerun``, ``read_dump``) refuses.
     """
     check_choice("wrap", wrap, ("none", "cell"))
     L, d = float(frame.box_length), float(frame.shear_offset)
@@ -488,7 +491,8 @@ def lammps_dump_frame_text(frame: Frame, triclinic: bool | None = None, wrap: st
     atoms = "".join(f"{i} {atom_type} %r %r %r %r %r %r\n" % tuple(r)
                     for i, r in zip(ids.tolist(), data, strict=True))
     head = f"ITEM: TIME\n{float(frame.time)!r}\n" if time else ""
-    return (f"{head}ITEM: TIMESTEP\n{int(frame.step)}\n"
+    tag = (f" time={float(frame.time)!r} shear_rate={float(frame.shear_rate)!r}" if meta else "")
+    return (f"{head}ITEM: TIMESTEP{tag}\n{int(frame.step)}\n"
             f"ITEM: NUMBER OF ATOMS\n{frame.N}\n{box}ITEM: ATOMS id type x y z vx vy vz\n{atoms}")
 
 
@@ -513,16 +517,18 @@ _NEEDED = ("id", "x", "y", "z")
 
 
 @_reader_errors("a LAMMPS text dump")
-def iter_lammps_dump(path, shear_rate: float = 0.0, drop_truncated: bool = False,
+def iter_lammps_dump(path, shear_rate: float | None = None, drop_truncated: bool = False,
                      dt: float | None = None) -> Iterator[Frame]:
     """Stream a LAMMPS text dump (``dump custom``/``atom``) as Frames, sorted by atom id.
 
     Columns: ``id`` and positions ``x y z`` (or scaled ``xs ys zs``); velocities ``vx vy vz``
     when present (with ``fix deform ... remap v`` they are lab-frame, as Frame wants), else
     zeros with ``extra["velocities_missing"]``. The box must be cubic with only a yz tilt.
-    The dump does not store the shear rate: pass it (needed to fold atoms that sit outside the
-    box in z, as LAMMPS leaves them between reneighbourings). Without ``ITEM: TIME``,
-    ``time = step * dt`` when ``dt`` is given, else NaN.
+    A LAMMPS dump does not store the shear rate: pass it (needed to fold atoms that sit outside
+    the box in z, as LAMMPS leaves them between reneighbourings); the engine's own dumps carry
+    it, and the time, on the TIMESTEP line (``meta``, :func:`lammps_dump_frame_text`), used when
+    ``shear_rate`` is None (else 0). The time is ``ITEM: TIME``'s, else the TIMESTEP line's, else
+    ``step * dt`` when ``dt`` is given, else NaN.
     """
     path = Path(path)
     try:
@@ -565,6 +571,7 @@ def _need(rd: _Lines, what: str, start: int) -> str:
 
 def _dump_frame(rd: _Lines, line: str, start: int, path, shear_rate, dt):
     time = step = n = bounds = tilt = columns = None
+    tagged: dict[str, float] = {}
     while True:
         if not line.endswith("\n"):
             raise _Truncated(rd.lineno, "a torn header line")
@@ -572,7 +579,8 @@ def _dump_frame(rd: _Lines, line: str, start: int, path, shear_rate, dt):
             raise _bad(path, rd.lineno, "an 'ITEM: ...' line of a LAMMPS dump",
                        f"got {line.strip()[:60]!r}")
         item = line[5:].strip()
-        if item == "TIMESTEP":
+        if item == "TIMESTEP" or item.startswith("TIMESTEP "):
+            tagged = _timestep_tags(item, path, rd.lineno)
             s = _need(rd, "TIMESTEP value", start)
             try:
                 step = int(s)
@@ -667,11 +675,13 @@ def _dump_frame(rd: _Lines, line: str, start: int, path, shear_rate, dt):
     # move the origin to the cube's corner (-L/2)^3; positions keep their image
     pos -= np.array([xlo, ylo, zlo]) + 0.5 * L
     vel = data[:, 4:7] if has_v else np.zeros_like(pos)
+    if shear_rate is None:
+        shear_rate = tagged.get("shear_rate", 0.0)
     pos, vel = to_cube(pos, vel, L, yz, shear_rate)
     ids = data[:, 0].astype(np.int64)
     order = np.argsort(ids, kind="stable")
     if time is None:
-        time = step * dt if dt is not None else float("nan")
+        time = tagged.get("time", step * dt if dt is not None else float("nan"))
     extra = {"columns": columns}
     if not has_v:
         extra["velocities_missing"] = True
@@ -681,7 +691,23 @@ def _dump_frame(rd: _Lines, line: str, start: int, path, shear_rate, dt):
     return frame, rd.next()
 
 
-def read_lammps_dump(path, shear_rate: float = 0.0, drop_truncated: bool = False,
+def _timestep_tags(item: str, path, lineno: int) -> dict[str, float]:
+    """``time=`` and ``shear_rate=`` after ``ITEM: TIMESTEP`` (the engine's dumps); other words
+    are ignored, as other readers do."""
+    out = {}
+    for word in item.split()[1:]:
+        key, eq, value = word.partition("=")
+        if eq and key in ("time", "shear_rate"):
+            try:
+                out[key] = float(value)
+            except ValueError:
+                raise _bad(path, lineno, f"a number after {key}=", repr(value)) from None
+            if not math.isfinite(out[key]):
+                raise _bad(path, lineno, f"a finite number after {key}=", repr(value))
+    return out
+
+
+def read_lammps_dump(path, shear_rate: float | None = None, drop_truncated: bool = False,
                      dt: float | None = None) -> list[Frame]:
     """All frames of a LAMMPS text dump (see :func:`iter_lammps_dump`)."""
     return list(iter_lammps_dump(path, shear_rate=shear_rate, drop_truncated=drop_truncated,
@@ -799,7 +825,7 @@ def iter_trajectory(path, fmt: str | None = None, drop_truncated: bool = False,
     if kind == "xyz":
         return iter_xyz(path, drop_truncated=drop_truncated, shear_rate=shear_rate)
     if kind == "lammps-dump":
-        return iter_lammps_dump(path, shear_rate=shear_rate or 0.0, drop_truncated=drop_truncated)
+        return iter_lammps_dump(path, shear_rate=shear_rate, drop_truncated=drop_truncated)
     return iter_gsd(path)
 
 
@@ -940,7 +966,8 @@ class TrajectoryWriter:
     flush, fsync) before ``write`` returns; ``flush()`` and ``close()`` as usual; a context
     manager. Calling the writer, ``w(obj)``, writes ``obj`` if it is a Frame or ``obj.frame()``
     otherwise, on every ``every``-th call. With ``append=True`` an incomplete last frame left
-    by a crash is cut off first. Options: ``wrap`` (xyz, dump), ``triclinic`` and ``time`` (dump).
+    by a crash is cut off first. Options: ``wrap`` (xyz, dump), ``triclinic``, ``time`` and
+    ``meta`` (dump: :func:`lammps_dump_frame_text`).
     """
 
     def __init__(self, path, fmt: str | None = None, append: bool = False, every: int = 1,
@@ -973,7 +1000,8 @@ class TrajectoryWriter:
             return xyz_frame_text(frame, wrap=self.options.get("wrap", "cell"))
         return lammps_dump_frame_text(frame, triclinic=self.options.get("triclinic"),
                                       wrap=self.options.get("wrap", "cell"),
-                                      time=bool(self.options.get("time", False)))
+                                      time=bool(self.options.get("time", False)),
+                                      meta=bool(self.options.get("meta", False)))
 
     def write(self, frame: Frame) -> None:
         if self._fh is None:
