@@ -28,7 +28,12 @@ _PENDING: list[str] = []
 def environment_error(env: Mapping[str, str] | None = None) -> str | None:
     """One line describing the first bad start-up variable in ``env`` (default ``os.environ``),
     or None."""
-    env = os.environ if env is None else env
+    bad = _first_bad(os.environ if env is None else env)
+    return bad[1] if bad else None
+
+
+def _first_bad(env: Mapping[str, str]) -> tuple[str, str] | None:
+    """(variable, message) of the first bad start-up variable, or None."""
     v = env.get("NUMBA_NUM_THREADS")
     if v is not None and v.strip() != "":
         try:
@@ -36,12 +41,13 @@ def environment_error(env: Mapping[str, str] | None = None) -> str | None:
         except ValueError:
             n = None
         if n is None or not 1 <= n <= THREADS_MAX:
-            return (f"environment variable NUMBA_NUM_THREADS: got {v!r}; valid: an integer in "
-                    f"[1, {THREADS_MAX}] (or unset)")
+            return "NUMBA_NUM_THREADS", (f"environment variable NUMBA_NUM_THREADS: got {v!r}; valid: "
+                                         f"an integer in [1, {THREADS_MAX}] (or unset)")
     v = env.get("NUMBA_THREADING_LAYER")
     if v is not None and v.strip() != "" and v.strip().lower() not in THREADING_LAYERS:
-        return (f"environment variable NUMBA_THREADING_LAYER: got {v!r}; valid: one of "
-                + ", ".join(THREADING_LAYERS) + " (or unset)")
+        return "NUMBA_THREADING_LAYER", (f"environment variable NUMBA_THREADING_LAYER: got {v!r}; "
+                                         "valid: one of " + ", ".join(THREADING_LAYERS)
+                                         + " (or unset)")
     return None
 
 
@@ -51,10 +57,10 @@ def quarantine() -> None:
     import sys
 
     for _ in range(2):  # each variable at most once
-        msg = environment_error()
-        if msg is None:
+        bad = _first_bad(os.environ)
+        if bad is None:
             break
-        name = msg.split()[2].rstrip(":")
+        name, msg = bad
         os.environ.pop(name, None)
         _PENDING.append(msg)
         argv = list(getattr(sys, "orig_argv", []))
