@@ -2,7 +2,11 @@
 langevin, md), which all import it and which it imports none of: validation, scenes, atomic
 files, result metadata and progress, the command-line convention."""
 
-from powdershear.cli import (
+from powdershear.environment import quarantine as _quarantine
+
+_quarantine()  # before any package imports numba (powdershear/environment.py)
+
+from powdershear.cli import (  # noqa: E402
     Command,
     add_scene_arguments,
     check_outputs,
@@ -11,11 +15,11 @@ from powdershear.cli import (
     scene_command,
     scene_from_args,
 )
-from powdershear.files import atomic_savez, atomic_write_bytes, atomic_write_text
-from powdershear.jsonfiles import atomic_write_json, to_jsonable
-from powdershear.runinfo import Timer, progress, result_metadata, set_quiet
-from powdershear.scenes import Scene, param
-from powdershear.validation import (
+from powdershear.files import atomic_savez, atomic_write_bytes, atomic_write_text  # noqa: E402
+from powdershear.jsonfiles import atomic_write_json, to_jsonable  # noqa: E402
+from powdershear.runinfo import Timer, progress, result_metadata, set_quiet  # noqa: E402
+from powdershear.scenes import Scene, param  # noqa: E402
+from powdershear.validation import (  # noqa: E402
     SEED_MAX,
     NumericalError,
     ParameterError,
@@ -27,7 +31,7 @@ from powdershear.validation import (
     check_real,
     check_seed,
 )
-from powdershear.version import __version__, toolkit_version
+from powdershear.version import __version__, toolkit_version  # noqa: E402
 
 __all__ = [
     "__version__",

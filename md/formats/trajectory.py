@@ -27,7 +27,7 @@ def iter_trajectory(path, fmt: str | None = None, drop_truncated: bool = False,
     if kind == "xyz":
         return iter_xyz(path, drop_truncated=drop_truncated, shear_rate=shear_rate)
     if kind == "lammps-dump":
-        return iter_lammps_dump(path, shear_rate=shear_rate or 0.0, drop_truncated=drop_truncated)
+        return iter_lammps_dump(path, shear_rate=shear_rate, drop_truncated=drop_truncated)
     return iter_gsd(path)
 
 

@@ -32,7 +32,8 @@ class TrajectoryWriter:
     flush, fsync) before ``write`` returns; ``flush()`` and ``close()`` as usual; a context
     manager. Calling the writer, ``w(obj)``, writes ``obj`` if it is a Frame or ``obj.frame()``
     otherwise, on every ``every``-th call. With ``append=True`` an incomplete last frame left
-    by a crash is cut off first. Options: ``wrap`` (xyz, dump), ``triclinic`` and ``time`` (dump).
+    by a crash is cut off first. Options: ``wrap`` (xyz, dump), ``triclinic``, ``time`` and
+    ``meta`` (dump: :func:`md.formats.dump.lammps_dump_frame_text`).
     """
 
     def __init__(self, path, fmt: str | None = None, append: bool = False, every: int = 1,
@@ -65,19 +66,23 @@ class TrajectoryWriter:
             return xyz_frame_text(frame, wrap=self.options.get("wrap", "cell"))
         return lammps_dump_frame_text(frame, triclinic=self.options.get("triclinic"),
                                       wrap=self.options.get("wrap", "cell"),
-                                      time=bool(self.options.get("time", False)))
+                                      time=bool(self.options.get("time", False)),
+                                      meta=bool(self.options.get("meta", False)))
 
     def write(self, frame: Frame) -> None:
         if self._fh is None:
             raise ParameterError("writer", str(self.path), "an open TrajectoryWriter", "closed")
         if not isinstance(frame, Frame):
             raise ParameterError("frame", type(frame).__name__, "an md.core.frame.Frame")
-        if self.format == "gsd":
-            self._fh.append(gsd_frame(self._hoomd, frame))
-            self._fh.flush()
-        else:
-            self._fh.write(self._text(frame).encode())
-            self.flush()
+        try:
+            if self.format == "gsd":
+                self._fh.append(gsd_frame(self._hoomd, frame))
+                self._fh.flush()
+            else:
+                self._fh.write(self._text(frame).encode())
+                self.flush()
+        except OSError as e:  # a full disk: name the file (a torn last frame is cut on resume)
+            raise OSError(e.errno, e.strerror, str(self.path)) from e
         self.frames_written += 1
 
     def __call__(self, obj, *args, **kwargs) -> None:
@@ -89,15 +94,27 @@ class TrajectoryWriter:
     def flush(self) -> None:
         if self._fh is None:
             return
-        self._fh.flush()
-        if self.format != "gsd" and self.fsync:
-            os.fsync(self._fh.fileno())
+        try:
+            self._fh.flush()
+            if self.format != "gsd" and self.fsync:
+                os.fsync(self._fh.fileno())
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, str(self.path)) from e
 
     def close(self) -> None:
         if self._fh is not None:
-            self.flush()
-            self._fh.close()
-            self._fh = None
+            fh, self._fh = self._fh, None
+            try:
+                fh.flush()
+                if self.format != "gsd" and self.fsync:
+                    os.fsync(fh.fileno())
+            except OSError as e:
+                raise OSError(e.errno, e.strerror, str(self.path)) from e
+            finally:
+                try:
+                    fh.close()
+                except OSError:
+                    pass
 
     def __enter__(self):
         return self
