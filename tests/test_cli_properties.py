@@ -15,6 +15,7 @@ either moderate or far outside every range, and the commands whose smallest vali
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import itertools
 import json
@@ -73,6 +74,9 @@ def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli_props")
     frames = [plate_frame(L=12.0, n_l=0.8, n_g=0.05, h=3.0, seed=s, shear_rate=0.5)
               for s in range(2)]
+    n = min(fr.N for fr in frames)  # one set of particles: the readers refuse a changing count
+    frames = [dataclasses.replace(fr, positions=fr.positions[:n], velocities=fr.velocities[:n])
+              for fr in frames]
     f = {"xyz": write_xyz(d / "plate.xyz", frames), "dump": write_lammps_dump(d / "plate.dump", frames)}
     rng = np.random.default_rng(0)
     for name in ("bin.xyz", "bin.dump", "bin.npz", "bin.toml"):
