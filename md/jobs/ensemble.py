@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
+import numba
 import numpy as np
 from scipy import stats
 
@@ -157,7 +158,8 @@ def run_seeds(scene: MDScene, seeds, out: Path, pattern: str, window: float, sam
               on_done=None) -> list[SeedRun]:
     """All seeds in parallel processes (module docstring); ``on_done(SeedRun)`` after each."""
     seeds = list(seeds)
-    cores = os.cpu_count() or 1
+    # numba's pool is at most NUMBA_NUM_THREADS wide (the engine refuses more threads)
+    cores = min(os.cpu_count() or 1, numba.config.NUMBA_NUM_THREADS)
     threads = max(1, cores // len(seeds))
     jobs = [(scene, s, Path(out) / f"seed{s}", pattern, window, sample_every, frame_every, start,
              threads, rule) for s in seeds]
