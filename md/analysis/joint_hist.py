@@ -1,0 +1,252 @@
+"""The joint distribution P(u_y, u_z) of a slab: the histogram the fits of md.analysis.joint read.
+
+:class:`JointVDF` -- freud-style compute class: 2D histograms of the fluctuation velocity
+u = v - (per-frame slab mean) in slabs of the reference coordinate (default 'interface', as in
+md.analysis.vdf.SlabVDF), square bins over ``range``; per-block counts (``block=(seed, k)``) for a
+block covariance. Also takes (N, 2) momentum samples (one slab, one block per call).
+:class:`JointHistogram` is one slab's histogram; :func:`block_dispersion` the over-dispersion of
+its blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from md.analysis._common import Compute, check_width, momenta_array
+from md.analysis.profiles import REFERENCES, reference_coordinates
+from powdershear import ParameterError, check_choice, check_int
+
+__all__ = ["JointVDF", "JointHistogram", "block_dispersion"]
+
+
+# ------------------------------------------------------------------------------------------
+# the histogram
+# ------------------------------------------------------------------------------------------
+@dataclass
+class JointHistogram:
+    """Counts of one slab: ``counts[i, j]`` in bin (u_y in [e_i, e_i+1), u_z in [e_j, e_j+1)),
+    ``total`` samples in the slab (inside the histogram or not), and per block the counts
+    (K, B, B) and totals (K,)."""
+
+    counts: np.ndarray
+    edges: np.ndarray
+    total: int
+    block_counts: np.ndarray | None = None
+    block_totals: np.ndarray | None = None
+    labelled: bool = False
+
+    @property
+    def outside(self) -> int:
+        return int(round(self.total - self.counts.sum()))
+
+    def marginal(self, axis: str) -> np.ndarray:
+        """Counts of the u_y ('y') or u_z ('z') bins, summed over the other axis within range."""
+        a = check_choice("axis", axis, ("y", "z"))
+        return self.counts.sum(axis=1 if a == "y" else 0)
+
+    def moments(self) -> dict:
+        """Central Cartesian moments M_ab, 2 <= a + b <= 4, from the bin centres (a starting
+        point for fits; biased by the binning)."""
+        c = 0.5 * (self.edges[1:] + self.edges[:-1])
+        n = self.counts.sum()
+        if n <= 0:
+            return {}
+        Y, Z = np.meshgrid(c, c, indexing="ij")
+        my, mz = (self.counts * Y).sum() / n, (self.counts * Z).sum() / n
+        Y, Z = Y - my, Z - mz
+        return {f"M_{a}{k - a}": float((self.counts * Y**a * Z ** (k - a)).sum() / n)
+                for k in (2, 3, 4) for a in range(k, -1, -1)}
+
+
+class JointVDF(Compute):
+    """2D histograms P(u_y, u_z) of the fluctuation velocity per slab.
+
+    Parameters: ``width``, ``origin`` (slabs tile [-L/2, L/2) from an edge at s = origin, as in
+    SlabVDF), ``bins`` (per axis) and ``range`` of the square bins, ``reference`` (default
+    'interface'), ``comoving``, ``center`` (subtract the slab's per-frame mean velocity; for
+    samples the mean of each compute call), ``mass``."""
+
+    def __init__(self, width: float = 1.0, bins: int = 40, range=(-6.0, 6.0), reference: str = "interface",
+                 comoving: bool = True, center: bool = True, mass: float = 1.0, origin: float = 0.0):
+        super().__init__()
+        self.width = check_width("width", width)
+        self.origin = float(origin)
+        self.bins = check_int("bins", bins, 2, 2000)
+        lo, hi = (float(x) for x in range)
+        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+            raise ParameterError("range", range, "(lo, hi) with lo < hi")
+        self.range = (lo, hi)
+        self.reference = check_choice("reference", reference, REFERENCES)
+        self.comoving = bool(comoving)
+        self.center = bool(center)
+        self.mass = check_width("mass", mass)
+        self._hedges = np.linspace(lo, hi, self.bins + 1)
+        self._reset()
+
+    def _reset(self):
+        self._edges = None
+        self._samples_mode = None
+        self._blocks = {}  # label -> [hist (S, B, B), counts (S,)], in the order first seen
+        self._infos = []
+        self._labels = []
+
+    def _slab_edges(self, L: float) -> np.ndarray:
+        w, o = self.width, self.origin
+        k0 = math.floor((-0.5 * L - o) / w + 1e-9)
+        k1 = math.ceil((0.5 * L - o) / w - 1e-9)
+        return o + w * np.arange(k0, k1 + 1, dtype=float)
+
+    def compute(self, system, reset: bool = False, block=None):
+        """Add one frame (or one set of samples) to the block labelled ``block`` (e.g.
+        ``(seed, k)``; None: the unlabelled block)."""
+        if reset:
+            self.reset()
+        u = momenta_array(system, self.mass)
+        if u is not None:
+            if self._samples_mode is False:
+                raise ParameterError("system", "momenta", "frames, like the earlier compute calls")
+            self._samples_mode = True
+            self._edges = np.array([-np.inf, np.inf])
+            s = np.zeros(len(u))
+            info = {}
+        else:
+            if self._samples_mode:
+                raise ParameterError("system", "frame", "momenta, like the earlier compute calls")
+            self._samples_mode = False
+            s, _, u, info = reference_coordinates(system, self.reference, self.comoving)
+            edges = self._slab_edges(info["box_length"])
+            if self._edges is None:
+                self._edges = edges
+            elif len(edges) != len(self._edges) or np.any(np.abs(edges - self._edges) > 1e-9):
+                raise ParameterError("box_length", info["box_length"], "the box length of the first frame")
+        S = len(self._edges) - 1
+        idx = np.searchsorted(self._edges, s, side="right") - 1
+        keep = (idx >= 0) & (idx < S)
+        idx, uyz = idx[keep], u[keep][:, 1:]
+        counts = np.bincount(idx, minlength=S).astype(float)
+        if self.center:
+            means = np.zeros((S, 2))
+            for a in range(2):
+                means[:, a] = np.bincount(idx, uyz[:, a], minlength=S) / np.maximum(counts, 1)
+            uyz = uyz - means[idx]
+        B = self.bins
+        hb = np.searchsorted(self._hedges, uyz, side="right") - 1
+        ok = np.all((hb >= 0) & (hb < B), axis=1)
+        flat = (idx[ok] * B + hb[ok, 0]) * B + hb[ok, 1]
+        hist = np.bincount(flat, minlength=S * B * B).reshape(S, B, B).astype(float)
+        acc = self._blocks.setdefault(block, [np.zeros((S, B, B)), np.zeros(S)])
+        acc[0] += hist
+        acc[1] += counts
+        self._infos.append(info)
+        self._labels.append(block)
+        self._frames += 1
+        return self
+
+    # ---- results ----------------------------------------------------------------------------
+    @property
+    def slab_edges(self) -> np.ndarray:
+        self._need()
+        return self._edges.copy()
+
+    @property
+    def slab_centers(self) -> np.ndarray:
+        self._need()
+        return 0.5 * (self._edges[1:] + self._edges[:-1])
+
+    @property
+    def bin_edges(self) -> np.ndarray:
+        return self._hedges.copy()
+
+    @property
+    def bin_centers(self) -> np.ndarray:
+        return 0.5 * (self._hedges[1:] + self._hedges[:-1])
+
+    @property
+    def bin_counts(self) -> np.ndarray:
+        """(slabs, bins, bins) counts; the second index is u_y, the third u_z."""
+        self._need()
+        return np.sum([v[0] for v in self._blocks.values()], axis=0)
+
+    @property
+    def slab_counts(self) -> np.ndarray:
+        """Samples in each slab (inside the histogram range or not), summed over frames."""
+        self._need()
+        return np.sum([v[1] for v in self._blocks.values()], axis=0)
+
+    @property
+    def block_labels(self) -> list:
+        self._need()
+        return list(self._blocks)
+
+    @property
+    def block_counts(self) -> np.ndarray:
+        """(blocks, slabs, bins, bins) counts per block label (order of ``block_labels``)."""
+        self._need()
+        return np.array([v[0] for v in self._blocks.values()])
+
+    @property
+    def block_totals(self) -> np.ndarray:
+        """(blocks, slabs) samples per block and slab."""
+        self._need()
+        return np.array([v[1] for v in self._blocks.values()])
+
+    @property
+    def labelled_blocks(self) -> bool:
+        """True when every frame carries a block label and there are >= 2 blocks."""
+        return bool(self._labels) and None not in self._blocks and len(self._blocks) >= 2
+
+    @property
+    def frame_info(self) -> list[dict]:
+        self._need()
+        return list(self._infos)
+
+    def slab_of(self, s: float) -> int:
+        """Index of the slab containing reference coordinate s."""
+        self._need()
+        i = int(np.searchsorted(self._edges, s, side="right") - 1)
+        if not 0 <= i < len(self._edges) - 1:
+            raise ParameterError("s", s, f"within [{self._edges[0]:g}, {self._edges[-1]:g})")
+        return i
+
+    def histogram(self, slab: int = 0) -> JointHistogram:
+        """The :class:`JointHistogram` of one slab (the input of :func:`fit_joint`)."""
+        self._need()
+        slab = check_int("slab", slab, 0, len(self._edges) - 2)
+        return JointHistogram(counts=self.bin_counts[slab], edges=self.bin_edges,
+                              total=int(round(self.slab_counts[slab])),
+                              block_counts=self.block_counts[:, slab],
+                              block_totals=self.block_totals[:, slab],
+                              labelled=self.labelled_blocks)
+
+
+def block_dispersion(h: JointHistogram, min_expected: float = 5.0) -> dict:
+    """Variance inflation of the bin counts from the scatter between blocks, model-free.
+
+    The multinomial likelihood treats samples as independent; MD samples are not (the same
+    particles in successive frames). With blocks k of N_k samples, the homogeneity statistic
+    X^2 = sum_k sum_cells (n_k - N_k n / N)^2 / (N_k n / N) over the cells with expectation >=
+    ``min_expected`` in every block has expectation (K - 1)(cells - 1) for independent samples;
+    phi = X^2 / dof estimates the factor by which every variance is too small (quasi-likelihood:
+    errors times sqrt(phi)). Returns {"phi", "dof", "blocks", "cells"}; needs >= 2 blocks."""
+    if h.block_counts is None or len(h.block_counts) < 2:
+        raise ParameterError("blocks", 0 if h.block_counts is None else len(h.block_counts), ">= 2 blocks")
+    K = len(h.block_counts)
+    nk = np.concatenate([h.block_counts.reshape(K, -1),
+                         (h.block_totals - h.block_counts.reshape(K, -1).sum(axis=1))[:, None]], axis=1)
+    Nk = nk.sum(axis=1)
+    n = nk.sum(axis=0)
+    mu = Nk[:, None] * n[None, :] / n.sum()
+    ok = np.all(mu >= min_expected, axis=0)
+    cells = int(ok.sum())
+    if cells < 2:
+        raise ParameterError("min_expected", min_expected, "a value that leaves >= 2 cells in every block")
+    x2 = float(np.sum((nk[:, ok] - mu[:, ok]) ** 2 / mu[:, ok]))
+    dof = (K - 1) * (cells - 1)
+    return {"phi": x2 / dof, "dof": dof, "blocks": K, "cells": cells}
+
+
+# ------------------------------------------------------------------------------------------
+# fits
