@@ -59,6 +59,16 @@ def rotation_weights(n: int, theta, axis: str = "y") -> np.ndarray:
     return binom * (-s) ** (n - k) * c**k
 
 
+def _block_stderr(est: np.ndarray) -> np.ndarray:
+    """Standard error of the mean of block estimates (axis 0); NaN where fewer than two blocks
+    have samples (an empty slab or bin in most blocks), without numpy's warning."""
+    n = np.sum(np.isfinite(est), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.nansum(est, axis=0) / n
+        v = np.nansum((est - m) ** 2, axis=0) / (n - 1)
+        return np.where(n >= 2, np.sqrt(v / est.shape[0]), np.nan)
+
+
 class _SlabAccumulator(Compute):
     def __init__(self, reference="cluster", comoving=True, center=True, mass=1.0, bins=80,
                  range=(-6.0, 6.0), order=8, n_blocks=None, min_blocks=4):
@@ -257,7 +267,7 @@ class _SlabAccumulator(Compute):
         mean, err, _, _ = ratio_blocks(flat, C, nb)
         if self.labelled_blocks:
             est = self._block_estimates(flat, C)
-            err = np.nanstd(est, axis=0, ddof=1) / math.sqrt(est.shape[0])
+            err = _block_stderr(est)
         pdf = mean.reshape(S, 3, self.bins) / du
         if nb >= self.min_blocks:
             perr = err.reshape(S, 3, self.bins) / du
@@ -274,7 +284,7 @@ class _SlabAccumulator(Compute):
         mean, err, _, _ = ratio_blocks(P, C, self._blocks())
         if self.labelled_blocks:
             est = self._block_estimates(P, C)
-            err = np.nanstd(est, axis=0, ddof=1) / math.sqrt(est.shape[0])
+            err = _block_stderr(est)
         return mean, err, C.sum(axis=0)
 
     def moment_block_covariance(self, orders=(2, 3, 4), slab: int = 0) -> tuple:
