@@ -42,8 +42,11 @@ from powdershear import ParameterError
 __all__ = ["SeedRun", "seed_window", "run_seed", "run_seeds", "window_blocks", "main_slab_numbers",
            "seed_table", "BLOCKS_PER_SEED", "MAIN_QUANTITIES"]
 
-#: contiguous blocks each seed's window is cut into for the covariance
-BLOCKS_PER_SEED = 8
+#: contiguous blocks each seed's window is cut into for the covariance: 4 blocks of a 120 t0
+#: window are 30 t0 long, twice the 10-20 t0 over which U/N and the gas temperature of the
+#: interface run fluctuate; with 8 blocks (15 t0) and frames every 0.25 t0 the seed spread of
+#: the main-slab moments was 1.45 times the block errors (chi^2 38 for 18 dof)
+BLOCKS_PER_SEED = 4
 #: the main-slab numbers reported per seed and pooled: Cartesian moments M_ab = <u_y^a u_z^b>
 MAIN_QUANTITIES = {"<u_y^2>": (2, 0), "<u_z^2>": (0, 2), "<u_y u_z>": (1, 1), "<u_y^3>": (3, 0),
                    "<u_z^3>": (0, 3), "<u_y^4>": (4, 0), "<u_z^4>": (0, 4),
