@@ -240,7 +240,9 @@ def _cases(files):
                              {"--seed": ints(), "--steps": ints(), "--thermo-every": ints(), "--dump-every": ints(),
                               "--skin": floats(), "--set": md_set, "--from": traj, "--scene": scene},
                              25, ("deck",), out.map(lambda v: ["--out=" + v])),
-        "md analyze": ("md", ["analyze"],
+        # --no-slabs and --models first-order in the base: the contract is the command line's, the
+        # per-slab and FEM fits (tens of seconds an example) are tested in test_md_analysis_cli
+        "md analyze": ("md", ["analyze", "--no-slabs", "--models=first-order"],
                        {"--shear-rate": floats(), "--classify-every": ints(), "--skip": floats(),
                         "--orders": choice("2", "3", "4", "0", "5", "-1"), "--fit": None,
                         "--snapshot": png, "--out": out, "--drop-truncated": None}, 15, (),
