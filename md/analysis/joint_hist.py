@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from md.analysis._common import Compute, check_width, momenta_array
-from md.analysis.profiles import REFERENCES, reference_coordinates
+from md.analysis._common import Compute, check_width
+from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_edges
+from md.analysis.profiles import REFERENCES
 from powdershear import ParameterError, check_choice, check_int
 
 __all__ = ["JointVDF", "JointHistogram", "block_dispersion"]
@@ -61,7 +62,7 @@ class JointHistogram:
                 for k in (2, 3, 4) for a in range(k, -1, -1)}
 
 
-class JointVDF(Compute):
+class JointVDF(SlabAxes, Compute):
     """2D histograms P(u_y, u_z) of the fluctuation velocity per slab.
 
     Parameters: ``width``, ``origin`` (slabs tile [-L/2, L/2) from an edge at s = origin, as in
@@ -94,44 +95,18 @@ class JointVDF(Compute):
         self._labels = []
 
     def _slab_edges(self, L: float) -> np.ndarray:
-        w, o = self.width, self.origin
-        k0 = math.floor((-0.5 * L - o) / w + 1e-9)
-        k1 = math.ceil((0.5 * L - o) / w - 1e-9)
-        return o + w * np.arange(k0, k1 + 1, dtype=float)
+        return tile_edges(L, self.width, self.origin)
 
     def compute(self, system, reset: bool = False, block=None):
         """Add one frame (or one set of samples) to the block labelled ``block`` (e.g.
         ``(seed, k)``; None: the unlabelled block)."""
         if reset:
             self.reset()
-        u = momenta_array(system, self.mass)
-        if u is not None:
-            if self._samples_mode is False:
-                raise ParameterError("system", "momenta", "frames, like the earlier compute calls")
-            self._samples_mode = True
-            self._edges = np.array([-np.inf, np.inf])
-            s = np.zeros(len(u))
-            info = {}
-        else:
-            if self._samples_mode:
-                raise ParameterError("system", "frame", "momenta, like the earlier compute calls")
-            self._samples_mode = False
-            s, _, u, info = reference_coordinates(system, self.reference, self.comoving)
-            edges = self._slab_edges(info["box_length"])
-            if self._edges is None:
-                self._edges = edges
-            elif len(edges) != len(self._edges) or np.any(np.abs(edges - self._edges) > 1e-9):
-                raise ParameterError("box_length", info["box_length"], "the box length of the first frame")
+        idx, u, counts, info = slab_samples(self, system)
         S = len(self._edges) - 1
-        idx = np.searchsorted(self._edges, s, side="right") - 1
-        keep = (idx >= 0) & (idx < S)
-        idx, uyz = idx[keep], u[keep][:, 1:]
-        counts = np.bincount(idx, minlength=S).astype(float)
         if self.center:
-            means = np.zeros((S, 2))
-            for a in range(2):
-                means[:, a] = np.bincount(idx, uyz[:, a], minlength=S) / np.maximum(counts, 1)
-            uyz = uyz - means[idx]
+            u = remove_slab_means(idx, u, counts)
+        uyz = u[:, 1:]
         B = self.bins
         hb = np.searchsorted(self._hedges, uyz, side="right") - 1
         ok = np.all((hb >= 0) & (hb < B), axis=1)
@@ -146,24 +121,6 @@ class JointVDF(Compute):
         return self
 
     # ---- results ----------------------------------------------------------------------------
-    @property
-    def slab_edges(self) -> np.ndarray:
-        self._need()
-        return self._edges.copy()
-
-    @property
-    def slab_centers(self) -> np.ndarray:
-        self._need()
-        return 0.5 * (self._edges[1:] + self._edges[:-1])
-
-    @property
-    def bin_edges(self) -> np.ndarray:
-        return self._hedges.copy()
-
-    @property
-    def bin_centers(self) -> np.ndarray:
-        return 0.5 * (self._hedges[1:] + self._hedges[:-1])
-
     @property
     def bin_counts(self) -> np.ndarray:
         """(slabs, bins, bins) counts; the second index is u_y, the third u_z."""

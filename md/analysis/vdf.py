@@ -33,12 +33,12 @@ from kramers.observables import moment_key
 from md.analysis._common import (
     Compute,
     check_width,
-    momenta_array,
     n_blocks_for,
     ratio_blocks,
 )
+from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_edges
 from md.analysis.covariance import BlockCovariance, block_covariance
-from md.analysis.profiles import REFERENCES, reference_coordinates
+from md.analysis.profiles import REFERENCES
 from powdershear import ParameterError, check_choice, check_int
 
 __all__ = ["SlabVDF", "RotatedMoments", "rotation_weights", "moment_key"]
@@ -69,7 +69,7 @@ def _block_stderr(est: np.ndarray) -> np.ndarray:
         return np.where(n >= 2, np.sqrt(v / est.shape[0]), np.nan)
 
 
-class _SlabAccumulator(Compute):
+class _SlabAccumulator(SlabAxes, Compute):
     def __init__(self, reference="cluster", comoving=True, center=True, mass=1.0, bins=80,
                  range=(-6.0, 6.0), order=8, n_blocks=None, min_blocks=4):
         super().__init__()
@@ -107,38 +107,10 @@ class _SlabAccumulator(Compute):
         blocks of the frame sequence."""
         if reset:
             self.reset()
-        u_samples = momenta_array(system, self.mass)
-        if u_samples is not None:
-            if self._samples_mode is False:
-                raise ParameterError("system", "momenta", "frames, like the earlier compute calls")
-            self._samples_mode = True
-            self._edges = np.array([-np.inf, np.inf])
-            s = np.zeros(len(u_samples))
-            u = u_samples
-            info = {}
-        else:
-            if self._samples_mode:
-                raise ParameterError("system", "frame", "momenta, like the earlier compute calls")
-            self._samples_mode = False
-            s, _, v, info = reference_coordinates(system, self.reference, self.comoving)
-            L = info["box_length"]
-            edges = self._slab_edges(L)
-            if self._edges is None:
-                self._edges = edges
-            elif len(edges) != len(self._edges) or np.any(np.abs(edges - self._edges) > 1e-9):
-                raise ParameterError("box_length", L, "the box length of the first frame")
-            u = v
+        idx, u, counts, info = slab_samples(self, system)
         S = len(self._edges) - 1
-        idx = np.searchsorted(self._edges, s, side="right") - 1
-        keep = (idx >= 0) & (idx < S)
-        idx, u = idx[keep], u[keep]
-        counts = np.bincount(idx, minlength=S).astype(float)
         if self.center:
-            means = np.zeros((S, 3))
-            for a in range(3):
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    means[:, a] = np.bincount(idx, u[:, a], minlength=S) / np.maximum(counts, 1)
-            u = u - means[idx]
+            u = remove_slab_means(idx, u, counts)
         uy, uz = u[:, 1], u[:, 2]
         pair = np.zeros((S, len(self._pairs)))
         py = [np.ones_like(uy)]
@@ -171,28 +143,10 @@ class _SlabAccumulator(Compute):
 
     # ---- slabs and histograms -------------------------------------------------------------
     @property
-    def slab_edges(self) -> np.ndarray:
-        self._need()
-        return self._edges.copy()
-
-    @property
-    def slab_centers(self) -> np.ndarray:
-        self._need()
-        return 0.5 * (self._edges[1:] + self._edges[:-1])
-
-    @property
     def slab_counts(self) -> np.ndarray:
         """Number of particle samples in each slab, summed over frames."""
         self._need()
         return np.sum([r[0] for r in self._rows], axis=0)
-
-    @property
-    def bin_edges(self) -> np.ndarray:
-        return self._hedges.copy()
-
-    @property
-    def bin_centers(self) -> np.ndarray:
-        return 0.5 * (self._hedges[1:] + self._hedges[:-1])
 
     @property
     def bin_counts(self) -> np.ndarray:
@@ -389,10 +343,7 @@ class SlabVDF(_SlabAccumulator):
         super().__init__(reference, comoving, center, mass, bins, range, 8, n_blocks)
 
     def _slab_edges(self, L: float) -> np.ndarray:
-        w, o = self.width, self.origin
-        k0 = math.floor((-0.5 * L - o) / w + 1e-9)
-        k1 = math.ceil((0.5 * L - o) / w - 1e-9)
-        return o + w * np.arange(k0, k1 + 1, dtype=float)
+        return tile_edges(L, self.width, self.origin)
 
     def slab_of(self, s: float) -> int:
         """Index of the slab containing reference coordinate s."""
