@@ -10,10 +10,15 @@ i.e. 6e-3 in <q^2>), and one verification run of the best configuration checks t
 directly. Speed: tracer-steps/s of each kernel on 1 and 2 threads, the ziggurat against the
 Box-Muller normals and the naive numba Euler-Maruyama with np.random (the
 baseline), in the same run. The machine is shared: only ratios within one run mean much.
+
+Each run's result is also a record (JSON, :func:`write_record`), and the table prints this run's
+speeds and biases beside those of the committed record ``docs/benchmarks/langevin.json``
+(:data:`RECORD`), the baseline of the last release.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -23,11 +28,46 @@ import numpy as np
 from langevin import _kernels
 from langevin.chain import stationary_chain_moments
 from langevin.ensemble import Save, integrate
-from powdershear import atomic_write_bytes
+from powdershear import atomic_write_bytes, atomic_write_json, result_metadata
 
-__all__ = ["run_bench", "table"]
+__all__ = ["run_bench", "table", "write_record", "load_record", "compare", "RECORD"]
 
 TARGET = 1e-3
+#: the committed record of the last release's bench run (the baseline a new run is printed beside)
+RECORD = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "langevin.json"
+
+
+def write_record(path: str | Path, res: dict) -> Path:
+    """Write the result of :func:`run_bench` as a JSON record (atomic)."""
+    rec = {k: res[k] for k in ("speed_tracer_steps_per_s", "normal_pair_ns", "rows", "verification",
+                               "target_relative_error", "seconds", "quick")}
+    rec["kind"] = "langevin bench"
+    rec["machine"] = result_metadata()
+    return atomic_write_json(path, rec)
+
+
+def load_record(path: str | Path) -> dict | None:
+    """A record written by :func:`write_record`, or None if there is none."""
+    p = Path(path)
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def compare(res: dict, base: dict, name: str = "the recorded run") -> str:
+    """This run's speeds and biases beside those of ``base`` (a record), row by row."""
+    lines = [f"beside {name} ({'quick' if base.get('quick') else 'full'} run):",
+             f"  {'kernel':<40}{'now':>10}{'recorded':>10}{'ratio':>7}"]
+    for k, v in res["speed_tracer_steps_per_s"].items():
+        old = base.get("speed_tracer_steps_per_s", {}).get(k)
+        if old:
+            lines.append(f"  {k:<40}{v:10.3g}{old:10.3g}{v / old:7.2f}")
+    oldrows = {(r["scheme"], r["dt"]): r for r in base.get("rows", [])}
+    lines.append(f"  {'scheme, dt':<40}{'bias now':>10}{'recorded':>10}")
+    for r in res["rows"]:
+        o = oldrows.get((r["scheme"], r["dt"]))
+        if o is not None:
+            lines.append(f"  {r['scheme'] + ', ' + format(r['dt'], 'g'):<40}{r['rel_bias_q2']:10.2e}"
+                         f"{o['rel_bias_q2']:10.2e}")
+    return "\n".join(lines)
 
 
 def _speed(kernel, reps: int = 3) -> float:
@@ -129,7 +169,10 @@ def run_bench(quick: bool = False, png: str | Path | None = None, seed: int = 0)
                        "tracer_steps_per_s": r.tracer_steps_per_s})
     out = {"speed_tracer_steps_per_s": speed, "normal_pair_ns": rng_ns, "rows": rows,
            "verification": verify, "target_relative_error": TARGET,
-           "seconds": time.perf_counter() - t_start}
+           "seconds": time.perf_counter() - t_start, "quick": bool(quick)}
+    base = load_record(RECORD)
+    out["baseline"] = (compare(out, base, str(RECORD)) if base is not None
+                       else f"no recorded baseline ({RECORD} not found)")
     if png is not None:
         out["png"] = str(_plot(rows, Path(png)))
     return out
@@ -193,6 +236,10 @@ def table(res: dict) -> str:
         lines.append(f"  ran {v['seconds']:.3g} s: <q^2> = {v['estimate']:.5f} +- {v['stderr']:.5f}"
                      f", |error| = {v['abs_error']:.2e}, bias + 2 SE = {v['bias_plus_2se']:.2e} "
                      f"(target {TARGET * 6:.1e})")
+    if res.get("baseline"):
+        lines += ["", res["baseline"]]
     if "png" in res:
         lines.append(f"plot: {res['png']}")
+    if "record" in res:
+        lines.append(f"record: {res['record']}")
     return "\n".join(lines)

@@ -9,7 +9,7 @@ import warnings
 from pathlib import Path
 
 from kramers.scene import G_MAX, NU_MAX, TracerParams, TracerScene
-from langevin.bench import run_bench, table
+from langevin.bench import run_bench, table, write_record
 from langevin.ensemble import Save, integrate
 from langevin.spatial import SpatialTracerScene, integrate_spatial
 from powdershear import (
@@ -146,6 +146,7 @@ def _run_bench(args: argparse.Namespace) -> dict:
     check_output_file("png", png)
     check_seed("seed", args.seed)
     res = run_bench(quick=args.quick, png=png, seed=args.seed)
+    res["record"] = str(write_record(Path(png).with_name("langevin_bench.json"), res))
     res["seed"] = args.seed
     res["timings"] = {"bench_seconds": res["seconds"]}
     return res
