@@ -169,8 +169,8 @@ def plot(name: str, root: Path, png: Path) -> list[dict]:
     """The figure of one sweep from its records under ``root``; returns the points."""
     pts = diagram_points(records(name, root))
     sw = SWEEPS[name]
-    plot_phase_diagram(pts, png, title=f"{name}: N = {N}, {len(SEEDS)} seeds, {sw.boundary}, "
-                       f"settled = label held {HOLD:g} t0 with steady series, cap {CAP_T0:g} t0")
+    plot_phase_diagram(pts, png, title=f"{name}: N = {N}, {len(SEEDS)} seeds, {sw.boundary}\n"
+                       f"settled: label held {HOLD:g} t0, steady series; cap {CAP_T0:g} t0")
     return pts
 
 
