@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _driver_plan import SCENE, plan  # the run plan the driver tests share
 
 import md.engine.driver as D
 import md.engine.observers as mobs
@@ -20,19 +21,6 @@ from md.formats.writer import TrajectoryWriter
 from md.formats.xyz import read_xyz
 from md.scene import MDScene
 from powdershear import ParameterError
-
-SCENE = MDScene(N=200, density=0.305, equilibration_time=0.2, steps=300)
-
-
-def _seg(frame):
-    return {"mean_vy": float(frame.velocities[:, 1].mean())}
-
-
-def plan(out, **kw):
-    base = dict(scene=SCENE, seed=4, out=out, resume=True, thermo_every=10, trajectory_every=50,
-                checkpoint_every=100, segment_every=50, on_segment=_seg)
-    base.update(kw)
-    return RunPlan(**base)
 
 
 def _state(out):

@@ -10,29 +10,16 @@ import shutil
 
 import numpy as np
 import pytest
+from _driver_plan import plan  # the run plan the driver tests share
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import md.engine.driver as D
-from md.engine.driver import RunPlan, run
+from md.engine.driver import run
 from md.engine.records import expected_steps
 from md.formats.trajectory import trajectory_index
 from md.formats.xyz import read_xyz
-from md.scene import MDScene
 from powdershear import ParameterError
-
-SCENE = MDScene(N=200, density=0.305, equilibration_time=0.2, steps=300)
-
-
-def _seg(frame):
-    return {"mean_vy": float(frame.velocities[:, 1].mean())}
-
-
-def plan(out, **kw):
-    base = dict(scene=SCENE, seed=4, out=out, resume=True, thermo_every=10, trajectory_every=50,
-                checkpoint_every=100, segment_every=50, on_segment=_seg)
-    base.update(kw)
-    return RunPlan(**base)
 
 
 def _final(out):
