@@ -121,10 +121,13 @@ def _add_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=1,
                    help="alternate ours and LAMMPS this many times; medians reported")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--baseline", default=None,
+                   help="a bench.json to print this run beside (default: the committed record "
+                   "docs/benchmarks/md.json; '' for none)")
 
 
 def _bench(args: argparse.Namespace) -> dict:
-    from md.jobs.bench import run_bench
+    from md.jobs.bench import RECORD, run_bench
 
     scene = scene_from_args(args, MDScene, N=args.N)
     sizes = [check_int("sizes", _number("sizes", s, int), 2, 10**7)
@@ -145,7 +148,8 @@ def _bench(args: argparse.Namespace) -> dict:
                      lammps_skins=[float(s) for s in str(args.lammps_skins).split(",") if s.strip()],
                      classifier_sizes=[check_int("classifier-sizes", _number("classifier-sizes", s, int),
                                                  1000, 10**6)
-                                       for s in str(args.classifier_sizes).split(",") if s.strip()])
+                                       for s in str(args.classifier_sizes).split(",") if s.strip()],
+                     baseline=RECORD if args.baseline is None else (args.baseline or None))
 
 
 def _names(text: str) -> list[str]:

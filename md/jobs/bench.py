@@ -17,12 +17,19 @@ baseline, the streaming-profile rule and the adaptive skins, md/core/neighbors.p
 with its list builds per step beside the speed. With ``repeats`` > 1 the codes alternate and
 medians are reported. Then the time per step of our engine against N (``sizes``, the onset
 state) is measured and plotted (PNG, Agg backend).
+
+The result is also a record (bench.json in the output folder, atomic write), and the table ends
+with this run's rows beside those of a recorded run: by default the committed record
+``docs/benchmarks/md.json`` of the source tree (:data:`RECORD`), the baseline of the last release.
+Speeds from two runs are only comparable on the same machine and load; the LAMMPS column of each
+record says how loaded the machine was.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import time
 from pathlib import Path
 
@@ -37,7 +44,11 @@ from md.jobs._bench_classifier import bench_classifier, table
 from md.scene import MDScene
 from powdershear import ParameterError, atomic_write_bytes, atomic_write_json, check_choice
 
-__all__ = ["run_bench", "time_ours", "plate_gas_state", "STATES"]
+__all__ = ["run_bench", "time_ours", "plate_gas_state", "STATES", "RECORD", "load_record",
+           "compare"]
+
+#: the committed record of the last release's bench run (the baseline a new run is printed beside)
+RECORD = Path(__file__).resolve().parents[2] / "docs" / "benchmarks" / "md.json"
 
 #: the bench's states: right after the shear onset, and the plate+gas pattern formed from a
 #: random start
@@ -191,11 +202,12 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
               lammps: bool = True, seed: int = 0, out=None, repeats: int = 1,
               rules=("affine", "profile", "adaptive"), states=STATES, plate_time: float = 150.0,
               lammps_skins=(0.5, 0.8, 1.0, 1.3), classifier_sizes=(10_000, 100_000),
-              progress=False) -> dict:
+              progress=False, baseline=RECORD) -> dict:
     """The benchmark; returns the result dict (with a text ``table``) and writes bench.png and
     bench.json (and the cached plate+gas checkpoint) into ``out``. In each state the engine's
     list build is also timed against the naive O(N^2) pair search on the same frame
-    (:func:`list_build_baseline`)."""
+    (:func:`list_build_baseline`). ``baseline`` is a record (bench.json of an earlier run) that
+    the table prints this run beside (:func:`compare`); None skips it."""
     t_all = time.perf_counter()
     rules = [check_choice("rule", r, REBUILD_RULES) for r in rules]
     states = [check_choice("state", s, STATES) for s in states]
@@ -273,14 +285,70 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
     if classifier_sizes:  # the phase classifier, compiled against the flood-fill baseline
 
         res["classifier"] = bench_classifier(tuple(classifier_sizes), "plate+gas")
-    res["table"] = _table(res)
     timings["bench_seconds"] = time.perf_counter() - t_all
     res["timings"] = timings
+    res["table"] = _table(res)
+    if baseline is not None:
+        base = load_record(baseline)
+        res["baseline"] = str(baseline)
+        res["table"] += "\n" + (compare(res, base, str(baseline)) if base is not None
+                                 else f"no recorded baseline ({baseline} not found)")
     if out is not None:
         outdir = Path(out)
         res["plot"] = str(_plot(res, outdir / "bench.png"))
         atomic_write_json(outdir / "bench.json", {k: v for k, v in res.items() if k != "table"})
     return res
+
+
+def load_record(path) -> dict | None:
+    """A bench record (the bench.json that :func:`run_bench` writes), or None if there is none."""
+    p = Path(path)
+    if not p.is_file():
+        return None
+    return json.loads(p.read_text())
+
+
+def compare(res: dict, base: dict, name: str = "the recorded run") -> str:
+    """This run's rows beside those of ``base`` (a record): per state, our speed per rule and
+    LAMMPS's (atom-steps/s now, recorded, now/recorded), the ratio to LAMMPS now and recorded, and
+    the time per step against N. The ratio to LAMMPS, measured side by side in each run, is the
+    figure that survives a change of machine load; the absolute speeds do not."""
+    out = [f"against {name} (N = {base.get('N')}, {base.get('steps')} steps, "
+           f"bench {base.get('timings', {}).get('bench_seconds', float('nan')):.0f} s)",
+           f"{'state':<10} {'code':<20} {'atom-steps/s':>13} {'recorded':>10} {'speed':>8} "
+           f"{'vs lammps':>10} {'recorded':>9}"]
+    if res.get("N") != base.get("N") or res.get("steps") != base.get("steps"):
+        out.append(f"(not the same bench: N {res.get('N')} vs {base.get('N')}, steps "
+                   f"{res.get('steps')} vs {base.get('steps')})")
+
+    def row(state, code, now, rec, rnow, rrec):
+        def f(x, fmt):
+            return format(x, fmt) if x is not None else "-"
+        ratio = f(now / rec, ".2f") + "x" if (now and rec) else "-"
+        out.append(f"{state:<10} {code:<20} {f(now, '13.4g'):>13} {f(rec, '10.4g'):>10} "
+                   f"{ratio:>8} {f(rnow, '.3g'):>10} {f(rrec, '.3g'):>9}")
+
+    for state, st in res.get("states", {}).items():
+        bst = base.get("states", {}).get(state, {})
+        for rule, o in st["ours"].items():
+            bo = bst.get("ours", {}).get(rule)
+            row(state, "ours/" + rule, o["atom_steps_per_s"],
+                bo["atom_steps_per_s"] if bo else None,
+                (st.get("ratio") or {}).get(rule), (bst.get("ratio") or {}).get(rule))
+        lm, blm = st.get("lammps"), bst.get("lammps")
+        if lm or blm:
+            row(state, "lammps", lm["atom_steps_per_s"] if lm else None,
+                blm["atom_steps_per_s"] if blm else None, 1.0 if lm else None,
+                1.0 if blm else None)
+    old = {c["N"]: c for c in base.get("size_curve", [])}
+    if res.get("size_curve"):
+        out.append(f"{'N':>8} {'s/step':>10} {'recorded':>10} {'speed':>8}")
+        for c in res["size_curve"]:
+            o = old.get(c["N"])
+            rec = (f"{o['seconds_per_step']:>10.3g} {o['seconds_per_step'] / c['seconds_per_step']:>7.2f}x"
+                   if o else f"{'-':>10} {'-':>8}")
+            out.append(f"{c['N']:>8} {c['seconds_per_step']:>10.3g} {rec}")
+    return "\n".join(out)
 
 
 def _lammps_plain_start(scene, frame, steps, seed, skins=(0.5, 0.8, 1.0, 1.3)) -> dict:
