@@ -53,17 +53,19 @@ class MDScene(Scene):
                           doc="Lees-Edwards (paper) or the flat moving walls of Appendix A")
     dt: float = param(0.005, lo=0.0, hi=0.02, lo_open=True, doc="time step", unit="t0")
     cutoff: float = param(3.0, lo=1.2, hi=6.0, doc="LJ cutoff r_c", unit="sigma")
-    skin: float = param(0.3, lo=0.0, hi=2.0, lo_open=True, doc="Verlet skin", unit="sigma")
+    skin: float = param(0.5, lo=0.0, hi=2.0, lo_open=True,
+                       doc="Verlet skin (0.5: fastest exact setting measured by md bench)",
+                       unit="sigma")
     equilibration_time: float = param(100.0, lo=0.0, hi=1e6, doc="WCA equilibration at T_init",
                                       unit="t0")
     init_temperature: float = param(1.0, lo=0.0, hi=100.0, lo_open=True,
                                     doc="temperature of the WCA stage (the paper: 1)")
     steps: int = param(20000, lo=0, hi=10**9, doc="sheared steps after equilibration")
-    rebuild_rule: str = param("affine", choices=("affine", "profile", "adaptive"),
+    rebuild_rule: str = param("adaptive", choices=("affine", "profile", "adaptive"),
                               doc="Verlet-list rebuild test: displacements against the affine flow "
-                              "gamma-dot z (fastest measured at onset), or against the streaming profile "
-                              "measured at each build with one skin (profile) or skins by speed "
-                              "(adaptive); all exact")
+                              "gamma-dot z (affine), or against the streaming profile measured at "
+                              "each build with one skin (profile) or skins by speed (adaptive, the "
+                              "fastest measured by md bench with skin 0.5); all exact")
     impose_profile: bool = param(False, doc="add the linear profile gamma-dot z e_y at the switch "
                                  "(false: the paper's start, shear enters through the boundary only)")
 

@@ -271,7 +271,7 @@ def test_too_dense_to_place_is_a_parameter_error(monkeypatch):
 
     monkeypatch.setattr(E, "_OVERLAP_MAX_ITER", 3)
     with pytest.raises(ParameterError, match="density") as e:
-        Simulation(MDScene(N=400, density=1.2), seed=0)
+        Simulation(MDScene(N=500, density=1.2), seed=0)
     assert "smallest distance" in str(e.value)
 
 

@@ -387,8 +387,12 @@ def _assert_within_5_se(diffs):
 @needs_lammps
 @needs_engine
 def test_averages_agree_with_lammps_from_the_same_starts():
+    # 12 seeds: the standard error of 4 paired differences (3 dof) is itself too uncertain for a
+    # 5-sigma test (4 seeds gave -0.0023 +- 0.0003 in the shear stress, 12 seeds -0.0009 +- 0.0013).
+    # The two codes differ at O(dt): LAMMPS's dashpot (pair dpd/ext/tstat with fix nve) sees the
+    # half-step velocity, ours the predicted full-step one (docs/lammps.md)
     sc = MDScene.preset("interface").replace(N=250, equilibration_time=1.0)
-    _assert_within_5_se(paired_differences(sc, seeds=range(4), steps=300, every=10,
+    _assert_within_5_se(paired_differences(sc, seeds=range(12), steps=300, every=10,
                                            window_start=100))
 
 
@@ -440,18 +444,18 @@ def test_export_lammps_cli(cli, tmp_path):
 
 
 def test_export_lammps_from_a_trajectory(cli, tmp_path):
-    sc = MDScene.preset("interface").replace(N=100)
+    sc = MDScene.preset("interface").replace(N=125)
     rng = np.random.default_rng(2)
     L = sc.box_length
-    f = Frame(rng.uniform(-L / 2, L / 2, (100, 3)), rng.normal(size=(100, 3)), L,
+    f = Frame(rng.uniform(-L / 2, L / 2, (125, 3)), rng.normal(size=(125, 3)), L,
                  shear_offset=1.0, shear_rate=sc.shear_rate, time=3.0, step=600)
     write_xyz(tmp_path / "t.xyz", [f, f])
     out = tmp_path / "deck"
-    p = cli("md", "export-lammps", "--scene", "interface", "--N", "100", "--from",
+    p = cli("md", "export-lammps", "--scene", "interface", "--N", "125", "--from",
             str(tmp_path / "t.xyz"), "--out", str(out))
     assert p.returncode == 0, p.stderr
     data = (out / "start.data").read_text()
-    assert "0.0 0.0 1.0 xy xz yz" in data and "100 atoms" in data
+    assert "0.0 0.0 1.0 xy xz yz" in data and "125 atoms" in data
     assert "read_data       start.data" in (out / "deck.in").read_text()
     p = cli("md", "export-lammps", "--scene", "interface", "--N", "200", "--from",
             str(tmp_path / "t.xyz"), "--out", str(out))

@@ -131,7 +131,7 @@ def test_sweep_with_failed_runs_exits_2_after_writing(tmp_path, monkeypatch):
 def test_unusable_checkpoint_is_reported(tmp_path):
     from md.jobs.sweep import _simulate_resumable
 
-    scene = MDScene(N=100, steps=5, equilibration_time=0.05)
+    scene = MDScene(N=125, steps=5, equilibration_time=0.05)
     (tmp_path / "checkpoint.npz").write_bytes(os.urandom(500))
     with pytest.warns(RuntimeWarning, match="not used"):
         summary = _simulate_resumable(scene, 0, tmp_path, checkpoint_every=100)

@@ -334,7 +334,9 @@ def _add_patterns(p):
     p.add_argument("--dt", type=float, default=None,
                    help="time step in t0 (default: the scene's 0.005)")
     p.add_argument("--skin", type=float, default=None,
-                   help="Verlet skin in sigma (default: the scene's 0.3)")
+                   help="Verlet skin in sigma (default: the scene's 0.5)")
+    p.add_argument("--rule", choices=("affine", "profile", "adaptive"), default=None,
+                   help="Verlet-list rebuild rule (default: the scene's adaptive)")
     p.add_argument("--fresh", action="store_true",
                    help="ignore checkpoints in --dir (default: resume or extend a run of the same "
                         "scene and seed from its checkpoint)")
@@ -366,7 +368,7 @@ def _run_patterns(args):
         try:
             r = run_pattern(p, N=args.N, time_units=args.time, seed=args.seed, frames=args.frames,
                             equilibration_time=args.equilibration, out=args.dir,
-                            resume=not args.fresh, dt=args.dt, skin=args.skin, hold=args.hold,
+                            resume=not args.fresh, dt=args.dt, skin=args.skin, rule=args.rule, hold=args.hold,
                             impose_profile=args.start == "imposed-profile")
         except BlowUpError as e:  # one unstable point does not stop the others
             first_error = first_error or e

@@ -21,7 +21,7 @@ class BlowUpError(ParameterError):
                          f"blow-up at sheared step {step}: {reason}; {where}")
 
 
-#: A one-step move up to this (half the default skin, 0.3 sigma) is an ordinary step: when it
+#: A one-step move up to this (half of a 0.3 sigma skin) is an ordinary step: when it
 #: exceeds half the skin, the skin is what is too small, not dt.
 SKIN_BLAME_MOVE = 0.15
 

@@ -67,7 +67,7 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
                 frames: int = 10, equilibration_time: float = 10.0, out=None,
                 progress: bool = False, resume: bool = True, dt: float | None = None,
                 skin: float | None = None, hold: float | None = None,
-                impose_profile: bool | None = None) -> dict:
+                impose_profile: bool | None = None, rule: str | None = None) -> dict:
     """Run ``preset`` for ``time_units`` t0 of shear and classify (module docstring).
 
     The run (:func:`md.engine.driver.run`) advances in ``frames`` segments. After each one the frame
@@ -81,7 +81,10 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
 
     With ``hold`` the run stops early, at the end of the first segment after which a label other
     than ``unclear`` has held for ``hold`` t0 (``stopped_early`` in the result);
-    ``impose_profile`` overrides the scene's start (default: the paper's boundary-driven start).
+    ``impose_profile`` overrides the scene's start (default: the paper's boundary-driven start);
+    ``skin`` and ``rule`` override the scene's Verlet skin and rebuild rule (a recorded run pins
+    the ones it was made with, since they change the order of the force sums and so, the dynamics
+    being chaotic, the trajectory).
     """
 
     if preset not in MDScene.PRESETS:
@@ -94,6 +97,8 @@ def run_pattern(preset: str, N: int = 2000, time_units: float = 100.0, seed: int
         scene = scene.replace(dt=dt)
     if skin is not None:
         scene = scene.replace(skin=skin)
+    if rule is not None:
+        scene = scene.replace(rebuild_rule=rule)
     if impose_profile is not None:
         scene = scene.replace(impose_profile=bool(impose_profile))
     if hold is not None:
