@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -156,6 +157,16 @@ def _run_seed_job(args):
     return run_seed(*args)
 
 
+def _compile_kernels(scene: MDScene, pattern: str, sample_every: int) -> None:
+    """Compile (or load) every kernel a seed uses, once, before the seeds start: on a fresh
+    install each spawned process would otherwise compile the same kernels at the same time
+    (numba's cache is per source tree, so the processes then load them from it)."""
+    tiny = scene.replace(N=max(300, int(math.ceil(scene.density * (2 * (scene.cutoff + scene.skin)) ** 3))),
+                         equilibration_time=2 * scene.dt, steps=2 * sample_every)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_seed(tiny, 0, Path(tmp), pattern, window=1.0, sample_every=sample_every, threads=1)
+
+
 def run_seeds(scene: MDScene, seeds, out: Path, pattern: str, window: float, sample_every: int,
               frame_every: int | None = None, start: str = "random", rule: SteadyRule = RULE,
               on_done=None) -> list[SeedRun]:
@@ -171,6 +182,7 @@ def run_seeds(scene: MDScene, seeds, out: Path, pattern: str, window: float, sam
         if on_done:
             on_done(res[0])
         return res
+    _compile_kernels(scene, pattern, sample_every)
     out_runs = {}
     # spawn: numba's thread pools do not survive a fork
     with ProcessPoolExecutor(max_workers=len(seeds), mp_context=get_context("spawn")) as ex:

@@ -84,16 +84,16 @@ __all__ = ["run_report", "report_scene", "SIZES"]
 #: (the cap) have run.
 WINDOW_DEFAULT = 120.0
 SIZES = {
-    "default": dict(N=10000, seeds=3, equilibration_time=100.0, steps=60000, sample_every=50,
-                    frame_every=250,
-                    window=WINDOW_DEFAULT, skin=0.6, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
+    "default": dict(N=10000, seeds=3, equilibration_time=100.0, steps=60000, sample_every=100,
+                    frame_every=300,
+                    window=WINDOW_DEFAULT, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
                     spatial_tracers=10000, spatial_time=20.0,
                     per_slab_models=("first-order", "fem-vdf+drag", "spatial"),
                     joint_models=("first-order", "first-order-2psi", "fem", "fem+drag"),
                     joint_per_slab=("first-order", "first-order-2psi")),
     "quick": dict(N=2000, seeds=2, equilibration_time=5.0, steps=12000, sample_every=100,
                   frame_every=200, window=8.0,
-                  skin=0.6, tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
+                  tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
                   spatial_time=10.0, per_slab_models=("first-order", "spatial"),
                   joint_models=("first-order", "first-order-2psi"), joint_per_slab=()),
 }
@@ -166,7 +166,9 @@ def _stage_md(scene: MDScene, seeds: list[int], size: dict, out: Path, bar,
 
 
 def _stage_analysis(frames: list, labels: list) -> dict:
-    pc = PhaseClassifier()
+    # one classification per frame, as in the run (the five-variant confidence is for single
+    # frames; over a window the share of frames with the majority label says the same)
+    pc = PhaseClassifier(variants=False)
     for f in frames:
         pc.compute(f)
     label, share = pc.majority
@@ -442,14 +444,13 @@ def _compare(ana: dict, th: dict) -> dict:
 # entry point
 # ------------------------------------------------------------------------------------------
 def report_scene(base: MDScene, size_name: str = "default", start: str = "random") -> MDScene:
-    """The scene at the report's run size (N, equilibration time, sheared-step cap, skin) for
+    """The scene at the report's run size (N, equilibration time, sheared-step cap) for
     ``start`` (the pre-formed plate keeps a short WCA stage; imposed-profile sets the scene's
     impose_profile)."""
     size = SIZES[check_choice("size", size_name, tuple(SIZES))]
     start = check_choice("start", start, STARTS)
     eq = PLATE_EQUILIBRATION if start == "plate" else float(size["equilibration_time"])
-    sc = replace(base, N=int(size["N"]), equilibration_time=eq, steps=int(size["steps"]),
-                 skin=float(size["skin"]))
+    sc = replace(base, N=int(size["N"]), equilibration_time=eq, steps=int(size["steps"]))
     return sc.replace(impose_profile=True) if start == "imposed-profile" else sc
 
 
