@@ -84,3 +84,22 @@ def test_settle_task_runs_and_records(tmp_path):
     # resumable: the same call finds the finished run and does not run again
     again = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
     assert again["summary"]["times"] == s["times"] and again["summary"]["resumed_from_step"] is not None
+
+
+def test_collect_copies_finished_runs_only(tmp_path):
+    """A failed run (a crashed worker, say) is not a result: collect leaves it out of the
+    committed records, and a changed finished record is copied again."""
+    from md.jobs.diagrams import collect
+    from md.jobs.sweep_grid import make_record, result_path
+    from powdershear import atomic_write_json
+
+    out, dest = tmp_path / "out", tmp_path / "dest"
+    (scene, s0), (scene1, s1) = list(grids("le-0.305")[0].runs())[:2]
+    atomic_write_json(result_path(out / "le-0.305", scene, s0),
+                      make_record(scene, s0, "done", "plate", {"settled": True}, "", 1.0))
+    atomic_write_json(result_path(out / "le-0.305", scene1, s1),
+                      make_record(scene1, s1, "failed", None, {}, "RuntimeError: boom", 1.0))
+    assert collect("le-0.305", out, dest) == 1
+    assert result_path(dest / "le-0.305", scene, s0).exists()
+    assert not result_path(dest / "le-0.305", scene1, s1).exists()
+    assert collect("le-0.305", out, dest) == 0  # unchanged: nothing copied

@@ -175,14 +175,15 @@ def plot(name: str, root: Path, png: Path) -> list[dict]:
 
 
 def collect(name: str, out: Path, dest: Path) -> int:
-    """Copy the complete records of ``out / name`` to ``dest / name`` (same layout, JSON only);
-    returns how many were copied or updated."""
+    """Copy the finished records (status ``done``) of ``out / name`` to ``dest / name`` (same
+    layout, JSON only); returns how many were copied or updated. A failed run is not a result:
+    its record stays in ``out`` and the next ``run`` retries it."""
     n = 0
     for grid in grids(name):
         for scene, seed in grid.runs():
             src = result_path(Path(out) / name, scene, seed)
             rec = load_result(src, scene, seed)
-            if rec is None:
+            if rec is None or rec.get("status") != "done":
                 continue
             dst = result_path(Path(dest) / name, scene, seed)
             if dst.exists() and dst.read_bytes() == src.read_bytes():
