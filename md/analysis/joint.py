@@ -37,12 +37,13 @@ from md.analysis._joint_models import (
 )
 from md.analysis.joint_hist import JointHistogram, JointVDF, block_dispersion
 from md.analysis.models import FEMModel
-from powdershear import ParameterError, check_int
+from powdershear import ParameterError, check_int, check_real
 
-__all__ = ["JointVDF", "JointHistogram", "JointFit", "fit_joint", "fit_marginals", "rank_models",
-           "fit_models", "block_dispersion", "moment_chi2",
+__all__ = ["JointVDF", "JointHistogram", "JointFit", "fit_joint", "joint_cost", "fit_marginals",
+           "rank_models", "fit_models", "block_dispersion", "moment_chi2",
            "JointModel", "FirstOrderJoint", "FEMJoint", "joint_model", "JOINT_MODELS", "bin_integrals",
-           "sample_first_order", "NEGATIVE_MASS_FLAG", "CORRELATION_DEGENERATE", "EIGEN_DEGENERATE"]
+           "sample_first_order", "NEGATIVE_MASS_FLAG", "CORRELATION_DEGENERATE", "EIGEN_DEGENERATE",
+           "FLOOR_COUNTS"]
 
 #: a prediction whose negative mass exceeds this is flagged
 NEGATIVE_MASS_FLAG = 1e-3
@@ -50,6 +51,8 @@ NEGATIVE_MASS_FLAG = 1e-3
 CORRELATION_DEGENERATE = 0.99
 #: an eigenvalue of the correlation matrix below this names its direction as degenerate
 EIGEN_DEGENERATE = 1e-3
+#: expected counts below which log mu in the likelihood is continued smoothly (_log_floored)
+FLOOR_COUNTS = 0.01
 
 
 # ------------------------------------------------------------------------------------------
@@ -59,7 +62,10 @@ class JointFit:
     multinomial (cells: the bins and the outside); ``deviance`` is 2 sum n log(n / mu) over the
     same cells (saturated model subtracted), with ``dof`` = cells - 1 - free parameters; with many
     nearly empty cells its expectation is not dof, hence also ``pearson`` over cells with
-    expectation >= 5 (``pearson_dof``)."""
+    expectation >= 5 (``pearson_dof``); ``floor_cells``: cells holding data whose expected
+    count is below the floor (FLOOR_COUNTS), where the continuation of the log
+    (:func:`_log_floored`) rather than the model sets the likelihood: the model has no room for
+    those counts."""
 
     model: str
     kind: str
@@ -85,6 +91,7 @@ class JointFit:
     negative_mass: float
     flagged: bool
     covariance_status: str = ""
+    floor_cells: int = 0
     description: str = ""
     nests: dict = field(default_factory=dict)
     dispersion: float = 1.0
@@ -113,7 +120,7 @@ class JointFit:
                                            "reason", "evaluations", "at_bounds", "degenerate", "minus2logL",
                                            "deviance", "dof", "pearson", "pearson_dof", "n_params",
                                            "n_samples", "seconds", "negative_mass", "flagged",
-                                           "covariance_status", "description", "dispersion")}
+                                           "covariance_status", "floor_cells", "description", "dispersion")}
         d["correlation"] = np.asarray(self.correlation).tolist()
         d["covariance"] = np.asarray(self.covariance).tolist()
         d["predictions"] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
@@ -150,10 +157,59 @@ def _degenerate(names, corr) -> list:
     return out
 
 
+def _log_floored(mu: np.ndarray, s: float = FLOOR_COUNTS) -> np.ndarray:
+    """log mu (mu: expected counts), continued below the floor s by its second-order Taylor
+    polynomial about s: log s + d - d^2 / 2, d = (mu - s) / s.
+
+    A truncated density (the first order, a coarse FEM) can predict mu <= 0 in a tail cell that
+    holds data, where log L = -inf. Clamping log there makes the cost jump by ~2 n log(1/tiny)
+    each time such a cell's mu changes sign, and a gradient minimiser cannot converge on a cost
+    with jumps. The continuation is exact for mu >= s and has two continuous derivatives, so the
+    cost is smooth, and each such cell pulls its prediction up with a finite force."""
+    mu = np.asarray(mu, float)
+    d = (mu - s) / s
+    return np.where(mu >= s, np.log(np.maximum(mu, s)), math.log(s) + d - 0.5 * d * d)
+
+
+def _deviance(cells, n: np.ndarray, floor: float):
+    """The cost Migrad minimises: p (dict) -> -2 sum n log(mu_floored(p) / n) over the cells with
+    data, mu = N cells(p). It is -2 log L plus a constant, the saturated 2 sum n log(n / N):
+    O(cells) rather than O(N), so Migrad's edm goal (about 1e-4) is not lost in the rounding
+    of a large constant."""
+    pos = n > 0
+    npos = n[pos]
+    N = float(n.sum())
+    lognpos = np.log(npos)
+
+    def cost(p):
+        return float(-2.0 * np.sum(npos * (_log_floored(N * cells(p)[pos], floor) - lognpos)))
+
+    return cost
+
+
+def _joint_cells(model, edges, points: int):
+    def cells(p):
+        P = model.density_bins(p, edges, points).ravel()
+        return np.append(P, 1.0 - P.sum())
+
+    return cells
+
+
+def joint_cost(model, data, floor: float | None = None, points: int = 4):
+    """The function fit_joint minimises: params (dict) -> deviance of ``model`` against the
+    2D histogram ``data`` (-2 log L plus a constant; the floor as in fit_joint)."""
+    model = joint_model(model)
+    h = _as_histogram(data)
+    counts = np.append(h.counts.ravel(), h.outside).astype(float)
+    cost = _deviance(_joint_cells(model, h.edges, points), counts, _floor(floor))
+    return lambda p: cost(model.params(p))
+
+
 def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samples: int, start, fixed,
-         max_calls: int, strategy: int, edges) -> JointFit:
+         max_calls: int, strategy: int, edges, steps=None, floor: float = FLOOR_COUNTS) -> JointFit:
     """Minimise -2 log L(p) = -2 sum n log mu(p)/N with iminuit; nll_cells(p) -> expected
-    probabilities of the cells in ``counts_all`` (flattened)."""
+    probabilities of the cells in ``counts_all`` (flattened); ``steps``: Migrad's initial step
+    per parameter (about its error; default iminuit's); ``floor``: s of :func:`_log_floored`."""
     from iminuit import Minuit
 
     t0 = time.perf_counter()
@@ -165,15 +221,14 @@ def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samp
     n = counts_all.astype(float)
     N = n.sum()
     pos = n > 0
+    deviance = _deviance(nll_cells, n, floor)
     sat = float(2 * np.sum(n[pos] * np.log(n[pos] / N)))
-    tiny = 1e-300
 
     def probs(*v):
         return nll_cells(dict(zip(names, v, strict=True)))
 
     def cost(*v):
-        p = probs(*v)
-        return float(-2.0 * np.sum(n[pos] * np.log(np.maximum(p[pos], tiny))))
+        return deviance(dict(zip(names, v, strict=True)))
 
     s = {**start, **fixed}
     m = Minuit(cost, *[float(s[k]) for k in names], name=names)
@@ -184,6 +239,9 @@ def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samp
             m.limits[k] = (-np.inf if lo is None else lo, np.inf if hi is None else hi)
         if k in fixed:
             m.fixed[k] = True
+        st = (steps or {}).get(k)
+        if st is not None and math.isfinite(st) and st > 0:
+            m.errors[k] = st
     m.strategy = strategy
     m.migrad(ncall=max_calls)
     fmin = m.fmin
@@ -229,8 +287,12 @@ def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samp
         vals[k] = (vals[k] + half) % per - half
     p = probs(*[m.values[k] for k in names])
     mu = N * p
-    dev = float(m.fval) + sat
+    dev = float(m.fval)
     ok5 = mu >= 5
+    floor_cells = int(np.sum(pos & (mu < floor)))
+    if floor_cells:
+        cstat += (f"; {floor_cells} cells with data below the floor (the model has no room for their "
+                  "counts; values and errors depend on the floor)")
     pearson = float(np.sum((n[ok5] - mu[ok5]) ** 2 / mu[ok5]))
     k_free = len(free)
     preds = model.predictions(vals, edges)
@@ -238,16 +300,71 @@ def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samp
     return JointFit(model=model.name, kind=kind, names=names, values=vals, errors=errs, fixed=fixed,
                     converged=converged, reason="; ".join(reasons) or "converged", evaluations=int(m.nfcn),
                     at_bounds=at_bounds, correlation=corr, covariance=C, degenerate=degenerate,
-                    minus2logL=float(m.fval), deviance=dev, dof=int(len(n) - 1 - k_free), pearson=pearson,
+                    minus2logL=dev - sat, deviance=dev, dof=int(len(n) - 1 - k_free), pearson=pearson,
                     pearson_dof=int(ok5.sum() - 1 - k_free), n_params=k_free, n_samples=int(N),
                     seconds=time.perf_counter() - t0, negative_mass=neg, flagged=neg > NEGATIVE_MASS_FLAG,
-                    covariance_status=cstat, description=model.description, nests=dict(model.nests),
+                    covariance_status=cstat, floor_cells=floor_cells, description=model.description,
+                    nests=dict(model.nests),
                     predictions=preds)
 
 
-def _start(model, h: JointHistogram, start) -> dict:
-    s = model.start_from_moments(h.moments()) if start is None else {**model.start, **start}
-    return {k: s[k] for k in model.names}
+#: source parameter of each parameter when a fit starts from a fit of another model (the
+#: gradient term fixes the one shared angle modulo 2 pi, the shear term only modulo pi; without a
+#: gradient term the angle is the shear term's)
+_START_MAP = {"psi_shear": ("psi_shear", "psi"), "psi_grad": ("psi_grad", "psi")}
+
+
+def _start_names(model) -> dict:
+    m = dict(_START_MAP)
+    m["psi"] = ("psi_grad", "psi") if "epsA" in model.names else ("psi_shear", "psi")
+    return m
+
+
+def _start(model, h: JointHistogram, start) -> tuple[dict, dict]:
+    """(values, initial steps) of a fit: from the histogram's moments (start None), a dict of
+    values, or a JointFit of this or another model (its values, and its errors as steps)."""
+    if start is None:
+        s = model.start_from_moments(h.moments())
+        return {k: s[k] for k in model.names}, {}
+    if isinstance(start, JointFit):
+        src = _start_names(model)
+        root = math.sqrt(start.dispersion)
+        vals, steps = dict(model.start), {}
+        for k in model.names:
+            for j in src.get(k, (k,)):
+                if j in start.values:
+                    vals[k] = start.values[j]
+                    if start.errors.get(j, 0.0) > 0:
+                        steps[k] = start.errors[j] / root
+                    break
+        return _inside(model, vals), steps
+    s = {**model.start, **start}
+    return {k: s[k] for k in model.names}, {}
+
+
+def _inside(model, vals: dict) -> dict:
+    """Start values moved off the bounds (Migrad's transform of a bounded parameter is flat at
+    its bound)."""
+    out = {}
+    for k in model.names:
+        v = float(vals[k])
+        lo, hi = model.bounds.get(k, (None, None))
+        span = 1.0 if lo is None or hi is None else hi - lo
+        if lo is not None and v <= lo:
+            v = lo + 1e-3 * span
+        if hi is not None and v >= hi:
+            v = hi - 1e-3 * span
+        out[k] = v
+    return out
+
+
+#: the first-order model whose fit starts each FEM model when no start is given
+_FIRST_ORDER_OF = {"fem": "first-order", "fem-2psi": "first-order-2psi", "fem-even": "first-order-2psi",
+                   "fem+drag": "first-order-2psi"}
+
+
+def _floor(floor) -> float:
+    return FLOOR_COUNTS if floor is None else check_real("floor", floor, 1e-6, 100.0)
 
 
 def _dispersion(h: JointHistogram, dispersion) -> float:
@@ -272,33 +389,49 @@ def _scale(fit: JointFit, phi: float) -> JointFit:
     return fit
 
 
-def fit_joint(model, data, start: dict | None = None, fixed: dict | None = None, max_calls: int = 5000,
-              strategy: int = 1, points: int = 4, dispersion=None) -> JointFit:
+def fit_joint(model, data, start=None, fixed: dict | None = None, max_calls: int = 5000,
+              strategy: int = 1, points: int = 4, dispersion=None, floor: float | None = None) -> JointFit:
     """Fit ``model`` (a name of JOINT_MODELS or a JointModel) to the 2D histogram ``data``
     (JointHistogram, or a one-slab JointVDF) by the multinomial likelihood of its bins and the
-    cell outside them. ``start``: starting values (default: from the histogram's moments);
+    cell outside them. ``start``: starting values, a dict or a JointFit of this or a related
+    model (its values, and its errors as Migrad's first steps); default: from the histogram's
+    moments, and for an FEM model a fit of the matching first-order model (``_FIRST_ORDER_OF``),
+    since every FEM evaluation costs a solve;
     ``fixed``: parameters held at given values; ``max_calls``: Migrad's limit, reported as
     ``converged = False`` when reached; ``dispersion``: None (independent samples), 'blocks'
-    (:func:`block_dispersion`, at least 1) or a number phi >= 1 that multiplies the covariance."""
+    (:func:`block_dispersion`, at least 1) or a number phi >= 1 that multiplies the covariance;
+    ``floor``: expected counts below which log mu is continued smoothly (default
+    :data:`FLOOR_COUNTS`; :func:`_log_floored`)."""
     model = joint_model(model)
     h = _as_histogram(data)
     phi = _dispersion(h, dispersion)
     counts = np.append(h.counts.ravel(), h.outside)
     edges = h.edges
 
-    def cells(p):
-        P = model.density_bins(p, edges, points).ravel()
-        return np.append(P, 1.0 - P.sum())
-
-    return _scale(_fit(model, "joint", cells, counts, h.total, _start(model, h, start), fixed,
-                       check_int("max_calls", max_calls, 10), strategy, edges), phi)
+    cells = _joint_cells(model, edges, points)
+    max_calls = check_int("max_calls", max_calls, 10)
+    if start is None and model.name in _FIRST_ORDER_OF:
+        start = fit_joint(_FIRST_ORDER_OF[model.name], h, max_calls=max_calls, strategy=strategy,
+                          points=points, floor=floor)
+    vals, steps = _start(model, h, start)
+    return _scale(_fit(model, "joint", cells, counts, h.total, vals, fixed, max_calls, strategy, edges, steps,
+                       _floor(floor)), phi)
 
 
 def fit_models(data, models=("first-order", "first-order-2psi"), fem=None, **fit_kw) -> dict:
     """Fit each named model to one histogram and rank them: {"fits": {name: JointFit},
     "ranking": rank_models(...)}. ``fem``: one FEMModel shared by the FEM models (built with
     defaults when needed)."""
-    fits = {}
+    fits, helpers = {}, {}
+
+    def first_order(name):
+        if name in fits:
+            return fits[name]
+        if name not in helpers:
+            helpers[name] = fit_joint(name, data, **{k: v for k, v in fit_kw.items() if k != "start"})
+        return helpers[name]
+
+    built = []
     for name in models:
         kw = {}
         if isinstance(name, str) and name.startswith("fem"):
@@ -306,8 +439,17 @@ def fit_models(data, models=("first-order", "first-order-2psi"), fem=None, **fit
 
                 fem = FEMModel()
             kw["fem"] = fem
-        m = joint_model(name, **kw)
-        fits[m.name] = fit_joint(m, data, **fit_kw)
+        built.append(joint_model(name, **kw))
+    # the first-order models first: the FEM fits start from them
+    for m in sorted(built, key=lambda m: (isinstance(m, FEMJoint), m.name == "first-order-2psi")):
+        kws = dict(fit_kw)
+        if "start" not in kws:
+            if m.name in _FIRST_ORDER_OF:
+                kws["start"] = first_order(_FIRST_ORDER_OF[m.name])
+            elif m.name == "first-order-2psi":
+                kws["start"] = first_order("first-order")
+        fits[m.name] = fit_joint(m, data, **kws)
+    fits = {m.name: fits[m.name] for m in built}
     return {"fits": fits, "ranking": rank_models(fits.values())}
 
 
@@ -349,8 +491,8 @@ def moment_chi2(fit: JointFit, tensor) -> dict:
     return out
 
 
-def fit_marginals(model, data, start: dict | None = None, fixed: dict | None = None, max_calls: int = 5000,
-                  strategy: int = 1, points: int = 4) -> JointFit:
+def fit_marginals(model, data, start=None, fixed: dict | None = None, max_calls: int = 5000,
+                  strategy: int = 1, points: int = 4, floor: float | None = None) -> JointFit:
     """Fit ``model`` to the marginals of the same histogram only: the u_y counts and the u_z
     counts (within the 2D range), each multinomial with its outside cell, treated as independent
     (their product is a pseudo-likelihood: errors are not calibrated). Shows which directions
@@ -368,8 +510,9 @@ def fit_marginals(model, data, start: dict | None = None, fixed: dict | None = N
         # the two marginals are two multinomials over the same samples; halving keeps sum(p) = 1
         return 0.5 * np.concatenate([py, [1.0 - py.sum()], pz, [1.0 - pz.sum()]])
 
-    return _fit(model, "marginals", cells, counts, h.total, _start(model, h, start), fixed,
-                check_int("max_calls", max_calls, 10), strategy, edges)
+    vals, steps = _start(model, h, start)
+    return _fit(model, "marginals", cells, counts, h.total, vals, fixed,
+                check_int("max_calls", max_calls, 10), strategy, edges, steps, _floor(floor))
 
 
 # ------------------------------------------------------------------------------------------

@@ -299,18 +299,25 @@ class FEMModel:
         # the marginals integrate |q| <= grid_extent (beyond, f < exp(-16) of its peak)
         self.grid_extent = min(check_real("grid_extent", grid_extent, 1.0), self.radius)
         self._base = None  # (g, nu, fields, tensors, derivative tensors)
+        self._bases = []  # the last ``cache`` solved bases, newest first
+        self.cache = 4
         self._P = None
         self.evaluations = 0
 
     # ---- fields -------------------------------------------------------------------------
     def _at(self, g, nu):
         """Coefficient fields (u_h, w_z, w_y) at (g, nu): exact, or the linear expansion about
-        the last solved point when (g, nu) is within 1e-5 of it."""
-        b = self._base
-        if b is not None:
+        the nearest of the last few solved points when (g, nu) is within 1e-5 of it."""
+        best = None
+        for b in self._bases:
             dg, dn = g - b["g"], nu - b["nu"]
             if abs(dg) <= 1e-5 * (1 + abs(b["g"])) and abs(dn) <= 1e-5 * (1 + abs(b["nu"])):
-                return b, dg, dn
+                if best is None or abs(dg) + abs(dn) < best[1] + best[2]:
+                    best = (b, abs(dg), abs(dn), dg, dn)
+        if best is not None:
+            b = best[0]
+            self._base = b
+            return b, best[3], best[4]
         s = self.solver.solve(g, nu, derivatives=True)
         keys = ("u_h", "w_z", "w_y")
         S = self.solver
@@ -318,6 +325,9 @@ class FEMModel:
         Tg = {k: raw_tensor(S.qp, S.weights(s["d_g"][k])) for k in keys}
         Tn = {k: raw_tensor(S.qp, S.weights(s["d_nu"][k])) for k in keys}
         self._base = {"g": g, "nu": nu, "fields": s, "T": T, "Tg": Tg, "Tn": Tn, "grid": None}
+        # a finite-difference gradient returns to the centre after each step in g: keeping the
+        # last few solves spares the repeated solve (and the spline filter of the grid)
+        self._bases = [self._base] + self._bases[:self.cache - 1]
         return self._base, 0.0, 0.0
 
     def _amplitudes(self, kappa, epsA, psi, psi_grad):
