@@ -277,7 +277,8 @@ def _joint_digest(fit, gdot: float, eps: float) -> dict:
          "minus2logL": fit.minus2logL, "deviance": fit.deviance, "dof": fit.dof,
          "pearson_dof": fit.pearson / fit.pearson_dof if fit.pearson_dof else math.nan,
          "negative_mass": fit.negative_mass, "flagged": fit.flagged, "seconds": fit.seconds,
-         "dispersion": fit.dispersion}
+         "dispersion": fit.dispersion, "covariance_status": fit.covariance_status,
+         "floor_cells": fit.floor_cells}
     d["kappa"] = k
     return d
 

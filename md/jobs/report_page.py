@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from md.analysis.joint import FLOOR_COUNTS
 from md.analysis.series import SERIES
 from powdershear import atomic_write_bytes, atomic_write_text
 
@@ -368,9 +369,11 @@ def joint_lines(s: dict) -> list[str]:
              "by the multinomial likelihood (md.analysis.joint), its errors inflated by the block "
              f"dispersion phi = {_f(rk.get('dispersion'), '.3g')}; ranked by AIC and BIC "
              f"(k free parameters; {rk.get('n_samples')} samples). Flagged (negative mass > 1e-3) "
-             "or unconverged fits are not eligible as the best.", "",
+             "or unconverged fits are not eligible as the best. 'Below floor': cells with data where "
+             f"the model expects under {FLOOR_COUNTS:g} counts, whose log-likelihood is a continuation "
+             "(the value and errors of such a fit depend on it; docs/joint-fit.md).", "",
              "| model | k | -2 log L | dAIC | dBIC | converged | at bounds | degenerate | negative mass | "
-             "Pearson chi2/dof | seconds |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "below floor | Pearson chi2/dof | seconds |", "|" + "---|" * 12]
     for r in rk["table"]:
         f = fits.get(r["model"], {})
         conv = "yes" if r["converged"] else "no: " + str(f.get("reason"))
@@ -378,6 +381,7 @@ def joint_lines(s: dict) -> list[str]:
                      f"{_f(r.get('daic'), '.3g')} | {_f(r.get('dbic'), '.3g')} | {conv} | "
                      f"{', '.join(f.get('at_bounds') or []) or '-'} | {', '.join(r['degenerate']) or '-'} | "
                      f"{_f(f.get('negative_mass'), '.2g')}{' (flagged)' if r['flagged'] else ''} | "
+                     f"{f.get('floor_cells', '-')} | "
                      f"{_f(r.get('pearson_dof'), '.3g')} | {_f(r.get('seconds'), '.3g')} |")
     for nd in rk.get("nested", []):
         lines.append(f"* {nd['small']} within {nd['big']} ({nd['constraint']}): delta(-2 log L) = "
