@@ -448,16 +448,38 @@ class FEMModel:
         f = np.where(inside, np.exp(-r) * u, 0.0)
         return (f * jac).sum(axis=1).reshape(np.shape(x))
 
+    def _density_grid(self, g, a_z, a_y, nu):
+        """Cubic-spline coefficients on the grid of u for one (g, a_z, a_y, nu) (the last one is
+        kept). The spline filter is linear, so filtering the combined field equals combining the
+        filtered fields of :meth:`_grid`; a likelihood fit asks for a new (g, nu) at nearly every
+        call, and one filter per call is cheaper than nine per solve."""
+        from scipy.ndimage import spline_filter
+
+        b, dg, dn = self._at(g, nu)
+        key = (b["g"], b["nu"], dg, dn, a_z, a_y)
+        last = getattr(self, "_dgrid", None)
+        if last is not None and last[0] == key:
+            return last[1]
+        if b["grid"] is not None:
+            gr = b["grid"]
+            U = np.zeros((self._grid_n, self._grid_n))
+            for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
+                U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
+        else:
+            P = self._interp_matrix()
+            f = b["fields"]
+            v = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
+                    for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
+            U = spline_filter((P @ v).reshape(self._grid_n, self._grid_n), order=3, mode="nearest")
+        self._dgrid = (key, U)
+        return U
+
     def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0):
         """f(q) = exp(-|q|) u(q) of the unrotated solution for the source a_z S_z + a_y S_y (q-units,
         per unit q_y q_z), u from the cubic-spline grid; zero beyond ``grid_extent``."""
         from scipy.ndimage import map_coordinates
 
-        b, dg, dn = self._at(float(g), float(nu))
-        gr = self._grid(b)
-        U = np.zeros((self._grid_n, self._grid_n))
-        for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
-            U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
+        U = self._density_grid(float(g), float(a_z), float(a_y), float(nu))
         qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
         R, h = self.grid_extent, self.grid_step
         coords = np.vstack([((qy + R) / h).ravel(), ((qz + R) / h).ravel()])
