@@ -60,12 +60,12 @@ FLOOR_COUNTS = 0.01
 class JointFit:
     """One likelihood fit of a named model (module docstring). ``minus2logL`` is -2 log L of the
     multinomial (cells: the bins and the outside); ``deviance`` is 2 sum n log(n / mu) over the
-    same cells (saturated model subtracted), with ``dof`` = cells - 1 - free parameters; with many
-    nearly empty cells its expectation is not dof, hence also ``pearson`` over cells with
-    expectation >= 5 (``pearson_dof``); ``floor_cells``: cells holding data whose expected
-    count is below the floor (FLOOR_COUNTS), where the continuation of the log
-    (:func:`_log_floored`) rather than the model sets the likelihood: the model has no room for
-    those counts."""
+    same cells (saturated model subtracted; log mu floored as in the fit), with ``dof`` = cells
+    - 1 - free parameters; with many nearly empty cells its expectation is not dof, hence also
+    ``pearson`` over cells with expectation >= 5 (``pearson_dof``); ``floor_cells``: cells
+    holding data whose expected count is below the floor (FLOOR_COUNTS), where the continuation
+    of the log (:func:`_log_floored`) rather than the model sets the likelihood: the model has no
+    room for those counts."""
 
     model: str
     kind: str
@@ -207,8 +207,9 @@ def joint_cost(model, data, floor: float | None = None, points: int = 4):
 
 def _fit(model: JointModel, kind: str, nll_cells, counts_all: np.ndarray, n_samples: int, start, fixed,
          max_calls: int, strategy: int, edges, steps=None, floor: float = FLOOR_COUNTS) -> JointFit:
-    """Minimise -2 log L(p) = -2 sum n log mu(p)/N with iminuit; nll_cells(p) -> expected
-    probabilities of the cells in ``counts_all`` (flattened); ``steps``: Migrad's initial step
+    """Minimise -2 log L(p) = -2 sum n log mu(p)/N with iminuit (as the deviance,
+    :func:`_deviance`); nll_cells(p) -> expected probabilities of the cells in ``counts_all``
+    (flattened); ``steps``: Migrad's initial step
     per parameter (about its error; default iminuit's); ``floor``: s of :func:`_log_floored`."""
     from iminuit import Minuit
 
@@ -396,7 +397,7 @@ def fit_joint(model, data, start=None, fixed: dict | None = None, max_calls: int
     cell outside them. ``start``: starting values, a dict or a JointFit of this or a related
     model (its values, and its errors as Migrad's first steps); default: from the histogram's
     moments, and for an FEM model a fit of the matching first-order model (``_FIRST_ORDER_OF``),
-    since every FEM evaluation costs a solve;
+    since each new g of an FEM model costs a solve;
     ``fixed``: parameters held at given values; ``max_calls``: Migrad's limit, reported as
     ``converged = False`` when reached; ``dispersion``: None (independent samples), 'blocks'
     (:func:`block_dispersion`, at least 1) or a number phi >= 1 that multiplies the covariance;
