@@ -7,7 +7,9 @@ out. The 2D histogram keeps it.
 * :class:`JointVDF` (md.analysis.joint_hist, re-exported here) -- the 2D histograms of the
   fluctuation velocity per slab and block that the fits read.
 * :func:`fit_joint` -- binned multinomial likelihood on all 2D bins plus the cell outside the
-  histogram, minimised with iminuit (Migrad, then Hesse). The result (:class:`JointFit`) says
+  histogram, minimised with iminuit (Migrad, then Hesse); log mu is continued smoothly below
+  :data:`FLOOR_COUNTS` expected counts, where a truncated density can be negative in a cell
+  with data (:func:`_log_floored`). The result (:class:`JointFit`) says
   whether it converged and why not, the evaluations, the parameters at their bounds, the
   correlation matrix, degenerate directions by name, -2 log L, the deviance and its dof.
 * :func:`fit_marginals` -- the same models fitted to the two marginals of the same histogram
