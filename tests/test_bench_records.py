@@ -18,3 +18,24 @@ def test_langevin_record_round_trip_and_compare(tmp_path):
         assert k in text
     assert text.count(" 1.00\n") + text.rstrip().endswith("1.00") >= 1  # identical speeds: ratio 1
     assert lbench.load_record(tmp_path / "missing.json") is None
+
+
+def test_md_record_compare_names_each_row():
+    from md.jobs import bench as mbench
+
+    base = mbench.load_record(mbench.RECORD)
+    assert base is not None and base["states"], "the committed md bench record is missing"
+    text = mbench.compare(base, base)
+    for state, st in base["states"].items():
+        assert state in text
+        for rule in st["ours"]:
+            assert f"ours/{rule}" in text
+    # the same record on both sides: every speed ratio is 1.00x
+    ratios = [w for line in text.splitlines() for w in line.split() if w.endswith("x")]
+    assert ratios and set(ratios) == {"1.00x"}
+    # a record with a row the baseline lacks says so instead of inventing a ratio
+    other = json.loads(json.dumps(base))
+    first = next(iter(other["states"].values()))
+    first["ours"]["new-rule"] = dict(next(iter(first["ours"].values())))
+    assert "ours/new-rule" in mbench.compare(other, base)
+    assert mbench.load_record(mbench.RECORD.with_name("missing.json")) is None

@@ -314,7 +314,8 @@ def compare(res: dict, base: dict, name: str = "the recorded run") -> str:
     the time per step against N. The ratio to LAMMPS, measured side by side in each run, is the
     figure that survives a change of machine load; the absolute speeds do not."""
     out = [f"against {name} (N = {base.get('N')}, {base.get('steps')} steps, "
-           f"bench {base.get('timings', {}).get('bench_seconds', float('nan')):.0f} s)",
+           f"bench {base.get('timings', {}).get('bench_seconds', float('nan')):.0f} s"
+           + (f"; {base['note']}" if base.get("note") else "") + ")",
            f"{'state':<10} {'code':<20} {'atom-steps/s':>13} {'recorded':>10} {'speed':>8} "
            f"{'vs lammps':>10} {'recorded':>9}"]
     if res.get("N") != base.get("N") or res.get("steps") != base.get("steps"):
