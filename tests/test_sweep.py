@@ -534,3 +534,17 @@ def test_tasks_by_name_or_import_path():
     for bad in ("nope", "no_such_module_xyz:f", "_sweep_doubles:nope", "_sweep_doubles:FAKE", "a:b:c"):
         with pytest.raises(ParameterError, match="task"):
             resolve_task(bad)
+
+
+def test_a_run_pins_numba_threads_to_the_running_pool(tmp_path, monkeypatch):
+    """numba refuses a NUMBA_NUM_THREADS that differs from its running pool at the next
+    compilation; a run sets the variable back to the pool's width before its task starts."""
+    import numba
+
+    from md.jobs.sweep import execute_run
+
+    monkeypatch.setenv("NUMBA_NUM_THREADS", str(numba.config.NUMBA_NUM_THREADS + 7))
+    scene = MDScene().replace(N=125, steps=5)
+    rec = execute_run(FAKE, scene.to_dict(), 0, str(tmp_path / "r.json"))
+    assert rec["status"] == "done"
+    assert os.environ["NUMBA_NUM_THREADS"] == str(numba.config.NUMBA_NUM_THREADS)

@@ -44,6 +44,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from md.analysis.phases import classify
@@ -295,6 +296,15 @@ def export_lammps(grid: SweepGrid, out: str | os.PathLike, thermo_every: int = 1
     return rows
 
 
+def _pin_numba_threads() -> None:
+    """Set NUMBA_NUM_THREADS to the width numba's pool started with. numba re-reads its
+    environment at every compilation and raises if the variable then differs from the running
+    pool ("Cannot set NUMBA_NUM_THREADS to a different value once the threads have been
+    launched"); runs of a sweep on Dask workers failed so, the worker's environment having
+    changed under it."""
+    os.environ["NUMBA_NUM_THREADS"] = str(numba.config.NUMBA_NUM_THREADS)
+
+
 def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict | None = None) -> dict:
     """Run one task on a worker and persist its record atomically at ``path``; return it.
 
@@ -306,6 +316,7 @@ def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict
     scene = MDScene.from_dict(scene_dict)
     p = Path(path)
     run_dir = p.with_suffix("")
+    _pin_numba_threads()
     with Timer() as t:
         try:
             fn = resolve_task(task)
