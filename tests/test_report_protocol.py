@@ -126,14 +126,24 @@ def test_gas_temperature_of_a_synthetic_plate():
     assert abs(np.mean(vals) - want) < 5 * err
 
 
-RECORD = Path(__file__).parent / "data" / "report_seed_table.json"
+RECORDS = {
+    "frames-0.25-affine": Path(__file__).parent / "data" / "report_seed_table.json",
+    # the run after the faster defaults: its u_y moments differ between seeds by 2-3 times their
+    # block errors (chi^2 58 for 18 dof), so the within-seed block errors do not hold there and
+    # the report quotes the error from the seed means beside them; kept as a failing case
+    "frames-0.5-adaptive": pytest.param(
+        Path(__file__).parent / "data" / "report_seed_table_2.json",
+        marks=pytest.mark.xfail(strict=True, reason="seed spread of the u_y moments exceeds the "
+                                "block errors (p = 4e-6): issue 27 open")),
+}
 
 
-def test_seed_spread_agrees_with_block_errors_on_the_recorded_run():
+@pytest.mark.parametrize("record", list(RECORDS.values()), ids=list(RECORDS))
+def test_seed_spread_agrees_with_block_errors_on_the_recorded_run(record):
     """The recorded per-seed main-slab numbers of a default report run (3 seeds at N = 10^4):
     the spread of the seed means about their weighted mean is what each seed's block errors
     say (chi^2 with S - 1 dof per quantity)."""
-    rec = json.loads(RECORD.read_text())
+    rec = json.loads(record.read_text())
     per = [p for p in rec["per_seed"] if p["numbers"] is not None]
     assert len(per) >= 3
     total, dof = 0.0, 0

@@ -237,7 +237,8 @@ def seed_table(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED) -> d
     """Per-seed numbers (None for a seed without a steady window) and the pooled main-slab
     numbers of the steady seeds, and the seed spread against the block errors:
     for each quantity chi^2 = sum_s (m_s - m_w)^2 / e_s^2 about the weighted mean m_w, with
-    S - 1 degrees of freedom, and its p-value; ``spread`` pools all quantities (they are
+    S - 1 degrees of freedom, and its p-value, beside the error of the ensemble mean from the
+    seed means alone (seed std / sqrt(S)); ``spread_total`` pools all quantities (they are
     correlated, so its p-value is indicative)."""
     per = []
     steady = [r for r in runs if r.window.get("steady") and r.frames]
@@ -263,6 +264,9 @@ def seed_table(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED) -> d
             c = float(((m - mw) ** 2 * w).sum())
             spread[name] = {"chi2": c, "dof": len(m) - 1, "p": float(stats.chi2.sf(c, len(m) - 1)),
                             "seed_std": float(m.std(ddof=1)),
+                            # the error of the ensemble mean from the seed means alone: it holds
+                            # whatever the correlation inside a seed, with S - 1 dof
+                            "seed_mean_error": float(m.std(ddof=1) / math.sqrt(len(m))),
                             "block_error_rms": float(np.sqrt(np.mean(e**2)))}
             tot += c
             dof += len(m) - 1

@@ -340,18 +340,29 @@ def window_lines(s: dict) -> list[str]:
                   f"{tot['dof']} dof (chi^2/dof {tot['chi2_dof']:.2f}, p = {tot['p']:.2g}; the "
                   "quantities are correlated, so p is indicative), per quantity:"]
         lines.append("")
-        lines.append("| quantity | chi^2 (dof) | p | seed std | rms block error |")
-        lines.append("|---|---|---|---|---|")
+        lines.append("| quantity | chi^2 (dof) | p | seed std | rms block error | pooled block "
+                     "error | error from the seed means |")
+        lines.append("|---|---|---|---|---|---|---|")
+        pe = (st.get("pooled") or {}).get("errors", {})
         for k, d in (st.get("spread") or {}).items():
             lines.append(f"| {k} | {d['chi2']:.3g} ({d['dof']}) | {d['p']:.2g} | {d['seed_std']:.3g} | "
-                         f"{d['block_error_rms']:.3g} |")
+                         f"{d['block_error_rms']:.3g} | {_f(pe.get(k), '.3g')} | "
+                         f"{_f(d.get('seed_mean_error'), '.3g')} |")
+        if tot["p"] < 1e-3:
+            lines += ["", "The seeds differ by more than their block errors allow: the block "
+                      "errors miss a slower fluctuation or a difference between the seeds' steady "
+                      "states, and the error from the seed means (few dof) is the one that holds."]
     pooled = st.get("pooled")
     if pooled:
         rel = {k: pooled["errors"][k] / abs(pooled["values"][k]) for k in ("<u_y^4>", "<u_z^4>")}
         lines += ["", f"Pooled: {pooled['frames']} frames, {pooled['samples']} samples in the main "
                   f"slab, {pooled['blocks']} blocks (shrinkage {_f(pooled.get('shrinkage'), '.2g')}); "
                   "relative error of the fourth moments: "
-                  + ", ".join(f"{k} {100 * v:.1f} %" for k, v in rel.items()) + "."]
+                  + ", ".join(f"{k} {100 * v:.1f} %" for k, v in rel.items())
+                  + (" (from the seed means: " + ", ".join(
+                      f"{k} {100 * st['spread'][k]['seed_mean_error'] / abs(pooled['values'][k]):.1f} %"
+                      for k in rel if k in (st.get("spread") or {})) + ")"
+                     if st.get("spread") else "") + "."]
     lines += ["", "![series](series.png)", ""]
     return lines
 
