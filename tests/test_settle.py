@@ -103,3 +103,21 @@ def test_collect_copies_finished_runs_only(tmp_path):
     assert result_path(dest / "le-0.305", scene, s0).exists()
     assert not result_path(dest / "le-0.305", scene1, s1).exists()
     assert collect("le-0.305", out, dest) == 0  # unchanged: nothing copied
+
+
+def test_table1_grids_are_the_grid_runs_of_the_nine_points(tmp_path):
+    """The finite-size check runs the nine Table I points first; their records must be the
+    grid's own (the same paths), so the full sweep later skips them."""
+    from md.jobs.diagrams import table1_grids
+    from md.jobs.sweep_grid import result_path
+
+    seen = set()
+    for name in ("le-0.0904", "le-0.156", "le-0.305", "le-0.723"):
+        full = {result_path(tmp_path, sc, s) for gr in grids(name) for sc, s in gr.runs()}
+        for gr in table1_grids(name):
+            for sc, s in gr.runs():
+                assert result_path(tmp_path, sc, s) in full
+                seen.add((sc.density, round(math.log10(sc.shear_rate), 6),
+                          round(math.log10(sc.dissipation), 6)))
+    assert len(seen) == 9
+    assert table1_grids("walls-0.305") == []

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ from md.jobs.phase_diagram import UNSETTLED, plot_phase_diagram
 from md.jobs.settle import HOLD
 from md.jobs.sweep import run_sweep
 from md.jobs.sweep_grid import SweepGrid, load_result, result_path
-from md.scene import MDScene
+from md.scene import TABLE1, MDScene
 from powdershear import ParameterError, atomic_write_json
 
 __all__ = ["N", "CAP_T0", "SWEEPS", "Sweep", "base_scene", "grids", "run", "collect", "records",
@@ -112,13 +113,38 @@ def seed_from_records(name: str, out: Path, dest: Path) -> int:
     return n
 
 
-def run(name: str, out: Path, workers: int = 2, dest: Path | None = None) -> dict:
+def table1_grids(name: str) -> list[SweepGrid]:
+    """Single-point grids of the Table I points that the sweep ``name`` holds (its density, its
+    boundary Lees-Edwards), for the finite-size check against the N = 10^4 labels: run first,
+    they give that check before the whole grid is done (their records are the grid's own)."""
+    if name not in SWEEPS:
+        raise ParameterError("sweep", name, "one of " + ", ".join(SWEEPS))
+    sw = SWEEPS[name]
+    if sw.boundary != "lees-edwards":
+        return []
+    held = {(round(math.log10(g), 6), round(math.log10(z), 6))
+            for gr in grids(name) for _, g, z in gr.points()}
+    base = base_scene(sw.boundary)
+    out = []
+    for n, g, z, _ in TABLE1.values():
+        key = (round(math.log10(g), 6), round(math.log10(z), 6))
+        if abs(n - sw.density) < 1e-9 and key in held:
+            # the grid's own value of each axis, so that the record path is the grid's
+            gg = next(x for gr in grids(name) for x in gr.shear_rates if round(math.log10(x), 6) == key[0])
+            zz = next(x for gr in grids(name) for x in gr.dissipations if round(math.log10(x), 6) == key[1])
+            out.append(SweepGrid((sw.density,), (gg,), (zz,), SEEDS, base))
+    return out
+
+
+def run(name: str, out: Path, workers: int = 2, dest: Path | None = None,
+        only_table1: bool = False) -> dict:
     """Run (or resume) one sweep into ``out / name``; with ``dest`` the committed records there
-    are taken as done first (:func:`seed_from_records`)."""
+    are taken as done first (:func:`seed_from_records`); ``only_table1``: only its Table I
+    points (:func:`table1_grids`)."""
     if dest is not None:
         seed_from_records(name, out, dest)
     counts = {}
-    for grid in grids(name):
+    for grid in (table1_grids(name) if only_table1 else grids(name)):
         res = run_sweep(grid, Path(out) / name, workers=workers, task="settle", show_progress=False)
         for k, v in res["counts"].items():
             counts[k] = counts.get(k, 0) + v
@@ -244,7 +270,9 @@ def dependence_run(out: Path, N: int | None = None, seed: int = 0, threads: int 
 
 def _main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m md.jobs.diagrams", description=__doc__.split("\n")[0])
-    p.add_argument("action", choices=("run", "collect", "list", "plot", "dependence"))
+    p.add_argument("action", choices=("run", "table1", "collect", "list", "plot", "dependence"),
+                   help="table1: run only the Table I points of the named sweeps (the finite-size "
+                   "check), into the same records as run")
     p.add_argument("names", nargs="*", help="sweeps (default: all): " + ", ".join(SWEEPS))
     p.add_argument("--out", default="sweeps", help="folder of the sweeps' run files")
     p.add_argument("--dest", default="docs/phases/records", help="record folder (collect)")
@@ -257,8 +285,9 @@ def _main(argv=None) -> int:
         return 0
     try:
         for name in names:
-            if a.action == "run":
-                print(name, json.dumps(run(name, Path(a.out), a.workers, Path(a.dest))), flush=True)
+            if a.action in ("run", "table1"):
+                print(name, json.dumps(run(name, Path(a.out), a.workers, Path(a.dest),
+                                           only_table1=a.action == "table1")), flush=True)
             elif a.action == "plot":
                 pts = plot(name, Path(a.dest), Path(a.dest) / name / "diagram.png")
                 print(name, len(pts), "points drawn")
