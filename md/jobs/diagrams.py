@@ -5,7 +5,9 @@ Each sweep is a grid of (n*, gamma-dot*, zeta*) times seeds, run by md.jobs.swee
 under the paper's protocol (random placement, WCA 100 t0, boundary-driven onset) at ``N`` =
 :data:`N` particles. ``python -m md.jobs.diagrams run NAME --out DIR`` runs (or resumes) one;
 ``collect`` copies the small per-run records (JSON) into the repository's record folder
-(docs/phases/records), from which a sweep on a new machine starts (those runs are skipped).
+(docs/phases/records), from which a sweep on a new machine starts (those runs are skipped);
+``table1 NAME`` runs only the Table I points of the sweep (the finite-size check), into the same
+records.
 
 Grid: gamma-dot* = 10^-3 ... 10^0 and zeta* = 10^-2 ... 10^1 in half decades (7 x 7), which holds
 every Table I point but (d) and (f); those two are added to their density's sweep as extra
