@@ -173,3 +173,21 @@ def test_fem_fit_starts_from_the_first_order_fit_and_converges_within_budget():
         if k in model.periods:
             d = (d + math.pi) % (2 * math.pi) - math.pi
         assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+
+
+def test_a_capped_least_squares_fit_says_so():
+    """The marginal and moment fits of md.analysis.fit report whether least_squares converged;
+    a fit stopped by its evaluation cap is reported with the cap, never silently (issue: no cap
+    stops a fit silently)."""
+    from md.analysis.pipeline import fit_digest
+
+    class F:  # the fields fit_digest reads, of a fit whose least_squares hit max_nfev
+        model, kind, kappa, kappa_err, D, D_err, a, epsA, epsA_err = "fem", "vdf", 1, 0, 1, 0, 0, 0, 0
+        psi, psi_err, psi_grad, psi_grad_err, nu, nu_err, A, A_err = 0, 0, None, None, 0, None, 0, 0
+        friction_force, chi2_dof, dof, centered, g = 1, 1, 1, True, 0
+        extra = {"converged": False, "nfev": 40, "max_nfev": 40, "seconds": 1.0, "solves": 40}
+
+    d = fit_digest(F())
+    assert d["converged"] is False and "40" in d["reason"]
+    F.extra = dict(F.extra, converged=True)
+    assert "reason" not in fit_digest(F())

@@ -233,7 +233,8 @@ def fit_tracer(moments, shear_rate: float, eps: float | None = None, eps_err: fl
                     tuple(ords), eps, eps_err)
     fit.extra.update(g=float(g), g_err=float(perr[1]), at_bound=bool(g == 0.0), weights=weights,
                      chi2_dof_diagonal=float(np.sum((r / sig) ** 2)) / dof,
-                     parameters=("kappa", "g", "epsA", "psi") + (() if shared_psi else ("psi_grad",)))
+                     parameters=("kappa", "g", "epsA", "psi") + (() if shared_psi else ("psi_grad",)),
+                     converged=bool(best.status > 0), nfev=int(best.nfev), max_nfev=4000)
     return fit
 
 
@@ -447,8 +448,9 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
     # (and at most 40 steps: in the dense plate the VDF is nearly Gaussian and the fit walks along
     # the degenerate direction kappa -> 0, nu kappa^2 fixed; extra['converged'] says so)
     tol = 1e-8 if kind == "moments" else 1e-6
+    max_nfev = 200 * len(p0) if kind == "moments" else 40
     r = least_squares(resid, np.clip(p0, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-6,
-                      max_nfev=200 * len(p0) if kind == "moments" else 40, ftol=tol, xtol=tol)
+                      max_nfev=max_nfev, ftol=tol, xtol=tol)
     # our own forward-difference Jacobian at the solution (scipy's is modified at active bounds:
     # its column of a parameter at nu = 0 came back zero); one-sided into the allowed region
     f0 = resid(r.x)
@@ -492,5 +494,6 @@ def fit_model(data, shear_rate: float, model="first-order", kind: str = "moments
                      seconds=time.perf_counter() - t0, solves=int(solves),
                      evaluations=int(fw.evaluations - evals0), nfev=int(r.nfev), points=int(npts),
                      weights=weights if kind == "moments" else "histogram errors", fit_nu=bool(fit_nu),
-                     nu_at_bound=bool(fit_nu and n_ == 0.0), converged=bool(r.status > 0))
+                     nu_at_bound=bool(fit_nu and n_ == 0.0), converged=bool(r.status > 0),
+                     max_nfev=int(max_nfev))
     return fit

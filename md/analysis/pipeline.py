@@ -88,7 +88,10 @@ def fit_digest(f) -> dict:
          "psi_grad_err": f.psi_grad_err, "nu": f.nu, "nu_err": f.nu_err, "A": f.A, "A_err": f.A_err,
          "friction_force": f.friction_force, "chi2_dof": f.chi2_dof, "dof": f.dof,
          "seconds": f.extra.get("seconds"), "solves": f.extra.get("solves"),
-         "centered": f.centered}
+         "centered": f.centered, "converged": f.extra.get("converged"),
+         "nfev": f.extra.get("nfev"), "max_nfev": f.extra.get("max_nfev")}
+    if d["converged"] is False:  # a least-squares fit stopped by its evaluation cap
+        d["reason"] = f"stopped at its cap of {d['max_nfev']} evaluations"
     return d
 
 

@@ -140,14 +140,15 @@ def theory_lines(s: dict) -> list[str]:
              "source a, drag nu) on |q| <= 20; '-vdf' fits P(u_y) and P(u_z) jointly instead of the "
              "moments; '+drag' frees nu. The Langevin ensemble runs at the (g, nu) of the FEM fit "
              "with drag; it has no gradient source (a = 0).", "",
-             "| fit | kappa | g | a | psi | nu | chi2/dof (dof) | seconds |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| fit | kappa | g | a | psi | nu | chi2/dof (dof) | converged | seconds |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for k, f in fits.items():
         nu = "0 (held)" if f.get("nu_err") is None else f"{_f(f['nu'], '.3g')} +- {_f(f['nu_err'], '.2g')}"
+        conv = {True: "yes", None: "-"}.get(f.get("converged"), f"**no**: {f.get('reason')} (not a result)")
         lines.append(f"| {k} | {_f(f['kappa'], '.4g')} +- {_f(f['kappa_err'], '.2g')} | "
                      f"{_f(f['g'], '.3g')} +- {_f(f.get('g_err'), '.2g')} | {_f(f['a'], '.3g')} | "
                      f"{_f(f['psi'], '.3g')} +- {_f(f['psi_err'], '.2g')} | {nu} | "
-                     f"{_f(f['chi2_dof'])} ({f['dof']}) | {_f(f.get('seconds'))} |")
+                     f"{_f(f['chi2_dof'])} ({f['dof']}) | {conv} | {_f(f.get('seconds'))} |")
     drag = s.get("drag") or {}
     if drag:
         lines += [""]
