@@ -88,9 +88,9 @@ SIZES = {
                     frame_every=300,
                     window=WINDOW_DEFAULT, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
                     spatial_tracers=10000, spatial_time=20.0,
-                    per_slab_models=("first-order", "fem-vdf+drag", "spatial"),
+                    per_slab_models=("first-order", "spatial"),
                     joint_models=("first-order", "first-order-2psi", "fem", "fem+drag"),
-                    joint_per_slab=("first-order", "first-order-2psi")),
+                    joint_per_slab=("first-order", "first-order-2psi", "fem+drag")),
     "quick": dict(N=2000, seeds=2, equilibration_time=5.0, steps=12000, sample_every=100,
                   frame_every=200, window=8.0,
                   tracers=20_000, langevin_steps=400, fem_tol=1e-4, spatial_tracers=4000,
@@ -288,14 +288,15 @@ def _joint_digest(fit, gdot: float, eps: float) -> dict:
 def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, eps: float) -> dict:
     """The joint P(u_y, u_z) of the main slab fitted by each named model (md.analysis.joint;
     multinomial likelihood, errors inflated by the block dispersion), ranked by AIC and BIC;
-    each fit's moments against the measured ones (block covariance); per slab the first-order
-    models (``joint_per_slab``). Only on a steady interface."""
+    each fit's moments against the measured ones (block covariance); per slab the models of
+    ``joint_per_slab`` (the first-order ones and the FEM with drag; the old per-slab fit of the
+    marginals with drag is superseded by it). Only on a steady interface."""
     jv = JointVDF(width=1.0, bins=40, range=(-6.0, 6.0), reference="interface")
     for f, b in zip(frames, labels, strict=True):
         jv.compute(f, block=b)
     main = jv.slab_of(0.5)
-    res = fit_models(jv.histogram(main), tuple(size["joint_models"]), fem=FEMModel(**JOINT_FEM),
-                     dispersion="blocks")
+    fem = FEMModel(**JOINT_FEM)
+    res = fit_models(jv.histogram(main), tuple(size["joint_models"]), fem=fem, dispersion="blocks")
     tensor = moments.tensor()
     vec, cov, lab = tensor
     i11 = lab.index((2, 1))
@@ -314,7 +315,7 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
         if h.total < 2000:
             row["note"] = "too few samples"
         else:
-            r = fit_models(h, tuple(size["joint_per_slab"]), dispersion="blocks")
+            r = fit_models(h, tuple(size["joint_per_slab"]), fem=fem, dispersion="blocks")
             row["ranking"] = r["ranking"]
             row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
         out["per_slab"].append(row)

@@ -182,9 +182,10 @@ def theory_lines(s: dict) -> list[str]:
         lines += ["", "## Per slab (s = distance from the interface, > 0 gas)", "",
                   "chi2/dof of P(u_y), P(u_z) (per used bin) and of the moments of order 2, 3, 4 "
                   "(full covariance per order). first-order: the paper's model fitted to the slab's "
-                  "moments; fem-vdf+drag: the full equation with drag fitted to the slab's P(u_y), "
-                  "P(u_z); spatial: tracers moving through the measured profiles (one closure for "
-                  "all slabs, no per-slab parameters; langevin.profile).", "",
+                  "moments; fem-vdf+drag (when listed): the full equation with drag fitted to the "
+                  "slab's P(u_y), P(u_z); spatial: tracers moving through the measured profiles (one "
+                  "closure for all slabs, no per-slab parameters; langevin.profile). The FEM with "
+                  "drag per slab is fitted to the joint P(u_y, u_z) (the joint section below).", "",
                   "| slab | samples | blocks | model | P(u_y) | P(u_z) | mom. 2 | mom. 3 | mom. 4 |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for row in ps:
@@ -428,14 +429,19 @@ def joint_lines(s: dict) -> list[str]:
                      f"{c('robust')} |")
     ps = [r for r in j.get("per_slab", []) if r.get("ranking")]
     if ps:
-        lines += ["", "Per slab (first-order models on the joint histogram of each slab; s > 0 gas):", "",
-                  "| slab | samples | best (AIC) | model | kappa | g | Pearson chi2/dof | converged |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += ["", "Per slab (the named models of the per-slab list on the joint histogram of each "
+                  "slab, ranked within the slab; best = best eligible by AIC; s > 0 gas):", "",
+                  "| slab | samples | best (AIC) | model | kappa | g | nu | dAIC | negative mass | "
+                  "Pearson chi2/dof | converged |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in ps:
             for name, f in r["fits"].items():
                 row = next(x for x in r["ranking"]["table"] if x["model"] == name)
+                neg = f"{_f(f.get('negative_mass'), '.2g')}{' (flagged)' if f.get('flagged') else ''}"
                 lines.append(f"| [{r['slab'][0]}, {r['slab'][1]}) | {r['samples']} | "
                              f"{r['ranking'].get('best_aic')} | {name} | {f['values']['kappa']:.3g} | "
-                             f"{f['values']['g']:.3g} | {_f(row.get('pearson_dof'), '.3g')} | "
-                             f"{'yes' if f['converged'] else 'no'} |")
+                             f"{f['values']['g']:.3g} | "
+                             f"{_f(f['values']['nu'], '.3g') if 'nu' in f['values'] else '-'} | "
+                             f"{_f(row.get('daic'), '.3g')} | {neg} | "
+                             f"{_f(row.get('pearson_dof'), '.3g')} | {'yes' if f['converged'] else 'no'} |")
     return lines
