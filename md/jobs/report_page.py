@@ -177,6 +177,11 @@ def theory_lines(s: dict) -> list[str]:
         lines.append(f"| chi2/dof moments order {n} | " + " | ".join(
             _f(ag["moments_chi2_per_dof"].get(f"{m}_order{n}")) for m in names) + " |")
     lines += [""] + [f"* {n}: {ag['predictions'][n]}" for n in names if ag.get("predictions")]
+    fd = ((s.get("fit") or {}).get("fits") or {}).get("fem-vdf+drag") or {}
+    if fd.get("converged") is False and ("fem_drag" in names or "langevin" in names):
+        lines += ["", f"The fem_drag and langevin columns come from the fit fem-vdf+drag, which "
+                  f"{fd.get('reason', 'did not converge')}: they are not results (the joint fit "
+                  "with drag below is the converged one)."]
     ps = s.get("per_slab") or []
     if ps:
         lines += ["", "## Per slab (s = distance from the interface, > 0 gas)", "",
