@@ -39,3 +39,14 @@ def test_md_record_compare_names_each_row():
     first["ours"]["new-rule"] = dict(next(iter(first["ours"].values())))
     assert "ours/new-rule" in mbench.compare(other, base)
     assert mbench.load_record(mbench.RECORD.with_name("missing.json")) is None
+
+
+def test_md_record_names_no_machine_paths():
+    from pathlib import Path
+
+    from md.jobs import bench as mbench
+
+    base = mbench.load_record(mbench.RECORD)
+    for key in ("plot", "baseline"):
+        assert not Path(base[key]).is_absolute(), (key, base[key])
+    assert mbench._tree_relative(mbench.RECORD) == "docs/benchmarks/md.json"

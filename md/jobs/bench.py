@@ -296,8 +296,20 @@ def run_bench(scene: MDScene, steps: int = 2000, sizes=(1000, 3000, 10000, 30000
     if out is not None:
         outdir = Path(out)
         res["plot"] = str(_plot(res, outdir / "bench.png"))
-        atomic_write_json(outdir / "bench.json", {k: v for k, v in res.items() if k != "table"})
+        # the record names its files without this machine's paths (it may be committed as the
+        # next baseline): the plot beside it, the baseline relative to the source tree
+        rec = {k: v for k, v in res.items() if k != "table"}
+        rec["plot"] = "bench.png"
+        if baseline is not None:
+            rec["baseline"] = _tree_relative(baseline)
+        atomic_write_json(outdir / "bench.json", rec)
     return res
+
+
+def _tree_relative(path) -> str:
+    """``path`` relative to the source tree when it lies inside it, else as given."""
+    p, root = Path(path).resolve(), RECORD.parents[2]
+    return str(p.relative_to(root)) if p.is_relative_to(root) else str(path)
 
 
 def load_record(path) -> dict | None:
