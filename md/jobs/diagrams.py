@@ -124,16 +124,16 @@ def table1_grids(name: str) -> list[SweepGrid]:
     sw = SWEEPS[name]
     if sw.boundary != "lees-edwards":
         return []
-    held = {(round(math.log10(g), 6), round(math.log10(z), 6))
-            for gr in grids(name) for _, g, z in gr.points()}
+    def key(g, z):
+        return round(math.log10(g), 6), round(math.log10(z), 6)
+
+    # the grid's own (gamma-dot*, zeta*) of each point, so that a record path is the grid's
+    held = {key(g, z): (g, z) for gr in grids(name) for _, g, z in gr.points()}
     base = base_scene(sw.boundary)
     out = []
     for n, g, z, _ in TABLE1.values():
-        key = (round(math.log10(g), 6), round(math.log10(z), 6))
-        if abs(n - sw.density) < 1e-9 and key in held:
-            # the grid's own value of each axis, so that the record path is the grid's
-            gg = next(x for gr in grids(name) for x in gr.shear_rates if round(math.log10(x), 6) == key[0])
-            zz = next(x for gr in grids(name) for x in gr.dissipations if round(math.log10(x), 6) == key[1])
+        if abs(n - sw.density) < 1e-9 and key(g, z) in held:
+            gg, zz = held[key(g, z)]
             out.append(SweepGrid((sw.density,), (gg,), (zz,), SEEDS, base))
     return out
 
