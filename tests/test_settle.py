@@ -121,3 +121,36 @@ def test_table1_grids_are_the_grid_runs_of_the_nine_points(tmp_path):
                           round(math.log10(sc.dissipation), 6)))
     assert len(seen) == 9
     assert table1_grids("walls-0.305") == []
+
+
+def test_a_blown_up_run_is_run_again_at_the_retry_dt(tmp_path, monkeypatch):
+    """The rule for strong shear and weak dissipation: a blow-up at the scene's dt is not a
+    result; the run starts again at RETRY_DT with the same cap in t0, the record says so, and a
+    resumed task goes straight to the retry."""
+    import md.jobs.settle as settle_mod
+    from md.core.errors import BlowUpError
+
+    real_run, calls = settle_mod.run, []
+
+    def run(plan):
+        calls.append(plan.scene.dt)
+        if plan.scene.dt > settle_mod.RETRY_DT:
+            raise BlowUpError(plan.scene.dt, 123, "a particle moved too far")
+        return real_run(plan)
+
+    monkeypatch.setattr(settle_mod, "run", run)
+    sc = MDScene().replace(N=300, equilibration_time=0.5, steps=1000, skin=0.5)  # 5 t0 at dt 0.005
+    res = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
+    s = res["summary"]
+    assert calls == [sc.dt, settle_mod.RETRY_DT]
+    assert s["dt"] == settle_mod.RETRY_DT and s["retried"]["dt"] == sc.dt and s["retried"]["step"] == 123
+    assert s["cap_t0"] == pytest.approx(5.0) and s["run_time_t0"] <= 5.0 + 1e-9
+    again = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
+    assert calls[2:] == [settle_mod.RETRY_DT] and again["summary"]["times"] == s["times"]
+    # a blow-up at the retry dt as well is an error of the run, not retried again
+    def always(plan):
+        raise BlowUpError(plan.scene.dt, 7, "boom")
+
+    monkeypatch.setattr(settle_mod, "run", always)
+    with pytest.raises(BlowUpError):
+        settle_point(sc, 0, tmp_path / "both", hold=2.0, segment=1.0)

@@ -12,26 +12,36 @@ or at the cap (the scene's ``steps``). A run that reaches the cap without 1 and 
 with ``settled: false`` and its last label; the phase diagrams draw it as unsettled, never as a
 phase. The record keeps the label history, the series, the steady window, the seed and the wall
 time split into start-up, WCA equilibration, shear and classification.
+
+A run that blows up (md.core.errors.BlowUpError: at strong shear and weak dissipation the gas
+heats until a particle crosses half the skin in one step) is run again from the start at
+``RETRY_DT`` with the same cap and segment in t0; the record says so (``dt``, ``retried``). The
+first attempt's error is kept in ``blowup.json`` so a resumed run goes straight to the retry.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
 from md.analysis.phases import classify
 from md.analysis.steady import SteadyRule, steady_window
+from md.core.errors import BlowUpError
 from md.engine.driver import RunFiles, RunPlan, run
 from md.jobs.patterns import label_history, stable_since
 from md.scene import MDScene
-from powdershear import check_real, to_jsonable
+from powdershear import atomic_write_json, check_real, to_jsonable
 
-__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "check_hold", "check_segment"]
+__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "RETRY_DT", "check_hold",
+           "check_segment"]
 
 #: t0 a label must hold (with steady series) before a run counts as settled
 HOLD = 200.0
 #: t0 of shear between classified frames
 SEGMENT = 5.0
+#: the time step of the second attempt after a blow-up (Table I's (b) and (c) need it at N = 10^4)
+RETRY_DT = 0.002
 
 
 def check_hold(value) -> float:
@@ -81,9 +91,28 @@ def settle_point(scene: MDScene, seed: int, out_dir: Path, hold: float = HOLD,
                  segment: float = SEGMENT) -> dict:
     """The sweep task: run ``scene`` (its ``steps`` is the cap) until settled (module docstring)
     and return ``phase`` (the last label) and the record's ``summary``. Resumable: a killed run
-    continues from its last segment's checkpoint in ``out_dir``."""
-    t_start = time.perf_counter()
+    continues from its last segment's checkpoint in ``out_dir``; a run that blew up at the
+    scene's dt is run again at ``RETRY_DT`` in ``out_dir/retry`` (module docstring)."""
     hold, segment = check_hold(hold), check_segment(segment)
+    out_dir = Path(out_dir)
+    marker = out_dir / "blowup.json"
+    if not marker.exists():
+        try:
+            return _settle(scene, seed, out_dir, hold, segment)
+        except BlowUpError as e:
+            if scene.dt <= RETRY_DT + 1e-12:
+                raise
+            atomic_write_json(marker, {"dt": scene.dt, "step": e.step, "error": str(e)})
+    first = json.loads(marker.read_text())
+    cap_t0 = scene.steps * scene.dt
+    retry = scene.replace(dt=RETRY_DT, steps=int(round(cap_t0 / RETRY_DT)))
+    res = _settle(retry, seed, out_dir / "retry", hold, segment)
+    res["summary"]["retried"] = first
+    return res
+
+
+def _settle(scene: MDScene, seed: int, out_dir: Path, hold: float, segment: float) -> dict:
+    t_start = time.perf_counter()
     every = max(int(round(segment / scene.dt)), 1)
     cls_seconds = [0.0]
 
@@ -119,7 +148,8 @@ def settle_point(scene: MDScene, seed: int, out_dir: Path, hold: float = HOLD,
         "gas_density": [r.get("gas_density") for r in done.records],
         "dense_density": [r.get("dense_density") for r in done.records],
         "potential_energy_per_particle": [r.get("potential_energy_per_particle") for r in done.records],
-        "N": scene.N, "run_time_t0": done.sim.step * scene.dt, "cap_t0": scene.steps * scene.dt,
+        "N": scene.N, "dt": scene.dt, "retried": None,
+        "run_time_t0": done.sim.step * scene.dt, "cap_t0": scene.steps * scene.dt,
         "hold_t0": hold, "segment_t0": segment, "stopped_early": done.stopped_early,
         "resumed_from_step": done.resumed_from_step,
         "atom_steps_per_s": done.summary.get("atom_steps_per_s"),
