@@ -30,7 +30,12 @@ Sources (paper App. A, Eqs. (f01_1) and (f10_2) in q-units, kappa = 1):
 
 * order-eps:   ``S_a(q) = a (|q|^2 - 2|q|) sin(theta) exp(-|q|) / (2 pi)``
   (``a = eps A / kappa^4``), whose first-order solution is
-  ``a f_1^(0,1)(|q|) sin(theta)`` with ``f_1^(0,1) = -q (3 + q + q^2) exp(-q) / (6 pi)``;
+  ``a f_1^(0,1)(|q|) sin(theta)`` with ``f_1^(0,1) = -q (3 + q + q^2) exp(-q) / (6 pi)``.
+  The source is ``-q_z`` times the derivative of the base state in kappa (App. A: the gradient
+  acts on f00 through kappa(n, T)). With drag the base state is
+  ``f0_nu(q) = exp(-|q| - nu |q|^2 / 2) / Z(nu)``, and the same derivative at fixed drag gives
+  ``S_a = a (|q| - m1(nu)) q_z f0_nu(q)`` with ``m1 = <|q|>`` of f0_nu (2 at nu = 0):
+  :func:`source_eps` takes nu;
 * order-shear: ``S_g(q) = (|q|/2) sin(2 theta) exp(-|q|) / (2 pi) = q_y q_z exp(-|q|)/(2 pi |q|)``,
   the term ``-div(q_z e_y f00)`` moved to the right; its solution is
   ``f_2^(1,0)(|q|) sin(2 theta)`` with ``f_2^(1,0) = -q^2 exp(-q) / (8 pi)``.
@@ -38,8 +43,11 @@ Sources (paper App. A, Eqs. (f01_1) and (f10_2) in q-units, kappa = 1):
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
+from scipy.integrate import quad
 from skfem import BilinearForm, Functional, LinearForm
 from skfem.helpers import dot, grad
 
@@ -55,6 +63,9 @@ __all__ = [
     "weighted_mass",
     "source_load",
     "source_eps",
+    "source_eps_dnu",
+    "base_state",
+    "radial_moments",
     "source_shear",
     "f00",
     "f1_01",
@@ -231,8 +242,33 @@ def source_load(v, w):
     return -w.s * v
 
 
-def source_eps(x: np.ndarray, a: float) -> np.ndarray:
-    """``S_a = a (q^2 - 2 q) sin(theta) f00(q) = a (q - 2) q_z f00(q)`` (paper Eq. (f01_1)).
+@functools.lru_cache(maxsize=256)
+def radial_moments(nu: float) -> tuple[float, ...]:
+    """``I_k = integral_0^inf q^k exp(-q - nu q^2 / 2) dq`` for k = 0..5 (nu >= 0).
+
+    The drag's base state is ``exp(-q - nu q^2/2) / (2 pi I_1)``; its ``<|q|^j>`` is
+    ``I_{j+1} / I_1``. At nu = 0, ``I_k = k!``.
+    """
+    nu = float(nu)
+    if nu == 0.0:
+        return tuple(float(np.prod(np.arange(1, k + 1))) for k in range(6))
+    # quad to 1e-13 relative: the integrands are smooth and decay at least like exp(-q)
+    return tuple(quad(lambda q, k=k: q**k * np.exp(-q - 0.5 * nu * q * q), 0.0, np.inf,
+                      epsabs=0.0, epsrel=1e-13, limit=200)[0] for k in range(6))
+
+
+def base_state(r: np.ndarray, nu: float = 0.0) -> np.ndarray:
+    """The isotropic steady state with drag, ``exp(-r - nu r^2 / 2) / Z(nu)``, unit mass in 2D
+    (``f00`` at nu = 0)."""
+    r = np.asarray(r, dtype=float)
+    if nu == 0.0:
+        return f00(r)
+    return np.exp(-r - 0.5 * nu * r * r) / (2 * np.pi * radial_moments(nu)[1])
+
+
+def source_eps(x: np.ndarray, a: float, nu: float = 0.0) -> np.ndarray:
+    """``S_a = a (|q| - m1(nu)) q_z f0_nu(|q|)``: the order-eps source on the base state of drag
+    nu (module docstring); at nu = 0 the paper's ``a (q - 2) q_z f00(q)`` (Eq. (f01_1)).
 
     Parameters
     ----------
@@ -240,13 +276,26 @@ def source_eps(x: np.ndarray, a: float) -> np.ndarray:
         Points, shape (2, ...).
     a : float
         The source's strength.
+    nu : float
+        The drag of the base state (>= 0).
 
     Returns
     -------
     numpy.ndarray
     """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
-    return a * (r - 2.0) * x[1] * f00(r)
+    I = radial_moments(nu)
+    return a * (r - I[2] / I[1]) * x[1] * base_state(r, nu)
+
+
+def source_eps_dnu(x: np.ndarray, a: float, nu: float) -> np.ndarray:
+    """``d S_a / d nu`` (:func:`source_eps`), for the exact derivatives of the affine solver."""
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    I = radial_moments(nu)
+    m1 = I[2] / I[1]
+    dm1 = (I[2] * I[3] - I[4] * I[1]) / (2 * I[1] ** 2)  # dI_k/dnu = -I_{k+2}/2
+    dlogf = -0.5 * r * r + 0.5 * I[3] / I[1]
+    return a * x[1] * base_state(r, nu) * (-dm1 + (r - m1) * dlogf)
 
 
 def source_shear(x: np.ndarray, g: float) -> np.ndarray:

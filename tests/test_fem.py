@@ -185,6 +185,67 @@ def test_eps_source_gives_f1_01():
     assert abs(s.identity_residual) < 1e-9
 
 
+def test_radial_moments_of_the_drag_base_state():
+    """I_k of exp(-q - nu q^2/2) against closed forms: I_0 by erfcx, then the recurrence from
+    integrating by parts, I_0 + nu I_1 = 1 and k I_{k-1} = I_k + nu I_{k+1}."""
+    from scipy.special import erfcx
+
+    for nu in (0.05, 0.4, 3.0):
+        I = forms.radial_moments(nu)
+        assert I[0] == pytest.approx(math.sqrt(math.pi / (2 * nu)) * erfcx(1 / math.sqrt(2 * nu)), rel=1e-11)
+        assert I[0] + nu * I[1] == pytest.approx(1.0, rel=1e-11)
+        for k in range(1, 5):
+            assert k * I[k - 1] == pytest.approx(I[k] + nu * I[k + 1], rel=1e-10)
+    assert forms.radial_moments(0.0) == (1.0, 1.0, 2.0, 6.0, 24.0, 120.0)
+
+
+@pytest.mark.parametrize("nu", [0.0, 0.3, 2.0])
+def test_eps_source_is_minus_q_z_times_the_kappa_derivative_of_the_base_state(nu):
+    """The gradient source of App. A is p_z times (n d/dn - T d/dT) f00, which acts on f00
+    through kappa alone: S = -a q_z d f / d kappa at kappa = 1. With drag the base state is
+    C(kappa) exp(-kappa p - nu p^2/2); its kappa-derivative at fixed drag, normalised by
+    quadrature and differenced independently here, is the source kramers.forms builds."""
+    def f_p(p, kappa):  # the base state in p at drag nu_p = nu (kappa = 1: the q-units one)
+        Z = 2 * math.pi * quad_(lambda r: r * math.exp(-kappa * r - 0.5 * nu * r * r))
+        return np.exp(-kappa * p - 0.5 * nu * p * p) / Z
+
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-6, 6, size=(2, 40))
+    r = np.hypot(*x)
+    h = 1e-5
+    dk = (f_p(r, 1 + h) - f_p(r, 1 - h)) / (2 * h)
+    assert np.allclose(forms.source_eps(x, 0.7, nu), -0.7 * x[1] * dk, rtol=1e-7, atol=1e-13)
+    assert np.allclose(forms.base_state(r, nu), f_p(r, 1.0), rtol=1e-12)
+    # and its nu-derivative (used by the affine solver's exact Jacobian)
+    if nu > 0:
+        fd = (forms.source_eps(x, 0.7, nu + h) - forms.source_eps(x, 0.7, nu - h)) / (2 * h)
+        assert np.allclose(forms.source_eps_dnu(x, 0.7, nu), fd, rtol=1e-6, atol=1e-12)
+
+
+def quad_(fn):
+    from scipy.integrate import quad
+
+    return quad(fn, 0.0, np.inf, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+
+
+def test_eps_source_with_drag_meets_the_first_moment_identity():
+    """With nu > 0 the FEM solves div J = S on the drag's base state: multiplying by q_z and
+    integrating, <q_z/|q|> + nu <q_z> = -integral q_z S (no boundary flux), an identity the
+    solver does not impose; the source has zero mass and moves <q_z> at order a."""
+    a, nu = 0.02, 0.5
+    s = fem.solve(a=a, nu=nu, options=fem.SolveOptions(radius=20.0, order=4, adapt=False))
+    x, fw = s._quad()
+    r = np.sqrt((x**2).sum(0))
+    lhs = np.sum(fw * x[1] / r) + nu * np.sum(fw * x[1])
+    b = s.basis
+    xx = b.mapping.F(b.quadrature[0])
+    src = forms.source_eps(xx, a, nu)
+    rhs = -float(np.sum(xx[1] * src * b.dx))
+    assert abs(float(np.sum(src * b.dx))) < 1e-12
+    assert abs(rhs) > 1e-3 and lhs == pytest.approx(rhs, rel=1e-6)
+    assert abs(s.identity_residual) < 1e-9
+
+
 # ---------------------------------------------------------------------------------------------
 # small shear
 # ---------------------------------------------------------------------------------------------

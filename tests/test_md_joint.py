@@ -260,14 +260,23 @@ def small_fem():
     return FEMModel(radius=16.0, order=2, h_max=1.5, h_min=0.02, grading=0.5)
 
 
-def test_fem_drag_refuses_a_gradient_source(small_fem):
-    with pytest.raises(ParameterError) as err:
-        joint_model("fem+drag", fem=small_fem, gradient=True)
-    msg = str(err.value)
-    assert "\n" not in msg and "gradient" in msg and "nu = 0 base state" in msg
-    m = joint_model("fem+drag", fem=small_fem)
-    assert "epsA" not in m.names and "nu" in m.names and "a = 0" in m.description
-    assert m.nests == {"fem-even": ("nu = 0", 1, True)}
+def test_fem_with_drag_and_gradient_is_consistent_with_its_limits(small_fem):
+    """fem+drag+grad (the source on the drag's own base state, checked against the kappa-derivative
+    in tests/test_fem.py): at nu = 0 it is the fem model bin for bin, at epsA = 0 it is fem+drag,
+    and the drag changes its gradient response."""
+    dg = joint_model("fem+drag+grad", fem=small_fem)
+    assert dg.names == ("kappa", "g", "epsA", "nu", "psi")
+    assert dg.nests == {"fem+drag": ("epsA = 0", 1, True), "fem": ("nu = 0", 1, True)}
+    two = joint_model("fem+drag+grad-2psi", fem=small_fem)
+    assert "psi_grad" in two.names and "fem+drag+grad" in two.nests
+    p = {"kappa": 1.3, "g": 0.1, "epsA": 0.004 * 1.3**4, "psi": 0.7}
+    P_fem = joint_model("fem", fem=small_fem).density_bins(p, EDGES)
+    assert np.allclose(dg.density_bins({**p, "nu": 0.0}, EDGES), P_fem, rtol=0, atol=1e-12)
+    P_drag = joint_model("fem+drag", fem=small_fem).density_bins({**p, "nu": 0.4}, EDGES)
+    assert np.allclose(dg.density_bins({**p, "epsA": 0.0, "nu": 0.4}, EDGES), P_drag, rtol=0, atol=1e-12)
+    odd = dg.density_bins({**p, "nu": 0.4}, EDGES) - P_drag
+    odd0 = P_fem - joint_model("fem", fem=small_fem).density_bins({**p, "epsA": 0.0}, EDGES)
+    assert abs(odd.sum()) < 1e-5 and np.max(np.abs(odd - odd0)) > 0.1 * np.max(np.abs(odd0))
 
 
 def test_fem_joint_fit_recovers_its_parameters(small_fem):
@@ -303,6 +312,23 @@ def test_fem_drag_fit_recovers_nu_and_names_the_kappa_nu_direction(small_fem):
     # anticorrelated even at 5e4 samples
     i, j = fit.free.index("kappa"), fit.free.index("nu")
     assert fit.correlation[i, j] < -0.9
+
+
+@pytest.mark.slow
+def test_fem_drag_grad_2psi_fit_recovers_its_parameters(small_fem):
+    model = joint_model("fem+drag+grad-2psi", fem=small_fem)
+    truth = {"kappa": 1.1, "g": 0.15, "epsA": 0.02, "nu": 0.1, "psi_shear": 0.25, "psi_grad": 0.9}
+    P = model.density_bins(truth, EDGES).ravel()
+    assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(5).multinomial(200000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
+    fit = fit_joint(model, h)
+    assert fit.converged, fit.reason
+    periods = {"psi_shear": math.pi, "psi_grad": 2 * math.pi}
+    for k in model.names:
+        d = _wrapped(fit.values[k] - truth[k], periods[k]) if k in periods else fit.values[k] - truth[k]
+        assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
 
 
 # ------------------------------------------------------------------------------------------

@@ -28,10 +28,12 @@ class AffineSolver:
     in its amplitude, so each term is assembled once (:meth:`__init__`) and every call of
     :meth:`solve` costs one sparse LU of the combined matrix. One LU gives three fields: the
     unit-mass homogeneous solution ``u_h`` and the zero-mass responses ``w_z``, ``w_y`` to the
-    sources ``(|q| - 2) q_z f00`` and ``(|q| - 2) q_y f00`` (the order-eps source of App. A along
-    sin(theta) and cos(theta)); f = wt (u_h + a_z w_z + a_y w_y) is the solution for the source
-    ``a_z S_z + a_y S_y``. Exact derivatives in g and nu come from the same LU:
-    ``du/dg = -K^-1 K_g u`` (projected onto zero mass).
+    sources ``(|q| - m1) q_z f0_nu`` and ``(|q| - m1) q_y f0_nu`` (the order-eps source of App. A
+    along sin(theta) and cos(theta), built on the base state of the same drag nu,
+    kramers.forms.source_eps; ``(|q| - 2) q f00`` at nu = 0); f = wt (u_h + a_z w_z + a_y w_y) is
+    the solution for the source ``a_z S_z + a_y S_y``. Exact derivatives in g and nu come from the
+    same LU: ``du/dg = -K^-1 K_g u``, ``dw/dnu = K^-1 (dS/dnu - K_nu w)`` (projected onto zero
+    mass). The loads of the last few nu are kept.
 
     The radius is fixed: at nu = 0 and g != 0 the untruncated problem has no steady state and the
     answer depends on it (module docstring); with nu > 0 choose it from :func:`choose_radius`.
@@ -71,11 +73,8 @@ class AffineSolver:
                                               ).tocsr() - K0
         self.K0, self.Kg, self.Kn = K0, Kg, Kn
         self.m = forms.weighted_mass.assemble(self.basis, wt=wt)
-        r = np.sqrt(x[0] ** 2 + x[1] ** 2)
-        sz = (r - 2.0) * x[1] * forms.f00(r)
-        sy = (r - 2.0) * x[0] * forms.f00(r)
-        self.loads = np.column_stack([forms.source_load.assemble(self.basis, s=sz),
-                                      forms.source_load.assemble(self.basis, s=sy)])
+        self._x = x
+        self._loads = {}  # nu -> (loads, their nu-derivatives), the last few
         N = self.basis.N
         self.i0 = int(np.argmin((self.basis.doflocs**2).sum(0)))
         self.keep = np.concatenate([np.arange(self.i0), np.arange(self.i0 + 1, N)])
@@ -93,6 +92,21 @@ class AffineSolver:
 
     def matrix(self, g: float, nu: float):
         return self.K0 + g * self.Kg + nu * self.Kn
+
+    def loads(self, nu: float) -> tuple[np.ndarray, np.ndarray]:
+        """The loads of the unit sources along q_z and q_y on the base state of drag nu
+        (kramers.forms.source_eps) and their derivatives in nu, each of shape (N, 2)."""
+        if nu not in self._loads:
+            x, xs = self._x, self._x[::-1]  # the q_y source is the q_z one with the axes swapped
+            asm = forms.source_load.assemble
+            L = np.column_stack([asm(self.basis, s=forms.source_eps(x, 1.0, nu)),
+                                 asm(self.basis, s=forms.source_eps(xs, 1.0, nu))])
+            dL = np.column_stack([asm(self.basis, s=forms.source_eps_dnu(x, 1.0, nu)),
+                                  asm(self.basis, s=forms.source_eps_dnu(xs, 1.0, nu))])
+            if len(self._loads) >= 8:
+                self._loads.pop(next(iter(self._loads)))
+            self._loads[nu] = (L, dL)
+        return self._loads[nu]
 
     def solve(self, g: float, nu: float = 0.0, derivatives: bool = False) -> dict:
         """The three fields at (g, nu) from one LU.
@@ -138,7 +152,8 @@ class AffineSolver:
 
         N = self.basis.N
         col0 = np.asarray(K[keep, i0].todense()).ravel()
-        X = sol(np.column_stack([-col0, self.loads[keep]]))
+        loads, dloads = self.loads(nu)
+        X = sol(np.column_stack([-col0, loads[keep]]))
         U = np.zeros((N, 3))
         U[keep] = X
         U[i0, 0] = 1.0
@@ -150,8 +165,10 @@ class AffineSolver:
         for j, key in ((1, "w_z"), (2, "w_y")):
             out[key] = U[:, j] - mdot(U[:, j]) * uh
 
-        def deriv(Kp):  # K du = -Kp u, du with zero mass; the dropped row is redundant
+        def deriv(Kp, dS=None):  # K du = dS - Kp u, du with zero mass; the dropped row is redundant
             R = -np.column_stack([Kp @ out[k] for k in ("u_h", "w_z", "w_y")])
+            if dS is not None:  # the sources depend on the parameter too
+                R[:, 1:] += dS
             Y = np.zeros((N, 3))
             Y[keep] = sol(R[keep])
             # homogeneous part: add the multiple of u_h that makes the mass zero
@@ -160,7 +177,7 @@ class AffineSolver:
 
         if derivatives:
             out["d_g"] = deriv(self.Kg)
-            out["d_nu"] = deriv(self.Kn)
+            out["d_nu"] = deriv(self.Kn, dloads)
         self.solves += 1
         self.solve_seconds += time.perf_counter() - t0
         return out

@@ -81,7 +81,7 @@ def assemble(mesh, order, g, nu, a, formulation, M, intorder, s_shear=0.0):
     m = forms.weighted_mass.assemble(basis, wt=wt)
     s = np.zeros(x.shape[1:])
     if a != 0.0:
-        s = s + forms.source_eps(x, a)
+        s = s + forms.source_eps(x, a, nu)
     if s_shear != 0.0:
         s = s + forms.source_shear(x, s_shear)
     rhs = forms.source_load.assemble(basis, s=s) if np.any(s) else np.zeros(basis.N)

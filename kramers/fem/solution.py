@@ -422,7 +422,7 @@ def second_moment_identity(sol: FEMSolution, B: float) -> tuple[float, float]:
     if sol.a != 0.0 or sol.shear_source != 0.0:
         b = sol.basis
         xx = b.mapping.F(b.quadrature[0])
-        src = forms.source_eps(xx, sol.a) + forms.source_shear(xx, sol.shear_source)
+        src = forms.source_eps(xx, sol.a, sol.nu) + forms.source_shear(xx, sol.shear_source)
         sq = float(np.sum(0.5 * (xx**2).sum(0) * src * b.dx))
     rhs = 2 * fw.sum() - B - sq
     return float(lhs - rhs), float(lhs)

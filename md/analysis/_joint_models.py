@@ -299,23 +299,17 @@ class FirstOrderJoint(JointModel):
         return float(np.sum(np.maximum(-fq, 0.0) * w))
 
 
-_DRAG_SOURCE_REASON = ("with nu > 0 kramers.fem.AffineSolver builds the gradient source from the nu = 0 base "
-                       "state exp(-q)/2pi, not from the drag's own base state")
-
-
 class FEMJoint(JointModel):
     """The full equation (md.analysis.models.FEMModel): ``fem`` (nu = 0, gradient source of
     amplitude eps A along psi, or psi_grad with ``shared_psi=False``), ``fem+drag`` (nu free,
-    no gradient source: the FEM's source is built from the nu = 0 base state, so the combination
-    nu > 0 with a source is refused). At nu = 0 and g > 0 the density depends on the disk radius
-    (no steady state; kramers.fem)."""
+    no gradient source) and ``fem+drag+grad`` (nu free with the gradient source built on the
+    drag's own base state, kramers.forms.source_eps). At nu = 0 and g > 0 the density depends on
+    the disk radius (no steady state; kramers.fem)."""
 
     def __init__(self, drag: bool = False, shared_psi: bool = True, gradient: bool | None = None,
                  fem=None, **fem_kw):
         self.drag = bool(drag)
         gradient = (not self.drag) if gradient is None else bool(gradient)
-        if self.drag and gradient:
-            raise ParameterError("gradient", True, "False for fem+drag", _DRAG_SOURCE_REASON)
         self.gradient = gradient
         self.shared_psi = bool(shared_psi) or not gradient
         if fem is None:
@@ -334,11 +328,20 @@ class FEMJoint(JointModel):
                         else {"psi_shear": math.pi, "psi_grad": 2 * math.pi})
         self.start = {k: v for k, v in {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "nu": 0.1, "psi": 0.7,
                                         "psi_shear": 0.7, "psi_grad": 0.7}.items() if k in self.names}
-        if self.drag:
+        if self.drag and gradient:
+            self.name = "fem+drag+grad" if self.shared_psi else "fem+drag+grad-2psi"
+            self.nests = ({"fem+drag": ("epsA = 0", 1, True), "fem": ("nu = 0", 1, True)}
+                          if self.shared_psi else
+                          {"fem+drag+grad": ("psi_grad = psi_shear", 1, False),
+                           "fem-2psi": ("nu = 0", 1, True)})
+            self.description = ("full equation (FEM) with viscous drag nu free and the gradient source "
+                                "on the drag's own base state exp(-q - nu q^2/2)/Z; params "
+                                f"{', '.join(self.names)}")
+        elif self.drag:
             self.name = "fem+drag"
             self.nests = {"fem-even": ("nu = 0", 1, True)}
             self.description = ("full equation (FEM) with viscous drag nu free and no gradient source "
-                                f"(a = 0: {_DRAG_SOURCE_REASON}); params {', '.join(self.names)}")
+                                f"(a = 0); params {', '.join(self.names)}")
         elif not gradient:
             self.name = "fem-even"
             self.nests = {}
@@ -357,8 +360,6 @@ class FEMJoint(JointModel):
         pg = None if self.shared_psi else p["psi_grad"]
         epsA = p.get("epsA", 0.0)
         nu = p.get("nu", 0.0)
-        if nu > 0 and epsA != 0:
-            raise ParameterError("epsA", epsA, "0 when nu > 0", _DRAG_SOURCE_REASON)
         a = epsA / k**4
         d = 0.0 if pg is None else pg - psi
         return k, p["g"], epsA, nu, psi, pg, a * math.cos(d), -a * math.sin(d)
@@ -396,7 +397,8 @@ class FEMJoint(JointModel):
         return d
 
 
-JOINT_MODELS = ("first-order", "first-order-2psi", "fem", "fem-2psi", "fem-even", "fem+drag")
+JOINT_MODELS = ("first-order", "first-order-2psi", "fem", "fem-2psi", "fem-even", "fem+drag",
+                "fem+drag+grad", "fem+drag+grad-2psi")
 
 
 def joint_model(name, **kw) -> JointModel:
@@ -416,6 +418,10 @@ def joint_model(name, **kw) -> JointModel:
         return FEMJoint(drag=False, gradient=False, **kw)
     if name == "fem+drag":
         return FEMJoint(drag=True, **kw)
+    if name == "fem+drag+grad":
+        return FEMJoint(drag=True, gradient=True, **kw)
+    if name == "fem+drag+grad-2psi":
+        return FEMJoint(drag=True, gradient=True, shared_psi=False, **kw)
     raise ParameterError("model", name, ", ".join(JOINT_MODELS) + " or a JointModel")
 
 

@@ -363,7 +363,8 @@ def _inside(model, vals: dict) -> dict:
 
 #: the first-order model whose fit starts each FEM model when no start is given
 _FIRST_ORDER_OF = {"fem": "first-order", "fem-2psi": "first-order-2psi", "fem-even": "first-order-2psi",
-                   "fem+drag": "first-order-2psi"}
+                   "fem+drag": "first-order-2psi", "fem+drag+grad": "first-order",
+                   "fem+drag+grad-2psi": "first-order-2psi"}
 
 
 def _floor(floor) -> float:
@@ -573,8 +574,8 @@ def rank_models(results) -> dict:
                            "eligible": bool(big.converged and by[small].converged)})
     notes = []
     if "fem" in by and "fem+drag" in by:
-        notes.append("fem is not nested in fem+drag: fem+drag has no gradient source (refused with nu > 0); "
-                     "its nu = 0 limit is fem-even")
+        notes.append("fem is not nested in fem+drag: fem+drag has no gradient source; its nu = 0 limit is "
+                     "fem-even, and fem is the nu = 0 limit of fem+drag+grad")
     return {"n_samples": n, "kind": kinds.pop(), "dispersion": phi, "table": rows,
             "best_aic": min(elig, key=lambda x: x["aic"])["model"] if elig else None,
             "best_bic": min(elig, key=lambda x: x["bic"])["model"] if elig else None,
