@@ -18,9 +18,9 @@ import numpy as np
 from md.analysis._common import Compute, check_width
 from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_edges
 from md.analysis.profiles import REFERENCES
-from powdershear import ParameterError, check_choice, check_int
+from powdershear import ParameterError, atomic_savez, check_choice, check_int
 
-__all__ = ["JointVDF", "JointHistogram", "block_dispersion"]
+__all__ = ["JointVDF", "JointHistogram", "block_dispersion", "save_histograms", "load_histograms"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -207,3 +207,38 @@ def block_dispersion(h: JointHistogram, min_expected: float = 5.0) -> dict:
 
 # ------------------------------------------------------------------------------------------
 # fits
+
+
+def save_histograms(path, hists: dict) -> None:
+    """Write ``{slab lower edge: JointHistogram}`` (one bin grid) atomically to an ``.npz`` that
+    :func:`load_histograms` reads back, so fits can be redone without the MD."""
+    keys = sorted(hists)
+    if not keys:
+        raise ParameterError("hists", 0, "at least one slab")
+    edges = hists[keys[0]].edges
+    arrays = {"edges": np.asarray(edges, float), "slabs": np.asarray(keys, float)}
+    for i, k in enumerate(keys):
+        h = hists[k]
+        if not np.array_equal(h.edges, edges):
+            raise ParameterError("hists", k, "histograms on one bin grid")
+        arrays[f"counts_{i}"] = np.asarray(h.counts, float)
+        arrays[f"total_{i}"] = np.asarray(h.total)
+        arrays[f"labelled_{i}"] = np.asarray(bool(h.labelled))
+        if h.block_counts is not None:
+            arrays[f"block_counts_{i}"] = np.asarray(h.block_counts, float)
+            arrays[f"block_totals_{i}"] = np.asarray(h.block_totals, float)
+    atomic_savez(path, **arrays)
+
+
+def load_histograms(path) -> dict:
+    """``{slab lower edge: JointHistogram}`` from :func:`save_histograms`'s file."""
+    with np.load(path, allow_pickle=False) as z:
+        edges = z["edges"]
+        out = {}
+        for i, k in enumerate(z["slabs"]):
+            bc = z[f"block_counts_{i}"] if f"block_counts_{i}" in z else None
+            bt = z[f"block_totals_{i}"] if f"block_totals_{i}" in z else None
+            out[float(k)] = JointHistogram(counts=z[f"counts_{i}"], edges=edges, total=int(z[f"total_{i}"]),
+                                           block_counts=bc, block_totals=bt,
+                                           labelled=bool(z[f"labelled_{i}"]))
+    return out

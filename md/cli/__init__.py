@@ -5,14 +5,14 @@ import sys
 from kramers.scene import TracerScene
 from md.cli.analysis import COMMANDS as ANALYSIS_COMMANDS
 from md.cli.io import EXPORT_LAMMPS
-from md.cli.report import REPORT
+from md.cli.report import JOINT, REPORT
 from md.cli.run import BENCH, RUN
 from md.cli.sweep import SWEEP
 from md.scene import MDScene
 from powdershear import cli_main, presets_command, scene_command
 
 COMMANDS = [presets_command(MDScene, TracerScene), scene_command(MDScene)]
-COMMANDS.append(REPORT)
+COMMANDS.extend([REPORT, JOINT])
 COMMANDS.append(SWEEP)
 COMMANDS.extend([RUN, BENCH])
 COMMANDS.extend(ANALYSIS_COMMANDS)

@@ -1,4 +1,5 @@
-"""``python -m md report``: the main job (md/jobs/report.py)."""
+"""``python -m md report``: the main job (md/jobs/report.py); ``python -m md joint``: its joint
+fits again from the histograms it wrote (md/jobs/joint_refit.py)."""
 
 from __future__ import annotations
 
@@ -67,3 +68,49 @@ def _text(r):
 REPORT = Command("report", "the main job: MD of a scene -> interface VDFs -> tracer-model fit -> "
                  "analytic, FEM and Langevin predictions -> report folder (default scene: interface)",
                  _add, _run, _text, scene_class=MDScene)
+
+
+def _add_joint(p):
+    from md.jobs.joint_refit import DEFAULT_MODELS
+
+    p.add_argument("folder", help="a report folder written by `python -m md report` (holds joint.npz)")
+    p.add_argument("--models", default=",".join(DEFAULT_MODELS),
+                   help="comma list of joint models (default: %(default)s)")
+    p.add_argument("--slabs", default="all",
+                   help="all (default), main, or a comma list of slab lower edges in sigma (-3 .. 2)")
+
+
+def _run_joint(args):
+    from md.jobs.joint_refit import refit
+
+    return refit(args.folder, [m.strip() for m in args.models.split(",") if m.strip()], args.slabs)
+
+
+def _fmt(v, spec):
+    return "-" if v is None or v != v else format(v, spec)
+
+
+def _text_joint(r):
+    lines = [f"joint fits of {r['report']} ({r['seconds']:.0f} s)"]
+    for row in r["slabs"]:
+        lo, hi = row["slab"]
+        if "fits" not in row:
+            lines.append(f"slab [{lo:g}, {hi:g}): {row.get('note')}")
+            continue
+        best = row["ranking"]["best_aic"]
+        lines.append(f"slab [{lo:g}, {hi:g}), {row['samples']} samples, best eligible by AIC: {best}")
+        lines.append(f"  {'model':<20} {'k':>2} {'conv':>5} {'dAIC':>10} {'neg. mass':>9} {'chi2/dof':>9} "
+                     f"{'<u_y u_z>':>10} {'s':>6}")
+        aic0 = min(x["aic"] for x in row["ranking"]["table"])
+        for x in row["ranking"]["table"]:
+            f = row["fits"][x["model"]]
+            flag = "*" if f["flagged"] else " "
+            lines.append(f"  {x['model']:<20} {x['k']:>2} {str(f['converged']):>5} {x['aic'] - aic0:10.1f} "
+                         f"{f['negative_mass']:9.1e}{flag} {_fmt(f['pearson_dof'], '8.2f')} "
+                         f"{_fmt(f.get('M_11'), '10.4f')} {f['seconds']:6.1f}")
+    lines.append("* flagged: negative mass above 1e-3, not eligible")
+    return "\n".join(lines)
+
+
+JOINT = Command("joint", "the joint P(u_y, u_z) fits of a finished report again, per slab, with "
+                "any joint models (no MD)", _add_joint, _run_joint, _text_joint)

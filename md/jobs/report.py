@@ -8,6 +8,8 @@ paper (Sec. II and III B) on one scene and writes a report folder:
   ``snapshot.png``, ``profiles.png``, ``vdf.png`` (measured P(u_x), P(u_y), P(u_z) at the interface
   with the three predictions), ``moments.png`` (rotated moments against theta), and a speed-
   against-error table of each solver;
+* ``joint.npz`` -- the joint P(u_y, u_z) histograms of the slabs with their blocks, which
+  ``python -m md joint DIR`` fits again with other models without the MD (md/jobs/joint_refit.py);
 * ``md/`` -- the MD run: thermo.csv, trajectory.xyz (OVITO), checkpoint.npz, summary.json.
 
 Stages: (1) MD of the scene by the paper's protocol (Sec. II B): random placement, WCA
@@ -54,6 +56,7 @@ from md.analysis import (
 from md.analysis.covariance import chi2 as cov_chi2
 from md.analysis.fit import paper_fit
 from md.analysis.joint import JointVDF, fit_models, moment_chi2
+from md.analysis.joint_hist import save_histograms
 from md.analysis.models import FEMModel, bin_average
 from md.analysis.phases import PhaseClassifier
 from md.analysis.pipeline import fit_digest
@@ -89,7 +92,8 @@ SIZES = {
                     window=WINDOW_DEFAULT, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
                     spatial_tracers=10000, spatial_time=20.0,
                     per_slab_models=("first-order", "spatial"),
-                    joint_models=("first-order", "first-order-2psi", "fem", "fem+drag"),
+                    joint_models=("first-order", "first-order-2psi", "fem", "fem+drag", "fem+drag+grad",
+                                  "fem+drag+grad-2psi"),
                     joint_per_slab=("first-order", "first-order-2psi", "fem+drag")),
     "quick": dict(N=2000, seeds=2, equilibration_time=5.0, steps=12000, sample_every=100,
                   frame_every=200, window=8.0,
@@ -256,6 +260,9 @@ PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
                "fem_drag": ("fem-vdf+drag", "FEM full equation with drag, P(u_y), P(u_z) fit")}
 
 
+#: the joint histograms of the slabs [-3, 3) sigma, written beside summary.json
+JOINT_FILE = "joint.npz"
+
 #: the paper's fitted tracer parameters (Sec. III B), beside which the joint fits are shown
 PAPER_PARAMETERS = {"kappa": 1.3, "D": 5.2, "eps": 0.20, "A": 0.088, "psi": 2 * math.pi / 9}
 
@@ -280,12 +287,13 @@ def _joint_digest(fit, gdot: float, eps: float) -> dict:
          "pearson_dof": fit.pearson / fit.pearson_dof if fit.pearson_dof else math.nan,
          "negative_mass": fit.negative_mass, "flagged": fit.flagged, "seconds": fit.seconds,
          "dispersion": fit.dispersion, "covariance_status": fit.covariance_status,
-         "floor_cells": fit.floor_cells}
+         "floor_cells": fit.floor_cells, "M_11": float(fit.predictions["M_11"])}
     d["kappa"] = k
     return d
 
 
-def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, eps: float) -> dict:
+def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, eps: float,
+                 out: Path | None = None) -> dict:
     """The joint P(u_y, u_z) of the main slab fitted by each named model (md.analysis.joint;
     multinomial likelihood, errors inflated by the block dispersion), ranked by AIC and BIC;
     each fit's moments against the measured ones (block covariance); per slab the models of
@@ -294,9 +302,11 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
     jv = JointVDF(width=1.0, bins=40, range=(-6.0, 6.0), reference="interface")
     for f, b in zip(frames, labels, strict=True):
         jv.compute(f, block=b)
-    main = jv.slab_of(0.5)
+    hists = {float(k): jv.histogram(jv.slab_of(k + 0.5)) for k in range(-3, 3)}
+    if out is not None:  # for `python -m md joint`: other models on the same data, no MD
+        save_histograms(out / JOINT_FILE, hists)
     fem = FEMModel(**JOINT_FEM)
-    res = fit_models(jv.histogram(main), tuple(size["joint_models"]), fem=fem, dispersion="blocks")
+    res = fit_models(hists[0.0], tuple(size["joint_models"]), fem=fem, dispersion="blocks")
     tensor = moments.tensor()
     vec, cov, lab = tensor
     i11 = lab.index((2, 1))
@@ -309,8 +319,7 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
         m11 = float(fit.predictions["M_11"])
         stress["models"][name] = {"M_11": m11, "sign_ok": bool(np.sign(m11) == np.sign(vec[i11]))}
     for k in range(-3, 3) if size["joint_per_slab"] else ():
-        j = jv.slab_of(k + 0.5)
-        h = jv.histogram(j)
+        h = hists[float(k)]
         row = {"slab": [k, k + 1], "samples": int(h.total)}
         if h.total < 2000:
             row["note"] = "too few samples"
@@ -507,7 +516,7 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     joint = None
     if analysis is not None and not protocol["fit_refused"]:
         joint = _stage_joint(frames, labels, ana["moments"], size, frames[-1].shear_rate,
-                             analysis.interface.eps)
+                             analysis.interface.eps, out)
     timings["joint_fit_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     th = _stage_theory(ts, fit_info, size, seed, stages)
