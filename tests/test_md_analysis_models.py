@@ -38,6 +38,9 @@ def test_affine_solver_matches_solve_and_its_derivatives():
     ref = fem.solve(g=g, nu=nu, a=a, options=fem.SolveOptions(radius=16.0, order=4, h_max=0.8, weight="none", adapt=False, estimate=False, tail=0.0))
     sol = S.solution(g, nu, a)
     assert sol.mass == pytest.approx(1.0, abs=1e-12)
+    # its sparse interpolation matrix is skfem's interpolation
+    u = sol.coeffs
+    assert np.allclose(S.weights(u), np.asarray(S.basis.interpolate(u)).ravel() * S._wdx, rtol=1e-13, atol=1e-16)
     assert fem.relative_l2_difference(ref, sol) < 1e-4
     for k, l in ((2, 0), (1, 1), (0, 4), (3, 0)):
         assert sol.raw_moment(k, l) == pytest.approx(ref.raw_moment(k, l), rel=1e-4, abs=1e-6)

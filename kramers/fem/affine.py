@@ -82,6 +82,14 @@ class AffineSolver:
         self.qp = xq.reshape(2, -1)
         # f dx at the quadrature points for coefficients u: (wt * interp(u) * dx).ravel()
         self._wdx = (forms.weight(xq, None) * self.basis.dx).ravel()
+        # interpolation at the quadrature points as one sparse matrix: 8x faster than
+        # Basis.interpolate, which the fits call for every field of every solve
+        b = self.basis
+        nel, nqp = b.basis[0][0].value.shape
+        rows = np.broadcast_to(np.arange(nel * nqp), (len(b.basis), nel * nqp)).ravel()
+        cols = np.concatenate([np.repeat(b.element_dofs[j], nqp) for j in range(len(b.basis))])
+        vals = np.concatenate([b.basis[j][0].value.ravel() for j in range(len(b.basis))])
+        self._interp = sp.csr_matrix((vals, (rows, cols)), shape=(nel * nqp, N))
         self.solves = 0
         self.solve_seconds = 0.0
         self.setup_seconds = time.perf_counter() - t0
@@ -195,7 +203,7 @@ class AffineSolver:
         numpy.ndarray
             One weight per quadrature point.
         """
-        return np.asarray(self.basis.interpolate(u)).ravel() * self._wdx
+        return (self._interp @ u) * self._wdx
 
     def solution(self, g: float, nu: float = 0.0, a: float = 0.0) -> FEMSolution:
         """A :class:`FEMSolution` for the source a S_z (the order-eps source of :func:`solve`).
