@@ -154,3 +154,39 @@ def test_a_blown_up_run_is_run_again_at_the_retry_dt(tmp_path, monkeypatch):
     monkeypatch.setattr(settle_mod, "run", always)
     with pytest.raises(BlowUpError):
         settle_point(sc, 0, tmp_path / "both", hold=2.0, segment=1.0)
+
+
+def test_grid_table_and_compare_read_the_records(tmp_path):
+    """The markdown grid names a settled point by its label, a cross by its seeds' labels and an
+    unsettled seed with ~; compare counts a point only where both sweeps settled."""
+    from md.jobs.diagrams import compare, grid_table
+    from md.jobs.sweep_grid import make_record, result_path
+    from powdershear import atomic_write_json
+
+    def put(name, scene, seed, phase, settled):
+        atomic_write_json(result_path(tmp_path / name, scene, seed),
+                          make_record(scene, seed, "done", phase, {"settled": settled}, "", 1.0))
+
+    le = {(round(math.log10(sc.shear_rate), 3), round(math.log10(sc.dissipation), 3), s): sc
+          for gr in grids("le-0.305") for sc, s in gr.runs()}
+    wa = {(round(math.log10(sc.shear_rate), 3), round(math.log10(sc.dissipation), 3), s): sc
+          for gr in grids("walls-0.305") for sc, s in gr.runs()}
+    for s in (0, 1):
+        put("le-0.305", le[(-3, -2, s)], s, "plate", True)         # settled plate
+        put("walls-0.305", wa[(-3, -2, s)], s, "plate", True)      # the same
+        put("le-0.305", le[(0, 1, s)], s, "uniform", True)
+        put("walls-0.305", wa[(0, 1, s)], s, "plate", True)        # differs
+    put("le-0.305", le[(-1, 0, 0)], 0, "plate", True)              # a cross
+    put("le-0.305", le[(-1, 0, 1)], 1, "cylinder", True)
+    put("walls-0.305", wa[(-1, 0, 0)], 0, "plate", True)
+    put("walls-0.305", wa[(-1, 0, 1)], 1, "unclear", False)        # unsettled: not comparable
+    t = grid_table("le-0.305", tmp_path)
+    rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in t.splitlines()
+            if line.startswith("| -") or line.startswith("| 0")}
+    assert rows["-3"][0].strip() == "**P**" and rows["0"][6].strip() == "**U**"
+    assert rows["-1"][4].strip() == "x P/C"
+    assert "3 of 50 points with records: 2 settled on one label, 1 crosses" in t
+    assert "~?" in grid_table("walls-0.305", tmp_path)
+    r = compare("le-0.305", "walls-0.305", tmp_path)
+    assert r["same"] == 1 and r["not_comparable"] == 1 and len(r["differ"]) == 1
+    assert r["differ"][0]["shear_rate"] == pytest.approx(1.0)

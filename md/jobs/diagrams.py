@@ -7,7 +7,8 @@ under the paper's protocol (random placement, WCA 100 t0, boundary-driven onset)
 ``collect`` copies the small per-run records (JSON) into the repository's record folder
 (docs/phases/records), from which a sweep on a new machine starts (those runs are skipped);
 ``table1 NAME`` runs only the Table I points of the sweep (the finite-size check), into the same
-records.
+records; ``table NAME`` prints a sweep's verdicts as a markdown grid and ``compare A B`` the
+points where two sweeps on one grid differ (the flat walls against Lees-Edwards).
 
 Grid: gamma-dot* = 10^-3 ... 10^0 and zeta* = 10^-2 ... 10^1 in half decades (7 x 7), which holds
 every Table I point but (d) and (f); those two are added to their density's sweep as extra
@@ -41,7 +42,7 @@ from md.scene import TABLE1, MDScene
 from powdershear import ParameterError, atomic_write_json
 
 __all__ = ["N", "CAP_T0", "SWEEPS", "Sweep", "base_scene", "grids", "run", "collect", "records",
-           "diagram_points", "plot", "seed_from_records"]
+           "diagram_points", "plot", "seed_from_records", "grid_table", "compare"]
 
 #: particles per run (chosen for the budget: docs/phases.md)
 N = 1000
@@ -202,6 +203,73 @@ def plot(name: str, root: Path, png: Path) -> list[dict]:
     return pts
 
 
+#: short names of the labels in the tables
+ABBREV = {"uniform": "U", "droplet+gas": "D+g", "cylinder+gas": "C+g", "plate+gas": "P+g",
+          "droplet": "D", "cylinder": "C", "plate": "P", "inverse-cylinder": "iC",
+          "inverse-droplet": "iD", "unclear": "?"}
+
+
+def _cell(p: dict) -> str:
+    """One point: its label when every seed settled on it; ``x`` and the seeds' labels when
+    settled seeds disagree; the seeds' labels with ``~`` for a seed unsettled at the cap."""
+    if p["phase"] is None:
+        return ""
+    seeds = sorted(p["seeds"])
+    labs = [("" if p["settled"][k] else "~") + ABBREV.get(p["seeds"][k], p["seeds"][k]) for k in seeds]
+    if p["phase"] == "varies":
+        return "x " + "/".join(labs)
+    if not p["phase"].startswith(UNSETTLED):
+        return f"**{ABBREV.get(p['phase'], p['phase'])}**"
+    return "/".join(labs)
+
+
+def _log(v: float) -> str:
+    return f"{math.log10(v):.2g}"
+
+
+def grid_table(name: str, root: Path) -> str:
+    """A sweep's verdicts (:func:`diagram_points`) as a markdown grid, gamma-dot* down and zeta*
+    across (log10), with the counts of each verdict; points off the grid listed below."""
+    pts = diagram_points(records(name, root))
+    sw = SWEEPS[name]
+    at = {(round(math.log10(p["shear_rate"]), 6), round(math.log10(p["dissipation"]), 6)): p for p in pts}
+    gs = [round(math.log10(g), 6) for g in sw.shear_rates]
+    zs = [round(math.log10(z), 6) for z in sw.dissipations]
+    lines = ["| log10 gamma-dot* \\ log10 zeta* | " + " | ".join(f"{z:g}" for z in zs) + " |",
+             "|---" * (len(zs) + 1) + "|"]
+    for g in gs:
+        lines.append(f"| {g:g} | " + " | ".join(_cell(at[(g, z)]) if (g, z) in at else "" for z in zs) + " |")
+    extra = [p for k, p in at.items() if k[0] not in gs or k[1] not in zs]
+    for p in extra:
+        lines.append(f"\nextra point ({_log(p['shear_rate'])}, {_log(p['dissipation'])}): {_cell(p)}")
+    n_set = sum(p["phase"] is not None and not p["phase"].startswith(UNSETTLED) and p["phase"] != "varies"
+                for p in pts)
+    n_var = sum(p["phase"] == "varies" for p in pts)
+    n_uns = sum(p["phase"] is not None and p["phase"].startswith(UNSETTLED) for p in pts)
+    total = sum(len(g.runs()) for g in grids(name)) // len(SEEDS)
+    lines.append(f"\n{len(pts)} of {total} points with records: {n_set} settled on one label, "
+                 f"{n_var} crosses (settled seeds disagree), {n_uns} with a seed unsettled at the cap. **X**: settled, "
+                 "every seed; ~X: that seed unsettled at the cap (its last label); x: a cross. " +
+                 ", ".join(f"{v} {k}" for k, v in ABBREV.items()) + ".")
+    return "\n".join(lines)
+
+
+def compare(a: str, b: str, root: Path) -> dict:
+    """Points of sweeps ``a`` and ``b`` with the same (gamma-dot*, zeta*): how many carry the same
+    verdict, how many differ with both settled, and how many cannot be compared (a seed unsettled
+    or a run missing in either); the differing points listed."""
+    pa = {(p["shear_rate"], p["dissipation"]): p for p in diagram_points(records(a, root))}
+    pb = {(p["shear_rate"], p["dissipation"]): p for p in diagram_points(records(b, root))}
+    same, differ, open_ = [], [], []
+    for k in sorted(set(pa) & set(pb)):
+        va, vb = pa[k]["phase"], pb[k]["phase"]
+        settled = all(v is not None and not v.startswith(UNSETTLED) for v in (va, vb))
+        row = {"shear_rate": k[0], "dissipation": k[1], a: _cell(pa[k]), b: _cell(pb[k])}
+        (same if settled and va == vb else differ if settled else open_).append(row)
+    return {"same": len(same), "differ": differ, "not_comparable": len(open_),
+            "open": open_, "compared": len(same) + len(differ)}
+
+
 def collect(name: str, out: Path, dest: Path) -> int:
     """Copy the finished records (status ``done``) of ``out / name`` to ``dest / name`` (same
     layout, JSON only); returns how many were copied or updated. A failed run is not a result:
@@ -272,7 +340,8 @@ def dependence_run(out: Path, N: int | None = None, seed: int = 0, threads: int 
 
 def _main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m md.jobs.diagrams", description=__doc__.split("\n")[0])
-    p.add_argument("action", choices=("run", "table1", "collect", "list", "plot", "dependence"),
+    p.add_argument("action", choices=("run", "table1", "collect", "list", "plot", "table", "compare",
+                                      "dependence"),
                    help="table1: run only the Table I points of the named sweeps (the finite-size "
                    "check), into the same records as run")
     p.add_argument("names", nargs="*", help="sweeps (default: all): " + ", ".join(SWEEPS))
@@ -286,6 +355,16 @@ def _main(argv=None) -> int:
         print(json.dumps(rec["history"]))
         return 0
     try:
+        if a.action == "compare":
+            if len(a.names) != 2:
+                raise ParameterError("names", " ".join(a.names), "two sweeps to compare")
+            r = compare(a.names[0], a.names[1], Path(a.dest))
+            print(f"{r['compared']} points compared: {r['same']} the same, {len(r['differ'])} differ; "
+                  f"{r['not_comparable']} not comparable (a seed unsettled or a run missing)")
+            for d in r["differ"]:
+                print(f"  ({_log(d['shear_rate'])}, {_log(d['dissipation'])}): " +
+                      ", ".join(f"{n} {d[n]}" for n in a.names))
+            return 0
         for name in names:
             if a.action in ("run", "table1"):
                 print(name, json.dumps(run(name, Path(a.out), a.workers, Path(a.dest),
@@ -293,6 +372,8 @@ def _main(argv=None) -> int:
             elif a.action == "plot":
                 pts = plot(name, Path(a.dest), Path(a.dest) / name / "diagram.png")
                 print(name, len(pts), "points drawn")
+            elif a.action == "table":
+                print(f"{name}\n\n{grid_table(name, Path(a.dest))}\n")
             elif a.action == "collect":
                 print(name, collect(name, Path(a.out), Path(a.dest)), "records copied")
             else:
