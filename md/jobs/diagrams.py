@@ -249,7 +249,8 @@ def grid_table(name: str, root: Path) -> str:
     total = sum(len(g.runs()) for g in grids(name)) // len(SEEDS)
     lines.append(f"\n{len(pts)} of {total} points with records: {n_set} settled on one label, "
                  f"{n_var} crosses (settled seeds disagree), {n_uns} with a seed unsettled at the cap. "
-                 "**X**: settled, every seed; ~X: that seed unsettled at the cap (its last label); x: a cross. " +
+                 "**X**: settled, every seed; ~X: that seed unsettled at the cap (its last label); "
+                 "x: a cross. " +
                  ", ".join(f"{v} {k}" for k, v in ABBREV.items()) + ".")
     return "\n".join(lines)
 
