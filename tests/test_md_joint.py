@@ -383,3 +383,28 @@ def test_moment_chi2_and_the_negative_tails_of_the_first_order_density():
         clipped = (pr[key] - pr["negative_part"][key]) / (1 + pr["negative_mass"])
         assert abs(clipped - vec[i]) < 5 * math.sqrt(cov[i, i]), (key, clipped, vec[i])
     assert abs(pr["M_04"] - vec[labels.index((4, 4))]) > 10 * math.sqrt(cov[11, 11])
+
+
+def test_residual_structure_sees_noise_as_noise_and_a_missing_shear_in_mode_2():
+    """Counts drawn from the fitted model itself give chi^2 per cell ~1 in every shell and modes
+    of order 1; a model without the shear leaves the k = 2 mode large."""
+    from md.analysis.joint_residuals import residual_structure
+
+    model = joint_model("first-order")
+    truth = {"kappa": 1.3, "g": 0.08, "epsA": 0.004 * 1.3**4, "psi": 0.3}
+    P = model.density_bins(truth, EDGES).ravel()
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(11).multinomial(400000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=400000)
+    fit = fit_joint(model, h)
+    r = residual_structure(fit, h)
+    # the fit's Pearson sum has the cell outside the histogram too; the split has the bins only
+    assert r["total_chi2"] <= fit.pearson and r["total_chi2"] == pytest.approx(fit.pearson, rel=1e-3)
+    for s in r["shells"]:
+        if s["cells"] >= 10:
+            assert 0.5 < s["chi2_per_cell"] < 1.6
+            assert abs(s["data_over_model"] - 1) < 5 / np.sqrt(s["model_counts"])
+    assert max(r["modes"]) < 4.5  # |c_k| of noise: Rayleigh, 5 sigma-ish
+    bad = fit_joint(model, h, fixed={"g": 0.0})
+    rb = residual_structure(bad, h)
+    assert rb["modes"][2] > 10 and rb["modes"][2] == max(rb["modes"])

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from md.analysis.joint import JOINT_MODELS, fit_models
 from md.analysis.joint_hist import load_histograms
+from md.analysis.joint_residuals import residual_structure
 from md.analysis.models import FEMModel
 from md.jobs.report import JOINT_FEM, JOINT_FILE, _joint_digest
 from powdershear import ParameterError, to_jsonable
@@ -43,7 +44,8 @@ def _slabs(spec, have) -> list[float]:
 
 def refit(folder, models=DEFAULT_MODELS, slabs="all") -> dict:
     """Fit ``models`` to the slabs ``slabs`` of the report in ``folder`` (module docstring);
-    return {"slabs": [{"slab", "samples", "ranking", "fits"}], "models", "seconds"}."""
+    return {"slabs": [{"slab", "samples", "ranking", "fits", "residuals"}], "models", "seconds"}
+    (residuals: md.analysis.joint_residuals.residual_structure of each fit)."""
     folder = Path(folder)
     path = folder / JOINT_FILE
     if not path.is_file():
@@ -69,6 +71,7 @@ def refit(folder, models=DEFAULT_MODELS, slabs="all") -> dict:
             r = fit_models(h, models, fem=fem, dispersion="blocks")
             row["ranking"] = r["ranking"]
             row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
+            row["residuals"] = {n: residual_structure(f, h) for n, f in r["fits"].items()}
         rows.append(row)
     return to_jsonable({"report": str(folder), "models": list(models), "slabs": rows,
                         "shear_rate": gdot, "eps": eps, "seconds": time.perf_counter() - t0})

@@ -57,6 +57,7 @@ from md.analysis.covariance import chi2 as cov_chi2
 from md.analysis.fit import paper_fit
 from md.analysis.joint import JointVDF, fit_models, moment_chi2
 from md.analysis.joint_hist import save_histograms
+from md.analysis.joint_residuals import residual_structure
 from md.analysis.models import FEMModel, bin_average
 from md.analysis.phases import PhaseClassifier
 from md.analysis.pipeline import fit_digest
@@ -311,10 +312,11 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
     vec, cov, lab = tensor
     i11 = lab.index((2, 1))
     stress = {"measured": float(vec[i11]), "error": float(math.sqrt(cov[i11, i11])), "models": {}}
-    out = {"main": {"ranking": res["ranking"], "fits": {}, "moments": {}}, "shear_stress": stress,
-           "per_slab": []}
+    out = {"main": {"ranking": res["ranking"], "fits": {}, "moments": {}, "residuals": {}},
+           "shear_stress": stress, "per_slab": []}
     for name, fit in res["fits"].items():
         out["main"]["fits"][name] = _joint_digest(fit, gdot, eps)
+        out["main"]["residuals"][name] = residual_structure(fit, hists[0.0])
         out["main"]["moments"][name] = moment_chi2(fit, tensor)
         m11 = float(fit.predictions["M_11"])
         stress["models"][name] = {"M_11": m11, "sign_ok": bool(np.sign(m11) == np.sign(vec[i11]))}

@@ -432,6 +432,19 @@ def joint_lines(s: dict) -> list[str]:
             return f"{d['chi2'] / d['dof']:.3g} ({d['dof']})" if d.get("dof") else "-"
         lines.append(f"| {name} | {c('order 2')} | {c('order 3')} | {c('order 4')} | {c('all')} | "
                      f"{c('robust')} |")
+    res = j["main"].get("residuals") or {}
+    if res:
+        shells = next(iter(res.values()))["shells"]
+        lines += ["", "Where each fit misses (md.analysis.joint_residuals): its Pearson chi^2 per cell in "
+                  "shells of |u|, the ratio data / model of the counts there, and the angular modes "
+                  "|c_k| of the normalised residuals in 1 <= |u| < 3 (k = 0 radial shape, 1 gradient, "
+                  "2 shear; noise gives ~1):", "",
+                  "| model | " + " | ".join(f"|u| {sh['from']:g}-{sh['to']:g}" for sh in shells)
+                  + " | c_0 | c_1 | c_2 | c_3 |", "|---" * (len(shells) + 5) + "|"]
+        for name, rs in res.items():
+            cells = " | ".join(f"{_f(sh['chi2_per_cell'], '.3g')} ({_f(sh['data_over_model'], '.3f')})"
+                               for sh in rs["shells"])
+            lines.append(f"| {name} | {cells} | " + " | ".join(f"{c:.3g}" for c in rs["modes"][:4]) + " |")
     ps = [r for r in j.get("per_slab", []) if r.get("ranking")]
     if ps:
         lines += ["", "Per slab (the named models of the per-slab list on the joint histogram of each "
