@@ -439,7 +439,7 @@ def joint_lines(s: dict) -> list[str]:
                   "shells of |u|, the ratio data / model of the counts there, and the angular modes "
                   "|c_k| of the normalised residuals in 1 <= |u| < 3 (k = 0 radial shape, 1 gradient, "
                   "2 shear; noise gives ~1):", "",
-                  "| model | " + " | ".join(f"|u| {sh['from']:g}-{sh['to']:g}" for sh in shells)
+                  "| model | " + " | ".join(f"\\|u\\| {sh['from']:g}-{sh['to']:g}" for sh in shells)
                   + " | c_0 | c_1 | c_2 | c_3 |", "|---" * (len(shells) + 5) + "|"]
         for name, rs in res.items():
             cells = " | ".join(f"{_f(sh['chi2_per_cell'], '.3g')} ({_f(sh['data_over_model'], '.3f')})"
