@@ -190,8 +190,15 @@ def diagram_points(recs: list[dict]) -> list[dict]:
         out.append({"density": n, "shear_rate": g, "dissipation": z, "phase": phase,
                     "seeds": {r["seed"]: r["phase"] for r in done},
                     "settled": {r["seed"]: bool((r.get("summary") or {}).get("settled")) for r in done},
-                    "run_time_t0": {r["seed"]: (r.get("summary") or {}).get("run_time_t0") for r in done}})
+                    "run_time_t0": {r["seed"]: (r.get("summary") or {}).get("run_time_t0") for r in done},
+                    "held_t0": {r["seed"]: _held(r.get("summary") or {}) for r in done}})
     return out
+
+
+def _held(summary: dict):
+    """t0 the last label had held at the end of the run (None when unknown)."""
+    t, since = summary.get("run_time_t0"), summary.get("since_t0")
+    return None if t is None or since is None else float(t) - float(since)
 
 
 def plot(name: str, root: Path, png: Path) -> list[dict]:
@@ -215,7 +222,16 @@ def _cell(p: dict) -> str:
     if p["phase"] is None:
         return ""
     seeds = sorted(p["seeds"])
-    labs = [("" if p["settled"][k] else "~") + ABBREV.get(p["seeds"][k], p["seeds"][k]) for k in seeds]
+
+    def lab(k):
+        name = ABBREV.get(p["seeds"][k], p["seeds"][k])
+        if p["settled"][k]:
+            return name
+        held = (p.get("held_t0") or {}).get(k)
+        # an unsettled pattern label with the t0 it had held by the cap (an unclear one holds nothing)
+        return "~" + name + (f" {held:.0f}" if held is not None and name != "?" else "")
+
+    labs = [lab(k) for k in seeds]
     if p["phase"] == "varies":
         return "x " + "/".join(labs)
     if not p["phase"].startswith(UNSETTLED):
@@ -249,7 +265,8 @@ def grid_table(name: str, root: Path) -> str:
     total = sum(len(g.runs()) for g in grids(name)) // len(SEEDS)
     lines.append(f"\n{len(pts)} of {total} points with records: {n_set} settled on one label, "
                  f"{n_var} crosses (settled seeds disagree), {n_uns} with a seed unsettled at the cap. "
-                 "**X**: settled, every seed; ~X: that seed unsettled at the cap (its last label); "
+                 "**X**: settled, every seed; ~X h: that seed unsettled at the cap, its last label held "
+                 "h t0; "
                  "x: a cross. " +
                  ", ".join(f"{v} {k}" for k, v in ABBREV.items()) + ".")
     return "\n".join(lines)
