@@ -44,6 +44,7 @@ Sources (paper App. A, Eqs. (f01_1) and (f10_2) in q-units, kappa = 1):
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import scipy.sparse as sp
@@ -114,8 +115,12 @@ def grad_phi(x: np.ndarray, M) -> np.ndarray:
     return g
 
 
-def weight(x: np.ndarray, M) -> np.ndarray:
-    """``exp(-phi)`` with ``phi = |q| + q.M q/2`` at points ``x`` of shape (2, ...).
+def weight(x: np.ndarray, M, delta: float = 0.0) -> np.ndarray:
+    """``exp(-phi)`` with ``phi = sqrt(|q|^2 + delta^2) + q.M q/2`` at points ``x`` of shape (2, ...).
+
+    With delta > 0 the weight of the factored form carries the friction
+    ``q / sqrt(|q|^2 + delta^2)`` instead of Coulomb's q/|q|: linear below |q| ~ delta, Coulomb's
+    above (the jump at zero momentum smoothed over delta; used by the affine solver's fits).
 
     Parameters
     ----------
@@ -123,14 +128,16 @@ def weight(x: np.ndarray, M) -> np.ndarray:
         Points, shape (2, ...).
     M : numpy.ndarray or None
         The symmetric 2x2 matrix of the weight (None: 0).
+    delta : float
+        Smoothing of the friction at q = 0 (q-units, >= 0; 0: Coulomb).
 
     Returns
     -------
     numpy.ndarray
         Shape x.shape[1:].
     """
-    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
-    phi = r
+    r2 = x[0] ** 2 + x[1] ** 2
+    phi = np.sqrt(r2 + delta * delta) if delta else np.sqrt(r2)
     if M is not None:
         phi = phi + 0.5 * (M[0, 0] * x[0] ** 2 + (M[0, 1] + M[1, 0]) * x[0] * x[1]
                            + M[1, 1] * x[1] ** 2)
@@ -243,32 +250,49 @@ def source_load(v, w):
 
 
 @functools.lru_cache(maxsize=256)
-def radial_moments(nu: float) -> tuple[float, ...]:
-    """``I_k = integral_0^inf q^k exp(-q - nu q^2 / 2) dq`` for k = 0..5 (nu >= 0).
+def radial_moments(nu: float, delta: float = 0.0) -> tuple[float, ...]:
+    """``I_k = integral_0^inf q^k exp(-phi(q) - nu q^2 / 2) dq`` for k = 0..5 (nu >= 0), with
+    ``phi = sqrt(q^2 + delta^2)`` (|q| at delta = 0).
 
-    The drag's base state is ``exp(-q - nu q^2/2) / (2 pi I_1)``; its ``<|q|^j>`` is
-    ``I_{j+1} / I_1``. At nu = 0, ``I_k = k!``.
+    The base state is ``exp(-phi - nu q^2/2) / (2 pi I_1)``; its ``<|q|^j>`` is ``I_{j+1} / I_1``.
+    At nu = delta = 0, ``I_k = k!``.
     """
-    nu = float(nu)
-    if nu == 0.0:
+    nu, delta = float(nu), float(delta)
+    if nu == 0.0 and delta == 0.0:
         return tuple(float(np.prod(np.arange(1, k + 1))) for k in range(6))
     # quad to 1e-13 relative: the integrands are smooth and decay at least like exp(-q)
-    return tuple(quad(lambda q, k=k: q**k * np.exp(-q - 0.5 * nu * q * q), 0.0, np.inf,
-                      epsabs=0.0, epsrel=1e-13, limit=200)[0] for k in range(6))
+    return tuple(quad(lambda q, k=k: q**k * np.exp(-math.sqrt(q * q + delta * delta) - 0.5 * nu * q * q),
+                      0.0, np.inf, epsabs=0.0, epsrel=1e-13, limit=200)[0] for k in range(6))
 
 
-def base_state(r: np.ndarray, nu: float = 0.0) -> np.ndarray:
-    """The isotropic steady state with drag, ``exp(-r - nu r^2 / 2) / Z(nu)``, unit mass in 2D
-    (``f00`` at nu = 0)."""
+@functools.lru_cache(maxsize=256)
+def _phi_moments(nu: float, delta: float) -> tuple[float, float, float]:
+    """``<phi>``, ``<q^2>`` and ``<phi q^2>`` of the base state (phi = sqrt(q^2 + delta^2))."""
+    I = radial_moments(nu, delta)
+    if delta == 0.0:
+        return I[2] / I[1], I[3] / I[1], I[4] / I[1]
+
+    def m(fn):
+        return quad(lambda q: q * fn(q) * np.exp(-math.sqrt(q * q + delta * delta) - 0.5 * nu * q * q),
+                    0.0, np.inf, epsabs=0.0, epsrel=1e-13, limit=200)[0] / I[1]
+    return (m(lambda q: math.sqrt(q * q + delta * delta)), I[3] / I[1],
+            m(lambda q: math.sqrt(q * q + delta * delta) * q * q))
+
+
+def base_state(r: np.ndarray, nu: float = 0.0, delta: float = 0.0) -> np.ndarray:
+    """The isotropic steady state ``exp(-phi(r) - nu r^2 / 2) / Z``, unit mass in 2D, with
+    ``phi = sqrt(r^2 + delta^2)`` (``f00`` at nu = delta = 0)."""
     r = np.asarray(r, dtype=float)
-    if nu == 0.0:
+    if nu == 0.0 and delta == 0.0:
         return f00(r)
-    return np.exp(-r - 0.5 * nu * r * r) / (2 * np.pi * radial_moments(nu)[1])
+    phi = np.sqrt(r * r + delta * delta)
+    return np.exp(-phi - 0.5 * nu * r * r) / (2 * np.pi * radial_moments(nu, delta)[1])
 
 
-def source_eps(x: np.ndarray, a: float, nu: float = 0.0) -> np.ndarray:
-    """``S_a = a (|q| - m1(nu)) q_z f0_nu(|q|)``: the order-eps source on the base state of drag
-    nu (module docstring); at nu = 0 the paper's ``a (q - 2) q_z f00(q)`` (Eq. (f01_1)).
+def source_eps(x: np.ndarray, a: float, nu: float = 0.0, delta: float = 0.0) -> np.ndarray:
+    """``S_a = a (phi - <phi>) q_z f0(|q|)``, phi = sqrt(|q|^2 + delta^2): the order-eps source on
+    the base state of drag nu and friction smoothing delta (module docstring); at
+    nu = delta = 0 the paper's ``a (q - 2) q_z f00(q)`` (Eq. (f01_1)).
 
     Parameters
     ----------
@@ -278,24 +302,27 @@ def source_eps(x: np.ndarray, a: float, nu: float = 0.0) -> np.ndarray:
         The source's strength.
     nu : float
         The drag of the base state (>= 0).
+    delta : float
+        The smoothing of the friction at q = 0 (>= 0).
 
     Returns
     -------
     numpy.ndarray
     """
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
-    I = radial_moments(nu)
-    return a * (r - I[2] / I[1]) * x[1] * base_state(r, nu)
+    m1 = _phi_moments(nu, delta)[0]
+    phi = np.sqrt(r * r + delta * delta) if delta else r
+    return a * (phi - m1) * x[1] * base_state(r, nu, delta)
 
 
-def source_eps_dnu(x: np.ndarray, a: float, nu: float) -> np.ndarray:
+def source_eps_dnu(x: np.ndarray, a: float, nu: float, delta: float = 0.0) -> np.ndarray:
     """``d S_a / d nu`` (:func:`source_eps`), for the exact derivatives of the affine solver."""
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
-    I = radial_moments(nu)
-    m1 = I[2] / I[1]
-    dm1 = (I[2] * I[3] - I[4] * I[1]) / (2 * I[1] ** 2)  # dI_k/dnu = -I_{k+2}/2
-    dlogf = -0.5 * r * r + 0.5 * I[3] / I[1]
-    return a * x[1] * base_state(r, nu) * (-dm1 + (r - m1) * dlogf)
+    m1, q2, phiq2 = _phi_moments(nu, delta)
+    dm1 = -0.5 * (phiq2 - m1 * q2)  # d<h>/dnu = -(<h q^2> - <h><q^2>)/2
+    dlogf = -0.5 * r * r + 0.5 * q2
+    phi = np.sqrt(r * r + delta * delta) if delta else r
+    return a * x[1] * base_state(r, nu, delta) * (-dm1 + (phi - m1) * dlogf)
 
 
 def source_shear(x: np.ndarray, g: float) -> np.ndarray:

@@ -199,27 +199,28 @@ def test_radial_moments_of_the_drag_base_state():
     assert forms.radial_moments(0.0) == (1.0, 1.0, 2.0, 6.0, 24.0, 120.0)
 
 
-@pytest.mark.parametrize("nu", [0.0, 0.3, 2.0])
-def test_eps_source_is_minus_q_z_times_the_kappa_derivative_of_the_base_state(nu):
+@pytest.mark.parametrize("nu,delta", [(0.0, 0.0), (0.3, 0.0), (2.0, 0.0), (0.0, 0.5), (0.3, 0.8)])
+def test_eps_source_is_minus_q_z_times_the_kappa_derivative_of_the_base_state(nu, delta):
     """The gradient source of App. A is p_z times (n d/dn - T d/dT) f00, which acts on f00
     through kappa alone: S = -a q_z d f / d kappa at kappa = 1. With drag the base state is
     C(kappa) exp(-kappa p - nu p^2/2); its kappa-derivative at fixed drag, normalised by
-    quadrature and differenced independently here, is the source kramers.forms builds."""
+    quadrature and differenced independently here, is the source kramers.forms builds. With the
+    friction smoothed over delta the base state is C exp(-kappa sqrt(p^2 + delta^2) - nu p^2/2)."""
     def f_p(p, kappa):  # the base state in p at drag nu_p = nu (kappa = 1: the q-units one)
-        Z = 2 * math.pi * quad_(lambda r: r * math.exp(-kappa * r - 0.5 * nu * r * r))
-        return np.exp(-kappa * p - 0.5 * nu * p * p) / Z
+        Z = 2 * math.pi * quad_(lambda r: r * math.exp(-kappa * math.hypot(r, delta) - 0.5 * nu * r * r))
+        return np.exp(-kappa * np.hypot(p, delta) - 0.5 * nu * p * p) / Z
 
     rng = np.random.default_rng(1)
     x = rng.uniform(-6, 6, size=(2, 40))
     r = np.hypot(*x)
     h = 1e-5
     dk = (f_p(r, 1 + h) - f_p(r, 1 - h)) / (2 * h)
-    assert np.allclose(forms.source_eps(x, 0.7, nu), -0.7 * x[1] * dk, rtol=1e-7, atol=1e-13)
-    assert np.allclose(forms.base_state(r, nu), f_p(r, 1.0), rtol=1e-12)
+    assert np.allclose(forms.source_eps(x, 0.7, nu, delta), -0.7 * x[1] * dk, rtol=1e-7, atol=1e-13)
+    assert np.allclose(forms.base_state(r, nu, delta), f_p(r, 1.0), rtol=1e-12)
     # and its nu-derivative (used by the affine solver's exact Jacobian)
     if nu > 0:
-        fd = (forms.source_eps(x, 0.7, nu + h) - forms.source_eps(x, 0.7, nu - h)) / (2 * h)
-        assert np.allclose(forms.source_eps_dnu(x, 0.7, nu), fd, rtol=1e-6, atol=1e-12)
+        fd = (forms.source_eps(x, 0.7, nu + h, delta) - forms.source_eps(x, 0.7, nu - h, delta)) / (2 * h)
+        assert np.allclose(forms.source_eps_dnu(x, 0.7, nu, delta), fd, rtol=1e-6, atol=1e-12)
 
 
 def quad_(fn):

@@ -61,3 +61,17 @@ def test_refit_refuses_bad_input(tmp_path):
         refit(tmp_path, ["nope"])
     with pytest.raises(ParameterError, match="slabs"):
         refit(tmp_path, ["first-order"], "5")
+
+
+def test_refit_smooths_the_friction_when_asked(tmp_path):
+    """delta reaches the FEM models (the profile of `md joint --delta`): the fit at delta > 0 is
+    another model's fit, recorded with its delta, and delta out of range is refused."""
+    _report(tmp_path)
+    a = refit(tmp_path, ["fem+drag"], "main", delta=0.0)
+    b = refit(tmp_path, ["fem+drag"], "main", delta=1.0)
+    assert a["delta"] == 0.0 and b["delta"] == 1.0
+    fa, fb = a["slabs"][0]["fits"]["fem+drag"], b["slabs"][0]["fits"]["fem+drag"]
+    assert fa["converged"] and fb["converged"]
+    assert abs(fa["minus2logL"] - fb["minus2logL"]) > 1.0
+    with pytest.raises(ParameterError, match="delta"):
+        refit(tmp_path, ["fem+drag"], "main", delta=9.0)

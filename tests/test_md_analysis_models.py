@@ -146,3 +146,20 @@ def test_langevin_samples_fitted_by_the_fem(small_fem):
     with pytest.raises(Exception, match="fit_nu"):
         fit_model(rm, 1.0, "first-order", fit_nu=True)
     assert fit_tracer(rm, 1.0).chi2_dof > 0
+
+
+@pytest.mark.parametrize("delta,nu", [(0.5, 0.0), (1.0, 0.3)])
+def test_smoothed_friction_base_state_is_exact(delta, nu):
+    """With the friction q / sqrt(q^2 + delta^2) the steady state at g = a = 0 is
+    exp(-sqrt(q^2 + delta^2) - nu q^2/2) / Z (zero flux), which the affine solver must give; at
+    nu = 0 u is a constant, which the elements hold exactly."""
+    from kramers import forms
+
+    S = fem.AffineSolver(radius=20.0, order=3, h_max=1.0, h_min=0.01, grading=0.4, delta=delta)
+    w = S.weights(S.solve(0.0, nu)["u_h"])
+    f = w / S.basis.dx.ravel()
+    ex = forms.base_state(np.hypot(*S.qp), nu, delta)
+    assert w.sum() == pytest.approx(1.0, abs=1e-10)
+    assert np.max(np.abs(f - ex)) / ex.max() < (1e-7 if nu == 0 else 1e-4)
+    with pytest.raises(Exception, match="delta"):
+        S.solution(0.0, nu)

@@ -14,7 +14,7 @@ from kramers.elements import MAX_ORDER
 from kramers.fem.linear import ELEMENTS, MAX_INTORDER, dot
 from kramers.fem.mesh import disk_mesh
 from kramers.fem.solution import FEMSolution, model_name
-from powdershear import check_int, check_real
+from powdershear import ParameterError, check_int, check_real
 
 __all__ = ["AffineSolver"]
 
@@ -48,6 +48,10 @@ class AffineSolver:
         The graded disk mesh (:func:`disk_mesh`).
     intorder : int or None
         Quadrature order 1..19 (default max(2 order, 6) + 4).
+    delta : float
+        Smoothing of the friction at q = 0, in [0, 5]: the drift q / sqrt(|q|^2 + delta^2) and the
+        weight exp(-sqrt(|q|^2 + delta^2)) instead of Coulomb's (0); the sources sit on the
+        matching base state (kramers.forms.source_eps).
 
     Raises
     ------
@@ -56,16 +60,17 @@ class AffineSolver:
     """
 
     def __init__(self, radius: float = 20.0, order: int = 3, h_max: float = 1.0, h_min: float = 2e-3,
-                 grading: float = 0.3, intorder: int | None = None):
+                 grading: float = 0.3, intorder: int | None = None, delta: float = 0.0):
         t0 = time.perf_counter()
         self.radius = check_real("radius", radius, 2.0, 2000.0)
+        self.delta = check_real("delta", delta, 0.0, 5.0)
         self.order = check_int("order", order, 1, MAX_ORDER)
         intorder = (min(max(2 * order, 6) + 4, MAX_INTORDER) if intorder is None
                     else check_int("intorder", intorder, 1, MAX_INTORDER))
         self.mesh = disk_mesh(self.radius, h_max=h_max, h_min=h_min, grading=grading)
         self.basis = Basis(self.mesh, ELEMENTS[self.order](), intorder=intorder)
         x = np.asarray(self.basis.global_coordinates())
-        wt = forms.weight(x, None)
+        wt = forms.weight(x, None, self.delta)
         zero = dict(c00=0.0, c01=0.0, c10=0.0, c11=0.0)
         K0 = forms.factored_operator.assemble(self.basis, wt=wt, **zero).tocsr()
         Kg = forms.factored_operator.assemble(self.basis, wt=wt, **{**zero, "c01": 1.0}).tocsr() - K0
@@ -81,7 +86,7 @@ class AffineSolver:
         xq = self.basis.mapping.F(self.basis.quadrature[0])
         self.qp = xq.reshape(2, -1)
         # f dx at the quadrature points for coefficients u: (wt * interp(u) * dx).ravel()
-        self._wdx = (forms.weight(xq, None) * self.basis.dx).ravel()
+        self._wdx = (forms.weight(xq, None, self.delta) * self.basis.dx).ravel()
         # interpolation at the quadrature points as one sparse matrix: 8x faster than
         # Basis.interpolate, which the fits call for every field of every solve
         b = self.basis
@@ -107,10 +112,11 @@ class AffineSolver:
         if nu not in self._loads:
             x, xs = self._x, self._x[::-1]  # the q_y source is the q_z one with the axes swapped
             asm = forms.source_load.assemble
-            L = np.column_stack([asm(self.basis, s=forms.source_eps(x, 1.0, nu)),
-                                 asm(self.basis, s=forms.source_eps(xs, 1.0, nu))])
-            dL = np.column_stack([asm(self.basis, s=forms.source_eps_dnu(x, 1.0, nu)),
-                                  asm(self.basis, s=forms.source_eps_dnu(xs, 1.0, nu))])
+            d = self.delta
+            L = np.column_stack([asm(self.basis, s=forms.source_eps(x, 1.0, nu, d)),
+                                 asm(self.basis, s=forms.source_eps(xs, 1.0, nu, d))])
+            dL = np.column_stack([asm(self.basis, s=forms.source_eps_dnu(x, 1.0, nu, d)),
+                                  asm(self.basis, s=forms.source_eps_dnu(xs, 1.0, nu, d))])
             if len(self._loads) >= 8:
                 self._loads.pop(next(iter(self._loads)))
             self._loads[nu] = (L, dL)
@@ -218,6 +224,9 @@ class AffineSolver:
         FEMSolution
             Without error estimates (one fixed mesh).
         """
+        if self.delta:
+            raise ParameterError("delta", self.delta, "0 for a FEMSolution (it knows only the Coulomb "
+                                 "weight exp(-|q|); use weights() with a smoothed friction)")
         s = self.solve(g, nu)
         u = s["u_h"] + a * s["w_z"]
         return FEMSolution(g=g, nu=nu, a=a, radius=self.radius, order=self.order,

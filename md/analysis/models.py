@@ -290,10 +290,12 @@ class FEMModel:
     supports_nu = True
 
     def __init__(self, radius: float = 20.0, order: int = 3, h_max: float = 1.5, h_min: float = 0.01,
-                 grading: float = 0.4, grid_step: float = 0.1, grid_extent: float = 16.0):
+                 grading: float = 0.4, grid_step: float = 0.1, grid_extent: float = 16.0,
+                 delta: float = 0.0):
 
         self.solver = AffineSolver(radius=radius, order=order, h_max=h_max, h_min=h_min,
-                                   grading=grading)
+                                   grading=grading, delta=delta)
+        self.delta = self.solver.delta
         self.radius = self.solver.radius
         self.grid_step = check_real("grid_step", grid_step, 1e-3, 1.0)
         # the marginals integrate |q| <= grid_extent (beyond, f < exp(-16) of its peak)
@@ -445,7 +447,7 @@ class FEMModel:
         u = map_coordinates(U, coords, order=3, mode="nearest", prefilter=False).reshape(t.shape)
         r = np.sqrt(qy**2 + qz**2)
         inside = r <= R
-        f = np.where(inside, np.exp(-r) * u, 0.0)
+        f = np.where(inside, np.exp(-np.sqrt(r * r + self.delta**2)) * u, 0.0)
         return (f * jac).sum(axis=1).reshape(np.shape(x))
 
     def _density_grid(self, g, a_z, a_y, nu):
@@ -475,8 +477,9 @@ class FEMModel:
         return U
 
     def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0):
-        """f(q) = exp(-|q|) u(q) of the unrotated solution for the source a_z S_z + a_y S_y (q-units,
-        per unit q_y q_z), u from the cubic-spline grid; zero beyond ``grid_extent``."""
+        """f(q) = exp(-sqrt(|q|^2 + delta^2)) u(q) of the unrotated solution for the source
+        a_z S_z + a_y S_y (q-units, per unit q_y q_z), u from the cubic-spline grid; zero beyond
+        ``grid_extent``."""
         from scipy.ndimage import map_coordinates
 
         U = self._density_grid(float(g), float(a_z), float(a_y), float(nu))
@@ -485,7 +488,7 @@ class FEMModel:
         coords = np.vstack([((qy + R) / h).ravel(), ((qz + R) / h).ravel()])
         u = map_coordinates(U, coords, order=3, mode="nearest", prefilter=False).reshape(qy.shape)
         r = np.sqrt(qy**2 + qz**2)
-        return np.where(r <= R, np.exp(-r) * u, 0.0)
+        return np.where(r <= R, np.exp(-np.sqrt(r * r + self.delta**2)) * u, 0.0)
 
     def negative_mass_q(self, g, a_z=0.0, a_y=0.0, nu=0.0) -> float:
         """int max(-f, 0) d^2q of the finite-element density (the solver's quadrature points)."""
@@ -520,7 +523,8 @@ class FEMModel:
     def describe(self) -> dict:
         S = self.solver
         return {"model": self.name, "radius": self.radius, "order": S.order, "dofs": S.dofs,
-                "setup_seconds": S.setup_seconds, "solves": S.solves, "solve_seconds": S.solve_seconds,
+                "delta": self.delta, "setup_seconds": S.setup_seconds, "solves": S.solves,
+                "solve_seconds": S.solve_seconds,
                 "evaluations": self.evaluations}
 
 

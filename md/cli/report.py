@@ -78,12 +78,25 @@ def _add_joint(p):
                    help="comma list of joint models (default: %(default)s)")
     p.add_argument("--slabs", default="all",
                    help="all (default), main, or a comma list of slab lower edges in sigma (-3 .. 2)")
+    p.add_argument("--delta", default="0",
+                   help="smoothing of the FEM models' friction at q = 0 (q-units, 0..5; 0: Coulomb, the "
+                   "report's); a comma list fits each in turn (a profile)")
 
 
 def _run_joint(args):
     from md.jobs.joint_refit import refit
+    from powdershear import ParameterError
 
-    return refit(args.folder, [m.strip() for m in args.models.split(",") if m.strip()], args.slabs)
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    try:
+        deltas = [float(d) for d in str(args.delta).split(",")]
+    except ValueError:
+        raise ParameterError("delta", args.delta, "a number or a comma list of numbers in [0, 5]") from None
+    runs = [refit(args.folder, models, args.slabs, d) for d in deltas]
+    if len(runs) == 1:
+        return runs[0]
+    return {"report": runs[0]["report"], "profile": runs, "deltas": deltas,
+            "seconds": sum(r["seconds"] for r in runs)}
 
 
 def _fmt(v, spec):
@@ -91,7 +104,12 @@ def _fmt(v, spec):
 
 
 def _text_joint(r):
-    lines = [f"joint fits of {r['report']} ({r['seconds']:.0f} s)"]
+    if "profile" in r:
+        lines = [f"profile over the friction's smoothing delta: {r['deltas']} ({r['seconds']:.0f} s)"]
+        for run in r["profile"]:
+            lines += ["", f"delta = {run['delta']:g}", _text_joint(run)]
+        return "\n".join(lines)
+    lines = [f"joint fits of {r['report']} (delta {r.get('delta', 0):g}; {r['seconds']:.0f} s)"]
     for row in r["slabs"]:
         lo, hi = row["slab"]
         if "fits" not in row:

@@ -19,7 +19,7 @@ from md.analysis.joint_hist import load_histograms
 from md.analysis.joint_residuals import residual_structure
 from md.analysis.models import FEMModel
 from md.jobs.report import JOINT_FEM, JOINT_FILE, _joint_digest
-from powdershear import ParameterError, to_jsonable
+from powdershear import ParameterError, check_real, to_jsonable
 
 __all__ = ["refit", "DEFAULT_MODELS"]
 
@@ -42,10 +42,13 @@ def _slabs(spec, have) -> list[float]:
     return want
 
 
-def refit(folder, models=DEFAULT_MODELS, slabs="all") -> dict:
+def refit(folder, models=DEFAULT_MODELS, slabs="all", delta: float = 0.0) -> dict:
     """Fit ``models`` to the slabs ``slabs`` of the report in ``folder`` (module docstring);
-    return {"slabs": [{"slab", "samples", "ranking", "fits", "residuals"}], "models", "seconds"}
-    (residuals: md.analysis.joint_residuals.residual_structure of each fit)."""
+    return {"slabs": [{"slab", "samples", "ranking", "fits", "residuals"}], "models", "delta",
+    "seconds"} (residuals: md.analysis.joint_residuals.residual_structure of each fit). ``delta``
+    smooths the friction of the FEM models at q = 0 (kramers.fem.AffineSolver; 0: Coulomb's, the
+    report's): a profile over delta tests whether the cusp of exp(-kappa |u|) is what the data
+    reject."""
     folder = Path(folder)
     path = folder / JOINT_FILE
     if not path.is_file():
@@ -59,7 +62,7 @@ def refit(folder, models=DEFAULT_MODELS, slabs="all") -> dict:
     gdot = float(summ["meta"]["scene"]["shear_rate"])
     eps = float(summ["analysis"]["interface"]["eps"])
     hists = load_histograms(path)
-    fem = FEMModel(**JOINT_FEM)
+    fem = FEMModel(**JOINT_FEM, delta=check_real("delta", delta, 0.0, 5.0))
     t0 = time.perf_counter()
     rows = []
     for k in _slabs(slabs, hists):
@@ -73,5 +76,5 @@ def refit(folder, models=DEFAULT_MODELS, slabs="all") -> dict:
             row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
             row["residuals"] = {n: residual_structure(f, h) for n, f in r["fits"].items()}
         rows.append(row)
-    return to_jsonable({"report": str(folder), "models": list(models), "slabs": rows,
+    return to_jsonable({"report": str(folder), "models": list(models), "slabs": rows, "delta": fem.delta,
                         "shear_rate": gdot, "eps": eps, "seconds": time.perf_counter() - t0})
