@@ -4,7 +4,7 @@ fits again from the histograms it wrote (md/jobs/joint_refit.py)."""
 from __future__ import annotations
 
 from md.scene import MDScene
-from powdershear import Command, check_output_dir, check_seed, scene_from_args
+from powdershear import Command, ParameterError, check_output_dir, check_seed, scene_from_args
 
 
 def _add(p):
@@ -85,7 +85,6 @@ def _add_joint(p):
 
 def _run_joint(args):
     from md.jobs.joint_refit import refit
-    from powdershear import ParameterError
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     try:
