@@ -99,3 +99,21 @@ def test_report_quick_end_to_end(cli, tmp_path):
     assert text.index("## Steady window and seeds") < text.index("## Tracer model")
     if not any(d["window"]["steady"] for d in seeds):
         assert summ["fit_refused"].startswith("no seed has a steady plate+gas window")
+
+
+def test_langevin_runs_at_the_converged_joint_drag_fit():
+    """The Langevin ensemble carries (g, nu) and is drawn with (kappa, psi): from the joint fit
+    fem+drag of the main slab when it converged and is not flagged, else from the marginal fit."""
+    from types import SimpleNamespace
+
+    from md.jobs.report import _langevin_params
+
+    ff = SimpleNamespace(kappa=1.0, g=0.1, nu=0.5, psi=0.3)
+    fit = {"converged": True, "flagged": False, "values": {"kappa": 0.9, "g": 0.27, "nu": 0.22, "psi": 0.23}}
+    joint = {"main": {"fits": {"fem+drag": fit}}}
+    lp = _langevin_params(joint, ff, "fem-vdf+drag")
+    assert (lp.kappa, lp.g, lp.nu, lp.psi, lp.a) == (0.9, 0.27, 0.22, 0.23, 0.0) and "joint" in lp.source
+    for bad in ({**fit, "converged": False}, {**fit, "flagged": True}):
+        lp = _langevin_params({"main": {"fits": {"fem+drag": bad}}}, ff, "fem-vdf+drag")
+        assert (lp.g, lp.nu) == (0.1, 0.5) and lp.source == "the fit fem-vdf+drag"
+    assert _langevin_params(None, ff, "fem").source == "the fit fem"

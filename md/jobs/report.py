@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -333,9 +333,34 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
     return to_jsonable(out)
 
 
-def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -> dict:
+@dataclass(frozen=True)
+class _DragParams:
+    """The parameters a Langevin ensemble can carry (no gradient source, a = 0), and where they
+    come from."""
+
+    kappa: float
+    g: float
+    nu: float
+    psi: float
+    source: str
+    a: float = 0.0
+
+
+def _langevin_params(joint: dict | None, ff, name: str) -> _DragParams:
+    """The joint fit ``fem+drag`` of the main slab when it converged and is not flagged (the
+    converged fit of the drag model, on P(u_y, u_z)); else the marginal fit ``ff``."""
+    jf = ((joint or {}).get("main") or {}).get("fits", {}).get("fem+drag")
+    if jf and jf["converged"] and not jf["flagged"]:
+        v = jf["values"]
+        return _DragParams(v["kappa"], v["g"], v["nu"], v["psi"], "the joint fit fem+drag of P(u_y, u_z)")
+    return _DragParams(ff.kappa, ff.g, ff.nu, ff.psi, f"the fit {name}")
+
+
+def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar,
+                  joint: dict | None = None) -> dict:
     """Each prediction with its own fitted parameters; the Langevin ensemble at the (g, nu) of the
-    FEM fit with drag (it cannot carry the gradient source: a = 0)."""
+    FEM fit with drag (it cannot carry the gradient source: a = 0): the joint one when it
+    converged (:func:`_langevin_params`)."""
     fits = fit_info["fits_objects"]
     out = {"tracer_scene": ts, "params": ts.dimensionless(), "fits": fits}
     t0 = time.perf_counter()
@@ -344,16 +369,19 @@ def _stage_theory(ts: TracerScene, fit_info: dict, size: dict, seed: int, bar) -
     out["analytic"].marginal_velocity("y", np.linspace(-6, 6, 101))  # a timed 101-point marginal
     out["analytic_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ff = fits.get("fem-vdf+drag") or fits.get("fem")
+    fem_key = "fem-vdf+drag" if fits.get("fem-vdf+drag") is not None else "fem"
+    ff = fits[fem_key]
     out["fem"] = ff.forward.solution(ff.g, ff.nu, ff.a)
     out["fem_seconds"] = time.perf_counter() - t0
     bar.update(1)
     t0 = time.perf_counter()
-    lan = integrate({"g": ff.g, "nu": ff.nu}, "strang", tracers=size["tracers"],
-                    steps=size["langevin_steps"], dt=0.05 if ff.nu > 0 else 0.1, seed=seed,
+    lp = _langevin_params(joint, ff, fem_key)
+    lan = integrate({"g": lp.g, "nu": lp.nu}, "strang", tracers=size["tracers"],
+                    steps=size["langevin_steps"], dt=0.05 if lp.nu > 0 else 0.1, seed=seed,
                     save=Save(histograms=True, bins=120, q_max=12.0), warn=False)
     out["langevin"] = lan
-    out["langevin_fit"] = ff
+    out["fem_fit"] = ff
+    out["langevin_fit"] = lp
     out["langevin_seconds"] = time.perf_counter() - t0
     return out
 
@@ -423,8 +451,8 @@ def _compare(ana: dict, th: dict) -> dict:
     preds, agree = {}, {"vdf_chi2_per_dof": {}, "moments_chi2_per_dof": {}, "vdf_bins": {},
                         "covariance": {"blocks": vdf.blocks_used},
                         "predictions": {n: (PREDICTIONS[n][1] if n in PREDICTIONS else
-                                            "Langevin ensemble at the (g, nu) of the FEM fit with "
-                                            "drag, a = 0") for n in names}}
+                                            "Langevin ensemble at the (g, nu) of "
+                                            f"{th['langevin_fit'].source}, a = 0") for n in names}}
     for ai, axis in ((1, "y"), (2, "z")):
         meas = pdf[slab, ai]
         bc = vdf.pdf_covariance(slab, axis)
@@ -521,7 +549,7 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
                              analysis.interface.eps, out)
     timings["joint_fit_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    th = _stage_theory(ts, fit_info, size, seed, stages)
+    th = _stage_theory(ts, fit_info, size, seed, stages, joint)
     timings["theory_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
@@ -533,7 +561,7 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     stages.update(1)
     stages.close()
     timings["total_seconds"] = time.perf_counter() - t_start
-    fa, ff = th["fits"]["first-order"], th["langevin_fit"]
+    fa, ff, lp = th["fits"]["first-order"], th["fem_fit"], th["langevin_fit"]
     fit_info.pop("fits_objects", None)
     asum = analysis.summary() if analysis is not None else {}
     itf = ana.get("interface")
@@ -558,6 +586,8 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
                    "fem_steady": th["fem"].steady, "fem_steady_reason": th["fem"].steady_reason,
                    "fem_error_estimate": th["fem"].error_estimate, "fem_radius": th["fem"].radius,
                    "fem_mass": th["fem"].mass, "fem_dofs": th["fem"].dofs,
+                   "langevin_g": lp.g, "langevin_nu": lp.nu, "langevin_kappa": lp.kappa,
+                   "langevin_psi": lp.psi, "langevin_source": lp.source,
                    "langevin_stationary": th["langevin"].stationary,
                    "langevin_moments": th["langevin"].moments,
                    "fem_moments": th["fem"].summary_moments(),

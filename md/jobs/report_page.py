@@ -178,10 +178,13 @@ def theory_lines(s: dict) -> list[str]:
             _f(ag["moments_chi2_per_dof"].get(f"{m}_order{n}")) for m in names) + " |")
     lines += [""] + [f"* {n}: {ag['predictions'][n]}" for n in names if ag.get("predictions")]
     fd = ((s.get("fit") or {}).get("fits") or {}).get("fem-vdf+drag") or {}
-    if fd.get("converged") is False and ("fem_drag" in names or "langevin" in names):
-        lines += ["", f"The fem_drag and langevin columns come from the fit fem-vdf+drag, which "
-                  f"{fd.get('reason', 'did not converge')}: they are not results (the joint fit "
-                  "with drag below is the converged one)."]
+    lan_joint = "joint" in str((s.get("theory") or {}).get("langevin_source", ""))
+    cols = [c for c in ("fem_drag", "langevin") if c in names and not (c == "langevin" and lan_joint)]
+    if fd.get("converged") is False and cols:
+        what = " and ".join(cols)
+        lines += ["", f"The {what} column{'s come' if len(cols) > 1 else ' comes'} from the fit "
+                  f"fem-vdf+drag, which {fd.get('reason', 'did not converge')}: not a result (the "
+                  "joint fit with drag below is the converged one)."]
     ps = s.get("per_slab") or []
     if ps:
         lines += ["", "## Per slab (s = distance from the interface, > 0 gas)", "",
