@@ -21,8 +21,8 @@ analysed; (2) analysis: the phase of every analysed frame and, with an interface
 of every forward model: first order, FEM of the full equation with and without the drag nu, on
 the moments and on P(u_y), P(u_z); the per-slab table with the spatially resolved model); (3)
 predictions, each drawn with its own fitted parameters: the first-order solution
-(kramers.analytic), the FEM with drag (kramers.fem) and a Langevin ensemble at the FEM's (g, nu)
-(langevin; no gradient source, a = 0); (4) agreement numbers: chi^2 per degree of freedom of
+(kramers.analytic), the FEM with drag (kramers.fem) and a Langevin ensemble at the (g, nu) of the
+converged joint fit fem+drag (langevin; no gradient source, a = 0); (4) agreement numbers: chi^2 per degree of freedom of
 each prediction against the measured marginals and moments (measured standard errors), the drag
 test (delta chi^2 when nu is freed), the per-slab table and seconds per fit against the
 parameter uncertainty (``fit_speed_vs_error`` in summary.json).
