@@ -22,10 +22,10 @@ of every forward model: first order, FEM of the full equation with and without t
 the moments and on P(u_y), P(u_z); the per-slab table with the spatially resolved model); (3)
 predictions, each drawn with its own fitted parameters: the first-order solution
 (kramers.analytic), the FEM with drag (kramers.fem) and a Langevin ensemble at the (g, nu) of the
-converged joint fit fem+drag (langevin; no gradient source, a = 0); (4) agreement numbers: chi^2 per degree of freedom of
-each prediction against the measured marginals and moments (measured standard errors), the drag
-test (delta chi^2 when nu is freed), the per-slab table and seconds per fit against the
-parameter uncertainty (``fit_speed_vs_error`` in summary.json).
+converged joint fit fem+drag (langevin; no gradient source, a = 0); (4) agreement numbers:
+chi^2 per degree of freedom of each prediction against the measured marginals and moments
+(measured standard errors), the drag test (delta chi^2 when nu is freed), the per-slab table and
+seconds per fit against the parameter uncertainty (``fit_speed_vs_error`` in summary.json).
 
 When the run ends without a plate+gas stretch (at least MIN_FIT_FRAMES frames), the fit is
 refused: ``fit_refused`` in summary.json says why and the report says so in a line; the
