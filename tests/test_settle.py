@@ -135,7 +135,8 @@ def test_a_blown_up_run_is_run_again_at_the_retry_dt(tmp_path, monkeypatch):
     def run(plan):
         calls.append(plan.scene.dt)
         if plan.scene.dt > settle_mod.RETRY_DT:
-            raise BlowUpError(plan.scene.dt, 123, "a particle moved too far")
+            raise BlowUpError(plan.scene.dt, 123, "a particle moved too far",
+                              checkpoint=str(tmp_path / "run" / "checkpoint.npz"))
         return real_run(plan)
 
     monkeypatch.setattr(settle_mod, "run", run)
@@ -144,6 +145,7 @@ def test_a_blown_up_run_is_run_again_at_the_retry_dt(tmp_path, monkeypatch):
     s = res["summary"]
     assert calls == [sc.dt, settle_mod.RETRY_DT]
     assert s["dt"] == settle_mod.RETRY_DT and s["retried"]["dt"] == sc.dt and s["retried"]["step"] == 123
+    assert s["retried"]["reason"] == "a particle moved too far" and str(tmp_path) not in str(s["retried"])
     assert s["cap_t0"] == pytest.approx(5.0) and s["run_time_t0"] <= 5.0 + 1e-9
     again = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
     assert calls[2:] == [settle_mod.RETRY_DT] and again["summary"]["times"] == s["times"]

@@ -102,7 +102,11 @@ def settle_point(scene: MDScene, seed: int, out_dir: Path, hold: float = HOLD,
         except BlowUpError as e:
             if scene.dt <= RETRY_DT + 1e-12:
                 raise
-            atomic_write_json(marker, {"dt": scene.dt, "step": e.step, "error": str(e)})
+            # the reason and the checkpoint relative to the run folder: the record is committed
+            # and must not hold this machine's paths
+            ck = Path(e.checkpoint).name if e.checkpoint else None
+            atomic_write_json(marker, {"dt": scene.dt, "step": e.step, "reason": e.reason,
+                                       "checkpoint": ck})
     first = json.loads(marker.read_text())
     cap_t0 = scene.steps * scene.dt
     retry = scene.replace(dt=RETRY_DT, steps=int(round(cap_t0 / RETRY_DT)))
