@@ -14,11 +14,11 @@ import json
 import time
 from pathlib import Path
 
-from md.analysis.joint import JOINT_MODELS, fit_models
+from md.analysis.joint import JOINT_MODELS
 from md.analysis.joint_hist import load_histograms
 from md.analysis.joint_residuals import residual_structure
 from md.analysis.models import FEMModel
-from md.jobs.report import JOINT_FEM, JOINT_FILE, _joint_digest
+from md.jobs.report import JOINT_FEM, JOINT_FILE, joint_slab_row
 from powdershear import ParameterError, check_real, to_jsonable
 
 __all__ = ["refit", "DEFAULT_MODELS"]
@@ -66,15 +66,9 @@ def refit(folder, models=DEFAULT_MODELS, slabs="all", delta: float = 0.0) -> dic
     t0 = time.perf_counter()
     rows = []
     for k in _slabs(slabs, hists):
-        h = hists[k]
-        row = {"slab": [k, k + 1.0], "samples": int(h.total)}
-        if h.total < 2000:
-            row["note"] = "too few samples"
-        else:
-            r = fit_models(h, models, fem=fem, dispersion="blocks")
-            row["ranking"] = r["ranking"]
-            row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
-            row["residuals"] = {n: residual_structure(f, h) for n, f in r["fits"].items()}
+        row, fits = joint_slab_row(hists[k], k, models, fem, gdot, eps)
+        if fits:
+            row["residuals"] = {n: residual_structure(f, hists[k]) for n, f in fits.items()}
         rows.append(row)
     return to_jsonable({"report": str(folder), "models": list(models), "slabs": rows, "delta": fem.delta,
                         "shear_rate": gdot, "eps": eps, "seconds": time.perf_counter() - t0})

@@ -293,8 +293,27 @@ def _joint_digest(fit, gdot: float, eps: float) -> dict:
     return d
 
 
+#: a slab with fewer samples is not fitted
+MIN_SLAB_SAMPLES = 2000
+
+
+def joint_slab_row(h, lower: float, models, fem, gdot: float, eps: float) -> tuple[dict, dict]:
+    """One slab [lower, lower + 1) of the joint per-slab table: the named models fitted to its
+    histogram ``h`` and ranked (the report's and ``python -m md joint``'s settings). Returns the
+    row (``slab``, ``samples``, and ``ranking`` and ``fits`` digests, or ``note``) and the
+    JointFits by name ({} when too few samples)."""
+    row = {"slab": [lower, lower + 1], "samples": int(h.total)}
+    if h.total < MIN_SLAB_SAMPLES:
+        row["note"] = "too few samples"
+        return row, {}
+    r = fit_models(h, tuple(models), fem=fem, dispersion="blocks")
+    row["ranking"] = r["ranking"]
+    row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
+    return row, r["fits"]
+
+
 def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, eps: float,
-                 out: Path | None = None) -> dict:
+                 folder: Path | None = None) -> dict:
     """The joint P(u_y, u_z) of the main slab fitted by each named model (md.analysis.joint;
     multinomial likelihood, errors inflated by the block dispersion), ranked by AIC and BIC;
     each fit's moments against the measured ones (block covariance); per slab the models of
@@ -304,8 +323,8 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
     for f, b in zip(frames, labels, strict=True):
         jv.compute(f, block=b)
     hists = {float(k): jv.histogram(jv.slab_of(k + 0.5)) for k in range(-3, 3)}
-    if out is not None:  # for `python -m md joint`: other models on the same data, no MD
-        save_histograms(out / JOINT_FILE, hists)
+    if folder is not None:  # for `python -m md joint`: other models on the same data, no MD
+        save_histograms(folder / JOINT_FILE, hists)
     fem = FEMModel(**JOINT_FEM)
     res = fit_models(hists[0.0], tuple(size["joint_models"]), fem=fem, dispersion="blocks")
     tensor = moments.tensor()
@@ -321,15 +340,7 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
         m11 = float(fit.predictions["M_11"])
         stress["models"][name] = {"M_11": m11, "sign_ok": bool(np.sign(m11) == np.sign(vec[i11]))}
     for k in range(-3, 3) if size["joint_per_slab"] else ():
-        h = hists[float(k)]
-        row = {"slab": [k, k + 1], "samples": int(h.total)}
-        if h.total < 2000:
-            row["note"] = "too few samples"
-        else:
-            r = fit_models(h, tuple(size["joint_per_slab"]), fem=fem, dispersion="blocks")
-            row["ranking"] = r["ranking"]
-            row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
-        out["per_slab"].append(row)
+        out["per_slab"].append(joint_slab_row(hists[float(k)], k, size["joint_per_slab"], fem, gdot, eps)[0])
     return to_jsonable(out)
 
 
