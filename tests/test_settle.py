@@ -123,39 +123,61 @@ def test_table1_grids_are_the_grid_runs_of_the_nine_points(tmp_path):
     assert table1_grids("walls-0.305") == []
 
 
-def test_a_blown_up_run_is_run_again_at_the_retry_dt(tmp_path, monkeypatch):
-    """The rule for strong shear and weak dissipation: a blow-up at the scene's dt is not a
-    result; the run starts again at RETRY_DT with the same cap in t0, the record says so, and a
-    resumed task goes straight to the retry."""
+def test_a_blown_up_run_goes_down_the_ladder_of_time_steps(tmp_path, monkeypatch):
+    """The rule for strong shear and weak dissipation: a blow-up is not a result; the run starts
+    again at the next dt of RETRY_DTS with the same cap in t0, the record lists the failed
+    attempts, a resumed task goes straight to the rung it had reached, and a blow-up on the last
+    rung is the run's error."""
     import md.jobs.settle as settle_mod
     from md.core.errors import BlowUpError
 
     real_run, calls = settle_mod.run, []
+    ladder = settle_mod.RETRY_DTS
+    assert all(b < a for a, b in zip(ladder, ladder[1:], strict=False))
 
-    def run(plan):
-        calls.append(plan.scene.dt)
-        if plan.scene.dt > settle_mod.RETRY_DT:
-            raise BlowUpError(plan.scene.dt, 123, "a particle moved too far",
-                              checkpoint=str(tmp_path / "run" / "checkpoint.npz"))
-        return real_run(plan)
+    def run_until(last_bad):
+        def run(plan):
+            calls.append(plan.scene.dt)
+            if plan.scene.dt > last_bad * (1 - 1e-9):
+                raise BlowUpError(plan.scene.dt, 123, "a particle moved too far",
+                                  checkpoint=str(plan.out / "checkpoint.npz"))
+            return real_run(plan)
+        return run
 
-    monkeypatch.setattr(settle_mod, "run", run)
     sc = MDScene().replace(N=300, equilibration_time=0.5, steps=1000, skin=0.5)  # 5 t0 at dt 0.005
+    # blows up at the scene's dt and the first rung, settles on the second
+    monkeypatch.setattr(settle_mod, "run", run_until(ladder[0]))
     res = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
     s = res["summary"]
-    assert calls == [sc.dt, settle_mod.RETRY_DT]
-    assert s["dt"] == settle_mod.RETRY_DT and s["retried"]["dt"] == sc.dt and s["retried"]["step"] == 123
-    assert s["retried"]["reason"] == "a particle moved too far" and str(tmp_path) not in str(s["retried"])
+    assert calls == [sc.dt, ladder[0], ladder[1]]
+    assert s["dt"] == ladder[1] and [r["dt"] for r in s["retried"]] == [sc.dt, ladder[0]]
+    assert all(r["step"] == 123 and r["reason"] == "a particle moved too far"
+               and r["checkpoint"] == "checkpoint.npz" for r in s["retried"])
+    assert str(tmp_path) not in str(s["retried"])
+    assert (tmp_path / "run" / "retry" / "retry").is_dir()
     assert s["cap_t0"] == pytest.approx(5.0) and s["run_time_t0"] <= 5.0 + 1e-9
     again = settle_point(sc, 0, tmp_path / "run", hold=2.0, segment=1.0)
-    assert calls[2:] == [settle_mod.RETRY_DT] and again["summary"]["times"] == s["times"]
-    # a blow-up at the retry dt as well is an error of the run, not retried again
+    assert calls[3:] == [ladder[1]] and again["summary"]["times"] == s["times"]
+    assert again["summary"]["retried"] == s["retried"]
+
+    # a run that needs no retry says so
+    calls.clear()
+    monkeypatch.setattr(settle_mod, "run", run_until(1.0))
+    assert settle_point(sc, 0, tmp_path / "fine", hold=2.0, segment=1.0)["summary"]["retried"] is None
+    assert calls == [sc.dt]
+
+    # a blow-up on every rung is an error of the run, and stays one on resume
     def always(plan):
+        calls.append(plan.scene.dt)
         raise BlowUpError(plan.scene.dt, 7, "boom")
 
+    calls.clear()
     monkeypatch.setattr(settle_mod, "run", always)
-    with pytest.raises(BlowUpError):
-        settle_point(sc, 0, tmp_path / "both", hold=2.0, segment=1.0)
+    for _ in range(2):
+        with pytest.raises(BlowUpError):
+            settle_point(sc, 0, tmp_path / "all", hold=2.0, segment=1.0)
+    assert calls == [sc.dt, *ladder]
+
 
 
 def test_grid_table_and_compare_read_the_records(tmp_path):

@@ -14,13 +14,20 @@ phase. The record keeps the label history, the series, the steady window, the se
 time split into start-up, WCA equilibration, shear and classification.
 
 A run that blows up (md.core.errors.BlowUpError: at strong shear and weak dissipation the gas
-heats until a particle crosses half the skin in one step) is run again from the start at
-``RETRY_DT`` with the same cap and segment in t0; the record says so (``dt``, ``retried``). The
-first attempt's error is kept in ``blowup.json`` so a resumed run goes straight to the retry.
+heats until a particle crosses half the skin in one step) is run again from the start at the
+next time step of the ladder ``RETRY_DTS`` (each 0.4 of the one before) with the same cap and
+segment in t0, in the folder ``retry`` of the attempt that blew up. The blow-ups happened at
+dt sqrt(T) = 0.021-0.025 (T the gas's kinetic temperature at the last segment), so each rung
+carries the run to a temperature 6.25 times higher: about 25, 130, 830 and 5200 for the four
+rungs. The record says so (``dt``, and ``retried``: the failed attempts, each with its dt, step,
+reason and last temperature). Each failed attempt's error is kept in its folder's
+``blowup.json`` so a resumed run goes straight to the next rung; a blow-up on the last rung is
+the run's error.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import time
 from pathlib import Path
@@ -33,15 +40,16 @@ from md.jobs.patterns import label_history, stable_since
 from md.scene import MDScene
 from powdershear import atomic_write_json, check_real, to_jsonable
 
-__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "RETRY_DT", "check_hold",
+__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "RETRY_DTS", "check_hold",
            "check_segment"]
 
 #: t0 a label must hold (with steady series) before a run counts as settled
 HOLD = 200.0
 #: t0 of shear between classified frames
 SEGMENT = 5.0
-#: the time step of the second attempt after a blow-up (Table I's (b) and (c) need it at N = 10^4)
-RETRY_DT = 0.002
+#: the time steps of the attempts after a blow-up, in order (Table I's (b) and (c) need the
+#: first at N = 10^4; the hottest gases of the strong-shear corner the later ones)
+RETRY_DTS = (0.002, 0.0008, 0.00032)
 
 
 def check_hold(value) -> float:
@@ -91,28 +99,51 @@ def settle_point(scene: MDScene, seed: int, out_dir: Path, hold: float = HOLD,
                  segment: float = SEGMENT) -> dict:
     """The sweep task: run ``scene`` (its ``steps`` is the cap) until settled (module docstring)
     and return ``phase`` (the last label) and the record's ``summary``. Resumable: a killed run
-    continues from its last segment's checkpoint in ``out_dir``; a run that blew up at the
-    scene's dt is run again at ``RETRY_DT`` in ``out_dir/retry`` (module docstring)."""
+    continues from its last segment's checkpoint in ``out_dir``; a run that blew up is run again
+    at the next dt of ``RETRY_DTS`` in ``out_dir/retry`` (module docstring)."""
     hold, segment = check_hold(hold), check_segment(segment)
-    out_dir = Path(out_dir)
-    marker = out_dir / "blowup.json"
-    if not marker.exists():
-        try:
-            return _settle(scene, seed, out_dir, hold, segment)
-        except BlowUpError as e:
-            if scene.dt <= RETRY_DT + 1e-12:
-                raise
-            # the reason and the checkpoint relative to the run folder: the record is committed
-            # and must not hold this machine's paths
-            ck = Path(e.checkpoint).name if e.checkpoint else None
-            atomic_write_json(marker, {"dt": scene.dt, "step": e.step, "reason": e.reason,
-                                       "checkpoint": ck})
-    first = json.loads(marker.read_text())
     cap_t0 = scene.steps * scene.dt
-    retry = scene.replace(dt=RETRY_DT, steps=int(round(cap_t0 / RETRY_DT)))
-    res = _settle(retry, seed, out_dir / "retry", hold, segment)
-    res["summary"]["retried"] = first
+    out_dir, failed = Path(out_dir), []
+    while True:
+        marker = out_dir / "blowup.json"
+        if not marker.exists():
+            try:
+                res = _settle(scene, seed, out_dir, hold, segment)
+                break
+            except BlowUpError as e:
+                # the reason and the checkpoint relative to the run folder: the record is
+                # committed and must not hold this machine's paths
+                ck = Path(e.checkpoint).name if e.checkpoint else None
+                atomic_write_json(marker, {"dt": scene.dt, "step": e.step, "reason": e.reason,
+                                           "checkpoint": ck,
+                                           "temperature": _last_temperature(out_dir)})
+                if _next_dt(scene.dt) is None:
+                    raise
+        failed.append(json.loads(marker.read_text()))
+        nxt = _next_dt(scene.dt)
+        if nxt is None:  # a finished ladder found on resume: the run's error again
+            raise BlowUpError(scene.dt, failed[-1].get("step"), failed[-1].get("reason"))
+        scene = scene.replace(dt=nxt, steps=int(round(cap_t0 / nxt)))
+        out_dir = out_dir / "retry"
+    res["summary"]["retried"] = failed or None
     return res
+
+
+def _next_dt(dt: float):
+    """The rung of ``RETRY_DTS`` below ``dt``, or None on the last rung."""
+    below = [d for d in RETRY_DTS if d < dt * (1 - 1e-9)]
+    return max(below) if below else None
+
+
+def _last_temperature(out_dir: Path):
+    """The kinetic temperature of the last segment the attempt in ``out_dir`` recorded (None
+    without one): how hot the gas was when the step became too long."""
+    try:
+        with open(out_dir / "thermo.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        return float(rows[-1]["temperature"]) if rows else None
+    except (OSError, KeyError, ValueError):
+        return None
 
 
 def _settle(scene: MDScene, seed: int, out_dir: Path, hold: float, segment: float) -> dict:
