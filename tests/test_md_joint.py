@@ -331,6 +331,47 @@ def test_fem_drag_grad_2psi_fit_recovers_its_parameters(small_fem):
         assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
 
 
+FEM_TRUTH = {
+    "fem": ({"kappa": 1.3, "g": 0.05, "epsA": 0.004 * 1.3**4, "psi": 0.7}, 50000),
+    "fem+drag": ({"kappa": 1.3, "g": 0.3, "nu": 0.3, "psi": 0.7}, 50000),
+    "fem+drag+grad-2psi": ({"kappa": 1.1, "g": 0.15, "epsA": 0.02, "nu": 0.1, "psi_shear": 0.25,
+                            "psi_grad": 0.9}, 200000),
+}
+FEM_DRAWS = 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(FEM_TRUTH))
+def test_fem_model_pulls(name, small_fem):
+    """Item 5 of issue 28 for the full equation: over repeated multinomial draws from the model's
+    own bin probabilities, the pulls (fit - truth) / error have mean ~0 and width ~1 (5 sigma
+    bounds for FEM_DRAWS draws)."""
+    model = joint_model(name, fem=small_fem)
+    truth, n = FEM_TRUTH[name]
+    P = model.density_bins(truth, EDGES).ravel()
+    assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    rng = np.random.default_rng(7)
+    periods = {"psi": 2 * math.pi, "psi_shear": math.pi, "psi_grad": 2 * math.pi}
+    pulls = {k: [] for k in model.names}
+    for _ in range(FEM_DRAWS):
+        counts = rng.multinomial(n, cells / cells.sum())
+        h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=n)
+        fit = fit_joint(model, h)
+        assert fit.converged and not fit.flagged, fit.reason
+        for k in model.names:
+            d = fit.values[k] - truth[k]
+            if k in periods:
+                d = _wrapped(d, periods[k])
+            pulls[k].append(d / fit.errors[k])
+    for k, x in pulls.items():
+        x = np.array(x)
+        assert abs(x.mean()) < 5 / math.sqrt(FEM_DRAWS), (k, x.mean(), x)
+        assert abs(x.std(ddof=1) - 1) < 5 / math.sqrt(2 * (FEM_DRAWS - 1)), (k, x.std(ddof=1), x)
+    print(name, {k: (round(float(np.mean(v)), 2), round(float(np.std(v, ddof=1)), 2))
+                 for k, v in pulls.items()})
+
+
 # ------------------------------------------------------------------------------------------
 # correlated samples, moments against data
 # ------------------------------------------------------------------------------------------
@@ -351,6 +392,43 @@ def test_block_dispersion_sees_repeated_samples():
     f2 = fit_joint(m, dup.histogram(), dispersion="blocks")
     assert f2.dispersion == pytest.approx(b["phi"])
     assert f2.errors["g"] == pytest.approx(f1.errors["g"] * math.sqrt(b["phi"]))
+
+
+def test_dispersion_between_seeds_sees_runs_that_differ_and_blocks_that_do_not(tmp_path):
+    """Blocks of (seed, k) labels: when the seeds' distributions differ slightly (widths 0.97,
+    1.0, 1.03) and blocks within a seed are i.i.d., the scatter between seeds is far above 1 while
+    the one between blocks is diluted by the within-seed dof; the fit uses the larger. With
+    identical seeds both are 1 within 5 sigma. The groups survive save and load."""
+    from md.analysis.joint import dispersions
+    from md.analysis.joint_hist import load_histograms, save_histograms
+
+    rng = np.random.default_rng(31)
+    same, differ = JointVDF(center=False, bins=20), JointVDF(center=False, bins=20)
+    for seed, w in enumerate((0.97, 1.0, 1.03)):
+        for k in range(4):
+            x = rng.normal(size=(20000, 2))
+            same.compute(x, block=(seed, k))
+            differ.compute(x * w, block=(seed, k))
+    hs, hd = same.histogram(), differ.histogram()
+    assert hs.block_groups.tolist() == [0] * 4 + [1] * 4 + [2] * 4
+    a = dispersions(hs)
+    for key in ("blocks", "groups"):
+        assert abs(a[key]["phi"] - 1) < 5 * a[key]["sigma"], (key, a[key])
+    b = dispersions(hd)
+    assert b["groups"]["phi"] > 1 + 10 * b["groups"]["sigma"], b
+    assert b["groups"]["phi"] > b["blocks"]["phi"] and b["phi"] == b["groups"]["phi"]
+    assert fit_joint(joint_model("first-order"), hd, dispersion="blocks").dispersion == pytest.approx(b["phi"])
+    save_histograms(tmp_path / "j.npz", {0.0: hd})
+    back = load_histograms(tmp_path / "j.npz")[0.0]
+    assert np.array_equal(back.block_groups, hd.block_groups)
+    assert dispersions(back)["groups"] == b["groups"]
+    # blocks without run labels have no groups, and asking for them names the parameter
+    plain = JointVDF(center=False, bins=20)
+    for k in range(3):
+        plain.compute(rng.normal(size=(1000, 2)), block=k)
+    assert plain.histogram().block_groups is None and "groups" not in dispersions(plain.histogram())
+    with pytest.raises(ParameterError, match="by"):
+        block_dispersion(plain.histogram(), by="groups")
 
 
 def test_moment_chi2_and_the_negative_tails_of_the_first_order_density():

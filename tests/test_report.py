@@ -117,3 +117,15 @@ def test_langevin_runs_at_the_converged_joint_drag_fit():
         lp = _langevin_params({"main": {"fits": {"fem+drag": bad}}}, ff, "fem-vdf+drag")
         assert (lp.g, lp.nu) == (0.1, 0.5) and lp.source == "the fit fem-vdf+drag"
     assert _langevin_params(None, ff, "fem").source == "the fit fem"
+
+
+def test_the_page_states_both_dispersions_and_which_is_used():
+    from md.jobs.report_page import _dispersion_text
+
+    d = {"blocks": {"phi": 0.982, "sigma": 0.022, "blocks": 12, "cells": 420},
+         "groups": {"phi": 1.051, "sigma": 0.034, "blocks": 3, "cells": 850}, "phi": 1.051}
+    t = _dispersion_text(d)
+    assert "between blocks 0.982 +- 0.022 (12 blocks, 420 cells)" in t
+    assert "between seeds 1.051 +- 0.034 (3 seeds, 850 cells)" in t and "larger" in t
+    assert "between seeds" not in _dispersion_text({"blocks": d["blocks"], "phi": 1.0})
+    assert _dispersion_text(None) == "no block estimate"

@@ -37,12 +37,12 @@ from md.analysis._joint_models import (
     joint_model,
     sample_first_order,
 )
-from md.analysis.joint_hist import JointHistogram, JointVDF, block_dispersion
+from md.analysis.joint_hist import JointHistogram, JointVDF, block_dispersion, dispersions
 from md.analysis.models import FEMModel
 from powdershear import ParameterError, check_int, check_real
 
 __all__ = ["JointVDF", "JointHistogram", "JointFit", "fit_joint", "joint_cost", "fit_marginals",
-           "rank_models", "fit_models", "block_dispersion", "moment_chi2",
+           "rank_models", "fit_models", "block_dispersion", "dispersions", "moment_chi2",
            "JointModel", "FirstOrderJoint", "FEMJoint", "joint_model", "JOINT_MODELS", "bin_integrals",
            "sample_first_order", "NEGATIVE_MASS_FLAG", "CORRELATION_DEGENERATE", "EIGEN_DEGENERATE",
            "FLOOR_COUNTS"]
@@ -377,8 +377,9 @@ def _dispersion(h: JointHistogram, dispersion) -> float:
     if isinstance(dispersion, str):
         if dispersion != "blocks":
             raise ParameterError("dispersion", dispersion, "None, 'blocks' or a number >= 1")
-        # phi < 1 is a fluctuation of the estimate, not a gain in information
-        return max(block_dispersion(h)["phi"], 1.0)
+        # phi < 1 is a fluctuation of the estimate, not a gain in information; the scatter
+        # between seeds counts as well as the one between blocks (dispersions)
+        return dispersions(h)["phi"]
     phi = float(dispersion)
     if not (math.isfinite(phi) and phi >= 1.0):
         raise ParameterError("dispersion", dispersion, "None, 'blocks' or a number >= 1")

@@ -20,7 +20,8 @@ from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_e
 from md.analysis.profiles import REFERENCES
 from powdershear import ParameterError, atomic_savez, check_choice, check_int
 
-__all__ = ["JointVDF", "JointHistogram", "block_dispersion", "save_histograms", "load_histograms"]
+__all__ = ["JointVDF", "JointHistogram", "block_dispersion", "dispersions", "save_histograms",
+           "load_histograms"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -30,7 +31,8 @@ __all__ = ["JointVDF", "JointHistogram", "block_dispersion", "save_histograms", 
 class JointHistogram:
     """Counts of one slab: ``counts[i, j]`` in bin (u_y in [e_i, e_i+1), u_z in [e_j, e_j+1)),
     ``total`` samples in the slab (inside the histogram or not), and per block the counts
-    (K, B, B) and totals (K,)."""
+    (K, B, B) and totals (K,); ``block_groups`` (K,) the independent run each block belongs to
+    (the seed of a ``(seed, k)`` label), or None."""
 
     counts: np.ndarray
     edges: np.ndarray
@@ -38,6 +40,7 @@ class JointHistogram:
     block_counts: np.ndarray | None = None
     block_totals: np.ndarray | None = None
     labelled: bool = False
+    block_groups: np.ndarray | None = None
 
     @property
     def outside(self) -> int:
@@ -176,10 +179,19 @@ class JointVDF(SlabAxes, Compute):
                               total=int(round(self.slab_counts[slab])),
                               block_counts=self.block_counts[:, slab],
                               block_totals=self.block_totals[:, slab],
-                              labelled=self.labelled_blocks)
+                              labelled=self.labelled_blocks, block_groups=self.block_groups)
+
+    @property
+    def block_groups(self) -> np.ndarray | None:
+        """The run (seed) of each block when every label is a ``(seed, k)`` pair, else None."""
+        labels = self.block_labels
+        if not self.labelled_blocks or not all(isinstance(b, tuple) and len(b) == 2 for b in labels):
+            return None
+        seeds = sorted({b[0] for b in labels})
+        return np.array([seeds.index(b[0]) for b in labels], dtype=np.int64)
 
 
-def block_dispersion(h: JointHistogram, min_expected: float = 5.0) -> dict:
+def block_dispersion(h: JointHistogram, min_expected: float = 5.0, by: str = "blocks") -> dict:
     """Variance inflation of the bin counts from the scatter between blocks, model-free.
 
     The multinomial likelihood treats samples as independent; MD samples are not (the same
@@ -187,12 +199,22 @@ def block_dispersion(h: JointHistogram, min_expected: float = 5.0) -> dict:
     X^2 = sum_k sum_cells (n_k - N_k n / N)^2 / (N_k n / N) over the cells with expectation >=
     ``min_expected`` in every block has expectation (K - 1)(cells - 1) for independent samples;
     phi = X^2 / dof estimates the factor by which every variance is too small (quasi-likelihood:
-    errors times sqrt(phi)). Returns {"phi", "dof", "blocks", "cells"}; needs >= 2 blocks."""
+    errors times sqrt(phi)). ``by='groups'`` first sums the blocks of each independent run
+    (``h.block_groups``): the scatter between seeds, which also holds what wanders on times
+    longer than a block. Returns {"phi", "dof", "blocks", "cells"}; needs >= 2 blocks (groups)."""
+    by = check_choice("by", by, ("blocks", "groups"))
     if h.block_counts is None or len(h.block_counts) < 2:
         raise ParameterError("blocks", 0 if h.block_counts is None else len(h.block_counts), ">= 2 blocks")
-    K = len(h.block_counts)
-    nk = np.concatenate([h.block_counts.reshape(K, -1),
-                         (h.block_totals - h.block_counts.reshape(K, -1).sum(axis=1))[:, None]], axis=1)
+    bc, bt = np.asarray(h.block_counts, float), np.asarray(h.block_totals, float)
+    if by == "groups":
+        g = h.block_groups
+        if g is None or len(np.unique(g)) < 2:
+            raise ParameterError("by", by, "'blocks' for a histogram without >= 2 labelled runs")
+        ids = np.unique(g)
+        bc = np.array([bc[g == i].sum(axis=0) for i in ids])
+        bt = np.array([bt[g == i].sum() for i in ids])
+    K = len(bc)
+    nk = np.concatenate([bc.reshape(K, -1), (bt - bc.reshape(K, -1).sum(axis=1))[:, None]], axis=1)
     Nk = nk.sum(axis=1)
     n = nk.sum(axis=0)
     mu = Nk[:, None] * n[None, :] / n.sum()
@@ -203,6 +225,20 @@ def block_dispersion(h: JointHistogram, min_expected: float = 5.0) -> dict:
     x2 = float(np.sum((nk[:, ok] - mu[:, ok]) ** 2 / mu[:, ok]))
     dof = (K - 1) * (cells - 1)
     return {"phi": x2 / dof, "dof": dof, "blocks": K, "cells": cells}
+
+
+def dispersions(h: JointHistogram) -> dict:
+    """Both estimates of :func:`block_dispersion` with the 1-sigma spread of phi under
+    independence (sqrt(2 / dof)): ``blocks``, and ``groups`` (between runs) when the histogram
+    has >= 2 labelled runs; ``phi``: the larger of them and 1, the inflation the fits use."""
+    out = {"blocks": block_dispersion(h)}
+    g = h.block_groups
+    if g is not None and len(np.unique(g)) >= 2:
+        out["groups"] = block_dispersion(h, by="groups")
+    for v in list(out.values()):
+        v["sigma"] = math.sqrt(2.0 / v["dof"])
+    out["phi"] = max([1.0] + [v["phi"] for v in out.values() if isinstance(v, dict)])
+    return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -227,6 +263,8 @@ def save_histograms(path, hists: dict) -> None:
         if h.block_counts is not None:
             arrays[f"block_counts_{i}"] = np.asarray(h.block_counts, float)
             arrays[f"block_totals_{i}"] = np.asarray(h.block_totals, float)
+        if h.block_groups is not None:
+            arrays[f"block_groups_{i}"] = np.asarray(h.block_groups, np.int64)
     atomic_savez(path, **arrays)
 
 
@@ -238,7 +276,8 @@ def load_histograms(path) -> dict:
         for i, k in enumerate(z["slabs"]):
             bc = z[f"block_counts_{i}"] if f"block_counts_{i}" in z else None
             bt = z[f"block_totals_{i}"] if f"block_totals_{i}" in z else None
+            bg = z[f"block_groups_{i}"] if f"block_groups_{i}" in z else None
             out[float(k)] = JointHistogram(counts=z[f"counts_{i}"], edges=edges, total=int(z[f"total_{i}"]),
                                            block_counts=bc, block_totals=bt,
-                                           labelled=bool(z[f"labelled_{i}"]))
+                                           labelled=bool(z[f"labelled_{i}"]), block_groups=bg)
     return out

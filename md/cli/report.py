@@ -115,7 +115,11 @@ def _text_joint(r):
             lines.append(f"slab [{lo:g}, {hi:g}): {row.get('note')}")
             continue
         best = row["ranking"]["best_aic"]
-        lines.append(f"slab [{lo:g}, {hi:g}), {row['samples']} samples, best eligible by AIC: {best}")
+        d = row.get("dispersion") or {}
+        phis = ", ".join(f"{k} {d[k]['phi']:.3f} +- {d[k]['sigma']:.3f}"
+                         for k in ("blocks", "groups") if k in d)
+        lines.append(f"slab [{lo:g}, {hi:g}), {row['samples']} samples, best eligible by AIC: {best}; "
+                     f"dispersion phi between {phis or 'n/a'}")
         lines.append(f"  {'model':<20} {'k':>2} {'conv':>5} {'dAIC':>10} {'neg. mass':>9} {'chi2/dof':>9} "
                      f"{'<u_y u_z>':>10} {'s':>6}")
         aic0 = min(x["aic"] for x in row["ranking"]["table"])

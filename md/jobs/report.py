@@ -56,7 +56,7 @@ from md.analysis import (
 from md.analysis.covariance import chi2 as cov_chi2
 from md.analysis.fit import paper_fit
 from md.analysis.joint import JointVDF, fit_models, moment_chi2
-from md.analysis.joint_hist import save_histograms
+from md.analysis.joint_hist import dispersions, save_histograms
 from md.analysis.joint_residuals import residual_structure
 from md.analysis.models import FEMModel, bin_average
 from md.analysis.phases import PhaseClassifier
@@ -307,6 +307,7 @@ def joint_slab_row(h, lower: float, models, fem, gdot: float, eps: float) -> tup
         row["note"] = "too few samples"
         return row, {}
     r = fit_models(h, tuple(models), fem=fem, dispersion="blocks")
+    row["dispersion"] = dispersions(h)
     row["ranking"] = r["ranking"]
     row["fits"] = {n: _joint_digest(f, gdot, eps) for n, f in r["fits"].items()}
     return row, r["fits"]
@@ -331,7 +332,8 @@ def _stage_joint(frames: list, labels: list, moments, size: dict, gdot: float, e
     vec, cov, lab = tensor
     i11 = lab.index((2, 1))
     stress = {"measured": float(vec[i11]), "error": float(math.sqrt(cov[i11, i11])), "models": {}}
-    out = {"main": {"ranking": res["ranking"], "fits": {}, "moments": {}, "residuals": {}},
+    out = {"main": {"ranking": res["ranking"], "fits": {}, "moments": {}, "residuals": {},
+                    "dispersion": dispersions(hists[0.0])},
            "shear_stress": stress, "per_slab": []}
     for name, fit in res["fits"].items():
         out["main"]["fits"][name] = _joint_digest(fit, gdot, eps)

@@ -377,6 +377,19 @@ def window_lines(s: dict) -> list[str]:
     return lines
 
 
+def _dispersion_text(d) -> str:
+    """The two estimates behind phi: between blocks and between seeds, each with its spread."""
+    if not d:
+        return "no block estimate"
+    parts = []
+    for key, what in (("blocks", "between blocks"), ("groups", "between seeds")):
+        v = d.get(key)
+        if v:
+            parts.append(f"{what} {_f(v['phi'], '.3f')} +- {_f(v['sigma'], '.3f')} "
+                         f"({v['blocks']} {'blocks' if key == 'blocks' else 'seeds'}, {v['cells']} cells)")
+    return "; ".join(parts) + "; the larger of them and 1 is used"
+
+
 def joint_lines(s: dict) -> list[str]:
     """The joint P(u_y, u_z) fits: the ranking, the honesty fields, the parameters beside the
     paper's, each model's shear stress and its moments against the MD."""
@@ -387,8 +400,10 @@ def joint_lines(s: dict) -> list[str]:
     fits = j["main"]["fits"]
     lines = ["", "## Joint fit of P(u_y, u_z) (main slab)", "",
              "Each named model is fitted to the 2D histogram of (u_y, u_z) (40 x 40 bins on [-6, 6]^2) "
-             "by the multinomial likelihood (md.analysis.joint), its errors inflated by the block "
-             f"dispersion phi = {_f(rk.get('dispersion'), '.3g')}; ranked by AIC and BIC "
+             "by the multinomial likelihood (md.analysis.joint), its errors inflated by the "
+             f"dispersion phi = {_f(rk.get('dispersion'), '.3g')} "
+             f"({_dispersion_text(j['main'].get('dispersion'))}); "
+             "ranked by AIC and BIC "
              f"(k free parameters; {rk.get('n_samples')} samples). Flagged (negative mass > 1e-3) "
              "or unconverged fits are not eligible as the best. 'Below floor': cells with data where "
              f"the model expects under {FLOOR_COUNTS:g} counts, whose log-likelihood is a continuation "
@@ -452,14 +467,16 @@ def joint_lines(s: dict) -> list[str]:
     if ps:
         lines += ["", "Per slab (the named models of the per-slab list on the joint histogram of each "
                   "slab, ranked within the slab; best = best eligible by AIC; s > 0 gas):", "",
-                  "| slab | samples | best (AIC) | model | kappa | g | nu | dAIC | negative mass | "
-                  "Pearson chi2/dof | converged |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| slab | samples | phi between blocks / seeds | best (AIC) | model | kappa | g | nu | "
+                  "dAIC | negative mass | Pearson chi2/dof | converged |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in ps:
+            d = r.get("dispersion") or {}
+            phis = " / ".join(_f((d.get(k) or {}).get("phi"), ".3f") for k in ("blocks", "groups"))
             for name, f in r["fits"].items():
                 row = next(x for x in r["ranking"]["table"] if x["model"] == name)
                 neg = f"{_f(f.get('negative_mass'), '.2g')}{' (flagged)' if f.get('flagged') else ''}"
-                lines.append(f"| [{r['slab'][0]}, {r['slab'][1]}) | {r['samples']} | "
+                lines.append(f"| [{r['slab'][0]}, {r['slab'][1]}) | {r['samples']} | {phis} | "
                              f"{r['ranking'].get('best_aic')} | {name} | {f['values']['kappa']:.3g} | "
                              f"{f['values']['g']:.3g} | "
                              f"{_f(f['values']['nu'], '.3g') if 'nu' in f['values'] else '-'} | "
