@@ -75,3 +75,48 @@ def test_refit_smooths_the_friction_when_asked(tmp_path):
     assert abs(fa["minus2logL"] - fb["minus2logL"]) > 1.0
     with pytest.raises(ParameterError, match="delta"):
         refit(tmp_path, ["fem+drag"], "main", delta=9.0)
+
+
+SMALL_FEM = dict(radius=16.0, order=2, h_max=1.5, h_min=0.02, grading=0.5)
+
+
+@pytest.mark.parametrize("truth_delta", [1.5])
+def test_fitted_delta_recovers_the_smoothing_of_its_own_draws(truth_delta):
+    """Counts drawn from the FEM model at a known smoothing: the profiled delta comes back within
+    5 of its curvature errors, the search saw the ends, and the Coulomb end (delta = 0) is far
+    worse in -2 log L."""
+    from md.analysis.joint import JointHistogram, joint_model
+    from md.analysis.models import FEMModel
+    from md.jobs.joint_refit import profile_delta
+
+    edges = np.linspace(-6.0, 6.0, 41)
+    truth = {"kappa": 1.3, "g": 0.05, "epsA": 0.004 * 1.3**4, "psi": 0.7}
+    P = joint_model("fem", fem=FEMModel(**SMALL_FEM, delta=truth_delta)).density_bins(truth, edges).ravel()
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    n = 200000
+    counts = np.random.default_rng(11).multinomial(n, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=edges, total=n)
+    p = profile_delta(h, "fem", SMALL_FEM, 0.0, 4.0)
+    assert not p["at_bound"] and p["error"] is not None and p["fit"].converged
+    assert abs(p["delta"] - truth_delta) < 5 * p["error"], (p["delta"], p["error"])
+    pts = dict(p["points"])
+    assert 0.0 in pts and 4.0 in pts and pts[0.0] - min(pts.values()) > 25.0
+    for k, v in truth.items():
+        assert abs(p["fit"].values[k] - v) < 5 * p["fit"].errors[k] + 0.05 * abs(v), k
+    with pytest.raises(ParameterError, match="model"):
+        profile_delta(h, "first-order", SMALL_FEM)
+    with pytest.raises(ParameterError, match="hi"):
+        profile_delta(h, "fem", SMALL_FEM, 1.0, 1.1)
+
+
+def test_delta_fit_command_writes_one_row_per_slab_and_model(tmp_path):
+    from md.jobs.joint_refit import fit_delta
+
+    _report(tmp_path)
+    r = fit_delta(tmp_path, ["fem"], "main", 0.0, 2.0)
+    (row,) = r["delta_fit"]
+    f = row["fits"]["fem"]
+    assert row["slab"] == [0.0, 1.0] and 0.0 <= f["delta"] <= 2.0 and f["evaluations"] >= 3
+    assert f["digest"]["converged"] and "shells" in f["residuals"]
+    with pytest.raises(ParameterError, match="models"):
+        fit_delta(tmp_path, ["first-order"], "main")

@@ -80,13 +80,20 @@ def _add_joint(p):
                    help="all (default), main, or a comma list of slab lower edges in sigma (-3 .. 2)")
     p.add_argument("--delta", default="0",
                    help="smoothing of the FEM models' friction at q = 0 (q-units, 0..5; 0: Coulomb, the "
-                   "report's); a comma list fits each in turn (a profile)")
+                   "report's); a comma list fits each in turn (a profile); 'fit' fits delta in [0, 5] "
+                   "for each FEM model of --models (default then fem+drag+grad-2psi)")
 
 
 def _run_joint(args):
     from md.jobs.joint_refit import refit
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
+    if str(args.delta).strip() == "fit":
+        from md.jobs.joint_refit import DEFAULT_MODELS, fit_delta
+
+        if models == list(DEFAULT_MODELS):  # the default list holds non-FEM models
+            models = ["fem+drag+grad-2psi"]
+        return fit_delta(args.folder, models, args.slabs)
     try:
         deltas = [float(d) for d in str(args.delta).split(",")]
     except ValueError:
@@ -103,6 +110,22 @@ def _fmt(v, spec):
 
 
 def _text_joint(r):
+    if "delta_fit" in r:
+        lines = [f"the friction's smoothing delta fitted in [{r['bounds'][0]:g}, {r['bounds'][1]:g}] "
+                 f"({r['seconds']:.0f} s)",
+                 f"  {'slab':<9} {'model':<20} {'delta':>6} {'+-':>6} {'chi2/dof':>9} {'neg. mass':>9} "
+                 f"{'<u_y u_z>':>10} {'fits':>5} {'s':>6}"]
+        for row in r["delta_fit"]:
+            lo, hi = row["slab"]
+            for m, f in row["fits"].items():
+                d = f["digest"]
+                err = "bound" if f["at_bound"] else _fmt(f["delta_error"], ".3f")
+                flag = "*" if d["flagged"] else " "
+                lines.append(f"  [{lo:g}, {hi:g})  {m:<20} {f['delta']:6.3f} {err:>6} "
+                             f"{_fmt(d['pearson_dof'], '.2f'):>9} {d['negative_mass']:9.1e}{flag}"
+                             f"{d['M_11']:10.4f} {f['evaluations']:5d} {f['seconds']:6.0f}")
+        lines.append("* flagged: negative mass above 1e-3")
+        return "\n".join(lines)
     if "profile" in r:
         lines = [f"profile over the friction's smoothing delta: {r['deltas']} ({r['seconds']:.0f} s)"]
         for run in r["profile"]:
