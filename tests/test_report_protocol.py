@@ -17,6 +17,7 @@ from md.analysis.series import SERIES, frame_series, gas_temperature
 from md.analysis.synthetic import plate_frame
 from md.jobs.report import SIZES, STARTS, _stage_md, report_scene
 from md.scene import MDScene
+from powdershear import ParameterError
 
 SCENE = MDScene.preset("interface").replace(N=300, equilibration_time=0.2, steps=1200)
 
@@ -163,3 +164,38 @@ def test_seed_spread_agrees_with_block_errors_on_the_recorded_run(record):
         e = np.array([p["numbers"]["errors"][name] for p in per])
         ratio = pooled[name] / (np.sqrt(np.mean(e**2)) / math.sqrt(len(per)))
         assert 0.5 < ratio < 2.0, (name, ratio)
+
+
+def test_seed_table_from_frame_sums_is_the_moments_of_the_frames():
+    """The seed table's numbers come from per-frame sums (window_sums, kept by the report in
+    main_slab_frames.npz): they equal RotatedMoments' own Cartesian moments and block errors of
+    the same labelled frames, and the table redone from the sums alone is the same table."""
+    from md.analysis.vdf import RotatedMoments
+
+    runs = []
+    for seed in (3, 4):
+        frames = [plate_frame(L=14.0, n_l=0.8, n_g=0.05, h=4.0, seed=100 * seed + i, temperature=1.5)
+                  for i in range(10)]
+        for i, f in enumerate(frames):
+            f.time = float(i)
+        runs.append(ens.SeedRun(seed, [], {"steady": True}, frames, {}))
+    table = ens.seed_table(runs, blocks_per_seed=5)
+    fr, lab = ens.window_blocks(runs, 5)
+    rm = RotatedMoments(slab=(0.0, 1.0), reference="interface", center=True, bins=60, range=(-6.0, 6.0))
+    for f, b in zip(fr, lab, strict=True):
+        rm.compute(f, block=b)
+    vec, cov, labels = rm.cartesian_moments((2, 3, 4), 0)
+    pos = {(n - k, k): i for i, (n, k) in enumerate(labels)}
+    pooled = table["pooled"]
+    assert pooled["blocks"] == 10 and pooled["samples"] == rm.count
+    for name, ab in ens.MAIN_QUANTITIES.items():
+        i = pos[ab]
+        assert pooled["values"][name] == pytest.approx(vec[i], rel=1e-12)
+        assert pooled["errors"][name] == pytest.approx(math.sqrt(cov[i, i]), rel=1e-9)
+    sums = ens.window_sums(runs)
+    assert sums["sums"].shape == (20, len(ens.MAIN_QUANTITIES)) and list(sums["seed"][:10]) == [3] * 10
+    again = ens.table_from_sums(sums, 5)
+    assert again["pooled"] == pooled and again["spread"] == table["spread"]
+    assert [p["numbers"] for p in again["per_seed"]] == [p["numbers"] for p in table["per_seed"]]
+    with pytest.raises(ParameterError, match="blocks_per_seed"):
+        ens.table_from_sums(sums, 1)

@@ -241,6 +241,21 @@ class _SlabAccumulator(SlabAxes, Compute):
             err = _block_stderr(est)
         return mean, err, C.sum(axis=0)
 
+    def frame_moment_sums(self, pairs, slab: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Per frame, in the order computed: the samples of ``slab`` (F,) and the sums of
+        u_y^a u_z^b over them for each (a, b) of ``pairs`` (F, len(pairs)). Block estimates of
+        any grouping of frames are sums over the group divided by its samples."""
+        self._need()
+        S = len(self._edges) - 1
+        slab = check_int("slab", slab, 0, S - 1)
+        bad = [pq for pq in pairs if tuple(pq) not in self._pair_index]
+        if bad:
+            raise ParameterError("pairs", bad, f"(a, b) with a + b <= {self.order}")
+        idx = [self._pair_index[tuple(pq)] for pq in pairs]
+        C = np.array([r[0][slab] for r in self._rows], dtype=float)
+        P = np.array([r[1][slab][idx] for r in self._rows], dtype=float)
+        return C, P
+
     def moment_block_covariance(self, orders=(2, 3, 4), slab: int = 0) -> tuple:
         """(BlockCovariance of the Cartesian moments of ``orders`` from labelled blocks, labels);
         None without labelled blocks."""

@@ -31,6 +31,7 @@ import numba
 import numpy as np
 from scipy import stats
 
+from md.analysis.covariance import block_covariance
 from md.analysis.phases import classify
 from md.analysis.series import SERIES, frame_series
 from md.analysis.steady import RULE, SteadyRule, steady_window
@@ -38,16 +39,19 @@ from md.analysis.vdf import RotatedMoments
 from md.engine.driver import RunPlan, run
 from md.formats.xyz import read_xyz
 from md.scene import MDScene
-from powdershear import ParameterError
+from powdershear import ParameterError, check_int
 
 __all__ = ["SeedRun", "seed_window", "run_seed", "run_seeds", "window_blocks", "main_slab_numbers",
-           "seed_table", "BLOCKS_PER_SEED", "MAIN_QUANTITIES"]
+           "main_slab_sums", "numbers_from_sums", "seed_spread", "seed_table", "window_sums",
+           "table_from_sums", "BLOCKS_PER_SEED",
+           "MAIN_QUANTITIES"]
 
-#: contiguous blocks each seed's window is cut into for the covariance: 4 blocks of a 120 t0
-#: window are 30 t0 long, twice the 10-20 t0 over which U/N and the gas temperature of the
-#: interface run fluctuate; with 8 blocks (15 t0) and frames every 0.25 t0 the seed spread of
-#: the main-slab moments was 1.45 times the block errors (chi^2 38 for 18 dof)
-BLOCKS_PER_SEED = 4
+#: contiguous blocks each seed's window is cut into for the covariance: 16 blocks of a 120 t0
+#: window are 7.5 t0 long. The main-slab moments of successive frames 1.5 t0 apart are
+#: uncorrelated (statistical inefficiency 1.0-1.7 in the recorded run), so such blocks are
+#: independent; and each seed's error then rests on 15 dof, where 4 blocks gave errors with 3
+#: dof that scatter by +-80 % and a seed-spread chi^2 that is not chi^2 distributed (docs/analysis.md)
+BLOCKS_PER_SEED = 16
 #: the main-slab numbers reported per seed and pooled: Cartesian moments M_ab = <u_y^a u_z^b>
 MAIN_QUANTITIES = {"<u_y^2>": (2, 0), "<u_z^2>": (0, 2), "<u_y u_z>": (1, 1), "<u_y^3>": (3, 0),
                    "<u_z^3>": (0, 3), "<u_y^4>": (4, 0), "<u_z^4>": (0, 4),
@@ -212,44 +216,124 @@ def window_blocks(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED) -
     return frames, labels
 
 
+def main_slab_sums(frames, slab=(0.0, 1.0), bins: int = 60, vrange=(-6.0, 6.0)) -> tuple:
+    """Per frame: the main-slab samples (F,) and the sums (F, Q) of the :data:`MAIN_QUANTITIES`
+    (fluctuation velocity about the frame's slab mean, interface frame) -- all that the block
+    estimates of any blocking need; the report keeps them (``main_slab_frames.npz``)."""
+    rm = RotatedMoments(slab=slab, reference="interface", center=True, bins=bins, range=vrange)
+    for i, f in enumerate(frames):
+        rm.compute(f, block=i)
+    return rm.frame_moment_sums(list(MAIN_QUANTITIES.values()), 0)
+
+
+def numbers_from_sums(counts, sums, labels) -> dict:
+    """The main-slab numbers (values, block errors, blocks, samples, shrinkage) from per-frame
+    samples and sums (:func:`main_slab_sums`) and a block label per frame."""
+    counts, sums = np.asarray(counts, float), np.asarray(sums, float)
+    groups = {}
+    for i, b in enumerate(labels):
+        groups.setdefault(b, []).append(i)
+    est = np.array([sums[g].sum(axis=0) / counts[g].sum() for g in groups.values()])
+    out = {"blocks": len(groups), "samples": int(round(counts.sum())), "frames": len(labels),
+           "values": {}, "errors": {}, "shrinkage": None}
+    mean = sums.sum(axis=0) / counts.sum()
+    if len(groups) >= 2:
+        bc = block_covariance(est)
+        err, out["shrinkage"] = bc.stderr, bc.shrinkage
+    else:
+        err = np.full(len(mean), np.nan)
+    for q, name in enumerate(MAIN_QUANTITIES):
+        out["values"][name] = float(mean[q])
+        out["errors"][name] = float(err[q])
+    return out
+
+
 def main_slab_numbers(frames, labels, slab=(0.0, 1.0), bins: int = 60,
                       vrange=(-6.0, 6.0)) -> dict:
     """The main-slab Cartesian moments (:data:`MAIN_QUANTITIES`) with block errors, the number
     of blocks and the samples, from labelled frames."""
-    rm = RotatedMoments(slab=slab, reference="interface", center=True, bins=bins, range=vrange)
-    for f, b in zip(frames, labels, strict=True):
-        rm.compute(f, block=b)
-    orders = (2, 3, 4)
-    vec, cov, lab = rm.cartesian_moments(orders, 0)
-    idx = {(n - k, k): i for i, (n, k) in enumerate(lab)}
-    out = {"blocks": rm.blocks_used, "samples": int(rm.count), "frames": len(frames),
-           "values": {}, "errors": {}}
-    bc = rm.moment_block_covariance(orders, 0)
-    out["shrinkage"] = bc[0].shrinkage if bc is not None else None
-    for name, ab in MAIN_QUANTITIES.items():
-        i = idx[ab]
-        out["values"][name] = float(vec[i])
-        out["errors"][name] = float(math.sqrt(max(cov[i, i], 0.0)))
+    return numbers_from_sums(*main_slab_sums(frames, slab, bins, vrange), labels)
+
+
+def seed_spread(values, errors) -> dict:
+    """The spread of S seed means m_s with errors e_s about their weighted mean m_w:
+    chi^2 = sum_s (m_s - m_w)^2 / e_s^2 with S - 1 dof, its p-value, the seed std and the error
+    of the ensemble mean from the seed means alone (seed std / sqrt(S))."""
+    m, e = np.asarray(values, float), np.asarray(errors, float)
+    w = 1 / e**2
+    mw = float((w * m).sum() / w.sum())
+    c = float(((m - mw) ** 2 * w).sum())
+    return {"chi2": c, "dof": len(m) - 1, "p": float(stats.chi2.sf(c, len(m) - 1)),
+            "seed_std": float(m.std(ddof=1)),
+            # the error of the ensemble mean from the seed means alone: it holds whatever the
+            # correlation inside a seed, with S - 1 dof
+            "seed_mean_error": float(m.std(ddof=1) / math.sqrt(len(m))),
+            "block_error_rms": float(np.sqrt(np.mean(e**2)))}
+
+
+def window_sums(runs: list[SeedRun]) -> dict:
+    """The main-slab sums (:func:`main_slab_sums`) of every frame in the steady seeds' windows:
+    ``seed``, ``time``, ``counts`` (F,), ``sums`` (F, Q) and the ``quantities`` (names of
+    :data:`MAIN_QUANTITIES`), frames in the order of :func:`window_blocks`. Enough to redo the
+    seed table at any blocking without the frames (``table_from_sums``)."""
+    seeds, times, counts, sums = [], [], [], []
+    for r in runs:
+        if not (r.window.get("steady") and r.frames):
+            continue
+        c, p = main_slab_sums(r.frames)
+        seeds += [r.seed] * len(r.frames)
+        times += [f.time for f in r.frames]
+        counts.append(c)
+        sums.append(p)
+    q = len(MAIN_QUANTITIES)
+    return {"seed": np.array(seeds, np.int64), "time": np.array(times, float),
+            "counts": np.concatenate(counts) if counts else np.zeros(0),
+            "sums": np.concatenate(sums) if sums else np.zeros((0, q)),
+            "quantities": np.array(list(MAIN_QUANTITIES))}
+
+
+def _labels(seed_of_frame, blocks_per_seed: int) -> list:
+    """(seed, k) per frame: each seed's frames cut into contiguous blocks as window_blocks does."""
+    out = []
+    seed_of_frame = np.asarray(seed_of_frame)
+    for sd in dict.fromkeys(seed_of_frame.tolist()):
+        F = int((seed_of_frame == sd).sum())
+        nb = max(1, min(blocks_per_seed, F))
+        edges = np.linspace(0, F, nb + 1).astype(int)
+        out += [(sd, k) for k in range(nb) for _ in range(edges[k + 1] - edges[k])]
     return out
 
 
-def seed_table(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED) -> dict:
+def seed_table(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED, sums: dict | None = None) -> dict:
     """Per-seed numbers (None for a seed without a steady window) and the pooled main-slab
-    numbers of the steady seeds, and the seed spread against the block errors:
-    for each quantity chi^2 = sum_s (m_s - m_w)^2 / e_s^2 about the weighted mean m_w, with
-    S - 1 degrees of freedom, and its p-value, beside the error of the ensemble mean from the
-    seed means alone (seed std / sqrt(S)); ``spread_total`` pools all quantities (they are
-    correlated, so its p-value is indicative)."""
+    numbers of the steady seeds, and the seed spread against the block errors
+    (:func:`seed_spread` per quantity, S - 1 dof); ``spread_total`` pools all quantities (they
+    are correlated, so its p-value is indicative). ``sums``: :func:`window_sums` of ``runs``
+    when already computed."""
+    sums = window_sums(runs) if sums is None else sums
+    windows = {r.seed: r.window for r in runs}
+    return table_from_sums(sums, blocks_per_seed, [r.seed for r in runs], windows)
+
+
+def table_from_sums(sums: dict, blocks_per_seed: int = BLOCKS_PER_SEED, seeds=None,
+                    windows: dict | None = None) -> dict:
+    """:func:`seed_table` from :func:`window_sums` (or the report's ``main_slab_frames.npz``):
+    ``seeds`` lists every seed run (those without frames get ``numbers`` None)."""
+    blocks_per_seed = check_int("blocks_per_seed", blocks_per_seed, 2, 10**6)
+    sd = np.asarray(sums["seed"])
+    seeds = list(dict.fromkeys(sd.tolist())) if seeds is None else list(seeds)
+    windows = windows or {}
     per = []
-    steady = [r for r in runs if r.window.get("steady") and r.frames]
-    for r in runs:
-        if r not in steady:
-            per.append({"seed": r.seed, "window": r.window, "numbers": None})
+    for s in seeds:
+        m = sd == s
+        if not m.any():
+            per.append({"seed": s, "window": windows.get(s), "numbers": None})
             continue
-        fr, lab = window_blocks([r], blocks_per_seed)
-        per.append({"seed": r.seed, "window": r.window, "numbers": main_slab_numbers(fr, lab)})
-    fr, lab = window_blocks(steady, blocks_per_seed)
-    pooled = main_slab_numbers(fr, lab) if fr else None
+        per.append({"seed": s, "window": windows.get(s),
+                    "numbers": numbers_from_sums(sums["counts"][m], sums["sums"][m],
+                                                 _labels(sd[m], blocks_per_seed))})
+    pooled = (numbers_from_sums(sums["counts"], sums["sums"], _labels(sd, blocks_per_seed))
+              if len(sd) else None)
     spread = {}
     have = [p for p in per if p["numbers"] is not None]
     tot, dof = 0.0, 0
@@ -259,17 +343,9 @@ def seed_table(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED) -> d
             e = np.array([p["numbers"]["errors"][name] for p in have])
             if not np.all(e > 0):
                 continue
-            w = 1 / e**2
-            mw = float((w * m).sum() / w.sum())
-            c = float(((m - mw) ** 2 * w).sum())
-            spread[name] = {"chi2": c, "dof": len(m) - 1, "p": float(stats.chi2.sf(c, len(m) - 1)),
-                            "seed_std": float(m.std(ddof=1)),
-                            # the error of the ensemble mean from the seed means alone: it holds
-                            # whatever the correlation inside a seed, with S - 1 dof
-                            "seed_mean_error": float(m.std(ddof=1) / math.sqrt(len(m))),
-                            "block_error_rms": float(np.sqrt(np.mean(e**2)))}
-            tot += c
-            dof += len(m) - 1
+            spread[name] = seed_spread(m, e)
+            tot += spread[name]["chi2"]
+            dof += spread[name]["dof"]
     summary = ({"chi2": tot, "dof": dof, "chi2_dof": tot / dof, "p": float(stats.chi2.sf(tot, dof))}
                if dof else None)
     return {"per_seed": per, "pooled": pooled, "spread": spread, "spread_total": summary,

@@ -64,12 +64,13 @@ from md.analysis.pipeline import fit_digest
 from md.analysis.steady import RULE
 from md.analysis.vdf import rotation_weights
 from md.formats.xyz import read_xyz
-from md.jobs.ensemble import run_seeds, seed_table, window_blocks
+from md.jobs.ensemble import run_seeds, seed_table, window_blocks, window_sums
 from md.jobs.patterns import label_history
 from md.jobs.report_page import figures, page, series_figure, speed_table
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
+    atomic_savez,
     atomic_write_json,
     check_choice,
     check_int,
@@ -263,6 +264,9 @@ PREDICTIONS = {"analytic": ("first-order", "first order (paper), moment fit"),
 
 #: the joint histograms of the slabs [-3, 3) sigma, written beside summary.json
 JOINT_FILE = "joint.npz"
+#: per window frame: seed, time, main-slab samples and sums of the main quantities
+#: (md.jobs.ensemble.window_sums; md.jobs.ensemble.table_from_sums reads it back)
+FRAMES_FILE = "main_slab_frames.npz"
 
 #: the paper's fitted tracer parameters (Sec. III B), beside which the joint fits are shown
 PAPER_PARAMETERS = {"kappa": 1.3, "D": 5.2, "eps": 0.20, "A": 0.088, "psi": 2 * math.pi / 9}
@@ -540,8 +544,11 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
     timings["md_seconds"] = time.perf_counter() - t0
     stages.update(1)
     t0 = time.perf_counter()
+    sums = window_sums(runs)
+    if len(sums["seed"]):  # the seed table can be redone at any blocking from this file
+        atomic_savez(out / FRAMES_FILE, **sums)
     ensemble = {"pattern": FIT_PATTERN, "window_t0": float(size["window"]), "rule": RULE.to_dict(),
-                "seeds": seed_list, "seed_table": seed_table(runs)}
+                "seeds": seed_list, "seed_table": seed_table(runs, sums=sums)}
     ana = _stage_analysis(frames, labels)
     if protocol["fit_refused"]:  # the decision whether to fit: only a steady plate+gas window
         ana["has_interface"] = False
