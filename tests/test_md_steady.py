@@ -180,3 +180,61 @@ def test_chi2_with_covariance():
     x = np.array([1.0, 1.0])
     assert chi2(x, np.zeros(2), C2)[0] == pytest.approx(x @ np.linalg.solve(C2, x))
     assert chi2(r, np.zeros(3), np.eye(3), use=[True, False, False]) == (pytest.approx(math.nan, nan_ok=True), 1)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.5])
+def test_variance_between_runs_makes_the_pooled_error_hold(tau):
+    """Runs whose true means scatter by tau (a random effect) around the ensemble mean, blocks
+    i.i.d. with sd 1 inside a run: over replicas, the pooled mean's pulls with the block error
+    alone are too wide when tau > 0, and with the DerSimonian-Laird variance added their width is
+    1 within 5 sigma (8 runs, 8 blocks each, 400 replicas). With tau = 0 the added variance is
+    small and the pulls stay at width 1."""
+    from md.analysis.covariance import between_runs
+
+    rng = np.random.default_rng(17 + int(10 * tau))
+    R, B, reps = 8, 8, 400
+    runs = np.repeat(np.arange(R), B)
+    w = np.full(R * B, 100.0)
+    p_block, p_all = [], []
+    for _ in range(reps):
+        X = (rng.normal(0, tau, R)[runs] + rng.normal(0, 1, R * B))[:, None]
+        bc = block_covariance(X)
+        br = between_runs(X, w, runs)
+        assert br.runs == R and br.tau2[0] >= 0
+        p_block.append(bc.mean[0] / bc.stderr[0])
+        p_all.append(bc.mean[0] / math.sqrt(bc.cov[0, 0] + br.added[0]))
+    tol = 5 / math.sqrt(2 * (reps - 1))
+    assert abs(np.std(p_all, ddof=1) - 1) < tol, np.std(p_all, ddof=1)
+    if tau > 0:
+        # the true variance of the mean is tau^2 / R + 1 / (R B), the block error sees ~1 / (R B)
+        assert np.std(p_block, ddof=1) > 1 + tol, np.std(p_block, ddof=1)  # tol is 5 sigma already
+    with pytest.raises(ParameterError, match="runs"):
+        between_runs(X[:9], w[:9], runs[:9])  # the second run has one block
+
+
+def test_labelled_runs_add_their_variance_to_the_moment_covariance():
+    """RotatedMoments with (run, k) labels: the covariance of its Cartesian moments is the block
+    covariance plus the variance between runs, which is zero where the runs agree and positive
+    where one run's velocities are 5 % wider."""
+    from md.analysis.vdf import RotatedMoments
+
+    rng = np.random.default_rng(5)
+    same, wide = RotatedMoments(slab=(0, 1), center=False), RotatedMoments(slab=(0, 1), center=False)
+    for run in range(3):
+        for k in range(6):
+            x = rng.normal(size=(4000, 2))
+            same.compute(x, block=(run, k))
+            wide.compute(x * (1.05 if run == 2 else 1.0), block=(run, k))
+    for rm, differ in ((same, False), (wide, True)):
+        bc, labels = rm.moment_block_covariance((2,))
+        i = labels.index((2, 0))
+        assert bc.between is not None and bc.between.runs == 3
+        added = bc.between.added[i]
+        if differ:
+            assert added > bc.cov[i, i] - added
+        vec, cov, _ = rm.cartesian_moments((2,))
+        assert cov[i, i] == pytest.approx(bc.cov[i, i])
+    plain = RotatedMoments(slab=(0, 1), center=False)
+    for k in range(4):
+        plain.compute(rng.normal(size=(1000, 2)), block=k)
+    assert plain.moment_block_covariance((2,))[0].between is None

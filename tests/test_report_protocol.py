@@ -127,15 +127,43 @@ def test_gas_temperature_of_a_synthetic_plate():
     assert abs(np.mean(vals) - want) < 5 * err
 
 
+FRAMES_RECORD = Path(__file__).parent / "data" / "report_main_slab_frames.npz"
+
+
+def _recorded_seeds(record):
+    """Per seed (values, errors) of the main quantities: from a recorded seed table (JSON), or
+    recomputed at today's BLOCKS_PER_SEED from a report's main_slab_frames.npz."""
+    if record.suffix == ".npz":
+        with np.load(record, allow_pickle=False) as z:
+            sums = {k: z[k] for k in z.files}
+        rec = ens.table_from_sums(sums, ens.BLOCKS_PER_SEED)
+    else:
+        rec = json.loads(record.read_text())
+    per = [p for p in rec["per_seed"] if p["numbers"] is not None]
+    return rec, per
+
+
+def _spread(per, names):
+    total, dof, out = 0.0, 0, {}
+    for name in names:
+        m = np.array([p["numbers"]["values"][name] for p in per])
+        e = np.array([p["numbers"]["errors"][name] for p in per])
+        out[name] = ens.seed_spread(m, e)
+        total += out[name]["chi2"]
+        dof += out[name]["dof"]
+    return out, float(stats.chi2.sf(total, dof))
+
+
+U_Z_FAMILY = ("<u_z^2>", "<u_y u_z>", "<u_z^3>", "<u_z^4>", "<u_y u_z^3>")
 RECORDS = {
     "frames-0.25-affine": Path(__file__).parent / "data" / "report_seed_table.json",
-    # the run after the faster defaults: its u_y moments differ between seeds by 2-3 times their
-    # block errors (chi^2 58 for 18 dof), so the within-seed block errors do not hold there and
-    # the report quotes the error from the seed means beside them; kept as a failing case
+    # the run after the faster defaults (frames every 0.5 t0, adaptive lists), its seed table redone
+    # from its frame sums at 16 blocks per seed: seed 2's u_y moments lie 3-4 of their errors
+    # below the other seeds' (<u_y^2>: chi^2 14.4 for 2 dof), a variance between the seeds'
+    # states that the within-seed blocks cannot see; the pooled errors carry it (between_runs)
     "frames-0.5-adaptive": pytest.param(
-        Path(__file__).parent / "data" / "report_seed_table_2.json",
-        marks=pytest.mark.xfail(strict=True, reason="seed spread of the u_y moments exceeds the "
-                                "block errors (p = 4e-6): issue 27 open")),
+        FRAMES_RECORD, marks=pytest.mark.xfail(strict=True, reason="the seeds' u_y moments differ "
+                                               "beyond their block errors (<u_y^2> p = 8e-4)")),
 }
 
 
@@ -144,26 +172,36 @@ def test_seed_spread_agrees_with_block_errors_on_the_recorded_run(record):
     """The recorded per-seed main-slab numbers of a default report run (3 seeds at N = 10^4):
     the spread of the seed means about their weighted mean is what each seed's block errors
     say (chi^2 with S - 1 dof per quantity)."""
-    rec = json.loads(record.read_text())
-    per = [p for p in rec["per_seed"] if p["numbers"] is not None]
+    rec, per = _recorded_seeds(record)
     assert len(per) >= 3
-    total, dof = 0.0, 0
-    for name in ens.MAIN_QUANTITIES:
-        m = np.array([p["numbers"]["values"][name] for p in per])
-        e = np.array([p["numbers"]["errors"][name] for p in per])
-        w = 1 / e**2
-        mw = (w * m).sum() / w.sum()
-        c = float(((m - mw) ** 2 * w).sum())
-        assert stats.chi2.sf(c, len(m) - 1) > 1e-4, (name, m, e)
-        total += c
-        dof += len(m) - 1
-    assert stats.chi2.sf(total, dof) > 1e-3
-    # and the pooled errors are the per-seed ones shrunk by about sqrt(S)
-    pooled = rec["pooled"]["errors"]
+    spread, p_total = _spread(per, ens.MAIN_QUANTITIES)
+    for name, sp in spread.items():
+        assert sp["p"] > 1e-3, (name, sp)
+    assert p_total > 1e-3
+    # and the pooled block errors are the per-seed ones shrunk by about sqrt(S)
+    pooled = rec["pooled"].get("block_errors") or rec["pooled"]["errors"]
     for name in ("<u_y^2>", "<u_y^4>"):
         e = np.array([p["numbers"]["errors"][name] for p in per])
         ratio = pooled[name] / (np.sqrt(np.mean(e**2)) / math.sqrt(len(per)))
         assert 0.5 < ratio < 2.0, (name, ratio)
+
+
+def test_recorded_run_u_z_moments_agree_and_pooled_errors_carry_the_seed_variance():
+    """The second record at 16 blocks per seed: every u_z moment and <u_y u_z> scatter between
+    seeds as their block errors say; the pooled error of each quantity is its block error with
+    the DerSimonian-Laird variance between seeds added, and covers the seed means' own spread."""
+    rec, per = _recorded_seeds(FRAMES_RECORD)
+    spread, p_total = _spread(per, U_Z_FAMILY)
+    assert all(sp["p"] > 1e-3 for sp in spread.values()) and p_total > 1e-3, spread
+    pooled, S = rec["pooled"], len(per)
+    for name in ens.MAIN_QUANTITIES:
+        tau2 = pooled["tau2"][name]
+        be, e = pooled["block_errors"][name], pooled["errors"][name]
+        assert e >= be and (tau2 > 0) == (e > be)
+        m = np.array([p["numbers"]["values"][name] for p in per])
+        # the seed means' spread, as a variance of their mean, is covered by the pooled error
+        # within the chi^2 (S - 1 dof) 1e-3 quantile
+        assert m.var(ddof=1) / S < e**2 * stats.chi2.ppf(1 - 1e-3, S - 1) / (S - 1), name
 
 
 def test_seed_table_from_frame_sums_is_the_moments_of_the_frames():

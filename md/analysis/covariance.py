@@ -11,6 +11,12 @@ valid when blocks are longer than the correlation time. With p comparable to or 
 S is singular; the estimate is shrunk toward its diagonal (Schaefer and Strimmer's target "D":
 the correlations are multiplied by 1 - lambda, lambda estimated from the data and clipped to
 [0, 1]). Every result states B and lambda.
+
+Blocks of one run share that run's state; when independent runs reach slightly different steady
+states, S / B misses the variance between runs. :func:`between_runs` estimates it per quantity
+(DerSimonian and Laird's tau^2 from the run means and their own block errors: zero when the runs
+scatter no more than their errors say) and the variance it adds to the pooled mean,
+tau^2 sum_r f_r^2 with f_r the run's share of the samples.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import numpy as np
 
 from powdershear import ParameterError
 
-__all__ = ["BlockCovariance", "block_covariance", "chi2", "blocks_of_runs"]
+__all__ = ["BlockCovariance", "block_covariance", "BetweenRuns", "between_runs", "chi2", "blocks_of_runs"]
 
 
 @dataclass
@@ -35,13 +41,79 @@ class BlockCovariance:
     cov: np.ndarray
     blocks: int
     shrinkage: float
+    between: BetweenRuns | None = None
 
     @property
     def stderr(self) -> np.ndarray:
         return np.sqrt(np.diag(self.cov))
 
     def to_dict(self) -> dict:
-        return {"blocks": self.blocks, "shrinkage": self.shrinkage}
+        d = {"blocks": self.blocks, "shrinkage": self.shrinkage}
+        if self.between is not None:
+            d["between_runs"] = self.between.to_dict()
+        return d
+
+
+@dataclass
+class BetweenRuns:
+    """The variance between runs per quantity: ``tau2``, the variance ``added`` to the pooled
+    mean, Cochran's ``q`` (chi^2 of the run means about their weighted mean, ``runs`` - 1 dof)."""
+
+    tau2: np.ndarray
+    added: np.ndarray
+    q: np.ndarray
+    runs: int
+
+    def to_dict(self) -> dict:
+        return {"runs": self.runs, "tau2": self.tau2.tolist(), "added": self.added.tolist(),
+                "q": self.q.tolist()}
+
+
+def between_runs(estimates, weights, runs) -> BetweenRuns:
+    """The DerSimonian-Laird variance between runs (module docstring).
+
+    Parameters
+    ----------
+    estimates : array (B, p)
+        One row per block.
+    weights : array (B,)
+        The samples behind each block (a run's mean is the sample-weighted mean of its blocks,
+        and f_r its share of all samples).
+    runs : sequence (B,)
+        The run of each block; every run needs >= 2 blocks, and there must be >= 2 runs.
+
+    Returns
+    -------
+    BetweenRuns
+    """
+    X = np.asarray(estimates, dtype=float)
+    if X.ndim == 1:
+        X = X[:, None]
+    w = np.asarray(weights, dtype=float)
+    ids = list(dict.fromkeys(list(runs)))
+    r = np.array([ids.index(x) for x in runs])
+    if len(ids) < 2 or len(w) != len(X) or len(r) != len(X):
+        raise ParameterError("runs", len(ids), ">= 2 runs with one weight and one run per block")
+    R, p = len(ids), X.shape[1]
+    m, e2, N = np.empty((R, p)), np.empty((R, p)), np.empty(R)
+    for i in range(R):
+        sel = r == i
+        if sel.sum() < 2:
+            raise ParameterError("runs", ids[i], "runs of >= 2 blocks each")
+        N[i] = w[sel].sum()
+        m[i] = (w[sel, None] * X[sel]).sum(axis=0) / N[i]
+        e2[i] = X[sel].var(axis=0, ddof=1) / sel.sum()
+    f = N / N.sum()
+    tau2, q = np.zeros(p), np.zeros(p)
+    for j in range(p):
+        if not np.all(e2[:, j] > 0):
+            continue
+        wr = 1.0 / e2[:, j]
+        mw = (wr * m[:, j]).sum() / wr.sum()
+        q[j] = (wr * (m[:, j] - mw) ** 2).sum()
+        den = wr.sum() - (wr**2).sum() / wr.sum()
+        tau2[j] = max(0.0, (q[j] - (R - 1)) / den)
+    return BetweenRuns(tau2, tau2 * float((f**2).sum()), q, R)
 
 
 def block_covariance(estimates, shrink: bool = True) -> BlockCovariance:

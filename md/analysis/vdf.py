@@ -14,8 +14,10 @@ VDF_interface, moment).
   which are what is accumulated (power sums up to order 2 n_max, so the i.i.d. variances and
   covariances of every moment are available). The covariance of the Cartesian moments is the
   i.i.d. one, each variance inflated by its statistical inefficiency (block variance over the
-  i.i.d. variance, when there are >= 4 blocks of frames); rotated moments and the model fit
-  (md.analysis.fit) propagate it exactly.
+  i.i.d. variance, when there are >= 4 blocks of frames), or with labelled blocks the block
+  covariance, plus the variance between runs when the labels are (run, k) pairs
+  (md.analysis.covariance.between_runs); rotated moments and the model fit (md.analysis.fit)
+  propagate it exactly.
 
 Both classes take frames (md.core.frame.Frame, or anything with ``.frame()``) or Langevin samples:
 an array of momenta of shape (N, 2) = (p_y, p_z) or (N, 3); samples form a single slab, each
@@ -37,7 +39,7 @@ from md.analysis._common import (
     ratio_blocks,
 )
 from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_edges
-from md.analysis.covariance import BlockCovariance, block_covariance
+from md.analysis.covariance import BlockCovariance, between_runs, block_covariance
 from md.analysis.profiles import REFERENCES
 from powdershear import ParameterError, check_choice, check_int
 
@@ -266,7 +268,26 @@ class _SlabAccumulator(SlabAxes, Compute):
         labels = [(n, k) for n in orders for k in range(n + 1)]
         idx = [self._pair_index[(n - k, k)] for n, k in labels]
         est = self._block_estimates(P[:, idx], C)
-        return block_covariance(est), labels
+        bc = block_covariance(est)
+        runs = self._runs_of_blocks()
+        if runs is not None:
+            # independent runs whose states differ: their variance is not in S / B
+            w = np.array([C[g].sum() for g in self._block_groups()])
+            bc.between = between_runs(est, w, runs)
+            bc.cov = bc.cov + np.diag(bc.between.added)
+        return bc, labels
+
+    def _runs_of_blocks(self):
+        """The run of each block when every label is a (run, k) pair and there are >= 2 runs of
+        >= 2 blocks each (md.analysis.covariance.between_runs), else None."""
+        keys = list(dict.fromkeys(self._labels))
+        if not all(isinstance(b, tuple) and len(b) == 2 for b in keys):
+            return None
+        runs = [b[0] for b in keys]
+        counts = {r: runs.count(r) for r in runs}
+        if len(counts) < 2 or min(counts.values()) < 2:
+            return None
+        return runs
 
     def cartesian_moments(self, orders=(2, 3, 4), slab: int = 0):
         """Stacked M_(n-k, k) = <u_y^(n-k) u_z^k> for n in ``orders`` (k = 0..n), their

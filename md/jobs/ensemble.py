@@ -31,7 +31,7 @@ import numba
 import numpy as np
 from scipy import stats
 
-from md.analysis.covariance import block_covariance
+from md.analysis.covariance import between_runs, block_covariance
 from md.analysis.phases import classify
 from md.analysis.series import SERIES, frame_series
 from md.analysis.steady import RULE, SteadyRule, steady_window
@@ -237,11 +237,18 @@ def numbers_from_sums(counts, sums, labels) -> dict:
     out = {"blocks": len(groups), "samples": int(round(counts.sum())), "frames": len(labels),
            "values": {}, "errors": {}, "shrinkage": None}
     mean = sums.sum(axis=0) / counts.sum()
+    err = block_err = np.full(len(mean), np.nan)
     if len(groups) >= 2:
         bc = block_covariance(est)
-        err, out["shrinkage"] = bc.stderr, bc.shrinkage
-    else:
-        err = np.full(len(mean), np.nan)
+        err = block_err = bc.stderr
+        out["shrinkage"] = bc.shrinkage
+        runs = [b[0] for b in groups] if all(isinstance(b, tuple) for b in groups) else []
+        if len(set(runs)) >= 2 and min(runs.count(r) for r in runs) >= 2:
+            # the pooled error holds the variance between the seeds (DerSimonian-Laird)
+            br = between_runs(est, [counts[g].sum() for g in groups.values()], runs)
+            err = np.sqrt(block_err**2 + br.added)
+            out["tau2"] = dict(zip(MAIN_QUANTITIES, br.tau2.tolist(), strict=True))
+            out["block_errors"] = dict(zip(MAIN_QUANTITIES, block_err.tolist(), strict=True))
     for q, name in enumerate(MAIN_QUANTITIES):
         out["values"][name] = float(mean[q])
         out["errors"][name] = float(err[q])

@@ -323,8 +323,9 @@ def window_lines(s: dict) -> list[str]:
              f"unbroken {en.get('pattern', 'plate+gas')} stretch, with no drift of any series "
              f"(|slope / error| < {en.get('rule', {}).get('max_trend_t', 3):g} over "
              f"{en.get('rule', {}).get('blocks', 8)} blocks) and at least "
-             f"{_f(en.get('window_t0'), 'g')} t0 long. Errors: blocks of "
-             f"{st.get('blocks_per_seed')} per seed window, over seeds.", "",
+             f"{_f(en.get('window_t0'), 'g')} t0 long. Errors: {st.get('blocks_per_seed')} "
+             "blocks per seed window; the pooled errors add the variance between the seeds "
+             "(DerSimonian-Laird tau^2, zero where the seeds agree within their block errors).", "",
              "| seed | window [t0] | length | frames | steady | " + " | ".join(q) + " |",
              "|---|---|---|---|---|" + "---|" * len(q)]
 
@@ -351,23 +352,24 @@ def window_lines(s: dict) -> list[str]:
                   "quantities are correlated, so p is indicative), per quantity:"]
         lines.append("")
         lines.append("| quantity | chi^2 (dof) | p | seed std | rms block error | pooled block "
-                     "error | error from the seed means |")
-        lines.append("|---|---|---|---|---|---|---|")
-        pe = (st.get("pooled") or {}).get("errors", {})
+                     "error | tau^2 | pooled error (with tau^2) | error from the seed means |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        po = st.get("pooled") or {}
+        pe, pb, tau = po.get("errors", {}), po.get("block_errors", {}), po.get("tau2", {})
         for k, d in (st.get("spread") or {}).items():
             lines.append(f"| {k} | {d['chi2']:.3g} ({d['dof']}) | {d['p']:.2g} | {d['seed_std']:.3g} | "
-                         f"{d['block_error_rms']:.3g} | {_f(pe.get(k), '.3g')} | "
-                         f"{_f(d.get('seed_mean_error'), '.3g')} |")
-        if tot["p"] < 1e-3:
-            lines += ["", "The seeds differ by more than their block errors allow: the block "
-                      "errors miss a slower fluctuation or a difference between the seeds' steady "
-                      "states, and the error from the seed means (few dof) is the one that holds."]
+                         f"{d['block_error_rms']:.3g} | {_f(pb.get(k), '.3g')} | {_f(tau.get(k), '.3g')} | "
+                         f"{_f(pe.get(k), '.3g')} | {_f(d.get('seed_mean_error'), '.3g')} |")
+        if any(d["p"] < 1e-2 for d in (st.get("spread") or {}).values()):
+            lines += ["", "Where the seeds differ by more than their block errors allow (p < 0.01), "
+                      "their steady states differ (or wander on times longer than a window): the "
+                      "pooled error there holds tau^2, estimated from only as many seeds as ran."]
     pooled = st.get("pooled")
     if pooled:
         rel = {k: pooled["errors"][k] / abs(pooled["values"][k]) for k in ("<u_y^4>", "<u_z^4>")}
         lines += ["", f"Pooled: {pooled['frames']} frames, {pooled['samples']} samples in the main "
                   f"slab, {pooled['blocks']} blocks (shrinkage {_f(pooled.get('shrinkage'), '.2g')}); "
-                  "relative error of the fourth moments: "
+                  "relative error of the fourth moments (with tau^2): "
                   + ", ".join(f"{k} {100 * v:.1f} %" for k, v in rel.items())
                   + (" (from the seed means: " + ", ".join(
                       f"{k} {100 * st['spread'][k]['seed_mean_error'] / abs(pooled['values'][k]):.1f} %"
