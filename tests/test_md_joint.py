@@ -429,6 +429,18 @@ def test_dispersion_between_seeds_sees_runs_that_differ_and_blocks_that_do_not(t
     assert plain.histogram().block_groups is None and "groups" not in dispersions(plain.histogram())
     with pytest.raises(ParameterError, match="by"):
         block_dispersion(plain.histogram(), by="groups")
+    # a small slab cut into many blocks: too few counts per block for the estimate, so the
+    # blocks of each run are summed in pairs until it can be made, and it is still ~1
+    tiny = JointVDF(center=False, bins=20)
+    for seed in range(2):
+        for k in range(32):
+            tiny.compute(rng.normal(size=(60, 2)), block=(seed, k))
+    ht = tiny.histogram()
+    with pytest.raises(ParameterError, match="min_expected"):
+        block_dispersion(ht)
+    d = dispersions(ht)
+    assert d["blocks"]["merged"] >= 2 and d["blocks"]["blocks"] * d["blocks"]["merged"] == 64
+    assert abs(d["blocks"]["phi"] - 1) < 5 * d["blocks"]["sigma"]
 
 
 def test_moment_chi2_and_the_negative_tails_of_the_first_order_density():

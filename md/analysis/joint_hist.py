@@ -230,15 +230,48 @@ def block_dispersion(h: JointHistogram, min_expected: float = 5.0, by: str = "bl
 def dispersions(h: JointHistogram) -> dict:
     """Both estimates of :func:`block_dispersion` with the 1-sigma spread of phi under
     independence (sqrt(2 / dof)): ``blocks``, and ``groups`` (between runs) when the histogram
-    has >= 2 labelled runs; ``phi``: the larger of them and 1, the inflation the fits use."""
-    out = {"blocks": block_dispersion(h)}
+    has >= 2 labelled runs; ``phi``: the larger of them and 1, the inflation the fits use. When
+    too few cells have the expected counts in every block (a small slab), neighbouring blocks of
+    a run are summed in pairs until enough do (``merged``: blocks per merged block); an estimate
+    that stays impossible is left out."""
+    out = {}
+    hb = h
+    while True:  # small slabs: pairs of neighbouring blocks (of one run) until cells qualify
+        try:
+            out["blocks"] = block_dispersion(hb)
+            break
+        except ParameterError:
+            if hb.block_counts is None or len(hb.block_counts) < 4:
+                break
+            hb = _merge_pairs(hb)
+    if "blocks" in out:
+        out["blocks"]["merged"] = int(round(len(h.block_counts) / len(hb.block_counts)))
     g = h.block_groups
     if g is not None and len(np.unique(g)) >= 2:
-        out["groups"] = block_dispersion(h, by="groups")
+        try:
+            out["groups"] = block_dispersion(h, by="groups")
+        except ParameterError:
+            pass
     for v in list(out.values()):
         v["sigma"] = math.sqrt(2.0 / v["dof"])
     out["phi"] = max([1.0] + [v["phi"] for v in out.values() if isinstance(v, dict)])
     return out
+
+
+def _merge_pairs(h: JointHistogram) -> JointHistogram:
+    """The histogram with each run's neighbouring blocks summed in pairs (an odd last one kept)."""
+    g = h.block_groups if h.block_groups is not None else np.zeros(len(h.block_counts), np.int64)
+    bc, bt, ng = [], [], []
+    for run in dict.fromkeys(g.tolist()):
+        idx = np.flatnonzero(g == run)
+        for a in range(0, len(idx), 2):
+            sel = idx[a:a + 2]
+            bc.append(h.block_counts[sel].sum(axis=0))
+            bt.append(h.block_totals[sel].sum())
+            ng.append(run)
+    return JointHistogram(counts=h.counts, edges=h.edges, total=h.total, block_counts=np.array(bc),
+                          block_totals=np.array(bt), labelled=h.labelled,
+                          block_groups=None if h.block_groups is None else np.array(ng))
 
 
 # ------------------------------------------------------------------------------------------
