@@ -498,3 +498,30 @@ def test_residual_structure_sees_noise_as_noise_and_a_missing_shear_in_mode_2():
     bad = fit_joint(model, h, fixed={"g": 0.0})
     rb = residual_structure(bad, h)
     assert rb["modes"][2] > 10 and rb["modes"][2] == max(rb["modes"])
+
+
+def test_liquid_mixture_is_its_base_at_w_zero_and_recovers_its_parameters():
+    """`<base>+liquid`: at w_liq = 0 the base model bin for bin; its moments are the mixture of
+    the base's and a Maxwellian's; its negative mass is the base's times 1 - w; and counts drawn
+    from it give back the liquid fraction and temperature within 5 sigma."""
+    mix = joint_model("first-order-2psi+liquid")
+    base = joint_model("first-order-2psi")
+    assert mix.names == base.names + ("w_liq", "T_liq") and "first-order-2psi" in mix.nests
+    truth_b = TRUTH["first-order-2psi"]
+    P0 = mix.density_bins({**truth_b, "w_liq": 0.0, "T_liq": 0.4}, EDGES)
+    assert np.allclose(P0, base.density_bins(truth_b, EDGES), rtol=0, atol=1e-15)
+    truth = {**truth_b, "w_liq": 0.3, "T_liq": 0.35}
+    P = mix.density_bins(truth, EDGES)
+    assert abs(P.sum() - 1) < 2e-3
+    pm, pb = mix.predictions(truth), base.predictions(truth_b)
+    for key, gauss in (("M_20", 0.35), ("M_02", 0.35), ("M_11", 0.0), ("M_40", 3 * 0.35**2),
+                       ("M_22", 0.35**2), ("M_30", 0.0)):
+        assert pm[key] == pytest.approx(0.7 * pb[key] + 0.3 * gauss, rel=1e-9, abs=1e-12), key
+    assert mix.negative_mass(truth) == pytest.approx(0.7 * base.negative_mass(truth_b))
+    cells = np.maximum(np.append(P.ravel(), 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(8).multinomial(100000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=100000)
+    fit = fit_joint(mix, h)
+    assert fit.converged, fit.reason
+    for k in ("w_liq", "T_liq", "kappa", "g"):
+        assert abs(fit.values[k] - truth[k]) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])

@@ -20,7 +20,8 @@ import numpy as np
 from md.analysis.models import FEMModel, central_tensor, raw_tensor, rotate_tensor
 from powdershear import ParameterError, check_int
 
-__all__ = ["JointModel", "FirstOrderJoint", "FEMJoint", "JOINT_MODELS", "joint_model", "bin_integrals",
+__all__ = ["JointModel", "FirstOrderJoint", "FEMJoint", "LiquidMixture", "JOINT_MODELS", "joint_model",
+           "bin_integrals",
            "sample_first_order", "first_order_density_q"]
 
 # polar rule of the first-order moments (exact for exp(-q) q^k, k <= 12, and trig degree < 64) and
@@ -397,8 +398,73 @@ class FEMJoint(JointModel):
         return d
 
 
+def _gauss_tensor(var: float, nmax: int) -> np.ndarray:
+    """Central moments <q_y^a q_z^b> of the isotropic Gaussian of variance ``var`` per axis."""
+    def m(n):
+        return 0.0 if n % 2 else var ** (n // 2) * float(np.prod(np.arange(n - 1, 0, -2)))
+
+    T = np.zeros((nmax + 1, nmax + 1))
+    for a in range(nmax + 1):
+        for b in range(nmax + 1 - a):
+            T[a, b] = m(a) * m(b)
+    return T
+
+
+class LiquidMixture(JointModel):
+    """A slab that holds two populations: a fraction ``w_liq`` of liquid, an isotropic Maxwellian
+    of temperature ``T_liq`` (velocity units, m = 1), and the rest the tracer model ``base``
+    (``<base>+liquid``). Where the slab straddles the interface the liquid's particles are not
+    tracers in the gas; this asks whether the cusp deficit and the 3-5 shell are that mixture.
+    Nested in it: the base model at w_liq = 0 (on the boundary)."""
+
+    def __init__(self, base: JointModel):
+        self.base = base
+        self.name = base.name + "+liquid"
+        self.names = tuple(base.names) + ("w_liq", "T_liq")
+        self.bounds = {**base.bounds, "w_liq": (0.0, 0.95), "T_liq": (0.01, 100.0)}
+        self.periods = dict(base.periods)
+        self.start = {**base.start, "w_liq": 0.2, "T_liq": 0.5}
+        self.nests = {base.name: ("w_liq = 0", 2, True)}
+        self.description = (f"{base.name} for the gas plus a fraction w_liq of liquid, an isotropic "
+                            f"Maxwellian of temperature T_liq; params {', '.join(self.names)}")
+
+    def _split(self, p):
+        return {k: p[k] for k in self.base.names}, p["w_liq"], p["T_liq"]
+
+    def _density(self, p):
+        b, w, T = self._split(p)
+        fb, cusp = self.base._density(b)
+
+        def f(uy, uz):
+            return (1 - w) * fb(uy, uz) + w * np.exp(-(uy * uy + uz * uz) / (2 * T)) / (2 * np.pi * T)
+
+        return f, cusp
+
+    def _moment_tensor(self, p):
+        b, w, T = self._split(p)
+        Tb = self.base._moment_tensor(b)
+        return (1 - w) * Tb + w * _gauss_tensor(b["kappa"] ** 2 * T, Tb.shape[0] - 1)
+
+    def _negative_tensor(self, p):
+        b, w, _ = self._split(p)
+        return (1 - w) * self.base._negative_tensor(b)
+
+    def negative_mass(self, p) -> float:
+        b, w, _ = self._split(self.params(p))
+        return (1 - w) * self.base.negative_mass(b)
+
+    def start_from_moments(self, M: dict) -> dict:
+        return {**self.base.start_from_moments(M), "w_liq": self.start["w_liq"], "T_liq": self.start["T_liq"]}
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["base"] = self.base.describe()
+        return d
+
+
 JOINT_MODELS = ("first-order", "first-order-2psi", "fem", "fem-2psi", "fem-even", "fem+drag",
-                "fem+drag+grad", "fem+drag+grad-2psi")
+                "fem+drag+grad", "fem+drag+grad-2psi", "first-order-2psi+liquid", "fem+drag+liquid",
+                "fem+drag+grad-2psi+liquid")
 
 
 def joint_model(name, **kw) -> JointModel:
@@ -406,6 +472,8 @@ def joint_model(name, **kw) -> JointModel:
     FEMModel keywords (or ``fem=`` an existing FEMModel, shared between models)."""
     if isinstance(name, JointModel):
         return name
+    if isinstance(name, str) and name.endswith("+liquid") and name in JOINT_MODELS:
+        return LiquidMixture(joint_model(name[: -len("+liquid")], **kw))
     if name == "first-order":
         return FirstOrderJoint(True)
     if name == "first-order-2psi":

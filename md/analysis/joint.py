@@ -364,7 +364,8 @@ def _inside(model, vals: dict) -> dict:
 #: the first-order model whose fit starts each FEM model when no start is given
 _FIRST_ORDER_OF = {"fem": "first-order", "fem-2psi": "first-order-2psi", "fem-even": "first-order-2psi",
                    "fem+drag": "first-order-2psi", "fem+drag+grad": "first-order",
-                   "fem+drag+grad-2psi": "first-order-2psi"}
+                   "fem+drag+grad-2psi": "first-order-2psi", "fem+drag+liquid": "first-order-2psi",
+                   "fem+drag+grad-2psi+liquid": "first-order-2psi"}
 
 
 def _floor(floor) -> float:
