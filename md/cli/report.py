@@ -109,21 +109,25 @@ def _fmt(v, spec):
     return "-" if v is None or v != v else format(v, spec)
 
 
+def _fit_columns(f) -> str:
+    """negative mass (* when flagged), Pearson chi2/dof and <u_y u_z> of one fit digest."""
+    flag = "*" if f["flagged"] else " "
+    return (f"{f['negative_mass']:9.1e}{flag} {_fmt(f['pearson_dof'], '8.2f')} "
+            f"{_fmt(f.get('M_11'), '10.4f')}")
+
+
 def _text_joint(r):
     if "delta_fit" in r:
         lines = [f"the friction's smoothing delta fitted in [{r['bounds'][0]:g}, {r['bounds'][1]:g}] "
                  f"({r['seconds']:.0f} s)",
-                 f"  {'slab':<9} {'model':<20} {'delta':>6} {'+-':>6} {'chi2/dof':>9} {'neg. mass':>9} "
+                 f"  {'slab':<9} {'model':<20} {'delta':>6} {'+-':>6} {'neg. mass':>9}  {'chi2/dof':>8} "
                  f"{'<u_y u_z>':>10} {'fits':>5} {'s':>6}"]
         for row in r["delta_fit"]:
             lo, hi = row["slab"]
             for m, f in row["fits"].items():
-                d = f["digest"]
                 err = "bound" if f["at_bound"] else _fmt(f["delta_error"], ".3f")
-                flag = "*" if d["flagged"] else " "
                 lines.append(f"  [{lo:g}, {hi:g})  {m:<20} {f['delta']:6.3f} {err:>6} "
-                             f"{_fmt(d['pearson_dof'], '.2f'):>9} {d['negative_mass']:9.1e}{flag}"
-                             f"{d['M_11']:10.4f} {f['evaluations']:5d} {f['seconds']:6.0f}")
+                             f"{_fit_columns(f['digest'])} {f['evaluations']:5d} {f['seconds']:6.0f}")
         lines.append("* flagged: negative mass above 1e-3")
         return "\n".join(lines)
     if "profile" in r:
@@ -148,10 +152,8 @@ def _text_joint(r):
         aic0 = min(x["aic"] for x in row["ranking"]["table"])
         for x in row["ranking"]["table"]:
             f = row["fits"][x["model"]]
-            flag = "*" if f["flagged"] else " "
             lines.append(f"  {x['model']:<20} {x['k']:>2} {str(f['converged']):>5} {x['aic'] - aic0:10.1f} "
-                         f"{f['negative_mass']:9.1e}{flag} {_fmt(f['pearson_dof'], '8.2f')} "
-                         f"{_fmt(f.get('M_11'), '10.4f')} {f['seconds']:6.1f}")
+                         f"{_fit_columns(f)} {f['seconds']:6.1f}")
     lines.append("* flagged: negative mass above 1e-3, not eligible")
     return "\n".join(lines)
 
