@@ -22,11 +22,11 @@ from pathlib import Path
 
 from scipy.optimize import minimize_scalar
 
-from md.analysis.joint import JOINT_MODELS
+from md.analysis.joint import JOINT_MODELS, dispersions, fit_joint, joint_model
 from md.analysis.joint_hist import load_histograms
 from md.analysis.joint_residuals import residual_structure
 from md.analysis.models import FEMModel
-from md.jobs.report import JOINT_FEM, JOINT_FILE, joint_slab_row
+from md.jobs.report import JOINT_FEM, JOINT_FILE, _joint_digest, joint_slab_row
 from powdershear import ParameterError, check_real, to_jsonable
 
 __all__ = ["refit", "fit_delta", "profile_delta", "DEFAULT_MODELS", "DELTA_MAX"]
@@ -83,8 +83,6 @@ def profile_delta(h, model: str, fem_kwargs: dict, lo: float = 0.0, hi: float = 
     ``fit`` (the JointFit at delta), ``points`` [(delta, -2 log L / phi)] and ``seconds``.
     The profile is the quasi-likelihood -2 log L / phi with phi of the histogram
     (md.analysis.joint.dispersions), so its curvature gives an error that holds the dispersion."""
-    from md.analysis.joint import dispersions, fit_joint, joint_model
-
     lo, hi = check_real("lo", lo, 0.0, DELTA_MAX), check_real("hi", hi, 0.0, DELTA_MAX)
     if hi - lo < 2 * DELTA_STEP:
         raise ParameterError("hi", hi, f"> lo + {2 * DELTA_STEP:g}")
@@ -123,8 +121,6 @@ def fit_delta(folder, models=("fem+drag+grad-2psi",), slabs="all", lo: float = 0
     """:func:`profile_delta` for each FEM model of ``models`` in each slab of the report in
     ``folder``: per slab and model the fitted delta with its error, the fit there (the digest of
     the report's tables and its residual structure) and the profile points."""
-    from md.jobs.report import _joint_digest
-
     folder, hists, gdot, eps = _read(folder)
     models = _check_models(models)
     bad = [m for m in models if not m.startswith("fem")]
