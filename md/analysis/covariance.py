@@ -29,7 +29,8 @@ import numpy as np
 
 from powdershear import ParameterError
 
-__all__ = ["BlockCovariance", "block_covariance", "BetweenRuns", "between_runs", "chi2", "blocks_of_runs"]
+__all__ = ["BlockCovariance", "block_covariance", "BetweenRuns", "between_runs", "runs_of", "chi2",
+           "blocks_of_runs"]
 
 
 @dataclass
@@ -67,6 +68,20 @@ class BetweenRuns:
     def to_dict(self) -> dict:
         return {"runs": self.runs, "tau2": self.tau2.tolist(), "added": self.added.tolist(),
                 "q": self.q.tolist()}
+
+
+def runs_of(labels, min_runs: int = 2, min_blocks: int = 2) -> list | None:
+    """The run of each block label when every label is a ``(run, k)`` pair and there are at
+    least ``min_runs`` runs of at least ``min_blocks`` blocks each (what :func:`between_runs`
+    needs by default), else None."""
+    labels = list(labels)
+    if not labels or not all(isinstance(b, tuple) and len(b) == 2 for b in labels):
+        return None
+    runs = [b[0] for b in labels]
+    counts = {r: runs.count(r) for r in runs}
+    if len(counts) < min_runs or min(counts.values()) < min_blocks:
+        return None
+    return runs
 
 
 def between_runs(estimates, weights, runs) -> BetweenRuns:

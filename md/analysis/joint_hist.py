@@ -17,6 +17,7 @@ import numpy as np
 
 from md.analysis._common import Compute, check_width
 from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_edges
+from md.analysis.covariance import runs_of
 from md.analysis.profiles import REFERENCES
 from powdershear import ParameterError, atomic_savez, check_choice, check_int
 
@@ -184,11 +185,11 @@ class JointVDF(SlabAxes, Compute):
     @property
     def block_groups(self) -> np.ndarray | None:
         """The run (seed) of each block when every label is a ``(seed, k)`` pair, else None."""
-        labels = self.block_labels
-        if not self.labelled_blocks or not all(isinstance(b, tuple) and len(b) == 2 for b in labels):
+        runs = runs_of(self.block_labels, min_runs=1, min_blocks=1) if self.labelled_blocks else None
+        if runs is None:
             return None
-        seeds = sorted({b[0] for b in labels})
-        return np.array([seeds.index(b[0]) for b in labels], dtype=np.int64)
+        seeds = sorted(set(runs))
+        return np.array([seeds.index(r) for r in runs], dtype=np.int64)
 
 
 def block_dispersion(h: JointHistogram, min_expected: float = 5.0, by: str = "blocks") -> dict:

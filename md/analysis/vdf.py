@@ -39,7 +39,7 @@ from md.analysis._common import (
     ratio_blocks,
 )
 from md.analysis._slabs import SlabAxes, remove_slab_means, slab_samples, tile_edges
-from md.analysis.covariance import BlockCovariance, between_runs, block_covariance
+from md.analysis.covariance import BlockCovariance, between_runs, block_covariance, runs_of
 from md.analysis.profiles import REFERENCES
 from powdershear import ParameterError, check_choice, check_int
 
@@ -269,25 +269,13 @@ class _SlabAccumulator(SlabAxes, Compute):
         idx = [self._pair_index[(n - k, k)] for n, k in labels]
         est = self._block_estimates(P[:, idx], C)
         bc = block_covariance(est)
-        runs = self._runs_of_blocks()
+        runs = runs_of(dict.fromkeys(self._labels))
         if runs is not None:
             # independent runs whose states differ: their variance is not in S / B
             w = np.array([C[g].sum() for g in self._block_groups()])
             bc.between = between_runs(est, w, runs)
             bc.cov = bc.cov + np.diag(bc.between.added)
         return bc, labels
-
-    def _runs_of_blocks(self):
-        """The run of each block when every label is a (run, k) pair and there are >= 2 runs of
-        >= 2 blocks each (md.analysis.covariance.between_runs), else None."""
-        keys = list(dict.fromkeys(self._labels))
-        if not all(isinstance(b, tuple) and len(b) == 2 for b in keys):
-            return None
-        runs = [b[0] for b in keys]
-        counts = {r: runs.count(r) for r in runs}
-        if len(counts) < 2 or min(counts.values()) < 2:
-            return None
-        return runs
 
     def cartesian_moments(self, orders=(2, 3, 4), slab: int = 0):
         """Stacked M_(n-k, k) = <u_y^(n-k) u_z^k> for n in ``orders`` (k = 0..n), their

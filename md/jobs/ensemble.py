@@ -31,7 +31,7 @@ import numba
 import numpy as np
 from scipy import stats
 
-from md.analysis.covariance import between_runs, block_covariance
+from md.analysis.covariance import between_runs, block_covariance, runs_of
 from md.analysis.phases import classify
 from md.analysis.series import SERIES, frame_series
 from md.analysis.steady import RULE, SteadyRule, steady_window
@@ -202,18 +202,8 @@ def run_seeds(scene: MDScene, seeds, out: Path, pattern: str, window: float, sam
 def window_blocks(runs: list[SeedRun], blocks_per_seed: int = BLOCKS_PER_SEED) -> tuple[list, list]:
     """(frames, block labels) of all seeds' windows: each window cut into ``blocks_per_seed``
     contiguous blocks (fewer if it has fewer frames), labelled ``(seed, k)``."""
-    frames, labels = [], []
-    for r in runs:
-        F = len(r.frames)
-        if F == 0:
-            continue
-        nb = max(1, min(blocks_per_seed, F))
-        edges = np.linspace(0, F, nb + 1).astype(int)
-        for k in range(nb):
-            for f in r.frames[edges[k]:edges[k + 1]]:
-                frames.append(f)
-                labels.append((r.seed, k))
-    return frames, labels
+    frames = [f for r in runs for f in r.frames]
+    return frames, _labels([r.seed for r in runs for _ in r.frames], blocks_per_seed)
 
 
 def main_slab_sums(frames, slab=(0.0, 1.0), bins: int = 60, vrange=(-6.0, 6.0)) -> tuple:
@@ -242,8 +232,8 @@ def numbers_from_sums(counts, sums, labels) -> dict:
         bc = block_covariance(est)
         err = block_err = bc.stderr
         out["shrinkage"] = bc.shrinkage
-        runs = [b[0] for b in groups] if all(isinstance(b, tuple) for b in groups) else []
-        if len(set(runs)) >= 2 and min(runs.count(r) for r in runs) >= 2:
+        runs = runs_of(groups)
+        if runs is not None:
             # the pooled error holds the variance between the seeds (DerSimonian-Laird)
             br = between_runs(est, [counts[g].sum() for g in groups.values()], runs)
             err = np.sqrt(block_err**2 + br.added)
@@ -300,7 +290,8 @@ def window_sums(runs: list[SeedRun]) -> dict:
 
 
 def _labels(seed_of_frame, blocks_per_seed: int) -> list:
-    """(seed, k) per frame: each seed's frames cut into contiguous blocks as window_blocks does."""
+    """(seed, k) per frame (each seed's frames contiguous, in time order): each seed's frames cut
+    into ``blocks_per_seed`` contiguous blocks, fewer if it has fewer frames."""
     out = []
     seed_of_frame = np.asarray(seed_of_frame)
     for sd in dict.fromkeys(seed_of_frame.tolist()):

@@ -88,7 +88,7 @@ def profile_delta(h, model: str, fem_kwargs: dict, lo: float = 0.0, hi: float = 
         raise ParameterError("hi", hi, f"> lo + {2 * DELTA_STEP:g}")
     if model not in JOINT_MODELS or not model.startswith("fem"):
         raise ParameterError("model", model, "an FEM model of md.analysis.joint (fem...)")
-    phi = dispersions(h)["phi"] if h.block_counts is not None and len(h.block_counts) >= 2 else 1.0
+    phi = dispersions(h)["phi"]  # 1 without blocks
     t0, fits, points = time.perf_counter(), {}, []
 
     def cost(d):
