@@ -166,16 +166,22 @@ def test_a_blown_up_run_goes_down_the_ladder_of_time_steps(tmp_path, monkeypatch
     assert settle_point(sc, 0, tmp_path / "fine", hold=2.0, segment=1.0)["summary"]["retried"] is None
     assert calls == [sc.dt]
 
-    # a blow-up on every rung is an error of the run, and stays one on resume
+    # a blow-up on every rung is the verdict HEATING (no steady state), with every rung's
+    # blow-up; on resume it is the same record and nothing runs again
     def always(plan):
         calls.append(plan.scene.dt)
         raise BlowUpError(plan.scene.dt, 7, "boom")
 
     calls.clear()
     monkeypatch.setattr(settle_mod, "run", always)
-    for _ in range(2):
-        with pytest.raises(BlowUpError):
-            settle_point(sc, 0, tmp_path / "all", hold=2.0, segment=1.0)
+    first = settle_point(sc, 0, tmp_path / "all", hold=2.0, segment=1.0)
+    assert first["phase"] == settle_mod.HEATING
+    h = first["summary"]
+    assert h["settled"] is False and h["dt"] == ladder[-1]
+    assert [r["dt"] for r in h["retried"]] == [sc.dt, *ladder]
+    assert h["run_time_t0"] == pytest.approx(7 * ladder[-1]) and h["cap_t0"] == pytest.approx(5.0)
+    assert "every rung" in h["reason"]
+    assert settle_point(sc, 0, tmp_path / "all", hold=2.0, segment=1.0) == first
     assert calls == [sc.dt, *ladder]
 
 
@@ -214,3 +220,37 @@ def test_grid_table_and_compare_read_the_records(tmp_path):
     r = compare("le-0.305", "walls-0.305", tmp_path)
     assert r["same"] == 1 and r["not_comparable"] == 1 and len(r["differ"]) == 1
     assert r["differ"][0]["shear_rate"] == pytest.approx(1.0)
+
+
+def test_a_point_that_heats_without_bound_is_its_own_verdict(tmp_path):
+    """Every seed heating (the ladder exhausted) is drawn and tabled as no steady state (H), not
+    as a phase and not as unsettled; one seed heating beside a settled pattern is a cross; two
+    sweeps that both heat at a point agree there."""
+    from md.jobs.diagrams import compare, diagram_points, grid_table, plot, records
+    from md.jobs.settle import HEATING
+    from md.jobs.sweep_grid import make_record, result_path
+    from powdershear import atomic_write_json
+
+    def put(name, scene, seed, phase, settled):
+        atomic_write_json(result_path(tmp_path / name, scene, seed),
+                          make_record(scene, seed, "done", phase, {"settled": settled}, "", 1.0))
+
+    at = {name: {(round(math.log10(sc.shear_rate), 3), round(math.log10(sc.dissipation), 3), s): sc
+                 for gr in grids(name) for sc, s in gr.runs()} for name in ("le-0.305", "walls-0.305")}
+    for name in at:
+        for s in (0, 1):
+            put(name, at[name][(0, -2, s)], s, HEATING, False)
+    put("le-0.305", at["le-0.305"][(0, -1, 0)], 0, HEATING, False)
+    put("le-0.305", at["le-0.305"][(0, -1, 1)], 1, "uniform", True)
+    pts = {(round(math.log10(p["shear_rate"]), 3), round(math.log10(p["dissipation"]), 3)): p
+           for p in diagram_points(records("le-0.305", tmp_path))}
+    assert pts[(0, -2)]["phase"] == HEATING
+    assert pts[(0, -1)]["phase"] == "varies"
+    t = grid_table("le-0.305", tmp_path)
+    row0 = next(line for line in t.splitlines() if line.startswith("| 0 |")).split("|")[2:-1]
+    assert row0[0].strip() == "H" and row0[2].strip() == "x H/U"
+    assert "0 settled on one label, 1 crosses" in t and "1 without a steady state (H)" in t
+    r = compare("le-0.305", "walls-0.305", tmp_path)
+    assert r["same"] == 1 and r["differ"] == []
+    assert len(plot("le-0.305", tmp_path, tmp_path / "d.png")) == 2
+    assert (tmp_path / "d.png").read_bytes()[:4] == b"\x89PNG"

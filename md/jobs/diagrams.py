@@ -35,7 +35,7 @@ from md.engine.driver import run as run_md
 from md.formats.xyz import read_xyz
 from md.jobs.patterns import label_history
 from md.jobs.phase_diagram import UNSETTLED, plot_phase_diagram
-from md.jobs.settle import HOLD
+from md.jobs.settle import HEATING, HOLD
 from md.jobs.sweep import run_sweep
 from md.jobs.sweep_grid import SweepGrid, load_result, result_path
 from md.scene import TABLE1, MDScene
@@ -169,7 +169,9 @@ def records(name: str, root: Path) -> list[dict]:
 def diagram_points(recs: list[dict]) -> list[dict]:
     """Per state point: the seeds' labels and a verdict. A point with a run unsettled at its cap
     is ``unsettled:<its last label>``; else the common label of its seeds, or ``varies`` (a
-    cross) when they disagree."""
+    cross) when they disagree. A run that heats without bound (md.jobs.settle.HEATING, no
+    steady state) counts as settled on ``heating``: every seed heating makes the point
+    ``heating``, one heating beside a settled pattern makes a cross."""
     by = {}
     for r in recs:
         key = (r["point"]["density"], r["point"]["shear_rate"], r["point"]["dissipation"])
@@ -178,7 +180,10 @@ def diagram_points(recs: list[dict]) -> list[dict]:
     for (n, g, z), rs in sorted(by.items()):
         done = [r for r in rs if r["status"] == "done"]
         labels = [r["phase"] for r in done]
-        unsettled = [r for r in done if not (r.get("summary") or {}).get("settled")]
+        # a seed that heats without bound (HEATING) has a verdict, no steady state, as final
+        # as a settled label: it takes part in the seeds' agreement like one
+        unsettled = [r for r in done if not (r.get("summary") or {}).get("settled")
+                     and r["phase"] != HEATING]
         if not done:
             phase = None
         elif unsettled:
@@ -213,7 +218,7 @@ def plot(name: str, root: Path, png: Path) -> list[dict]:
 #: short names of the labels in the tables
 ABBREV = {"uniform": "U", "droplet+gas": "D+g", "cylinder+gas": "C+g", "plate+gas": "P+g",
           "droplet": "D", "cylinder": "C", "plate": "P", "inverse-cylinder": "iC",
-          "inverse-droplet": "iD", "unclear": "?"}
+          "inverse-droplet": "iD", "unclear": "?", HEATING: "H"}
 
 
 def _cell(p: dict) -> str:
@@ -225,13 +230,15 @@ def _cell(p: dict) -> str:
 
     def lab(k):
         name = ABBREV.get(p["seeds"][k], p["seeds"][k])
-        if p["settled"][k]:
+        if p["settled"][k] or p["seeds"][k] == HEATING:
             return name
         held = (p.get("held_t0") or {}).get(k)
         # an unsettled pattern label with the t0 it had held by the cap (an unclear one holds nothing)
         return "~" + name + (f" {held:.0f}" if held is not None and name != "?" else "")
 
     labs = [lab(k) for k in seeds]
+    if p["phase"] == HEATING:
+        return ABBREV[HEATING]
     if p["phase"] == "varies":
         return "x " + "/".join(labs)
     if not p["phase"].startswith(UNSETTLED):
@@ -258,15 +265,17 @@ def grid_table(name: str, root: Path) -> str:
     extra = [p for k, p in at.items() if k[0] not in gs or k[1] not in zs]
     for p in extra:
         lines.append(f"\nextra point ({_log(p['shear_rate'])}, {_log(p['dissipation'])}): {_cell(p)}")
-    n_set = sum(p["phase"] is not None and not p["phase"].startswith(UNSETTLED) and p["phase"] != "varies"
-                for p in pts)
+    n_heat = sum(p["phase"] == HEATING for p in pts)
+    n_set = sum(p["phase"] is not None and not p["phase"].startswith(UNSETTLED)
+                and p["phase"] not in ("varies", HEATING) for p in pts)
     n_var = sum(p["phase"] == "varies" for p in pts)
     n_uns = sum(p["phase"] is not None and p["phase"].startswith(UNSETTLED) for p in pts)
     total = sum(len(g.runs()) for g in grids(name)) // len(SEEDS)
     lines.append(f"\n{len(pts)} of {total} points with records: {n_set} settled on one label, "
-                 f"{n_var} crosses (settled seeds disagree), {n_uns} with a seed unsettled at the cap. "
+                 f"{n_var} crosses (settled seeds disagree), {n_uns} with a seed unsettled at the cap"
+                 + (f", {n_heat} without a steady state (H)" if n_heat else "") + ". "
                  "**X**: settled, every seed; ~X h: that seed unsettled at the cap, its last label held "
-                 "h t0; "
+                 "h t0; H: heats without bound (blew up on every rung of the time-step ladder); "
                  "x: a cross. " +
                  ", ".join(f"{v} {k}" for k, v in ABBREV.items()) + ".")
     return "\n".join(lines)

@@ -4,7 +4,8 @@ One panel per density n*, axes log10 gamma-dot* (horizontal) and log10 zeta* (ve
 marker per state point with the paper's symbol for its steady pattern (caption of Fig.
 phasediagram), and a cross where the seeds of one point disagree (the initial-velocity
 dependence of Sec. III A). Points whose runs all failed are drawn as small grey dots; a point
-with a run that reached its cap unsettled is drawn in grey (its last label's marker, hollow).
+with a run that reached its cap unsettled is drawn in grey (its last label's marker, hollow);
+a point whose every run heats without bound (md.jobs.settle.HEATING) is an orange star.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from md.jobs.settle import HEATING
 from md.jobs.sweep import point_phases
 from md.jobs.sweep_grid import load_result
 from powdershear import atomic_write_bytes
@@ -36,6 +38,8 @@ MARKERS: dict[str, tuple[str, str, bool]] = {
     "inverse-cylinder": ("v", "black", True),
     "inverse-droplet": ("^", "black", True),
     "unclear": ("$?$", "grey", True),
+    # not a pattern of the paper: every seed blew up down the ladder of time steps
+    HEATING: ("*", "darkorange", True),
 }
 #: the marker of a point whose seeds disagree
 VARIES = ("x", "black", True)
@@ -108,6 +112,7 @@ def plot_phase_diagram(points: Sequence[Mapping], path: str | os.PathLike | None
         face = st.get("facecolors", st.get("color"))
         edge = st.get("edgecolors", st.get("color"))
         label = {"varies": "depends on seed", None: "failed",
+                 HEATING: "heats without bound",
                  UNSETTLED + "unclear": "unsettled at the cap (grey)"}.get(name, name)
         handles.append(Line2D([], [], linestyle="", marker=marker, markersize=7,
                               markerfacecolor=face, markeredgecolor=edge, color=edge, label=label))

@@ -21,8 +21,10 @@ dt sqrt(T) = 0.021-0.025 (T the gas's kinetic temperature at the last segment), 
 carries the run to a temperature 6.25 times higher: about 25, 130, 830 and 5200 for the four
 rungs. The record says so (``dt``, and ``retried``: the failed attempts, each with its dt, step,
 reason and last temperature). Each failed attempt's error is kept in its folder's
-``blowup.json`` so a resumed run goes straight to the next rung; a blow-up on the last rung is
-the run's error.
+``blowup.json`` so a resumed run goes straight to the next rung. A blow-up on the last rung
+is a verdict, not an error: the record has the phase ``HEATING`` (no steady state: the gas
+heats past what the smallest step resolves) with ``settled: false``, every rung's blow-up in
+``retried``, and is never run again.
 """
 
 from __future__ import annotations
@@ -40,8 +42,8 @@ from md.jobs.patterns import label_history, stable_since
 from md.scene import MDScene
 from powdershear import atomic_write_json, check_real, to_jsonable
 
-__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "RETRY_DTS", "check_hold",
-           "check_segment"]
+__all__ = ["settle_point", "settled_window", "HOLD", "SEGMENT", "RETRY_DTS", "HEATING",
+           "check_hold", "check_segment"]
 
 #: t0 a label must hold (with steady series) before a run counts as settled
 HOLD = 200.0
@@ -50,6 +52,8 @@ SEGMENT = 5.0
 #: the time steps of the attempts after a blow-up, in order (Table I's (b) and (c) need the
 #: first at N = 10^4; the hottest gases of the strong-shear corner the later ones)
 RETRY_DTS = (0.002, 0.0008, 0.00032)
+#: the phase of a run that blew up on every rung of RETRY_DTS: no steady state
+HEATING = "heating"
 
 
 def check_hold(value) -> float:
@@ -117,16 +121,31 @@ def settle_point(scene: MDScene, seed: int, out_dir: Path, hold: float = HOLD,
                 atomic_write_json(marker, {"dt": scene.dt, "step": e.step, "reason": e.reason,
                                            "checkpoint": ck,
                                            "temperature": _last_temperature(out_dir)})
-                if _next_dt(scene.dt) is None:
-                    raise
         failed.append(json.loads(marker.read_text()))
         nxt = _next_dt(scene.dt)
-        if nxt is None:  # a finished ladder found on resume: the run's error again
-            raise BlowUpError(scene.dt, failed[-1].get("step"), failed[-1].get("reason"))
+        if nxt is None:  # the whole ladder blew up (now or found on resume)
+            return _heating(scene, failed, cap_t0, hold, segment)
         scene = scene.replace(dt=nxt, steps=int(round(cap_t0 / nxt)))
         out_dir = out_dir / "retry"
     res["summary"]["retried"] = failed or None
     return res
+
+
+def _heating(scene: MDScene, failed: list, cap_t0: float, hold: float, segment: float) -> dict:
+    """The record of a run that blew up on every rung: the verdict HEATING, how far the last
+    rung got (t0) and how hot its gas was."""
+    last = failed[-1]
+    t = None if last.get("step") is None else float(last["step"]) * float(last["dt"])
+    temps = [f.get("temperature") for f in failed]
+    summary = {"settled": False, "label": HEATING, "since_t0": None, "window": None,
+               "reason": f"blew up on every rung of the time-step ladder (dt down to "
+                         f"{float(last['dt']):g}; gas temperature before each blow-up "
+                         f"{', '.join('?' if T is None else f'{T:.3g}' for T in temps)}): "
+                         "it heats without bound, no steady state",
+               "history": [], "times": [], "labels": [], "N": scene.N, "dt": scene.dt,
+               "retried": failed, "run_time_t0": t, "cap_t0": cap_t0, "hold_t0": hold,
+               "segment_t0": segment}
+    return {"phase": HEATING, "summary": to_jsonable(summary)}
 
 
 def _next_dt(dt: float):
