@@ -183,6 +183,13 @@ def test_a_blown_up_run_goes_down_the_ladder_of_time_steps(tmp_path, monkeypatch
     assert "every rung" in h["reason"]
     assert settle_point(sc, 0, tmp_path / "all", hold=2.0, segment=1.0) == first
     assert calls == [sc.dt, *ladder]
+    # the sweep's own worker function records it as a finished run with that verdict
+    from md.jobs.sweep import execute_run
+
+    rec = execute_run("settle", sc.to_dict(), 0, str(tmp_path / "sweep" / "seed0.json"),
+                      {"hold": 2.0, "segment": 1.0})
+    assert rec["status"] == "done" and rec["phase"] == settle_mod.HEATING, rec["message"]
+    assert [r["dt"] for r in rec["summary"]["retried"]] == [sc.dt, *ladder]
 
 
 

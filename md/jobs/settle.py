@@ -39,6 +39,7 @@ from md.analysis.steady import SteadyRule, steady_window
 from md.core.errors import BlowUpError
 from md.engine.driver import RunFiles, RunPlan, run
 from md.jobs.patterns import label_history, stable_since
+from md.jobs.sweep_grid import HEATING
 from md.scene import MDScene
 from powdershear import atomic_write_json, check_real, to_jsonable
 
@@ -52,8 +53,6 @@ SEGMENT = 5.0
 #: the time steps of the attempts after a blow-up, in order (Table I's (b) and (c) need the
 #: first at N = 10^4; the hottest gases of the strong-shear corner the later ones)
 RETRY_DTS = (0.002, 0.0008, 0.00032)
-#: the phase of a run that blew up on every rung of RETRY_DTS: no steady state
-HEATING = "heating"
 
 
 def check_hold(value) -> float:

@@ -22,7 +22,7 @@ other scene field apart.
 Task functions
 --------------
 A task is ``task(scene: MDScene, seed: int, out_dir: Path, **options) -> dict`` returning at least
-``phase`` (one of :data:`PHASES`) and optionally ``summary`` (JSON-able); raising means the run
+``phase`` (one of md.jobs.sweep_grid.VERDICTS) and optionally ``summary`` (JSON-able); raising means the run
 failed, and the exception's message is recorded. Tasks are looked up by name in :data:`TASKS`
 (so they travel to remote workers as a name), their options are validated by
 :data:`TASK_OPTIONS`: ``md`` (:func:`run_point`, the real engine and classifier; option
@@ -53,7 +53,7 @@ from md.engine.driver import RunFiles, RunPlan, run, simulate
 from md.formats.dump import iter_lammps_dump
 from md.formats.lammps_input import lammps_deck
 from md.jobs.settle import check_hold, check_segment, settle_point
-from md.jobs.sweep_grid import PHASES, SweepGrid, load_result, make_record, result_path
+from md.jobs.sweep_grid import VERDICTS, SweepGrid, load_result, make_record, result_path
 from md.scene import MDScene
 from powdershear import (
     ParameterError,
@@ -322,7 +322,7 @@ def execute_run(task: str, scene_dict: dict, seed: int, path: str, options: dict
             fn = resolve_task(task)
             res = dict(fn(scene, int(seed), run_dir, **(options or {})))
             phase = str(res.get("phase", "unclear"))
-            if phase not in PHASES:
+            if phase not in VERDICTS:
                 raise RuntimeError(f"task returned an unknown phase {phase!r}")
             status, summary, message = "done", to_jsonable(res.get("summary")), ""
         except Exception as e:  # noqa: BLE001 -- every failure is recorded, not lost

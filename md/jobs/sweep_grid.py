@@ -24,12 +24,17 @@ import numpy as np
 from md.scene import MDScene
 from powdershear import ParameterError, check_int, check_real, check_seed, to_jsonable, toolkit_version
 
-__all__ = ["PHASES", "RESULT_KEYS", "SweepGrid", "parse_axis", "scene_hash", "point_key",
-           "result_path", "load_result", "make_record"]
+__all__ = ["PHASES", "HEATING", "VERDICTS", "RESULT_KEYS", "SweepGrid", "parse_axis", "scene_hash",
+           "point_key", "result_path", "load_result", "make_record"]
 
 #: The nine steady patterns of the paper (Fig. steady (a)-(i)) and "unclear".
 PHASES = ("uniform", "droplet+gas", "cylinder+gas", "plate+gas", "droplet", "cylinder", "plate",
           "inverse-cylinder", "inverse-droplet", "unclear")
+#: The verdict of a run without a steady state (md.jobs.settle: it blew up on every rung of
+#: its ladder of time steps, the gas heating past what the smallest step resolves).
+HEATING = "heating"
+#: What a task may return as a record's phase.
+VERDICTS = (*PHASES, HEATING)
 
 #: Keys every complete result file has.
 RESULT_KEYS = ("status", "phase", "point", "seed", "scene", "summary", "message",
