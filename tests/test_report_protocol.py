@@ -127,7 +127,10 @@ def test_gas_temperature_of_a_synthetic_plate():
     assert abs(np.mean(vals) - want) < 5 * err
 
 
+#: the frame sums of the default report (5 seeds, 70 t0 windows) and of the one before it
+#: (3 seeds, 120 t0 windows), whose seeds' u_y moments differ beyond their block errors
 FRAMES_RECORD = Path(__file__).parent / "data" / "report_main_slab_frames.npz"
+FRAMES_RECORD_3X120 = Path(__file__).parent / "data" / "report_main_slab_frames_3x120.npz"
 
 
 def _recorded_seeds(record):
@@ -162,14 +165,16 @@ RECORDS = {
     # below the other seeds' (<u_y^2>: chi^2 14.4 for 2 dof), a variance between the seeds'
     # states that the within-seed blocks cannot see; the pooled errors carry it (between_runs)
     "frames-0.5-adaptive": pytest.param(
-        FRAMES_RECORD, marks=pytest.mark.xfail(strict=True, reason="the seeds' u_y moments differ "
-                                               "beyond their block errors (<u_y^2> p = 8e-4)")),
+        FRAMES_RECORD_3X120, marks=pytest.mark.xfail(strict=True, reason="the seeds' u_y moments differ "
+                                                     "beyond their block errors (<u_y^2> p = 8e-4)")),
+    # today's defaults: five seeds, 70 t0 windows
+    "frames-0.5-5x70": FRAMES_RECORD,
 }
 
 
 @pytest.mark.parametrize("record", list(RECORDS.values()), ids=list(RECORDS))
 def test_seed_spread_agrees_with_block_errors_on_the_recorded_run(record):
-    """The recorded per-seed main-slab numbers of a default report run (3 seeds at N = 10^4):
+    """The recorded per-seed main-slab numbers of a default report run (3 or 5 seeds at N = 10^4):
     the spread of the seed means about their weighted mean is what each seed's block errors
     say (chi^2 with S - 1 dof per quantity)."""
     rec, per = _recorded_seeds(record)
@@ -187,10 +192,10 @@ def test_seed_spread_agrees_with_block_errors_on_the_recorded_run(record):
 
 
 def test_recorded_run_u_z_moments_agree_and_pooled_errors_carry_the_seed_variance():
-    """The second record at 16 blocks per seed: every u_z moment and <u_y u_z> scatter between
+    """The three-seed record at 16 blocks per seed: every u_z moment and <u_y u_z> scatter between
     seeds as their block errors say; the pooled error of each quantity is its block error with
     the DerSimonian-Laird variance between seeds added, and covers the seed means' own spread."""
-    rec, per = _recorded_seeds(FRAMES_RECORD)
+    rec, per = _recorded_seeds(FRAMES_RECORD_3X120)
     spread, p_total = _spread(per, U_Z_FAMILY)
     assert all(sp["p"] > 1e-3 for sp in spread.values()) and p_total > 1e-3, spread
     pooled, S = rec["pooled"], len(per)

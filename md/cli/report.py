@@ -17,7 +17,7 @@ def _add(p):
     p.add_argument("--seed", type=int, default=0,
                    help="first seed: the runs use seed, seed + 1, ... (and the Langevin ensemble seed)")
     p.add_argument("--seeds", type=int, default=None,
-                   help="number of independent MD runs pooled (default 3; 2 with --quick); they "
+                   help="number of independent MD runs pooled (default 5; 2 with --quick); they "
                    "run in parallel")
     p.add_argument("--N", type=int, default=None, help="number of particles (default: the size's)")
     p.add_argument("--steps", type=int, default=None,

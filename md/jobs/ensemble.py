@@ -46,11 +46,12 @@ __all__ = ["SeedRun", "seed_window", "run_seed", "run_seeds", "window_blocks", "
            "table_from_sums", "BLOCKS_PER_SEED",
            "MAIN_QUANTITIES"]
 
-#: contiguous blocks each seed's window is cut into for the covariance: 16 blocks of a 120 t0
-#: window are 7.5 t0 long. The main-slab moments of successive frames 1.5 t0 apart are
-#: uncorrelated (statistical inefficiency 1.0-1.7 in the recorded run), so such blocks are
-#: independent; and each seed's error then rests on 15 dof, where 4 blocks gave errors with 3
-#: dof that scatter by +-80 % and a seed-spread chi^2 that is not chi^2 distributed (docs/analysis.md)
+#: contiguous blocks each seed's window is cut into for the covariance: 16 blocks of the
+#: report's 70 t0 window are 4.4 t0 long (9 frames). On the recorded five-seed run the pooled
+#: errors are the same within their own scatter at 8 to 32 blocks per seed (<u_y^4>: 1.45-1.62 %),
+#: so such blocks are long enough, and each seed's error rests on 15 dof, where 4 blocks gave
+#: errors with 3 dof that scatter by +-80 % and a seed-spread chi^2 that is not chi^2
+#: distributed (docs/analysis.md)
 BLOCKS_PER_SEED = 16
 #: the main-slab numbers reported per seed and pooled: Cartesian moments M_ab = <u_y^a u_z^b>
 MAIN_QUANTITIES = {"<u_y^2>": (2, 0), "<u_z^2>": (0, 2), "<u_y u_z>": (1, 1), "<u_y^3>": (3, 0),

@@ -86,10 +86,13 @@ __all__ = ["run_report", "report_scene", "SIZES"]
 #: ``equilibration_time`` t0, then the sheared run, a frame every ``sample_every`` steps
 #: classified and its series recorded (the trajectory file every ``frame_every``), until its
 #: steady plate+gas window (md.analysis.steady) is ``window`` t0 long or ``steps`` sheared steps
-#: (the cap) have run.
-WINDOW_DEFAULT = 120.0
+#: (the cap) have run. Five seeds of 70 t0 rather than three of 120: the error of the pooled
+#: moments holds the variance between the seeds' states (DerSimonian-Laird tau^2), which only
+#: more seeds reduce, and five of 70 t0 cost about a fifth more MD than three of 120
+#: (docs/analysis.md: the seed spread and the <u_y^4> error of both).
+WINDOW_DEFAULT = 70.0
 SIZES = {
-    "default": dict(N=10000, seeds=3, equilibration_time=100.0, steps=60000, sample_every=100,
+    "default": dict(N=10000, seeds=5, equilibration_time=100.0, steps=60000, sample_every=100,
                     frame_every=300,
                     window=WINDOW_DEFAULT, tracers=200_000, langevin_steps=2000, fem_tol=1e-6,
                     spatial_tracers=10000, spatial_time=20.0,
@@ -518,7 +521,7 @@ def run_report(scene: MDScene | None = None, seed: int = 0, out="report", quick:
                seeds: int | None = None) -> dict:
     """Run the chain and write the report folder; return the summary (also summary.json).
 
-    ``seeds`` independent runs (default: the size's, 3 by default, 2 with ``quick``) with seeds
+    ``seeds`` independent runs (default: the size's, 5 by default, 2 with ``quick``) with seeds
     ``seed, seed + 1, ...`` run in parallel; each is measured in its steady window only
     (md.jobs.ensemble) and the windows are pooled. ``scene`` is run as given (use
     :func:`report_scene` for the report's sizes; its ``steps`` caps each seed's sheared run).
