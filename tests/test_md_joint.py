@@ -525,3 +525,43 @@ def test_liquid_mixture_is_its_base_at_w_zero_and_recovers_its_parameters():
     assert fit.converged, fit.reason
     for k in ("w_liq", "T_liq", "kappa", "g"):
         assert abs(fit.values[k] - truth[k]) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+
+
+def test_sheared_liquid_mixture_has_the_moments_of_its_gaussian_and_recovers_them():
+    """`<base>+sheared-liquid`: at r_liq = 0 the isotropic mixture bin for bin; its moments are
+    (1 - w) times the base's plus w times those of the Gaussian of covariance
+    T (1 + r R(chi)), checked against Isserlis' theorem (M_40 = 3 M_20^2, M_22 = M_20 M_02 +
+    2 M_11^2, M_31 = 3 M_20 M_11); counts drawn from it give back w, T, r and chi within 5
+    sigma, and a liquid sheared the wrong way (chi -> chi + pi / 2) is rejected by them."""
+    sh = joint_model("first-order-2psi+sheared-liquid")
+    iso = joint_model("first-order-2psi+liquid")
+    base = joint_model("first-order-2psi")
+    assert sh.names == iso.names + ("r_liq", "chi_liq")
+    assert "first-order-2psi+liquid" in sh.nests and "first-order-2psi" in sh.nests
+    truth_b = TRUTH["first-order-2psi"]
+    liq = {"w_liq": 0.4, "T_liq": 0.35}
+    P0 = sh.density_bins({**truth_b, **liq, "r_liq": 0.0, "chi_liq": 1.0}, EDGES)
+    assert np.allclose(P0, iso.density_bins({**truth_b, **liq}, EDGES), rtol=0, atol=1e-15)
+    truth = {**truth_b, **liq, "r_liq": 0.3, "chi_liq": 2.2}
+    T, r, c = 0.35, 0.3, 2.2
+    g20, g02, g11 = T * (1 + r * np.cos(2 * c)), T * (1 - r * np.cos(2 * c)), T * r * np.sin(2 * c)
+    gauss = {"M_20": g20, "M_02": g02, "M_11": g11, "M_40": 3 * g20**2, "M_04": 3 * g02**2,
+             "M_22": g20 * g02 + 2 * g11**2, "M_31": 3 * g20 * g11, "M_13": 3 * g02 * g11,
+             "M_30": 0.0, "M_21": 0.0}
+    pm, pb = sh.predictions(truth), base.predictions(truth_b)
+    for key, gv in gauss.items():
+        assert pm[key] == pytest.approx(0.6 * pb[key] + 0.4 * gv, rel=1e-9, abs=1e-12), key
+    P = sh.density_bins(truth, EDGES)
+    assert abs(P.sum() - 1) < 2e-3
+    cells = np.maximum(np.append(P.ravel(), 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(9).multinomial(100000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=100000)
+    fit = fit_joint(sh, h)
+    assert fit.converged, fit.reason
+    for k in ("w_liq", "T_liq", "r_liq", "chi_liq", "kappa", "g"):
+        d = fit.values[k] - truth[k]
+        if k in sh.periods:  # reported in [-period / 2, period / 2)
+            d = (d + sh.periods[k] / 2) % sh.periods[k] - sh.periods[k] / 2
+        assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+    wrong = fit_joint(sh, h, fixed={"chi_liq": truth["chi_liq"] - np.pi / 2, "r_liq": 0.3})
+    assert wrong.minus2logL - fit.minus2logL > 50

@@ -398,52 +398,85 @@ class FEMJoint(JointModel):
         return d
 
 
-def _gauss_tensor(var: float, nmax: int) -> np.ndarray:
-    """Central moments <q_y^a q_z^b> of the isotropic Gaussian of variance ``var`` per axis."""
-    def m(n):
-        return 0.0 if n % 2 else var ** (n // 2) * float(np.prod(np.arange(n - 1, 0, -2)))
+def _gauss_tensor_cov(cov: np.ndarray, nmax: int) -> np.ndarray:
+    """Central moments <q_y^a q_z^b> of the zero-mean Gaussian of covariance ``cov`` (2 x 2):
+    q = L x with L its Cholesky factor and x standard normal, so q_y^a q_z^b is a polynomial in
+    the independent x_1, x_2, expanded binomially (exact)."""
+    L = np.linalg.cholesky(np.asarray(cov, float))
+    l11, l21, l22 = L[0, 0], L[1, 0], L[1, 1]
+
+    def m(n):  # <x^n> of the standard normal
+        return 0.0 if n % 2 else float(np.prod(np.arange(n - 1, 0, -2)))
 
     T = np.zeros((nmax + 1, nmax + 1))
     for a in range(nmax + 1):
         for b in range(nmax + 1 - a):
-            T[a, b] = m(a) * m(b)
+            T[a, b] = sum(math.comb(b, j) * l11**a * l21**j * l22 ** (b - j) * m(a + j) * m(b - j)
+                          for j in range(b + 1))
     return T
 
 
+def _liquid_cov(T: float, r: float, chi: float) -> np.ndarray:
+    """The liquid's velocity covariance T (1 + r R(chi)), R the traceless reflection of axis
+    angle chi: eigenvalues T (1 +- r), the long axis at angle chi from u_y, so <u_y u_z> =
+    T r sin 2 chi and <u_y^2> - <u_z^2> = 2 T r cos 2 chi."""
+    c, s = math.cos(2 * chi), math.sin(2 * chi)
+    return T * np.array([[1 + r * c, r * s], [r * s, 1 - r * c]])
+
+
 class LiquidMixture(JointModel):
-    """A slab that holds two populations: a fraction ``w_liq`` of liquid, an isotropic Maxwellian
-    of temperature ``T_liq`` (velocity units, m = 1), and the rest the tracer model ``base``
+    """A slab that holds two populations: a fraction ``w_liq`` of liquid, a Maxwellian of
+    temperature ``T_liq`` (velocity units, m = 1), and the rest the tracer model ``base``
     (``<base>+liquid``). Where the slab straddles the interface the liquid's particles are not
     tracers in the gas; this asks whether the cusp deficit and the 3-5 shell are that mixture.
-    Nested in it: the base model at w_liq = 0 (on the boundary)."""
+    Nested in it: the base model at w_liq = 0 (on the boundary).
 
-    def __init__(self, base: JointModel):
-        self.base = base
-        self.name = base.name + "+liquid"
-        self.names = tuple(base.names) + ("w_liq", "T_liq")
+    ``sheared=True`` (``<base>+sheared-liquid``): the liquid's Maxwellian is anisotropic, as the
+    velocities of a sheared liquid are (a kinetic shear stress and normal-stress difference),
+    with covariance T_liq (1 + r_liq R(chi_liq)) (:func:`_liquid_cov`); two more parameters,
+    the isotropic liquid nested at r_liq = 0 (on the boundary, chi_liq then not identified)."""
+
+    def __init__(self, base: JointModel, sheared: bool = False):
+        self.base, self.sheared = base, bool(sheared)
+        liq = ("w_liq", "T_liq") + (("r_liq", "chi_liq") if sheared else ())
+        self.name = base.name + ("+sheared-liquid" if sheared else "+liquid")
+        self.names = tuple(base.names) + liq
         self.bounds = {**base.bounds, "w_liq": (0.0, 0.95), "T_liq": (0.01, 100.0)}
         self.periods = dict(base.periods)
         self.start = {**base.start, "w_liq": 0.2, "T_liq": 0.5}
-        self.nests = {base.name: ("w_liq = 0", 2, True)}
-        self.description = (f"{base.name} for the gas plus a fraction w_liq of liquid, an isotropic "
-                            f"Maxwellian of temperature T_liq; params {', '.join(self.names)}")
+        self.nests = {base.name: ("w_liq = 0", len(liq), True)}
+        if sheared:
+            # r < 1 keeps the covariance positive definite; the start tilts the long axis to
+            # chi = 3 pi / 4, the sign of a shear stress <u_y u_z> < 0
+            self.bounds.update(r_liq=(0.0, 0.9))
+            self.periods["chi_liq"] = math.pi
+            self.start.update(r_liq=0.1, chi_liq=0.75 * math.pi)
+            self.nests[base.name + "+liquid"] = ("r_liq = 0", 2, True)
+        kind = "a sheared (anisotropic) Maxwellian" if sheared else "an isotropic Maxwellian"
+        self.description = (f"{base.name} for the gas plus a fraction w_liq of liquid, {kind} of "
+                            f"temperature T_liq; params {', '.join(self.names)}")
 
     def _split(self, p):
-        return {k: p[k] for k in self.base.names}, p["w_liq"], p["T_liq"]
+        cov = _liquid_cov(p["T_liq"], p["r_liq"], p["chi_liq"]) if self.sheared else \
+            p["T_liq"] * np.eye(2)
+        return {k: p[k] for k in self.base.names}, p["w_liq"], cov
 
     def _density(self, p):
-        b, w, T = self._split(p)
+        b, w, cov = self._split(p)
         fb, cusp = self.base._density(b)
+        inv, det = np.linalg.inv(cov), float(np.linalg.det(cov))
+        norm = 1.0 / (2 * np.pi * math.sqrt(det))
 
         def f(uy, uz):
-            return (1 - w) * fb(uy, uz) + w * np.exp(-(uy * uy + uz * uz) / (2 * T)) / (2 * np.pi * T)
+            quad = inv[0, 0] * uy * uy + 2 * inv[0, 1] * uy * uz + inv[1, 1] * uz * uz
+            return (1 - w) * fb(uy, uz) + w * norm * np.exp(-0.5 * quad)
 
         return f, cusp
 
     def _moment_tensor(self, p):
-        b, w, T = self._split(p)
+        b, w, cov = self._split(p)
         Tb = self.base._moment_tensor(b)
-        return (1 - w) * Tb + w * _gauss_tensor(b["kappa"] ** 2 * T, Tb.shape[0] - 1)
+        return (1 - w) * Tb + w * _gauss_tensor_cov(b["kappa"] ** 2 * cov, Tb.shape[0] - 1)
 
     def _negative_tensor(self, p):
         b, w, _ = self._split(p)
@@ -454,7 +487,8 @@ class LiquidMixture(JointModel):
         return (1 - w) * self.base.negative_mass(b)
 
     def start_from_moments(self, M: dict) -> dict:
-        return {**self.base.start_from_moments(M), "w_liq": self.start["w_liq"], "T_liq": self.start["T_liq"]}
+        return {**self.base.start_from_moments(M),
+                **{k: self.start[k] for k in self.names if k not in self.base.names}}
 
     def describe(self) -> dict:
         d = super().describe()
@@ -464,7 +498,8 @@ class LiquidMixture(JointModel):
 
 JOINT_MODELS = ("first-order", "first-order-2psi", "fem", "fem-2psi", "fem-even", "fem+drag",
                 "fem+drag+grad", "fem+drag+grad-2psi", "first-order-2psi+liquid", "fem+drag+liquid",
-                "fem+drag+grad-2psi+liquid")
+                "fem+drag+grad-2psi+liquid", "first-order-2psi+sheared-liquid",
+                "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid")
 
 
 def joint_model(name, **kw) -> JointModel:
@@ -472,6 +507,8 @@ def joint_model(name, **kw) -> JointModel:
     FEMModel keywords (or ``fem=`` an existing FEMModel, shared between models)."""
     if isinstance(name, JointModel):
         return name
+    if isinstance(name, str) and name.endswith("+sheared-liquid") and name in JOINT_MODELS:
+        return LiquidMixture(joint_model(name[: -len("+sheared-liquid")], **kw), sheared=True)
     if isinstance(name, str) and name.endswith("+liquid") and name in JOINT_MODELS:
         return LiquidMixture(joint_model(name[: -len("+liquid")], **kw))
     if name == "first-order":
