@@ -565,3 +565,61 @@ def test_sheared_liquid_mixture_has_the_moments_of_its_gaussian_and_recovers_the
         assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
     wrong = fit_joint(sh, h, fixed={"chi_liq": truth["chi_liq"] - np.pi / 2, "r_liq": 0.3})
     assert wrong.minus2logL - fit.minus2logL > 50
+
+
+def test_density_gradient_term_solves_the_tracer_operator():
+    """The radial factors of the first-order gradient terms, checked with sympy: for the odd
+    mode f = R(q) sin(theta) exp(-q) of the Coulomb-friction operator div(q_hat f + grad f),
+    R'' + (1/q - 1) R' - R/q^2 = -s(q) for the source s(q) sin(theta) exp(-q). The paper's
+    R = q (3 + q + q^2) / 3 answers s = (q - 2) q (App. A), and first_order_density_q's
+    R = q (3 + q) / 2 answers s = q, the density-gradient source q_z f00; and the operator
+    itself is checked on the full 2D form in Cartesian q."""
+    import sympy as sp
+
+    q = sp.symbols("q", positive=True)
+
+    def L(R):
+        return sp.diff(R, q, 2) + (1 / q - 1) * sp.diff(R, q) - R / q**2
+
+    assert sp.simplify(L(q * (3 + q + q**2) / 3) + (q - 2) * q) == 0
+    assert sp.simplify(L(q * (3 + q) / 2) + q) == 0
+    # the radial operator is div(q_hat f + grad f) on f = R sin(theta) exp(-q), in Cartesian form
+    y, z = sp.symbols("y z", real=True)
+    r = sp.sqrt(y**2 + z**2)
+    R = (r * (3 + r) / 2)
+    f = R * (z / r) * sp.exp(-r)
+    div = sum(sp.diff(c / r * f + sp.diff(f, c), c) for c in (y, z))
+    rhs = -r * (z / r) * sp.exp(-r)
+    for pt in ((0.7, -1.3), (2.1, 0.4), (-0.3, 3.2)):
+        assert abs(float((div - rhs).subs({y: pt[0], z: pt[1]}))) < 1e-12
+
+
+def test_first_order_density_gradient_model_is_nested_centred_and_recovers_b():
+    """first-order-2psi+ngrad: at b_n = 0 the first-order-2psi bins; its mean_q is the first
+    moment of its density (quadrature), so its fitted density has zero mean; counts drawn from
+    it give back b_n within 5 sigma, and its exact sampler's draws have its moments."""
+    m = joint_model("first-order-2psi+ngrad")
+    base = joint_model("first-order-2psi")
+    tb = TRUTH["first-order-2psi"]
+    assert "first-order-2psi" in m.nests
+    assert np.allclose(m.density_bins({**tb, "b_n": 0.0}, EDGES), base.density_bins(tb, EDGES),
+                       rtol=0, atol=1e-15)
+    truth = {**tb, "b_n": 0.01}
+    p = m.params(truth)
+    qy, qz = np.meshgrid(np.linspace(-40, 40, 1601), np.linspace(-40, 40, 1601), indexing="ij")
+    fq = m._fq(qy, qz, p) * (80 / 1600) ** 2
+    assert np.sum(fq * qy) == pytest.approx(m.mean_q(p)[0], rel=1e-4)
+    assert np.sum(fq * qz) == pytest.approx(m.mean_q(p)[1], rel=1e-4)
+    x = sample_first_order(200000, m, truth, np.random.default_rng(5))
+    pred = m.predictions(truth)
+    for key, (i, j) in (("M_20", (2, 0)), ("M_11", (1, 1)), ("M_30", (3, 0)), ("M_03", (0, 3))):
+        v = x[:, 0] ** i * x[:, 1] ** j
+        assert abs(v.mean() - pred[key]) < 5 * v.std() / np.sqrt(len(v)), key
+    P = m.density_bins(truth, EDGES)
+    cells = np.maximum(np.append(P.ravel(), 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(12).multinomial(200000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
+    fit = fit_joint(m, h)
+    assert fit.converged, fit.reason
+    for k in ("b_n", "epsA", "g", "kappa"):
+        assert abs(fit.values[k] - truth[k]) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])

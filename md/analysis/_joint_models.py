@@ -106,13 +106,19 @@ def bin_integrals(f, edges, cusp=None, points: int = 4, near: int = 2, cusp_poin
 # ------------------------------------------------------------------------------------------
 # models
 # ------------------------------------------------------------------------------------------
-def first_order_density_q(qy, qz, g, a, psi_shear, psi_grad):
+def first_order_density_q(qy, qz, g, a, psi_shear, psi_grad, b=0.0):
     """The paper's Eq. (cartesian) in q-units with separate node angles of the shear and the
-    gradient terms (equal angles: kramers.analytic.PerturbativeSolution.evaluate)."""
+    gradient terms (equal angles: kramers.analytic.PerturbativeSolution.evaluate).
+
+    ``b``: the response to the tracers' own density gradient, the source b q_z f00 beside the
+    paper's a (q - 2) q_z f00 (App. A holds only the gradient of kappa). The same operator that
+    turns a (q - 2) q into the paper's a (q + q^2/3 + q^3/3) turns b q into b (3 q + q^2) / 2
+    (tests/test_md_joint.py checks both with sympy), along the same gradient direction."""
     qy, qz = np.asarray(qy, float), np.asarray(qz, float)
     q = np.sqrt(qy * qy + qz * qz)
     s2, c2 = math.sin(2 * psi_shear), math.cos(2 * psi_shear)
-    br = (1.0 + a / 3.0 * (3.0 + q + q * q) * (qy * math.sin(psi_grad) - qz * math.cos(psi_grad))
+    br = (1.0 + (a / 3.0 * (3.0 + q + q * q) + b / 2.0 * (3.0 + q))
+          * (qy * math.sin(psi_grad) - qz * math.cos(psi_grad))
           + g / 4.0 * ((qy * qy - qz * qz) * s2 - 2.0 * qy * qz * c2))
     return np.exp(-q) / (2 * np.pi) * br
 
@@ -237,9 +243,23 @@ class FirstOrderJoint(JointModel):
     the shear and gradient terms (``first-order-2psi``). Parameters kappa, g = gamma-dot/(D
     kappa^2), eps A (a = eps A / kappa^4), the angle(s)."""
 
-    def __init__(self, shared_psi: bool = True):
+    def __init__(self, shared_psi: bool = True, density_gradient: bool = False):
         self.shared_psi = bool(shared_psi)
-        if self.shared_psi:
+        self.density_gradient = bool(density_gradient)
+        if self.density_gradient:
+            # first-order-2psi plus the response to the tracers' density gradient
+            # (first_order_density_q's b), along the gradient term's direction psi_grad
+            self.shared_psi = False
+            self.name = "first-order-2psi+ngrad"
+            self.names = ("kappa", "g", "epsA", "b_n", "psi_shear", "psi_grad")
+            self.periods = {"psi_shear": math.pi, "psi_grad": 2 * math.pi}
+            self.start = {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "b_n": 0.0, "psi_shear": 0.7,
+                          "psi_grad": 0.7}
+            self.nests = {"first-order-2psi": ("b_n = 0", 1, False)}
+            self.description = ("first-order-2psi plus b_n (3 q + q^2)/2 along psi_grad, the response to "
+                                "the tracers' density gradient; params kappa, g, epsA, b_n, psi_shear, "
+                                "psi_grad")
+        elif self.shared_psi:
             self.name = "first-order"
             self.names = ("kappa", "g", "epsA", "psi")
             self.periods = {"psi": 2 * math.pi}
@@ -264,40 +284,46 @@ class FirstOrderJoint(JointModel):
             return p["psi"], p["psi"]
         return p["psi_shear"], p["psi_grad"]
 
+    def _ab(self, p) -> tuple[float, float]:
+        """The q-unit amplitudes (a, b) of the kappa-gradient and density-gradient terms."""
+        return p["epsA"] / p["kappa"] ** 4, (p["b_n"] if self.density_gradient else 0.0)
+
+    def _fq(self, qy, qz, p):
+        ps, pg = self._angles(p)
+        a, b = self._ab(p)
+        return first_order_density_q(qy, qz, p["g"], a, ps, pg, b)
+
     def mean_q(self, p) -> tuple[float, float]:
-        """<q> of the first-order density: 27 a (sin psi_g, -cos psi_g) (exact for the truncated form)."""
-        a = p["epsA"] / p["kappa"] ** 4
+        """<q> of the first-order density: (27 a + 21 b / 2) (sin psi_g, -cos psi_g) (exact for
+        the truncated form: the radial integrals of q^3 (3 + q + q^2) a / 3 and q^3 (3 + q) b / 2
+        against exp(-q), halved by the angular mean)."""
+        a, b = self._ab(p)
         _, pg = self._angles(p)
-        return 27.0 * a * math.sin(pg), -27.0 * a * math.cos(pg)
+        m = 27.0 * a + 10.5 * b
+        return m * math.sin(pg), -m * math.cos(pg)
 
     def _density(self, p):
-        k, g, a = p["kappa"], p["g"], p["epsA"] / p["kappa"] ** 4
-        ps, pg = self._angles(p)
+        k = p["kappa"]
         my, mz = self.mean_q(p)
 
         def f(uy, uz):
-            return k * k * first_order_density_q(k * uy + my, k * uz + mz, g, a, ps, pg)
+            return k * k * self._fq(k * uy + my, k * uz + mz, p)
 
         return f, (-my / k, -mz / k)
 
     def _moment_tensor(self, p):
         qy, qz, w = _MOM_RULE
-        ps, pg = self._angles(p)
-        fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
-        return central_tensor(raw_tensor(np.vstack([qy, qz]), fq * w))
+        return central_tensor(raw_tensor(np.vstack([qy, qz]), self._fq(qy, qz, p) * w))
 
     def _negative_tensor(self, p):
         qy, qz, w = _NEG_RULE
-        ps, pg = self._angles(p)
-        fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
+        fq = self._fq(qy, qz, p)
         return _shift_tensor(raw_tensor(np.vstack([qy, qz]), np.minimum(fq, 0.0) * w), *self.mean_q(p))
 
     def negative_mass(self, p) -> float:
         p = self.params(p)
         qy, qz, w = _NEG_RULE
-        ps, pg = self._angles(p)
-        fq = first_order_density_q(qy, qz, p["g"], p["epsA"] / p["kappa"] ** 4, ps, pg)
-        return float(np.sum(np.maximum(-fq, 0.0) * w))
+        return float(np.sum(np.maximum(-self._fq(qy, qz, p), 0.0) * w))
 
 
 class FEMJoint(JointModel):
@@ -496,10 +522,11 @@ class LiquidMixture(JointModel):
         return d
 
 
-JOINT_MODELS = ("first-order", "first-order-2psi", "fem", "fem-2psi", "fem-even", "fem+drag",
-                "fem+drag+grad", "fem+drag+grad-2psi", "first-order-2psi+liquid", "fem+drag+liquid",
-                "fem+drag+grad-2psi+liquid", "first-order-2psi+sheared-liquid",
-                "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid")
+JOINT_MODELS = ("first-order", "first-order-2psi", "first-order-2psi+ngrad", "fem", "fem-2psi",
+                "fem-even", "fem+drag", "fem+drag+grad", "fem+drag+grad-2psi",
+                "first-order-2psi+liquid", "fem+drag+liquid", "fem+drag+grad-2psi+liquid",
+                "first-order-2psi+sheared-liquid", "fem+drag+sheared-liquid",
+                "fem+drag+grad-2psi+sheared-liquid")
 
 
 def joint_model(name, **kw) -> JointModel:
@@ -515,6 +542,8 @@ def joint_model(name, **kw) -> JointModel:
         return FirstOrderJoint(True)
     if name == "first-order-2psi":
         return FirstOrderJoint(False)
+    if name == "first-order-2psi+ngrad":
+        return FirstOrderJoint(False, density_gradient=True)
     if name == "fem":
         return FEMJoint(drag=False, **kw)
     if name == "fem-2psi":
@@ -534,13 +563,15 @@ def sample_first_order(n: int, model: FirstOrderJoint, params, rng) -> np.ndarra
     """Exact samples (u_y, u_z) of max(f_u, 0) for a first-order joint model (zero-mean density).
 
     The bracket 1 + B of Eq. (cartesian) obeys |B| <= E(q) - 1, E = 1 + |a|(3q + q^2 + q^3)/3
-    + |g| q^2/4, so q exp(-q) E(q) is a Gamma(2..5) mixture envelope; a proposal is kept with
-    probability max(1 + B, 0)/E."""
+    + |b|(3q + q^2)/2 + |g| q^2/4, so q exp(-q) E(q) is a Gamma(2..5) mixture envelope; a
+    proposal is kept with probability max(1 + B, 0)/E."""
     p = model.params(params)
-    k, g, a = p["kappa"], p["g"], p["epsA"] / p["kappa"] ** 4
+    k, g = p["kappa"], p["g"]
+    a, b = model._ab(p)
     ps, pg = model._angles(p)
     my, mz = model.mean_q(p)
-    w = np.array([1.0, 2.0 * abs(a), 6.0 * (abs(a) / 3 + abs(g) / 4), 24.0 * abs(a) / 3])
+    w = np.array([1.0, 2.0 * (abs(a) + 1.5 * abs(b)), 6.0 * (abs(a) / 3 + abs(b) / 2 + abs(g) / 4),
+                  24.0 * abs(a) / 3])
     w = w / w.sum()
     out, need = [], int(n)
     while need > 0:
@@ -548,8 +579,8 @@ def sample_first_order(n: int, model: FirstOrderJoint, params, rng) -> np.ndarra
         q = rng.gamma(2 + rng.choice(4, size=m, p=w), 1.0)
         phi = rng.uniform(0, 2 * np.pi, size=m)
         qy, qz = q * np.cos(phi), q * np.sin(phi)
-        br = first_order_density_q(qy, qz, g, a, ps, pg) * 2 * np.pi * np.exp(q)
-        E = 1 + abs(a) * (3 * q + q**2 + q**3) / 3 + abs(g) * q**2 / 4
+        br = first_order_density_q(qy, qz, g, a, ps, pg, b) * 2 * np.pi * np.exp(q)
+        E = 1 + abs(a) * (3 * q + q**2 + q**3) / 3 + abs(b) * (3 * q + q**2) / 2 + abs(g) * q**2 / 4
         keep = rng.uniform(size=m) * E < np.maximum(br, 0)
         out.append(np.column_stack([qy[keep] - my, qz[keep] - mz]) / k)
         need -= int(keep.sum())
