@@ -65,6 +65,8 @@ __all__ = [
     "source_load",
     "source_eps",
     "source_eps_dnu",
+    "source_ngrad",
+    "source_ngrad_dnu",
     "base_state",
     "radial_moments",
     "source_shear",
@@ -323,6 +325,38 @@ def source_eps_dnu(x: np.ndarray, a: float, nu: float, delta: float = 0.0) -> np
     dlogf = -0.5 * r * r + 0.5 * q2
     phi = np.sqrt(r * r + delta * delta) if delta else r
     return a * x[1] * base_state(r, nu, delta) * (-dm1 + (phi - m1) * dlogf)
+
+
+def source_ngrad(x: np.ndarray, b: float, nu: float = 0.0, delta: float = 0.0) -> np.ndarray:
+    """``S_b = b q_z f0(|q|)``: the source of the tracers' own density gradient (the streaming
+    term -p_z d(n f0)/dz with n varying, beside App. A's kappa-gradient :func:`source_eps`), on
+    the base state of drag nu and friction smoothing delta. At nu = delta = 0 its first-order
+    solution is ``-b q (3 + q) sin(theta) f00 / 2`` (tests/test_fem.py).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Points, shape (2, ...).
+    b : float
+        The source's strength.
+    nu : float
+        The drag of the base state (>= 0).
+    delta : float
+        The smoothing of the friction at q = 0 (>= 0).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    return b * x[1] * base_state(r, nu, delta)
+
+
+def source_ngrad_dnu(x: np.ndarray, b: float, nu: float, delta: float = 0.0) -> np.ndarray:
+    """``d S_b / d nu`` (:func:`source_ngrad`), for the exact derivatives of the affine solver."""
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    q2 = _phi_moments(nu, delta)[1]
+    return b * x[1] * base_state(r, nu, delta) * (-0.5 * r * r + 0.5 * q2)
 
 
 def source_shear(x: np.ndarray, g: float) -> np.ndarray:

@@ -49,9 +49,50 @@ def test_affine_solver_matches_solve_and_its_derivatives():
     h = 1e-5
     for key, dg, dn in (("d_g", h, 0.0), ("d_nu", 0.0, h)):
         sp, sm = S.solve(g + dg, nu + dn), S.solve(g - dg, nu - dn)
-        for f in ("u_h", "w_z", "w_y"):
+        for f in fem.affine.FIELDS:
             fd = (sp[f] - sm[f]) / (2 * h)
             assert np.max(np.abs(fd - s[key][f])) < 1e-6 * np.max(np.abs(s[key][f])) + 1e-12
+
+
+def test_density_gradient_response_is_the_exact_first_order_solution():
+    """At g = nu = 0 the response v_z to the density-gradient source q_z f00
+    (kramers.forms.source_ngrad) is exactly -q (3 + q) sin(theta) f00 / 2: u = f / exp(-|q|) =
+    -(3 + q) q_z / (4 pi) at the quadrature points inside |q| < 8 (the disk of radius 20 has a
+    natural boundary), <q_z> = -21/2 and <q_z^3> = -405/2 (radial integrals of q^3 (3 + q) and
+    q^5 (3 + q) against exp(-q) with the angular means 1/2 and 3/8, up to the tail beyond the
+    disk); v_y is the same along q_y; the first-order joint model's term is the same density."""
+    S = fem.AffineSolver(radius=20.0, order=3, h_max=1.0, h_min=0.01, grading=0.4)
+    s = S.solve(0.0, 0.0)
+    qy, qz = S.qp
+    r = np.hypot(qy, qz)
+    u = np.asarray(S._interp @ s["v_z"])
+    exact = -(3 + r) * qz / (4 * np.pi)
+    inner = r < 8
+    assert np.max(np.abs(u - exact)[inner]) < 1e-4 * np.max(np.abs(exact[inner]))
+    w = S.weights(s["v_z"])
+    assert np.sum(w * qz) == pytest.approx(-10.5, rel=1e-4)
+    assert np.sum(w * qz**3) == pytest.approx(-202.5, rel=1e-3)
+    assert abs(np.sum(w)) < 1e-10 and abs(np.sum(w * qy)) < 1e-8
+    wy = S.weights(s["v_y"])
+    assert np.sum(wy * qy) == pytest.approx(-10.5, rel=1e-4)
+    from md.analysis._joint_models import first_order_density_q
+
+    fo = first_order_density_q(qy, qz, 0.0, 0.0, 0.0, 0.0, 1.0) - first_order_density_q(qy, qz, 0.0, 0.0,
+                                                                                            0.0, 0.0, 0.0)
+    assert np.allclose(fo, exact * np.exp(-r), rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("nu,delta", [(0.3, 0.0), (2.0, 0.5)])
+def test_density_gradient_source_nu_derivative(nu, delta):
+    """kramers.forms.source_ngrad_dnu against central differences of source_ngrad."""
+    from kramers import forms
+
+    x = np.random.default_rng(2).uniform(-6, 6, size=(2, 40))
+    h = 1e-5
+    fd = (forms.source_ngrad(x, 0.7, nu + h, delta) - forms.source_ngrad(x, 0.7, nu - h, delta)) / (2 * h)
+    assert np.allclose(forms.source_ngrad_dnu(x, 0.7, nu, delta), fd, rtol=1e-6, atol=1e-12)
+    assert np.allclose(forms.source_ngrad(x, 0.7, nu, delta),
+                       0.7 * x[1] * forms.base_state(np.hypot(*x), nu, delta), rtol=1e-14)
 
 
 def test_tensor_algebra_matches_samples():

@@ -13,6 +13,7 @@ from scipy import integrate
 from kramers.analytic import PerturbativeSolution
 from md.analysis.joint import (
     NEGATIVE_MASS_FLAG,
+    FEMJoint,
     JointHistogram,
     JointVDF,
     bin_integrals,
@@ -322,6 +323,36 @@ def test_fem_drag_grad_2psi_fit_recovers_its_parameters(small_fem):
     assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG
     cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
     counts = np.random.default_rng(5).multinomial(200000, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
+    fit = fit_joint(model, h)
+    assert fit.converged, fit.reason
+    periods = {"psi_shear": math.pi, "psi_grad": 2 * math.pi}
+    for k in model.names:
+        d = _wrapped(fit.values[k] - truth[k], periods[k]) if k in periods else fit.values[k] - truth[k]
+        assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+
+
+def test_fem_density_gradient_model_is_nested_and_recovers_b(small_fem):
+    """fem+drag+grad-2psi+ngrad: at b_n = 0 the fem+drag+grad-2psi bins, its density-gradient
+    part has zero mass and shifts the mean; counts drawn from it give back b_n and eps A apart
+    (their radial shapes differ) within 5 sigma."""
+    model = joint_model("fem+drag+grad-2psi+ngrad", fem=small_fem)
+    base = joint_model("fem+drag+grad-2psi", fem=small_fem)
+    assert model.names == ("kappa", "g", "epsA", "b_n", "nu", "psi_shear", "psi_grad")
+    assert "fem+drag+grad-2psi" in model.nests
+    with pytest.raises(ParameterError, match="density_gradient"):
+        FEMJoint(drag=True, gradient=True, shared_psi=True, density_gradient=True, fem=small_fem)
+    tb = {"kappa": 1.1, "g": 0.15, "epsA": 0.02, "nu": 0.1, "psi_shear": 0.25, "psi_grad": 0.9}
+    assert np.allclose(model.density_bins({**tb, "b_n": 0.0}, EDGES), base.density_bins(tb, EDGES),
+                       rtol=0, atol=1e-13)
+    truth = {**tb, "b_n": 0.03}
+    P = model.density_bins(truth, EDGES).ravel()
+    assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG and abs(P.sum() - 1) < 5e-3
+    m0 = small_fem.mean(1.1, 0.15, 0.02, 0.25, 0.9, 0.1)
+    m1 = small_fem.mean(1.1, 0.15, 0.02, 0.25, 0.9, 0.1, b_n=0.03)
+    assert np.hypot(m1[0] - m0[0], m1[1] - m0[1]) > 0.1
+    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
+    counts = np.random.default_rng(6).multinomial(200000, cells / cells.sum())
     h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
     fit = fit_joint(model, h)
     assert fit.converged, fit.reason

@@ -16,7 +16,11 @@ from kramers.fem.mesh import disk_mesh
 from kramers.fem.solution import FEMSolution, model_name
 from powdershear import ParameterError, check_int, check_real
 
-__all__ = ["AffineSolver"]
+__all__ = ["AffineSolver", "FIELDS"]
+
+#: the fields of one solve: the unit-mass homogeneous solution, the responses to the
+#: kappa-gradient source along q_z and q_y, and to the density-gradient source along q_z and q_y
+FIELDS = ("u_h", "w_z", "w_y", "v_z", "v_y")
 
 
 class AffineSolver:
@@ -31,7 +35,9 @@ class AffineSolver:
     sources ``(|q| - m1) q_z f0_nu`` and ``(|q| - m1) q_y f0_nu`` (the order-eps source of App. A
     along sin(theta) and cos(theta), built on the base state of the same drag nu,
     kramers.forms.source_eps; ``(|q| - 2) q f00`` at nu = 0); f = wt (u_h + a_z w_z + a_y w_y) is
-    the solution for the source ``a_z S_z + a_y S_y``. Exact derivatives in g and nu come from the
+    the solution for the source ``a_z S_z + a_y S_y``. The same LU gives ``v_z``, ``v_y``, the
+    responses to the density-gradient sources ``q_z f0_nu`` and ``q_y f0_nu``
+    (kramers.forms.source_ngrad), added as ``b_z v_z + b_y v_y``. Exact derivatives in g and nu come from the
     same LU: ``du/dg = -K^-1 K_g u``, ``dw/dnu = K^-1 (dS/dnu - K_nu w)`` (projected onto zero
     mass). The loads of the last few nu are kept.
 
@@ -107,23 +113,24 @@ class AffineSolver:
         return self.K0 + g * self.Kg + nu * self.Kn
 
     def loads(self, nu: float) -> tuple[np.ndarray, np.ndarray]:
-        """The loads of the unit sources along q_z and q_y on the base state of drag nu
-        (kramers.forms.source_eps) and their derivatives in nu, each of shape (N, 2)."""
+        """The loads of the unit sources on the base state of drag nu and their derivatives in
+        nu, each of shape (N, 4): the kappa-gradient source (kramers.forms.source_eps) along q_z
+        and q_y, then the density-gradient source (kramers.forms.source_ngrad) along q_z and q_y."""
         if nu not in self._loads:
             x, xs = self._x, self._x[::-1]  # the q_y source is the q_z one with the axes swapped
             asm = forms.source_load.assemble
             d = self.delta
-            L = np.column_stack([asm(self.basis, s=forms.source_eps(x, 1.0, nu, d)),
-                                 asm(self.basis, s=forms.source_eps(xs, 1.0, nu, d))])
-            dL = np.column_stack([asm(self.basis, s=forms.source_eps_dnu(x, 1.0, nu, d)),
-                                  asm(self.basis, s=forms.source_eps_dnu(xs, 1.0, nu, d))])
+            srcs = (forms.source_eps, forms.source_ngrad)
+            dsrcs = (forms.source_eps_dnu, forms.source_ngrad_dnu)
+            L = np.column_stack([asm(self.basis, s=f(pts, 1.0, nu, d)) for f in srcs for pts in (x, xs)])
+            dL = np.column_stack([asm(self.basis, s=f(pts, 1.0, nu, d)) for f in dsrcs for pts in (x, xs)])
             if len(self._loads) >= 8:
                 self._loads.pop(next(iter(self._loads)))
             self._loads[nu] = (L, dL)
         return self._loads[nu]
 
     def solve(self, g: float, nu: float = 0.0, derivatives: bool = False) -> dict:
-        """The three fields at (g, nu) from one LU.
+        """The five fields at (g, nu) from one LU.
 
         Parameters
         ----------
@@ -137,7 +144,7 @@ class AffineSolver:
         Returns
         -------
         dict
-            Coefficient vectors "u_h" (unit mass), "w_z", "w_y" (zero mass); with
+            Coefficient vectors "u_h" (unit mass), "w_z", "w_y", "v_z", "v_y" (zero mass); with
             ``derivatives`` also "d_g" and "d_nu", dicts of the same keys.
 
         Raises
@@ -168,7 +175,7 @@ class AffineSolver:
         col0 = np.asarray(K[keep, i0].todense()).ravel()
         loads, dloads = self.loads(nu)
         X = sol(np.column_stack([-col0, loads[keep]]))
-        U = np.zeros((N, 3))
+        U = np.zeros((N, len(FIELDS)))
         U[keep] = X
         U[i0, 0] = 1.0
         def mdot(v):
@@ -176,18 +183,17 @@ class AffineSolver:
 
         uh = U[:, 0] / mdot(U[:, 0])
         out = {"u_h": uh}
-        for j, key in ((1, "w_z"), (2, "w_y")):
+        for j, key in enumerate(FIELDS[1:], start=1):
             out[key] = U[:, j] - mdot(U[:, j]) * uh
 
         def deriv(Kp, dS=None):  # K du = dS - Kp u, du with zero mass; the dropped row is redundant
-            R = -np.column_stack([Kp @ out[k] for k in ("u_h", "w_z", "w_y")])
+            R = -np.column_stack([Kp @ out[k] for k in FIELDS])
             if dS is not None:  # the sources depend on the parameter too
                 R[:, 1:] += dS
-            Y = np.zeros((N, 3))
+            Y = np.zeros((N, len(FIELDS)))
             Y[keep] = sol(R[keep])
             # homogeneous part: add the multiple of u_h that makes the mass zero
-            return {k: Y[:, j] - mdot(Y[:, j]) * uh
-                    for j, k in enumerate(("u_h", "w_z", "w_y"))}
+            return {k: Y[:, j] - mdot(Y[:, j]) * uh for j, k in enumerate(FIELDS)}
 
         if derivatives:
             out["d_g"] = deriv(self.Kg)

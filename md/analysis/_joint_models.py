@@ -334,11 +334,17 @@ class FEMJoint(JointModel):
     the disk radius (no steady state; kramers.fem)."""
 
     def __init__(self, drag: bool = False, shared_psi: bool = True, gradient: bool | None = None,
-                 fem=None, **fem_kw):
+                 fem=None, density_gradient: bool = False, **fem_kw):
         self.drag = bool(drag)
         gradient = (not self.drag) if gradient is None else bool(gradient)
         self.gradient = gradient
         self.shared_psi = bool(shared_psi) or not gradient
+        # the density-gradient source (kramers.forms.source_ngrad) beside App. A's: only on the
+        # full model with drag and two angles
+        self.density_gradient = bool(density_gradient)
+        if self.density_gradient and not (self.drag and gradient and not self.shared_psi):
+            raise ParameterError("density_gradient", density_gradient,
+                                 "False unless drag, gradient and two angles (fem+drag+grad-2psi+ngrad)")
         if fem is None:
 
             fem = FEMModel(**fem_kw)
@@ -346,6 +352,8 @@ class FEMJoint(JointModel):
         names = ["kappa", "g"]
         if gradient:
             names.append("epsA")
+        if self.density_gradient:
+            names.append("b_n")
         if self.drag:
             names.append("nu")
         names += ["psi"] if self.shared_psi else ["psi_shear", "psi_grad"]
@@ -353,9 +361,16 @@ class FEMJoint(JointModel):
         self.bounds = {"kappa": (0.05, 20.0), "g": (0.0, 2.0), "nu": (0.0, 50.0), "epsA": (0.0, None)}
         self.periods = ({"psi": 2 * math.pi} if self.shared_psi
                         else {"psi_shear": math.pi, "psi_grad": 2 * math.pi})
-        self.start = {k: v for k, v in {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "nu": 0.1, "psi": 0.7,
-                                        "psi_shear": 0.7, "psi_grad": 0.7}.items() if k in self.names}
-        if self.drag and gradient:
+        self.start = {k: v for k, v in {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "b_n": 0.0, "nu": 0.1,
+                                        "psi": 0.7, "psi_shear": 0.7, "psi_grad": 0.7}.items()
+                      if k in self.names}
+        if self.density_gradient:
+            self.name = "fem+drag+grad-2psi+ngrad"
+            self.nests = {"fem+drag+grad-2psi": ("b_n = 0", 1, False)}
+            self.description = ("fem+drag+grad-2psi plus the source b_n q_z f0 of the tracers' density "
+                                "gradient (kramers.forms.source_ngrad) along psi_grad; params "
+                                f"{', '.join(self.names)}")
+        elif self.drag and gradient:
             self.name = "fem+drag+grad" if self.shared_psi else "fem+drag+grad-2psi"
             self.nests = ({"fem+drag": ("epsA = 0", 1, True), "fem": ("nu = 0", 1, True)}
                           if self.shared_psi else
@@ -387,36 +402,36 @@ class FEMJoint(JointModel):
         pg = None if self.shared_psi else p["psi_grad"]
         epsA = p.get("epsA", 0.0)
         nu = p.get("nu", 0.0)
-        a = epsA / k**4
-        d = 0.0 if pg is None else pg - psi
-        return k, p["g"], epsA, nu, psi, pg, a * math.cos(d), -a * math.sin(d)
+        bn = p.get("b_n", 0.0)
+        src = self.fem._amplitudes(k, epsA, psi, pg, bn)  # (a_z, a_y, b_z, b_y)
+        return k, p["g"], epsA, nu, psi, pg, bn, src
 
     def _density(self, p):
-        k, g, epsA, nu, psi, pg, az, ay = self._unpack(p)
-        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu)
+        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(p)
+        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn)
         c, s = math.cos(psi), math.sin(psi)
         fem = self.fem
 
         def f(uy, uz):
             qy, qz = k * (uy + my), k * (uz + mz)
             # the rotated density at q is f(R(-psi) q)
-            return k * k * fem.density_q(c * qy + s * qz, -s * qy + c * qz, g, az, ay, nu)
+            return k * k * fem.density_q(c * qy + s * qz, -s * qy + c * qz, g, az, ay, nu, bz, by)
 
         return f, (-my, -mz)
 
     def _moment_tensor(self, p):
-        k, g, epsA, nu, psi, pg, _, _ = self._unpack(p)
-        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True)
+        k, g, epsA, nu, psi, pg, bn, _ = self._unpack(p)
+        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True, b_n=bn)
 
     def _negative_tensor(self, p):
-        k, g, epsA, nu, psi, pg, az, ay = self._unpack(p)
-        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu)
-        T = rotate_tensor(self.fem.negative_tensor_q(g, az, ay, nu), psi)
+        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(p)
+        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn)
+        T = rotate_tensor(self.fem.negative_tensor_q(g, az, ay, nu, bz, by), psi)
         return _shift_tensor(T, k * my, k * mz)
 
     def negative_mass(self, p) -> float:
-        k, g, epsA, nu, psi, pg, az, ay = self._unpack(self.params(p))
-        return self.fem.negative_mass_q(g, az, ay, nu)
+        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(self.params(p))
+        return self.fem.negative_mass_q(g, az, ay, nu, bz, by)
 
     def describe(self) -> dict:
         d = super().describe()
@@ -524,9 +539,9 @@ class LiquidMixture(JointModel):
 
 JOINT_MODELS = ("first-order", "first-order-2psi", "first-order-2psi+ngrad", "fem", "fem-2psi",
                 "fem-even", "fem+drag", "fem+drag+grad", "fem+drag+grad-2psi",
-                "first-order-2psi+liquid", "fem+drag+liquid", "fem+drag+grad-2psi+liquid",
-                "first-order-2psi+sheared-liquid", "fem+drag+sheared-liquid",
-                "fem+drag+grad-2psi+sheared-liquid")
+                "fem+drag+grad-2psi+ngrad", "first-order-2psi+liquid", "fem+drag+liquid",
+                "fem+drag+grad-2psi+liquid", "first-order-2psi+sheared-liquid",
+                "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid")
 
 
 def joint_model(name, **kw) -> JointModel:
@@ -556,6 +571,8 @@ def joint_model(name, **kw) -> JointModel:
         return FEMJoint(drag=True, gradient=True, **kw)
     if name == "fem+drag+grad-2psi":
         return FEMJoint(drag=True, gradient=True, shared_psi=False, **kw)
+    if name == "fem+drag+grad-2psi+ngrad":
+        return FEMJoint(drag=True, gradient=True, shared_psi=False, density_gradient=True, **kw)
     raise ParameterError("model", name, ", ".join(JOINT_MODELS) + " or a JointModel")
 
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from kramers.analytic import PerturbativeSolution, radial_moment
 from kramers.fem import AffineSolver
+from kramers.fem.affine import FIELDS
 from kramers.observables import MarginalQuadrature, gauss_legendre_panels, marginal, rotated_density
 from powdershear import ParameterError, check_real
 
@@ -308,7 +309,7 @@ class FEMModel:
 
     # ---- fields -------------------------------------------------------------------------
     def _at(self, g, nu):
-        """Coefficient fields (u_h, w_z, w_y) at (g, nu): exact, or the linear expansion about
+        """Coefficient fields (kramers.fem.affine.FIELDS) at (g, nu): exact, or the linear expansion about
         the nearest of the last few solved points when (g, nu) is within 1e-5 of it."""
         best = None
         for b in self._bases:
@@ -321,7 +322,7 @@ class FEMModel:
             self._base = b
             return b, best[3], best[4]
         s = self.solver.solve(g, nu, derivatives=True)
-        keys = ("u_h", "w_z", "w_y")
+        keys = FIELDS
         S = self.solver
         T = {k: raw_tensor(S.qp, S.weights(s[k])) for k in keys}
         Tg = {k: raw_tensor(S.qp, S.weights(s["d_g"][k])) for k in keys}
@@ -332,18 +333,26 @@ class FEMModel:
         self._bases = [self._base] + self._bases[:self.cache - 1]
         return self._base, 0.0, 0.0
 
-    def _amplitudes(self, kappa, epsA, psi, psi_grad):
+    def _amplitudes(self, kappa, epsA, psi, psi_grad, b_n=0.0):
+        """(a_z, a_y, b_z, b_y): the sources' components in the frame rotated by psi, the
+        kappa-gradient one of strength eps A / kappa^4 and the density-gradient one of strength
+        b_n (q-units), both along psi_grad (psi when None)."""
         a = epsA / kappa**4
         d = 0.0 if psi_grad is None else psi_grad - psi
-        return a * math.cos(d), -a * math.sin(d)
+        c, s = math.cos(d), -math.sin(d)
+        return a * c, a * s, b_n * c, b_n * s
 
-    def tensor(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True) -> np.ndarray:
+    @staticmethod
+    def _coefs(a_z, a_y, b_z=0.0, b_y=0.0):
+        return tuple(zip(FIELDS, (1.0, a_z, a_y, b_z, b_y), strict=True))
+
+    def tensor(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True, b_n=0.0) -> np.ndarray:
         """Moment tensor in q-units of the density rotated by psi (central when ``centered``)."""
         b, dg, dn = self._at(float(g), float(nu))
-        az, ay = self._amplitudes(kappa, epsA, psi, psi_grad)
         T = np.zeros((NMAX + 1, NMAX + 1))
-        for k, c in (("u_h", 1.0), ("w_z", az), ("w_y", ay)):
-            T += c * (b["T"][k] + dg * b["Tg"][k] + dn * b["Tn"][k])
+        for k, c in self._coefs(*self._amplitudes(kappa, epsA, psi, psi_grad, b_n)):
+            if c:
+                T += c * (b["T"][k] + dg * b["Tg"][k] + dn * b["Tn"][k])
         T = rotate_tensor(T, psi)
         return central_tensor(T) if centered else T / T[0, 0]
 
@@ -351,8 +360,8 @@ class FEMModel:
         self.evaluations += 1
         return _vector(self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered), labels, kappa)
 
-    def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0):
-        T = self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered=False)
+    def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, b_n=0.0):
+        T = self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered=False, b_n=b_n)
         return float(T[1, 0] / kappa), float(T[0, 1] / kappa)
 
     # ---- marginals ----------------------------------------------------------------------
@@ -392,15 +401,15 @@ class FEMModel:
         return self._P
 
     def _grid(self, b):
-        """Cubic-spline coefficients of the nine fields on the grid (the spline filter is
-        linear, so the combination for any (a_z, a_y) and (g, nu) near the base is a sum)."""
+        """Cubic-spline coefficients of the fields and their derivatives on the grid (the spline
+        filter is linear, so the combination for any sources and (g, nu) near the base is a sum)."""
         if b["grid"] is None:
             from scipy.ndimage import spline_filter
 
             P = self._interp_matrix()
             n = self._grid_n
             f = b["fields"]
-            keys = ("u_h", "w_z", "w_y")
+            keys = FIELDS
 
             def sf(v):
                 return spline_filter((P @ v).reshape(n, n), order=3, mode="nearest")
@@ -412,7 +421,7 @@ class FEMModel:
             }
         return b["grid"]
 
-    def marginal_q(self, axis, x, g, a_z, a_y, psi, nu=0.0, panels=8, points=6):
+    def marginal_q(self, axis, x, g, a_z, a_y, psi, nu=0.0, panels=8, points=6, b_z=0.0, b_y=0.0):
         """P(q_axis = x) of the density rotated by psi (q-units)."""
         from scipy.ndimage import map_coordinates
 
@@ -424,8 +433,9 @@ class FEMModel:
         b, dg, dn = self._at(float(g), float(nu))
         gr = self._grid(b)
         U = np.zeros((self._grid_n, self._grid_n))
-        for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
-            U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
+        for k, c in self._coefs(a_z, a_y, b_z, b_y):
+            if c:
+                U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
         xs = np.asarray(x, float).ravel()
         R = self.grid_extent
         ax = np.abs(xs)
@@ -450,7 +460,7 @@ class FEMModel:
         f = np.where(inside, np.exp(-np.sqrt(r * r + self.delta**2)) * u, 0.0)
         return (f * jac).sum(axis=1).reshape(np.shape(x))
 
-    def _density_grid(self, g, a_z, a_y, nu):
+    def _density_grid(self, g, a_z, a_y, nu, b_z=0.0, b_y=0.0):
         """Cubic-spline coefficients on the grid of u for one (g, a_z, a_y, nu) (the last one is
         kept). The spline filter is linear, so filtering the combined field equals combining the
         filtered fields of :meth:`_grid`; a likelihood fit asks for a new (g, nu) at nearly every
@@ -458,31 +468,31 @@ class FEMModel:
         from scipy.ndimage import spline_filter
 
         b, dg, dn = self._at(g, nu)
-        key = (b["g"], b["nu"], dg, dn, a_z, a_y)
+        key = (b["g"], b["nu"], dg, dn, a_z, a_y, b_z, b_y)
         last = getattr(self, "_dgrid", None)
         if last is not None and last[0] == key:
             return last[1]
+        coefs = [(k, c) for k, c in self._coefs(a_z, a_y, b_z, b_y) if c]
         if b["grid"] is not None:
             gr = b["grid"]
             U = np.zeros((self._grid_n, self._grid_n))
-            for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)):
+            for k, c in coefs:
                 U += c * (gr["u"][k] + dg * gr["g"][k] + dn * gr["nu"][k])
         else:
             P = self._interp_matrix()
             f = b["fields"]
-            v = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
-                    for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
+            v = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k]) for k, c in coefs)
             U = spline_filter((P @ v).reshape(self._grid_n, self._grid_n), order=3, mode="nearest")
         self._dgrid = (key, U)
         return U
 
-    def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0):
-        """f(q) = exp(-sqrt(|q|^2 + delta^2)) u(q) of the unrotated solution for the source
-        a_z S_z + a_y S_y (q-units, per unit q_y q_z), u from the cubic-spline grid; zero beyond
-        ``grid_extent``."""
+    def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0):
+        """f(q) = exp(-sqrt(|q|^2 + delta^2)) u(q) of the unrotated solution for the sources
+        a_z S_z + a_y S_y + b_z N_z + b_y N_y (kramers.forms.source_eps and source_ngrad; q-units,
+        per unit q_y q_z), u from the cubic-spline grid; zero beyond ``grid_extent``."""
         from scipy.ndimage import map_coordinates
 
-        U = self._density_grid(float(g), float(a_z), float(a_y), float(nu))
+        U = self._density_grid(float(g), float(a_z), float(a_y), float(nu), float(b_z), float(b_y))
         qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
         R, h = self.grid_extent, self.grid_step
         coords = np.vstack([((qy + R) / h).ravel(), ((qz + R) / h).ravel()])
@@ -490,26 +500,27 @@ class FEMModel:
         r = np.sqrt(qy**2 + qz**2)
         return np.where(r <= R, np.exp(-np.sqrt(r * r + self.delta**2)) * u, 0.0)
 
-    def negative_mass_q(self, g, a_z=0.0, a_y=0.0, nu=0.0) -> float:
-        """int max(-f, 0) d^2q of the finite-element density (the solver's quadrature points)."""
+    def _field(self, g, nu, a_z, a_y, b_z, b_y) -> np.ndarray:
+        """Coefficients of the density's field at (g, nu) for the given sources."""
         b, dg, dn = self._at(float(g), float(nu))
         f = b["fields"]
-        u = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
-                for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
+        return sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
+                   for k, c in self._coefs(a_z, a_y, b_z, b_y) if c)
+
+    def negative_mass_q(self, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0) -> float:
+        """int max(-f, 0) d^2q of the finite-element density (the solver's quadrature points)."""
+        u = self._field(g, nu, a_z, a_y, b_z, b_y)
         return float(np.sum(np.maximum(-self.solver.weights(u), 0.0)))
 
-    def negative_tensor_q(self, g, a_z=0.0, a_y=0.0, nu=0.0) -> np.ndarray:
+    def negative_tensor_q(self, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0) -> np.ndarray:
         """Raw moment tensor (q-units, unrotated) of min(f, 0): what the negative part of the
         finite-element density contributes to each moment."""
-        b, dg, dn = self._at(float(g), float(nu))
-        f = b["fields"]
-        u = sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
-                for k, c in (("u_h", 1.0), ("w_z", a_z), ("w_y", a_y)))
+        u = self._field(g, nu, a_z, a_y, b_z, b_y)
         return raw_tensor(self.solver.qp, np.minimum(self.solver.weights(u), 0.0))
 
     def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True, psi_grad=None):
         self.evaluations += 1
-        az, ay = self._amplitudes(kappa, epsA, psi, psi_grad)
+        az, ay, _, _ = self._amplitudes(kappa, epsA, psi, psi_grad)
         my, mz = self.mean(kappa, g, epsA, psi, psi_grad, nu) if centered else (0.0, 0.0)
         out = []
         for axis, mu in (("y", my), ("z", mz)):
