@@ -541,7 +541,8 @@ JOINT_MODELS = ("first-order", "first-order-2psi", "first-order-2psi+ngrad", "fe
                 "fem-even", "fem+drag", "fem+drag+grad", "fem+drag+grad-2psi",
                 "fem+drag+grad-2psi+ngrad", "first-order-2psi+liquid", "fem+drag+liquid",
                 "fem+drag+grad-2psi+liquid", "first-order-2psi+sheared-liquid",
-                "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid")
+                "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid",
+                "fem+drag+grad-2psi+ngrad+liquid")
 
 
 def joint_model(name, **kw) -> JointModel:
