@@ -330,24 +330,9 @@ def source_eps_dnu(x: np.ndarray, a: float, nu: float, delta: float = 0.0) -> np
 def source_ngrad(x: np.ndarray, b: float, nu: float = 0.0, delta: float = 0.0) -> np.ndarray:
     """``S_b = b q_z f0(|q|)``: the source of the tracers' own density gradient (the streaming
     term -p_z d(n f0)/dz with n varying, beside App. A's kappa-gradient :func:`source_eps`), on
-    the base state of drag nu and friction smoothing delta. At nu = delta = 0 its first-order
-    solution is ``-b q (3 + q) sin(theta) f00 / 2`` (tests/test_fem.py).
-
-    Parameters
-    ----------
-    x : numpy.ndarray
-        Points, shape (2, ...).
-    b : float
-        The source's strength.
-    nu : float
-        The drag of the base state (>= 0).
-    delta : float
-        The smoothing of the friction at q = 0 (>= 0).
-
-    Returns
-    -------
-    numpy.ndarray
-    """
+    the base state of drag nu and friction smoothing delta; the arguments as for
+    :func:`source_eps`, ``b`` the strength. At nu = delta = 0 its first-order solution is
+    ``-b q (3 + q) sin(theta) f00 / 2`` (tests/test_md_analysis_models.py)."""
     r = np.sqrt(x[0] ** 2 + x[1] ** 2)
     return b * x[1] * base_state(r, nu, delta)
 

@@ -321,15 +321,25 @@ def test_fem_drag_grad_2psi_fit_recovers_its_parameters(small_fem):
     truth = {"kappa": 1.1, "g": 0.15, "epsA": 0.02, "nu": 0.1, "psi_shear": 0.25, "psi_grad": 0.9}
     P = model.density_bins(truth, EDGES).ravel()
     assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG
+    _fit_recovers(model, P, truth, 200000, 5)
+
+
+def _fit_recovers(model, P, truth, n, seed, names=None):
+    """Multinomial counts of the bin probabilities P: the fit converges and gives back the
+    parameters ``names`` (default all) within 5 of their errors (angles modulo their periods).
+    Returns the fit and the histogram."""
+    P = np.asarray(P).ravel()
     cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
-    counts = np.random.default_rng(5).multinomial(200000, cells / cells.sum())
-    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
+    counts = np.random.default_rng(seed).multinomial(n, cells / cells.sum())
+    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=n)
     fit = fit_joint(model, h)
     assert fit.converged, fit.reason
-    periods = {"psi_shear": math.pi, "psi_grad": 2 * math.pi}
-    for k in model.names:
-        d = _wrapped(fit.values[k] - truth[k], periods[k]) if k in periods else fit.values[k] - truth[k]
+    for k in model.names if names is None else names:
+        d = fit.values[k] - truth[k]
+        if k in model.periods:
+            d = _wrapped(d, model.periods[k])
         assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+    return fit, h
 
 
 def test_fem_density_gradient_model_is_nested_and_recovers_b(small_fem):
@@ -351,15 +361,7 @@ def test_fem_density_gradient_model_is_nested_and_recovers_b(small_fem):
     m0 = small_fem.mean(1.1, 0.15, 0.02, 0.25, 0.9, 0.1)
     m1 = small_fem.mean(1.1, 0.15, 0.02, 0.25, 0.9, 0.1, b_n=0.03)
     assert np.hypot(m1[0] - m0[0], m1[1] - m0[1]) > 0.1
-    cells = np.maximum(np.append(P, 1 - P.sum()), 0.0)
-    counts = np.random.default_rng(6).multinomial(200000, cells / cells.sum())
-    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
-    fit = fit_joint(model, h)
-    assert fit.converged, fit.reason
-    periods = {"psi_shear": math.pi, "psi_grad": 2 * math.pi}
-    for k in model.names:
-        d = _wrapped(fit.values[k] - truth[k], periods[k]) if k in periods else fit.values[k] - truth[k]
-        assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+    _fit_recovers(model, P, truth, 200000, 6)
 
 
 FEM_TRUTH = {
@@ -549,13 +551,7 @@ def test_liquid_mixture_is_its_base_at_w_zero_and_recovers_its_parameters():
                        ("M_22", 0.35**2), ("M_30", 0.0)):
         assert pm[key] == pytest.approx(0.7 * pb[key] + 0.3 * gauss, rel=1e-9, abs=1e-12), key
     assert mix.negative_mass(truth) == pytest.approx(0.7 * base.negative_mass(truth_b))
-    cells = np.maximum(np.append(P.ravel(), 1 - P.sum()), 0.0)
-    counts = np.random.default_rng(8).multinomial(100000, cells / cells.sum())
-    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=100000)
-    fit = fit_joint(mix, h)
-    assert fit.converged, fit.reason
-    for k in ("w_liq", "T_liq", "kappa", "g"):
-        assert abs(fit.values[k] - truth[k]) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+    _fit_recovers(mix, P, truth, 100000, 8, ("w_liq", "T_liq", "kappa", "g"))
 
 
 def test_sheared_liquid_mixture_has_the_moments_of_its_gaussian_and_recovers_them():
@@ -584,16 +580,7 @@ def test_sheared_liquid_mixture_has_the_moments_of_its_gaussian_and_recovers_the
         assert pm[key] == pytest.approx(0.6 * pb[key] + 0.4 * gv, rel=1e-9, abs=1e-12), key
     P = sh.density_bins(truth, EDGES)
     assert abs(P.sum() - 1) < 2e-3
-    cells = np.maximum(np.append(P.ravel(), 1 - P.sum()), 0.0)
-    counts = np.random.default_rng(9).multinomial(100000, cells / cells.sum())
-    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=100000)
-    fit = fit_joint(sh, h)
-    assert fit.converged, fit.reason
-    for k in ("w_liq", "T_liq", "r_liq", "chi_liq", "kappa", "g"):
-        d = fit.values[k] - truth[k]
-        if k in sh.periods:  # reported in [-period / 2, period / 2)
-            d = (d + sh.periods[k] / 2) % sh.periods[k] - sh.periods[k] / 2
-        assert abs(d) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+    fit, h = _fit_recovers(sh, P, truth, 100000, 9, ("w_liq", "T_liq", "r_liq", "chi_liq", "kappa", "g"))
     wrong = fit_joint(sh, h, fixed={"chi_liq": truth["chi_liq"] - np.pi / 2, "r_liq": 0.3})
     assert wrong.minus2logL - fit.minus2logL > 50
 
@@ -646,11 +633,4 @@ def test_first_order_density_gradient_model_is_nested_centred_and_recovers_b():
     for key, (i, j) in (("M_20", (2, 0)), ("M_11", (1, 1)), ("M_30", (3, 0)), ("M_03", (0, 3))):
         v = x[:, 0] ** i * x[:, 1] ** j
         assert abs(v.mean() - pred[key]) < 5 * v.std() / np.sqrt(len(v)), key
-    P = m.density_bins(truth, EDGES)
-    cells = np.maximum(np.append(P.ravel(), 1 - P.sum()), 0.0)
-    counts = np.random.default_rng(12).multinomial(200000, cells / cells.sum())
-    h = JointHistogram(counts=counts[:-1].reshape(40, 40).astype(float), edges=EDGES, total=200000)
-    fit = fit_joint(m, h)
-    assert fit.converged, fit.reason
-    for k in ("b_n", "epsA", "g", "kappa"):
-        assert abs(fit.values[k] - truth[k]) < 5 * fit.errors[k], (k, fit.values[k], fit.errors[k])
+    _fit_recovers(m, m.density_bins(truth, EDGES), truth, 200000, 12, ("b_n", "epsA", "g", "kappa"))
