@@ -23,7 +23,7 @@ from _sweep_doubles import FAKE, fake_phase, worker_env
 
 from md.jobs.phase_diagram import MARKERS, plot_phase_diagram, points_from_dir
 from md.jobs.sweep import TASKS, _lock, point_phases, resolve_task, run_sweep
-from md.jobs.sweep_grid import PHASES, SweepGrid, load_result, parse_axis, result_path
+from md.jobs.sweep_grid import PHASES, VERDICTS, SweepGrid, load_result, parse_axis, result_path
 from md.scene import MDScene
 from powdershear import ParameterError
 
@@ -215,9 +215,10 @@ def test_scheduling_overhead_table():
 
 # ---- the figure -----------------------------------------------------------------------------
 def test_markers_follow_the_caption():
-    assert set(MARKERS) == set(PHASES)
-    styles = [MARKERS[p] for p in PHASES]
-    assert len(set(styles)) == len(styles)  # every pattern has its own symbol
+    # every verdict a record can carry (the patterns, unclear, heating) has its own symbol
+    assert set(MARKERS) == set(VERDICTS)
+    styles = [MARKERS[p] for p in VERDICTS]
+    assert len(set(styles)) == len(styles)
     assert MARKERS["uniform"] == ("o", "red", True) and MARKERS["droplet+gas"] == ("o", "blue", False)
     assert MARKERS["plate"] == ("s", "black", True) and MARKERS["inverse-cylinder"] == ("v", "black", True)
 
