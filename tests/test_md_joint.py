@@ -369,6 +369,8 @@ FEM_TRUTH = {
     "fem+drag": ({"kappa": 1.3, "g": 0.3, "nu": 0.3, "psi": 0.7}, 50000),
     "fem+drag+grad-2psi": ({"kappa": 1.1, "g": 0.15, "epsA": 0.02, "nu": 0.1, "psi_shear": 0.25,
                             "psi_grad": 0.9}, 200000),
+    "fem+drag+grad-2psi+ngrad": ({"kappa": 1.1, "g": 0.15, "epsA": 0.02, "b_n": 0.03, "nu": 0.1,
+                                  "psi_shear": 0.25, "psi_grad": 0.9}, 200000),
 }
 FEM_DRAWS = 20
 
