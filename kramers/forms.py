@@ -59,6 +59,7 @@ __all__ = [
     "weight",
     "grad_phi",
     "factored_operator",
+    "aniso_operator",
     "assemble_factored",
     "plain_operator",
     "weighted_mass",
@@ -154,6 +155,19 @@ def factored_operator(u, v, w):
     cq1 = w.c10 * x[0] + w.c11 * x[1]
     gv = grad(v)
     return w.wt * (dot(grad(u), gv) + u * (cq0 * gv[0] + cq1 * gv[1]))
+
+
+@BilinearForm
+def aniso_operator(u, v, w):
+    """``exp(-phi) (B grad u - u B grad phi) . grad v``, B = [[b0, b1], [b1, -b0]]: what an
+    anisotropic noise D (I + B) adds to (W) for ``f = exp(-phi) u`` (the flux D grad f =
+    exp(-phi) (I + B)(grad u - u grad phi); the weight stays that of the isotropic friction, so
+    the isotropic part is :data:`factored_operator`'s). ``gp0``, ``gp1``: grad phi at the
+    quadrature points."""
+    gu, gv = grad(u), grad(v)
+    j0 = w.b0 * (gu[0] - u * w.gp0) + w.b1 * (gu[1] - u * w.gp1)
+    j1 = w.b1 * (gu[0] - u * w.gp0) - w.b0 * (gu[1] - u * w.gp1)
+    return w.wt * (j0 * gv[0] + j1 * gv[1])
 
 
 def assemble_factored(basis, wt: np.ndarray, C: np.ndarray | None, beta: np.ndarray | None = None):

@@ -20,6 +20,7 @@ from md.analysis.models import (
     rotate_tensor,
 )
 from md.analysis.synthetic import sample_tracer
+from powdershear import ParameterError
 
 LABELS = [(n, k) for n in (2, 3, 4) for k in range(n + 1)]
 
@@ -80,6 +81,26 @@ def test_density_gradient_response_is_the_exact_first_order_solution():
     fo = first_order_density_q(qy, qz, 0.0, 0.0, 0.0, 0.0, 1.0) - first_order_density_q(qy, qz, 0.0, 0.0,
                                                                                             0.0, 0.0, 0.0)
     assert np.allclose(fo, exact * np.exp(-r), rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("g,nu,aniso", [(0.0, 0.0, (0.3, 0.0)), (0.0, 0.0, (0.0, -0.2)),
+                                         (0.2, 0.3, (0.2, 0.1))])
+def test_anisotropic_noise_obeys_the_second_moment_identity(g, nu, aniso):
+    """With the noise D (I + B), B = [[b0, b1], [b1, -b0]], the zero-flux steady state obeys
+    <b_i q_j + b_j q_i> = 2 (I + B)_ij exactly (the drift b = q/|q| + (nu I + g N) q; the
+    boundary term at R = 20 is of order exp(-20)): the identity that checks the operator's
+    anisotropic part, at g = nu = 0 and with shear and drag."""
+    S = fem.AffineSolver(radius=20.0, order=3, h_max=1.0, h_min=0.01, grading=0.4)
+    w = S.weights(S.solve(g, nu, aniso=aniso)["u_h"])
+    qy, qz = S.qp
+    r = np.hypot(qy, qz)
+    by, bz = qy / r + nu * qy + g * qz, qz / r + nu * qz
+    b0, b1 = aniso
+    assert np.sum(w * 2 * by * qy) == pytest.approx(2 * (1 + b0), rel=1e-5)
+    assert np.sum(w * 2 * bz * qz) == pytest.approx(2 * (1 - b0), rel=1e-5)
+    assert np.sum(w * (by * qz + bz * qy)) == pytest.approx(2 * b1, abs=1e-5)
+    with pytest.raises(ParameterError, match="aniso"):
+        S.solve(0.0, 0.0, aniso=(0.8, 0.8))
 
 
 @pytest.mark.parametrize("nu,delta", [(0.3, 0.0), (2.0, 0.5)])

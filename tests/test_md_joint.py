@@ -364,6 +364,24 @@ def test_fem_density_gradient_model_is_nested_and_recovers_b(small_fem):
     _fit_recovers(model, P, truth, 200000, 6)
 
 
+def test_fem_anisotropic_bath_model_is_nested_and_recovers_it(small_fem):
+    """fem+drag+grad-2psi+ngrad+aniso: at r_D = 0 the +ngrad bins whatever chi_D; refused
+    without the density-gradient source; counts drawn from it give back r_D and chi_D within
+    5 sigma."""
+    model = joint_model("fem+drag+grad-2psi+ngrad+aniso", fem=small_fem)
+    base = joint_model("fem+drag+grad-2psi+ngrad", fem=small_fem)
+    assert model.names == base.names + ("r_D", "chi_D") and "fem+drag+grad-2psi+ngrad" in model.nests
+    with pytest.raises(ParameterError, match="aniso_bath"):
+        FEMJoint(drag=True, gradient=True, shared_psi=False, aniso_bath=True, fem=small_fem)
+    tb = {"kappa": 1.1, "g": 0.15, "epsA": 0.02, "b_n": 0.03, "nu": 0.1, "psi_shear": 0.25, "psi_grad": 0.9}
+    assert np.allclose(model.density_bins({**tb, "r_D": 0.0, "chi_D": 1.2}, EDGES),
+                       base.density_bins(tb, EDGES), rtol=0, atol=1e-13)
+    truth = {**tb, "r_D": 0.2, "chi_D": 0.4}
+    P = model.density_bins(truth, EDGES)
+    assert model.negative_mass(truth) < NEGATIVE_MASS_FLAG and abs(P.sum() - 1) < 5e-3
+    _fit_recovers(model, P, truth, 200000, 13, ("r_D", "chi_D", "g", "kappa"))
+
+
 FEM_TRUTH = {
     "fem": ({"kappa": 1.3, "g": 0.05, "epsA": 0.004 * 1.3**4, "psi": 0.7}, 50000),
     "fem+drag": ({"kappa": 1.3, "g": 0.3, "nu": 0.3, "psi": 0.7}, 50000),

@@ -83,6 +83,12 @@ class AffineSolver:
         Kn = forms.factored_operator.assemble(self.basis, wt=wt, **{**zero, "c00": 1.0, "c11": 1.0}
                                               ).tocsr() - K0
         self.K0, self.Kg, self.Kn = K0, Kg, Kn
+        # an anisotropic noise D (I + B), B = [[b0, b1], [b1, -b0]]: affine in (b0, b1) too
+        r = np.sqrt(x[0] ** 2 + x[1] ** 2 + self.delta**2)
+        r = np.where(r > 0, r, 1.0)
+        gp = {"gp0": x[0] / r, "gp1": x[1] / r}
+        self.Kb = (forms.aniso_operator.assemble(self.basis, wt=wt, b0=1.0, b1=0.0, **gp).tocsr(),
+                   forms.aniso_operator.assemble(self.basis, wt=wt, b0=0.0, b1=1.0, **gp).tocsr())
         self.m = forms.weighted_mass.assemble(self.basis, wt=wt)
         self._x = x
         self._loads = {}  # nu -> (loads, their nu-derivatives), the last few
@@ -109,8 +115,11 @@ class AffineSolver:
     def dofs(self) -> int:
         return self.basis.N
 
-    def matrix(self, g: float, nu: float):
-        return self.K0 + g * self.Kg + nu * self.Kn
+    def matrix(self, g: float, nu: float, aniso=(0.0, 0.0)):
+        K = self.K0 + g * self.Kg + nu * self.Kn
+        if aniso[0] or aniso[1]:
+            K = K + aniso[0] * self.Kb[0] + aniso[1] * self.Kb[1]
+        return K
 
     def loads(self, nu: float) -> tuple[np.ndarray, np.ndarray]:
         """The loads of the unit sources on the base state of drag nu and their derivatives in
@@ -129,7 +138,7 @@ class AffineSolver:
             self._loads[nu] = (L, dL)
         return self._loads[nu]
 
-    def solve(self, g: float, nu: float = 0.0, derivatives: bool = False) -> dict:
+    def solve(self, g: float, nu: float = 0.0, derivatives: bool = False, aniso=(0.0, 0.0)) -> dict:
         """The five fields at (g, nu) from one LU.
 
         Parameters
@@ -140,6 +149,9 @@ class AffineSolver:
             Drag, >= 0.
         derivatives : bool
             Also the derivatives in g and nu.
+        aniso : (float, float)
+            (b0, b1) of an anisotropic noise D (I + B), B = [[b0, b1], [b1, -b0]];
+            b0^2 + b1^2 < 1.
 
         Returns
         -------
@@ -155,7 +167,10 @@ class AffineSolver:
         t0 = time.perf_counter()
         g = check_real("g", g)
         nu = check_real("nu", nu, 0.0)
-        K = self.matrix(g, nu).tocsc()
+        b0, b1 = (check_real("aniso", float(b), -1.0, 1.0) for b in aniso)
+        if b0 * b0 + b1 * b1 >= 1.0:
+            raise ParameterError("aniso", (b0, b1), "b0^2 + b1^2 < 1 (a positive-definite noise)")
+        K = self.matrix(g, nu, (b0, b1)).tocsc()
         keep, i0 = self.keep, self.i0
         Kr = K[keep][:, keep]
         d = np.abs(Kr.diagonal())

@@ -334,7 +334,7 @@ class FEMJoint(JointModel):
     the disk radius (no steady state; kramers.fem)."""
 
     def __init__(self, drag: bool = False, shared_psi: bool = True, gradient: bool | None = None,
-                 fem=None, density_gradient: bool = False, **fem_kw):
+                 fem=None, density_gradient: bool = False, aniso_bath: bool = False, **fem_kw):
         self.drag = bool(drag)
         gradient = (not self.drag) if gradient is None else bool(gradient)
         self.gradient = gradient
@@ -345,6 +345,12 @@ class FEMJoint(JointModel):
         if self.density_gradient and not (self.drag and gradient and not self.shared_psi):
             raise ParameterError("density_gradient", density_gradient,
                                  "False unless drag, gradient and two angles (fem+drag+grad-2psi+ngrad)")
+        # an anisotropic noise D (I + B) of the bath, |B| = r_D, long axis at chi_D from the
+        # shear frame's y axis (kramers.fem.AffineSolver.solve's aniso); only on top of +ngrad
+        self.aniso_bath = bool(aniso_bath)
+        if self.aniso_bath and not self.density_gradient:
+            raise ParameterError("aniso_bath", aniso_bath,
+                                 "False unless density_gradient (fem+drag+grad-2psi+ngrad+aniso)")
         if fem is None:
 
             fem = FEMModel(**fem_kw)
@@ -357,14 +363,25 @@ class FEMJoint(JointModel):
         if self.drag:
             names.append("nu")
         names += ["psi"] if self.shared_psi else ["psi_shear", "psi_grad"]
+        if self.aniso_bath:
+            names += ["r_D", "chi_D"]
         self.names = tuple(names)
-        self.bounds = {"kappa": (0.05, 20.0), "g": (0.0, 2.0), "nu": (0.0, 50.0), "epsA": (0.0, None)}
+        self.bounds = {"kappa": (0.05, 20.0), "g": (0.0, 2.0), "nu": (0.0, 50.0), "epsA": (0.0, None),
+                       "r_D": (0.0, 0.9)}
         self.periods = ({"psi": 2 * math.pi} if self.shared_psi
                         else {"psi_shear": math.pi, "psi_grad": 2 * math.pi})
         self.start = {k: v for k, v in {"kappa": 1.3, "g": 0.05, "epsA": 0.02, "b_n": 0.0, "nu": 0.1,
-                                        "psi": 0.7, "psi_shear": 0.7, "psi_grad": 0.7}.items()
+                                        "psi": 0.7, "psi_shear": 0.7, "psi_grad": 0.7, "r_D": 0.05,
+                                        "chi_D": 0.3}.items()
                       if k in self.names}
-        if self.density_gradient:
+        if self.aniso_bath:
+            self.periods["chi_D"] = math.pi
+            self.name = "fem+drag+grad-2psi+ngrad+aniso"
+            self.nests = {"fem+drag+grad-2psi+ngrad": ("r_D = 0", 2, True)}
+            self.description = ("fem+drag+grad-2psi+ngrad with an anisotropic noise D (I + B) of the bath, "
+                                "|B| = r_D, long axis at chi_D in the shear frame; params "
+                                f"{', '.join(self.names)}")
+        elif self.density_gradient:
             self.name = "fem+drag+grad-2psi+ngrad"
             self.nests = {"fem+drag+grad-2psi": ("b_n = 0", 1, False)}
             self.description = ("fem+drag+grad-2psi plus the source b_n q_z f0 of the tracers' density "
@@ -404,34 +421,38 @@ class FEMJoint(JointModel):
         nu = p.get("nu", 0.0)
         bn = p.get("b_n", 0.0)
         src = self.fem._amplitudes(k, epsA, psi, pg, bn)  # (a_z, a_y, b_z, b_y)
+        r, chi = p.get("r_D", 0.0), p.get("chi_D", 0.0)
+        self._aniso = (r * math.cos(2 * chi), r * math.sin(2 * chi))
         return k, p["g"], epsA, nu, psi, pg, bn, src
 
     def _density(self, p):
         k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(p)
-        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn)
+        an = self._aniso
+        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn, aniso=an)
         c, s = math.cos(psi), math.sin(psi)
         fem = self.fem
 
         def f(uy, uz):
             qy, qz = k * (uy + my), k * (uz + mz)
             # the rotated density at q is f(R(-psi) q)
-            return k * k * fem.density_q(c * qy + s * qz, -s * qy + c * qz, g, az, ay, nu, bz, by)
+            return k * k * fem.density_q(c * qy + s * qz, -s * qy + c * qz, g, az, ay, nu, bz, by, an)
 
         return f, (-my, -mz)
 
     def _moment_tensor(self, p):
         k, g, epsA, nu, psi, pg, bn, _ = self._unpack(p)
-        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True, b_n=bn)
+        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True, b_n=bn, aniso=self._aniso)
 
     def _negative_tensor(self, p):
         k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(p)
-        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn)
-        T = rotate_tensor(self.fem.negative_tensor_q(g, az, ay, nu, bz, by), psi)
+        an = self._aniso
+        my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn, aniso=an)
+        T = rotate_tensor(self.fem.negative_tensor_q(g, az, ay, nu, bz, by, an), psi)
         return _shift_tensor(T, k * my, k * mz)
 
     def negative_mass(self, p) -> float:
         k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(self.params(p))
-        return self.fem.negative_mass_q(g, az, ay, nu, bz, by)
+        return self.fem.negative_mass_q(g, az, ay, nu, bz, by, self._aniso)
 
     def describe(self) -> dict:
         d = super().describe()
@@ -542,7 +563,8 @@ JOINT_MODELS = ("first-order", "first-order-2psi", "first-order-2psi+ngrad", "fe
                 "fem+drag+grad-2psi+ngrad", "first-order-2psi+liquid", "fem+drag+liquid",
                 "fem+drag+grad-2psi+liquid", "first-order-2psi+sheared-liquid",
                 "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid",
-                "fem+drag+grad-2psi+ngrad+liquid", "fem+drag+grad-2psi+ngrad+sheared-liquid")
+                "fem+drag+grad-2psi+ngrad+liquid", "fem+drag+grad-2psi+ngrad+sheared-liquid",
+                "fem+drag+grad-2psi+ngrad+aniso")
 
 
 def joint_model(name, **kw) -> JointModel:
@@ -574,6 +596,9 @@ def joint_model(name, **kw) -> JointModel:
         return FEMJoint(drag=True, gradient=True, shared_psi=False, **kw)
     if name == "fem+drag+grad-2psi+ngrad":
         return FEMJoint(drag=True, gradient=True, shared_psi=False, density_gradient=True, **kw)
+    if name == "fem+drag+grad-2psi+ngrad+aniso":
+        return FEMJoint(drag=True, gradient=True, shared_psi=False, density_gradient=True, aniso_bath=True,
+                        **kw)
     raise ParameterError("model", name, ", ".join(JOINT_MODELS) + " or a JointModel")
 
 

@@ -308,11 +308,14 @@ class FEMModel:
         self.evaluations = 0
 
     # ---- fields -------------------------------------------------------------------------
-    def _at(self, g, nu):
+    def _at(self, g, nu, aniso=(0.0, 0.0)):
         """Coefficient fields (kramers.fem.affine.FIELDS) at (g, nu): exact, or the linear expansion about
         the nearest of the last few solved points when (g, nu) is within 1e-5 of it."""
+        aniso = (float(aniso[0]), float(aniso[1]))
         best = None
         for b in self._bases:
+            if b["aniso"] != aniso:  # the noise's anisotropy is matched exactly (no expansion)
+                continue
             dg, dn = g - b["g"], nu - b["nu"]
             if abs(dg) <= 1e-5 * (1 + abs(b["g"])) and abs(dn) <= 1e-5 * (1 + abs(b["nu"])):
                 if best is None or abs(dg) + abs(dn) < best[1] + best[2]:
@@ -321,13 +324,13 @@ class FEMModel:
             b = best[0]
             self._base = b
             return b, best[3], best[4]
-        s = self.solver.solve(g, nu, derivatives=True)
+        s = self.solver.solve(g, nu, derivatives=True, aniso=aniso)
         keys = FIELDS
         S = self.solver
         T = {k: raw_tensor(S.qp, S.weights(s[k])) for k in keys}
         Tg = {k: raw_tensor(S.qp, S.weights(s["d_g"][k])) for k in keys}
         Tn = {k: raw_tensor(S.qp, S.weights(s["d_nu"][k])) for k in keys}
-        self._base = {"g": g, "nu": nu, "fields": s, "T": T, "Tg": Tg, "Tn": Tn, "grid": None}
+        self._base = {"g": g, "nu": nu, "aniso": aniso, "fields": s, "T": T, "Tg": Tg, "Tn": Tn, "grid": None}
         # a finite-difference gradient returns to the centre after each step in g: keeping the
         # last few solves spares the repeated solve (and the spline filter of the grid)
         self._bases = [self._base] + self._bases[:self.cache - 1]
@@ -346,9 +349,11 @@ class FEMModel:
     def _coefs(a_z, a_y, b_z=0.0, b_y=0.0):
         return tuple(zip(FIELDS, (1.0, a_z, a_y, b_z, b_y), strict=True))
 
-    def tensor(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True, b_n=0.0) -> np.ndarray:
-        """Moment tensor in q-units of the density rotated by psi (central when ``centered``)."""
-        b, dg, dn = self._at(float(g), float(nu))
+    def tensor(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, centered=True, b_n=0.0,
+               aniso=(0.0, 0.0)) -> np.ndarray:
+        """Moment tensor in q-units of the density rotated by psi (central when ``centered``);
+        ``aniso`` = (b0, b1) of an anisotropic noise (kramers.fem.AffineSolver.solve)."""
+        b, dg, dn = self._at(float(g), float(nu), aniso)
         T = np.zeros((NMAX + 1, NMAX + 1))
         for k, c in self._coefs(*self._amplitudes(kappa, epsA, psi, psi_grad, b_n)):
             if c:
@@ -360,8 +365,8 @@ class FEMModel:
         self.evaluations += 1
         return _vector(self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered), labels, kappa)
 
-    def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, b_n=0.0):
-        T = self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered=False, b_n=b_n)
+    def mean(self, kappa, g, epsA, psi, psi_grad=None, nu=0.0, b_n=0.0, aniso=(0.0, 0.0)):
+        T = self.tensor(kappa, g, epsA, psi, psi_grad, nu, centered=False, b_n=b_n, aniso=aniso)
         return float(T[1, 0] / kappa), float(T[0, 1] / kappa)
 
     # ---- marginals ----------------------------------------------------------------------
@@ -460,15 +465,15 @@ class FEMModel:
         f = np.where(inside, np.exp(-np.sqrt(r * r + self.delta**2)) * u, 0.0)
         return (f * jac).sum(axis=1).reshape(np.shape(x))
 
-    def _density_grid(self, g, a_z, a_y, nu, b_z=0.0, b_y=0.0):
+    def _density_grid(self, g, a_z, a_y, nu, b_z=0.0, b_y=0.0, aniso=(0.0, 0.0)):
         """Cubic-spline coefficients on the grid of u for one (g, a_z, a_y, nu) (the last one is
         kept). The spline filter is linear, so filtering the combined field equals combining the
         filtered fields of :meth:`_grid`; a likelihood fit asks for a new (g, nu) at nearly every
         call, and one filter per call is cheaper than nine per solve."""
         from scipy.ndimage import spline_filter
 
-        b, dg, dn = self._at(g, nu)
-        key = (b["g"], b["nu"], dg, dn, a_z, a_y, b_z, b_y)
+        b, dg, dn = self._at(g, nu, aniso)
+        key = (b["g"], b["nu"], b["aniso"], dg, dn, a_z, a_y, b_z, b_y)
         last = getattr(self, "_dgrid", None)
         if last is not None and last[0] == key:
             return last[1]
@@ -486,13 +491,14 @@ class FEMModel:
         self._dgrid = (key, U)
         return U
 
-    def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0):
+    def density_q(self, qy, qz, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0, aniso=(0.0, 0.0)):
         """f(q) = exp(-sqrt(|q|^2 + delta^2)) u(q) of the unrotated solution for the sources
         a_z S_z + a_y S_y + b_z N_z + b_y N_y (kramers.forms.source_eps and source_ngrad; q-units,
         per unit q_y q_z), u from the cubic-spline grid; zero beyond ``grid_extent``."""
         from scipy.ndimage import map_coordinates
 
-        U = self._density_grid(float(g), float(a_z), float(a_y), float(nu), float(b_z), float(b_y))
+        U = self._density_grid(float(g), float(a_z), float(a_y), float(nu), float(b_z), float(b_y),
+                               aniso)
         qy, qz = np.broadcast_arrays(np.asarray(qy, float), np.asarray(qz, float))
         R, h = self.grid_extent, self.grid_step
         coords = np.vstack([((qy + R) / h).ravel(), ((qz + R) / h).ravel()])
@@ -500,22 +506,23 @@ class FEMModel:
         r = np.sqrt(qy**2 + qz**2)
         return np.where(r <= R, np.exp(-np.sqrt(r * r + self.delta**2)) * u, 0.0)
 
-    def _field(self, g, nu, a_z, a_y, b_z, b_y) -> np.ndarray:
+    def _field(self, g, nu, a_z, a_y, b_z, b_y, aniso=(0.0, 0.0)) -> np.ndarray:
         """Coefficients of the density's field at (g, nu) for the given sources."""
-        b, dg, dn = self._at(float(g), float(nu))
+        b, dg, dn = self._at(float(g), float(nu), aniso)
         f = b["fields"]
         return sum(c * (f[k] + dg * f["d_g"][k] + dn * f["d_nu"][k])
                    for k, c in self._coefs(a_z, a_y, b_z, b_y) if c)
 
-    def negative_mass_q(self, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0) -> float:
+    def negative_mass_q(self, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0, aniso=(0.0, 0.0)) -> float:
         """int max(-f, 0) d^2q of the finite-element density (the solver's quadrature points)."""
-        u = self._field(g, nu, a_z, a_y, b_z, b_y)
+        u = self._field(g, nu, a_z, a_y, b_z, b_y, aniso)
         return float(np.sum(np.maximum(-self.solver.weights(u), 0.0)))
 
-    def negative_tensor_q(self, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0) -> np.ndarray:
+    def negative_tensor_q(self, g, a_z=0.0, a_y=0.0, nu=0.0, b_z=0.0, b_y=0.0,
+                          aniso=(0.0, 0.0)) -> np.ndarray:
         """Raw moment tensor (q-units, unrotated) of min(f, 0): what the negative part of the
         finite-element density contributes to each moment."""
-        u = self._field(g, nu, a_z, a_y, b_z, b_y)
+        u = self._field(g, nu, a_z, a_y, b_z, b_y, aniso)
         return raw_tensor(self.solver.qp, np.minimum(self.solver.weights(u), 0.0))
 
     def marginals(self, edges, kappa, g, epsA, psi, nu=0.0, centered=True, psi_grad=None):
