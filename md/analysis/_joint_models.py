@@ -564,7 +564,7 @@ JOINT_MODELS = ("first-order", "first-order-2psi", "first-order-2psi+ngrad", "fe
                 "fem+drag+grad-2psi+liquid", "first-order-2psi+sheared-liquid",
                 "fem+drag+sheared-liquid", "fem+drag+grad-2psi+sheared-liquid",
                 "fem+drag+grad-2psi+ngrad+liquid", "fem+drag+grad-2psi+ngrad+sheared-liquid",
-                "fem+drag+grad-2psi+ngrad+aniso")
+                "fem+drag+grad-2psi+ngrad+aniso", "fem+drag+grad-2psi+ngrad+aniso+liquid")
 
 
 def joint_model(name, **kw) -> JointModel:
