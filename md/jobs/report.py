@@ -99,7 +99,7 @@ SIZES = {
                     per_slab_models=("first-order", "spatial"),
                     joint_models=("first-order", "first-order-2psi", "first-order-2psi+ngrad", "fem",
                                   "fem+drag", "fem+drag+grad", "fem+drag+grad-2psi",
-                                  "fem+drag+grad-2psi+ngrad"),
+                                  "fem+drag+grad-2psi+ngrad", "fem+drag+grad-2psi+ngrad+aniso"),
                     joint_per_slab=("first-order", "first-order-2psi", "fem+drag")),
     "quick": dict(N=2000, seeds=2, equilibration_time=5.0, steps=12000, sample_every=100,
                   frame_every=200, window=8.0,

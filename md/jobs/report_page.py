@@ -427,8 +427,9 @@ def joint_lines(s: dict) -> list[str]:
     lines += [f"* {n}" for n in rk.get("notes", [])]
     lines += [f"* best by AIC: {rk.get('best_aic')}, by BIC: {rk.get('best_bic')}", "",
               "Parameters beside the paper's (kappa 1.3, D 5.2, eps 0.20, A 0.088, psi 2 pi / 9 = 0.698):",
-              "", "| model | kappa | D | eps A | A | b_n (density gradient) | psi (shear) | psi_grad | nu |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "", "| model | kappa | D | eps A | A | b_n (density gradient) | psi (shear) | psi_grad | nu | "
+              "r_D, chi_D (anisotropic bath) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, f in fits.items():
         v, e = f["values"], f["errors"]
 
@@ -438,7 +439,8 @@ def joint_lines(s: dict) -> list[str]:
         lines.append(f"| {name}{tag} | {pe('kappa')} | {_f(f['D'], '.4g')} +- {_f(f['D_err'], '.2g')} | "
                      f"{pe('epsA')} | {_f(f['A'], '.3g')} | {pe('b_n')} | "
                      f"{pe('psi') if 'psi' in v else pe('psi_shear')} | "
-                     f"{pe('psi_grad')} | {pe('nu')} |")
+                     f"{pe('psi_grad')} | {pe('nu')} | "
+                     f"{pe('r_D') + ', ' + pe('chi_D') if 'r_D' in v else '-'} |")
     st = j["shear_stress"]
     lines += ["", f"Shear stress <u_y u_z> measured {st['measured']:.4g} +- {st['error']:.2g}; predicted: "
               + ", ".join(f"{n} {d['M_11']:.4g}" + ("" if d["sign_ok"] else " (wrong sign)")
