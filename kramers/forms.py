@@ -95,8 +95,9 @@ def drift_matrix(g: float, nu: float) -> np.ndarray:
     return nu * np.eye(2) + g * _N
 
 
-def grad_phi(x: np.ndarray, M) -> np.ndarray:
-    """``grad phi = q/|q| + M q`` of the weight exp(-phi) (M = None: M = 0).
+def grad_phi(x: np.ndarray, M, delta: float = 0.0) -> np.ndarray:
+    """``grad phi = q/sqrt(|q|^2 + delta^2) + M q`` of the weight exp(-phi) (M = None: M = 0;
+    delta as in :func:`weight`).
 
     Parameters
     ----------
@@ -104,13 +105,15 @@ def grad_phi(x: np.ndarray, M) -> np.ndarray:
         Points, shape (2, ...).
     M : numpy.ndarray or None
         The symmetric 2x2 matrix of the weight (None: 0).
+    delta : float
+        Smoothing of the friction at q = 0 (0: Coulomb's q/|q|).
 
     Returns
     -------
     numpy.ndarray
         Shaped like x.
     """
-    r = np.sqrt(x[0] ** 2 + x[1] ** 2)
+    r = np.sqrt(x[0] ** 2 + x[1] ** 2 + delta * delta)
     r = np.where(r > 0, r, 1.0)
     g = np.array([x[0] / r, x[1] / r])
     if M is not None:

@@ -83,12 +83,8 @@ class AffineSolver:
         Kn = forms.factored_operator.assemble(self.basis, wt=wt, **{**zero, "c00": 1.0, "c11": 1.0}
                                               ).tocsr() - K0
         self.K0, self.Kg, self.Kn = K0, Kg, Kn
-        # an anisotropic noise D (I + B), B = [[b0, b1], [b1, -b0]]: affine in (b0, b1) too
-        r = np.sqrt(x[0] ** 2 + x[1] ** 2 + self.delta**2)
-        r = np.where(r > 0, r, 1.0)
-        gp = {"gp0": x[0] / r, "gp1": x[1] / r}
-        self.Kb = (forms.aniso_operator.assemble(self.basis, wt=wt, b0=1.0, b1=0.0, **gp).tocsr(),
-                   forms.aniso_operator.assemble(self.basis, wt=wt, b0=0.0, b1=1.0, **gp).tocsr())
+        self._wt = wt
+        self._Kb = None  # the anisotropic noise's two matrices, assembled on first use (Kb)
         self.m = forms.weighted_mass.assemble(self.basis, wt=wt)
         self._x = x
         self._loads = {}  # nu -> (loads, their nu-derivatives), the last few
@@ -114,6 +110,18 @@ class AffineSolver:
     @property
     def dofs(self) -> int:
         return self.basis.N
+
+    @property
+    def Kb(self) -> tuple:
+        """The matrices of an anisotropic noise D (I + B), B = [[b0, b1], [b1, -b0]], for b0 and
+        b1 (kramers.forms.aniso_operator): the operator is affine in them too. Assembled on
+        first use, so that solvers without the anisotropy do not pay for them."""
+        if self._Kb is None:
+            gp = forms.grad_phi(self._x, None, self.delta)
+            asm = forms.aniso_operator.assemble
+            self._Kb = tuple(asm(self.basis, wt=self._wt, b0=b0, b1=b1, gp0=gp[0], gp1=gp[1]).tocsr()
+                             for b0, b1 in ((1.0, 0.0), (0.0, 1.0)))
+        return self._Kb
 
     def matrix(self, g: float, nu: float, aniso=(0.0, 0.0)):
         K = self.K0 + g * self.Kg + nu * self.Kn

@@ -422,12 +422,11 @@ class FEMJoint(JointModel):
         bn = p.get("b_n", 0.0)
         src = self.fem._amplitudes(k, epsA, psi, pg, bn)  # (a_z, a_y, b_z, b_y)
         r, chi = p.get("r_D", 0.0), p.get("chi_D", 0.0)
-        self._aniso = (r * math.cos(2 * chi), r * math.sin(2 * chi))
-        return k, p["g"], epsA, nu, psi, pg, bn, src
+        aniso = (r * math.cos(2 * chi), r * math.sin(2 * chi))  # (b0, b1) of the bath's noise
+        return k, p["g"], epsA, nu, psi, pg, bn, src, aniso
 
     def _density(self, p):
-        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(p)
-        an = self._aniso
+        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by), an = self._unpack(p)
         my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn, aniso=an)
         c, s = math.cos(psi), math.sin(psi)
         fem = self.fem
@@ -440,19 +439,18 @@ class FEMJoint(JointModel):
         return f, (-my, -mz)
 
     def _moment_tensor(self, p):
-        k, g, epsA, nu, psi, pg, bn, _ = self._unpack(p)
-        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True, b_n=bn, aniso=self._aniso)
+        k, g, epsA, nu, psi, pg, bn, _, an = self._unpack(p)
+        return self.fem.tensor(k, g, epsA, psi, pg, nu, centered=True, b_n=bn, aniso=an)
 
     def _negative_tensor(self, p):
-        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(p)
-        an = self._aniso
+        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by), an = self._unpack(p)
         my, mz = self.fem.mean(k, g, epsA, psi, pg, nu, b_n=bn, aniso=an)
         T = rotate_tensor(self.fem.negative_tensor_q(g, az, ay, nu, bz, by, an), psi)
         return _shift_tensor(T, k * my, k * mz)
 
     def negative_mass(self, p) -> float:
-        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by) = self._unpack(self.params(p))
-        return self.fem.negative_mass_q(g, az, ay, nu, bz, by, self._aniso)
+        k, g, epsA, nu, psi, pg, bn, (az, ay, bz, by), an = self._unpack(self.params(p))
+        return self.fem.negative_mass_q(g, az, ay, nu, bz, by, an)
 
     def describe(self) -> dict:
         d = super().describe()
